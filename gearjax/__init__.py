@@ -1,0 +1,32 @@
+"""gearjax: nonlinear dynamics of a spur gear pair with backlash, time-varying mesh
+stiffness and pitch deviation, in JAX.
+
+Float64 is switched on when gearjax is imported (``jax_enable_x64``), because the
+engine's accuracy target (1e-8) is beyond float32. To opt out, set the environment
+variable ``GEARJAX_X64=0`` before importing.
+"""
+
+import os as _os
+
+import jax as _jax
+
+if _os.environ.get("GEARJAX_X64", "1") != "0":
+    _jax.config.update("jax_enable_x64", True)
+
+from . import _pitch as pitch  # noqa: E402
+from . import presets  # noqa: E402
+from ._engine import Iterates as Iterates  # noqa: E402
+from ._engine import Solver as Solver  # noqa: E402
+from ._engine import Trajectory as Trajectory  # noqa: E402
+from ._engine import iterate as iterate  # noqa: E402
+from ._engine import macro_map as macro_map  # noqa: E402
+from ._engine import mesh_map as mesh_map  # noqa: E402
+from ._engine import simulate as simulate  # noqa: E402
+from ._gearpair import GearPair as GearPair  # noqa: E402
+from ._gearpair import stiffness_from_contact_ratio as stiffness_from_contact_ratio  # noqa: E402
+from ._model import SI as SI  # noqa: E402
+from ._model import Model as Model  # noqa: E402
+from ._pitch import combination_period as combination_period  # noqa: E402
+from ._pitch import mesh_errors as mesh_errors  # noqa: E402
+
+__version__ = "0.1.0"

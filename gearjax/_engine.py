@@ -1,0 +1,543 @@
+"""The mesh-to-mesh integrator: micro map, macro map, iterates and dense trajectories.
+
+How the exact switch is made fast (MODEL.md §1–3)
+-------------------------------------------------
+Between kinks the equation is *linear*: in forward (R = +1) and back-side (R = −1) contact
+
+    x'' + 2ζx' + k(s) x = F(s) + k(s) e(s) + k(s) (δ_k + R),
+
+and in lost contact (R = 0) x'' + 2ζx' = F(s). Its coefficients depend only on the time
+s since the mesh began and on the model, not on the state, and they repeat every mesh.
+So each mesh is cut into ``substeps`` equal intervals and, once per model, the
+fundamental matrix Φ(s) and two particular solutions (p for the forcing F + k e, q for
+the unit load k) of both linear systems are computed on each interval by Chebyshev
+collocation and stored as degree-12 polynomials in the local time t ∈ [−1, 1]. The state
+of a trajectory in region R is then y(t) = Φ_R(t) c + p_R(t) + (δ_k + R) q_R(t) for a
+coefficient vector c; the contact variable u = x − e − δ_k is an explicit polynomial, and
+the first time it reaches a region boundary (u = ±1) is found by sampling u and u' at a
+few points, refining any interior extremum, and a bracketed Newton iteration to machine
+precision. At a kink the state is continuous (the force is), so the new region's c
+follows from the state there; no step ever crosses a kink or a mesh boundary. The
+per-trajectory work is a few short polynomial evaluations per interval, shared
+coefficient tables serve the whole batch, and the result is exact to the collocation
+accuracy (about 1e-12).
+
+The smoothed switch (``Solver(switch="smooth")``) replaces f by f_ε and integrates the
+now smooth, nonlinear equation with a fixed-step diffrax solver, which is reverse-mode
+differentiable (for ``jax.grad`` with respect to the model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from ._model import Model
+
+__all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate"]
+
+# status codes, per trajectory
+OK, DIVERGED, NONFINITE, EVENT_OVERFLOW = 0, 1, 2, 3
+STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", NONFINITE: "non-finite", EVENT_OVERFLOW: "too many kinks"}
+
+FORWARD, LOST, BACK = 1, 0, -1
+
+_DEG = 12
+_D = _DEG + 1
+_M = 4  # sampling subintervals per substep for locating kinks
+_NEWTON = 8
+
+# Chebyshev–Lobatto nodes on [-1, 1] (ascending) and the maps nodes <-> monomial coefficients.
+_T = -np.cos(np.pi * np.arange(_D) / _DEG)
+_VMINV = np.linalg.inv(np.vander(_T, _D, increasing=True))
+# Picard integration matrix: S[i, l] = ∫_{-1}^{t_i} ℓ_l(t) dt for the Lagrange basis ℓ_l.
+_POW_INT = np.array([[(ti ** (m + 1) - (-1.0) ** (m + 1)) / (m + 1) for m in range(_D)] for ti in _T])
+_S = _POW_INT @ _VMINV
+
+_TRACES = {"iterate": 0, "simulate": 0}  # tracing counter, for the no-retrace tests
+
+
+class Solver(eqx.Module):
+    """How the engine integrates. All fields are static (changing them recompiles).
+
+    **Fields:**
+    - ``switch``: ``"exact"`` (default; kinks located, exact to ~1e-12) or ``"smooth"``
+      (the smoothed switch f_ε of MODEL.md §1, for reverse-mode gradients).
+    - ``substeps``: intervals per mesh for the exact switch; ``None`` picks a power of two
+      from Ω and the highest harmonic so each interval spans at most one radian of the
+      fastest motion (8 for the seed case at Ω = 1). Give it explicitly when Ω is traced or
+      swept widely (e.g. under ``vmap`` over Ω use the value for the smallest Ω).
+    - ``smooth_width``: ε of the smoothed switch, in units of b.
+    - ``smooth_steps``: fixed steps per mesh of the smooth-switch solver (Tsit5).
+    - ``bound``: a state with |x̄| or |x̄'| above this is flagged diverged.
+    - ``max_kinks``: most kinks located within one substep before the trajectory is flagged.
+    """
+
+    switch: str = eqx.field(static=True, default="exact")
+    substeps: int | None = eqx.field(static=True, default=None)
+    smooth_width: float = eqx.field(static=True, default=0.05)
+    smooth_steps: int = eqx.field(static=True, default=128)
+    bound: float = eqx.field(static=True, default=1e6)
+    max_kinks: int = eqx.field(static=True, default=16)
+
+    def __check_init__(self):
+        if self.switch not in ("exact", "smooth"):
+            raise ValueError(f"switch must be 'exact' or 'smooth', got {self.switch!r}")
+        if self.substeps is not None and (int(self.substeps) != self.substeps or self.substeps < 1):
+            raise ValueError(f"substeps must be a positive integer or None, got {self.substeps!r}")
+        if not self.smooth_width > 0:
+            raise ValueError(f"smooth_width must be > 0 (units of b), got {self.smooth_width!r}")
+        if int(self.smooth_steps) != self.smooth_steps or self.smooth_steps < 1:
+            raise ValueError(f"smooth_steps must be a positive integer, got {self.smooth_steps!r}")
+        if not self.bound > 0:
+            raise ValueError(f"bound must be > 0, got {self.bound!r}")
+
+
+class Iterates(NamedTuple):
+    """Micro-section states and what happened on the way.
+
+    - ``y``: states y_{start+1} … y_{start+n}, shape (n, 2) (x̄, x̄'); or the last one, (2,).
+      States from the mesh where a trajectory failed onwards are NaN.
+    - ``status``: 0 ok, 1 diverged, 2 non-finite, 3 too many kinks in one substep.
+    - ``contact``: fraction of each mesh's time in (forward, lost, back-side) contact,
+      shape (n, 3); with ``last_only`` the fractions over all n meshes, (3,).
+    - ``impacts``: entries into contact (lost → forward or back) per mesh, (n,); or total.
+    """
+
+    y: jax.Array
+    status: jax.Array
+    contact: jax.Array
+    impacts: jax.Array
+
+
+class Trajectory(NamedTuple):
+    """A dense trajectory: ``tau`` (nondimensional time), ``x`` (x̄), ``v`` (x̄'),
+    ``contact`` (+1 forward, 0 lost, −1 back-side) per sample, ``mesh`` index per sample,
+    ``status`` as in `Iterates`."""
+
+    tau: jax.Array
+    x: jax.Array
+    v: jax.Array
+    contact: jax.Array
+    mesh: jax.Array
+    status: jax.Array
+
+
+def _pow2ceil(x: float) -> int:
+    return 1 << max(0, math.ceil(math.log2(max(x, 1.0))))
+
+
+def auto_substeps(model: Model) -> int:
+    """Substeps per mesh chosen from Ω and the harmonics (see `Solver.substeps`)."""
+    try:
+        Omega = float(model.Omega)
+        kmax = 1.0 + float(jnp.sum(jnp.abs(model.kappa)))
+    except (jax.errors.ConcretizationTypeError, TypeError):
+        return 64
+    n_h = max(model.kappa.shape[0], model.e.shape[0], model.f.shape[0], 1)
+    w_max = max(math.sqrt(kmax), n_h * Omega)
+    T = 2 * math.pi / Omega
+    return int(min(max(_pow2ceil(T * w_max / 1.0), 4), 4096))
+
+
+def _resolve(model: Model, solver: Solver | None) -> Solver:
+    if solver is None:
+        solver = Solver()
+    if not isinstance(model, Model):
+        raise TypeError(f"model must be a gj.Model (use GearPair.nondim()), got {type(model).__name__}")
+    if solver.switch == "exact" and solver.substeps is None:
+        solver = dataclasses.replace(solver, substeps=auto_substeps(model))
+    return solver
+
+
+# ---------------------------------------------------------------------------------------
+# Coefficient tables (shared by every trajectory of a model)
+# ---------------------------------------------------------------------------------------
+class _Tables(NamedTuple):
+    rows: jax.Array  # (N, 2, 8, D): [lost, contact] × (Φ00 Φ01 Φ10 Φ11 p0 p1 q0 q1) coefficients
+    end: jax.Array  # (N, 2, 8): the same rows at t = 1
+    ecoef: jax.Array  # (N, D): e(s) coefficients
+    h: jax.Array  # substep length in τ
+    e0: jax.Array  # e at the start of a mesh
+
+
+def _tables(model: Model, n_sub: int) -> _Tables:
+    dtype = jnp.result_type(float)
+    h = model.T / n_sub
+    t = jnp.asarray(_T, dtype)
+    s = (jnp.arange(n_sub, dtype=dtype)[:, None] + (t[None, :] + 1.0) / 2.0) * h  # (N, D)
+    k = model.stiffness(s)
+    e = model.te(s)
+    F = model.force(s)
+    S = (h / 2.0) * jnp.asarray(_S, dtype)
+    eye = jnp.eye(_D, dtype=dtype)
+    ones = jnp.ones((n_sub, _D), dtype)
+    zeros = jnp.zeros((n_sub, _D), dtype)
+
+    def solve(K, forcing_p, forcing_q):
+        # Picard collocation: X = x0 + S V,  V = v0 + S(−2ζ V − K X + b)
+        top = jnp.concatenate([jnp.broadcast_to(eye, (n_sub, _D, _D)),
+                               jnp.broadcast_to(-S, (n_sub, _D, _D))], axis=2)
+        bot = jnp.concatenate([S[None] * K[:, None, :],
+                               jnp.broadcast_to(eye + 2 * model.zeta * S, (n_sub, _D, _D))], axis=2)
+        A = jnp.concatenate([top, bot], axis=1)
+        rhs_v = lambda b: jnp.concatenate([zeros, jnp.einsum("il,nl->ni", S, b)], axis=1)  # noqa: E731
+        rhs = jnp.stack([
+            jnp.concatenate([ones, zeros], axis=1),
+            jnp.concatenate([zeros, ones], axis=1),
+            rhs_v(forcing_p),
+            rhs_v(forcing_q),
+        ], axis=-1)  # (N, 2D, 4)
+        sol = jnp.linalg.solve(A, rhs)
+        X, V = sol[:, :_D, :], sol[:, _D:, :]
+        vals = jnp.stack([X[..., 0], X[..., 1], V[..., 0], V[..., 1],
+                          X[..., 2], V[..., 2], X[..., 3], V[..., 3]], axis=1)  # (N, 8, D)
+        return jnp.einsum("ml,nrl->nrm", jnp.asarray(_VMINV, dtype), vals)
+
+    contact = solve(k, F + k * e, k)
+    lost = solve(zeros, F, zeros)
+    rows = jnp.stack([lost, contact], axis=1)
+    ecoef = jnp.einsum("ml,nl->nm", jnp.asarray(_VMINV, dtype), e)
+    return _Tables(rows=rows, end=rows.sum(-1), ecoef=ecoef, h=h, e0=model.te(0.0))
+
+
+# ---------------------------------------------------------------------------------------
+# Polynomials in t ∈ [−1, 1], coefficients in increasing powers along the last axis
+# ---------------------------------------------------------------------------------------
+def _horner(c, t):
+    y = c[..., -1]
+    for i in range(_D - 2, -1, -1):
+        y = y * t + c[..., i]
+    return y
+
+
+def _horner_d(c, t):
+    y = c[..., -1] * jnp.ones_like(t)
+    dy = jnp.zeros_like(y)
+    for i in range(_D - 2, -1, -1):
+        dy = dy * t + y
+        y = y * t + c[..., i]
+    return y, dy
+
+
+def _horner_dd(c, t):
+    y = c[..., -1] * jnp.ones_like(t)
+    dy = jnp.zeros_like(y)
+    ddy = jnp.zeros_like(y)
+    for i in range(_D - 2, -1, -1):
+        ddy = ddy * t + 2 * dy
+        dy = dy * t + y
+        y = y * t + c[..., i]
+    return y, dy, ddy
+
+
+def _region(u):
+    return jnp.where(u > 1.0, FORWARD, jnp.where(u < -1.0, BACK, LOST))
+
+
+# ---------------------------------------------------------------------------------------
+# One substep, one trajectory, exact switch
+# ---------------------------------------------------------------------------------------
+def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks):
+    """Advance one trajectory over one substep; returns (y_end, R_end, time[3], impacts, overflow)."""
+    dtype = y.dtype
+    lvl_unit = jnp.zeros(_D, dtype).at[0].set(1.0)
+    frac = jnp.arange(_M + 1, dtype=dtype) / _M
+
+    def region_rows(R):
+        return jnp.where(R == LOST, rows_j[0], rows_j[1])
+
+    def cond(st):
+        tc, c, R, done, n, acc, imp = st
+        return (~done) & (n < max_kinks)
+
+    def body(st):
+        tc, c, R, done, n, acc, imp = st
+        rows = region_rows(R)
+        sig = delta + R
+        ux = rows[0] * c[0] + rows[1] * c[1] + rows[4] + sig * rows[6]
+        U = ux - ecoef_j - delta * lvl_unit
+        tm = tc + (1.0 - tc) * frac
+        Uv, Ud = _horner_d(U, tm)
+        # interior extrema of u: secant on u' then one Newton step on u'
+        ua, ub, da, db = Uv[:-1], Uv[1:], Ud[:-1], Ud[1:]
+        a, b = tm[:-1], tm[1:]
+        ext = (da * db) < 0
+        denom = jnp.where(ext, da - db, 1.0)
+        tpk = a + (b - a) * jnp.where(ext, da / denom, 0.5)
+        _, d1, d2 = _horner_dd(U, tpk)
+        tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
+        upk = _horner(U, tpk)
+
+        # walls: A is u = +1 (outside: u < 1 in forward, u > 1 in lost), B is u = −1.
+        enA, sA = R >= 0, jnp.where(R == FORWARD, -1.0, 1.0)
+        enB, sB = R <= 0, jnp.where(R == LOST, -1.0, 1.0)
+
+        def wall(en, s, lvl):
+            wa, wb = s * (ua - lvl), s * (ub - lvl)
+            wpk = s * (upk - lvl)
+            end_out = wb > 0
+            pk_out = ext & (s * da > 0) & (wpk > 0) & ~end_out
+            flag = en & (end_out | pk_out)
+            hi = jnp.where(end_out, b, tpk)
+            whi = jnp.where(end_out, wb, wpk)
+            m = jnp.argmax(flag)
+            lo = a[m] + jnp.where(m == 0, 1e-12, 0.0)
+            wlo = jnp.minimum(wa[m], 0.0)
+            t_est = lo + (hi[m] - lo) * (-wlo) / jnp.maximum(whi[m] - wlo, 1e-300)
+            return jnp.any(flag), lo, hi[m], t_est
+
+        hasA, loA, hiA, tA = wall(enA, sA, 1.0)
+        hasB, loB, hiB, tB = wall(enB, sB, -1.0)
+        useA = hasA & (~hasB | (tA <= tB))
+        has = hasA | hasB
+        s_w = jnp.where(useA, sA, sB)
+        lvl = jnp.where(useA, 1.0, -1.0)
+        lo = jnp.where(useA, loA, loB)
+        hi = jnp.where(useA, hiA, hiB)
+        t = jnp.where(useA, tA, tB)
+        for _ in range(_NEWTON):
+            u, du = _horner_d(U, t)
+            w = s_w * (u - lvl)
+            lo = jnp.where(w <= 0, t, lo)
+            hi = jnp.where(w > 0, t, hi)
+            tn = t - w / (s_w * du)
+            t = jnp.where((tn > lo) & (tn < hi), tn, 0.5 * (lo + hi))
+        t_star = jnp.clip(t, tc, 1.0)
+
+        # state at the kink, then the new region's coefficients
+        vx = rows[2] * c[0] + rows[3] * c[1] + rows[5] + sig * rows[7]
+        y_star = jnp.stack([_horner(ux, t_star), _horner(vx, t_star)])
+        R_new = jnp.where(useA, jnp.where(R == FORWARD, LOST, FORWARD),
+                          jnp.where(R == BACK, LOST, BACK))
+        rows_n = region_rows(R_new)
+        vals = _horner(rows_n, t_star)  # (8,)
+        sig_n = delta + R_new
+        g = jnp.stack([vals[4] + sig_n * vals[6], vals[5] + sig_n * vals[7]])
+        det = vals[0] * vals[3] - vals[1] * vals[2]
+        r0, r1 = y_star - g
+        c_new = jnp.stack([vals[3] * r0 - vals[1] * r1, -vals[2] * r0 + vals[0] * r1]) / det
+
+        t_end = jnp.where(has, t_star, 1.0)
+        dt = (t_end - tc) * h / 2.0
+        acc = acc + dt * jnp.stack([R == FORWARD, R == LOST, R == BACK]).astype(dtype)
+        imp = imp + (has & (R == LOST)).astype(imp.dtype)
+        tc = jnp.where(has, t_star, tc)
+        c = jnp.where(has, c_new, c)
+        R = jnp.where(has, R_new, R)
+        return tc, c, R, ~has, n + has.astype(n.dtype), acc, imp
+
+    st0 = (jnp.asarray(-1.0, dtype), y, R, jnp.asarray(False), jnp.asarray(0),
+           jnp.zeros(3, dtype), jnp.asarray(0, int))
+    tc, c, R, done, n, acc, imp = lax.while_loop(cond, body, st0)
+    e_rows = jnp.where(R == LOST, end_j[0], end_j[1])
+    sig = delta + R
+    y_end = jnp.stack([
+        e_rows[0] * c[0] + e_rows[1] * c[1] + e_rows[4] + sig * e_rows[6],
+        e_rows[2] * c[0] + e_rows[3] * c[1] + e_rows[5] + sig * e_rows[7],
+    ])
+    return y_end, R, acc, imp, ~done
+
+
+def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=False):
+    """One mesh of the exact engine: returns (y_next, R_end, time[3], impacts, overflow[, rec])."""
+    delta = model.mesh_error(k)
+    R0 = _region(y[0] - tab.e0 - delta)
+    imp0 = ((R_prev == LOST) & (R0 != LOST)).astype(int)
+
+    def sub(carry, xs):
+        y, R, acc, imp, ovf = carry
+        rows_j, end_j, ecoef_j = xs
+        y1, R1, a1, i1, o1 = _substep(rows_j, end_j, ecoef_j, tab.h, delta, y, R, max_kinks)
+        out = (y, R) if record else None
+        return (y1, R1, acc + a1, imp + i1, ovf | o1), out
+
+    carry0 = (y, R0, jnp.zeros(3, y.dtype), imp0, jnp.asarray(False))
+    (y1, R1, acc, imp, ovf), rec = lax.scan(sub, carry0, (tab.rows, tab.end, tab.ecoef))
+    if record:
+        return y1, R1, acc, imp, ovf, rec
+    return y1, R1, acc, imp, ovf
+
+
+# ---------------------------------------------------------------------------------------
+# Smoothed switch (diffrax, fixed steps): differentiable in reverse mode
+# ---------------------------------------------------------------------------------------
+def smooth_force(u, width):
+    """f_ε(u) in units of b: ε [softplus((u − 1)/ε) − softplus((−u − 1)/ε)]."""
+    return width * (jax.nn.softplus((u - 1.0) / width) - jax.nn.softplus((-u - 1.0) / width))
+
+
+def _mesh_smooth(model: Model, y, k, solver: Solver):
+    delta = model.mesh_error(k)
+
+    def field(s, y, args):
+        x, v = y[0], y[1]
+        u = x - model.te(s) - delta
+        a = model.force(s) - 2 * model.zeta * v - model.stiffness(s) * smooth_force(u, solver.smooth_width)
+        return jnp.stack([v, a])
+
+    T = model.T
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field), diffrax.Tsit5(), t0=0.0, t1=T, dt0=T / solver.smooth_steps, y0=y,
+        stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(t1=True),
+        max_steps=solver.smooth_steps + 1, throw=False,
+    )
+    y1 = sol.ys[0]
+    u1 = y1[0] - model.te(T) - delta
+    R1 = _region(u1)
+    return y1, R1
+
+
+# ---------------------------------------------------------------------------------------
+# Public maps
+# ---------------------------------------------------------------------------------------
+def _check_state(y0):
+    y0 = jnp.asarray(y0)
+    if y0.shape[-1:] != (2,) or y0.ndim != 1:
+        raise ValueError(
+            f"y0 must be one state (x̄, x̄') of shape (2,); got shape {y0.shape}. "
+            "Batch with jax.vmap, e.g. jax.vmap(lambda y: gj.iterate(model, y, n))(ys)"
+        )
+    return jnp.asarray(y0, dtype=jnp.result_type(float))
+
+
+@eqx.filter_jit
+def _iterate(model, y0, start, n, last_only, solver):
+    _TRACES["iterate"] += 1
+    dtype = y0.dtype
+    exact = solver.switch == "exact"
+    tab = _tables(model, solver.substeps) if exact else None
+
+    def step(carry, k):
+        y, R_prev, status, acc_tot, imp_tot = carry
+        safe = status == OK
+        y_in = jnp.where(safe, y, jnp.zeros_like(y))
+        if exact:
+            y1, R1, acc, imp, ovf = _mesh_exact(tab, model, y_in, k, R_prev, solver.max_kinks)
+        else:
+            y1, R1 = _mesh_smooth(model, y_in, k, solver)
+            acc = jnp.full(3, jnp.nan, dtype)
+            imp = jnp.asarray(0)
+            ovf = jnp.asarray(False)
+        finite = jnp.all(jnp.isfinite(y1))
+        big = jnp.any(jnp.abs(y1) > solver.bound)
+        new_status = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED,
+                               jnp.where(ovf, EVENT_OVERFLOW, OK)))
+        status = jnp.where(safe, new_status, status)
+        ok = status == OK
+        y_out = jnp.where(ok, y1, jnp.nan)
+        T = model.T
+        frac = acc / T
+        carry = (jnp.where(ok, y1, jnp.zeros_like(y1)), R1, status,
+                 acc_tot + frac, imp_tot + imp)
+        out = None if last_only else (y_out, frac, imp)
+        return carry, out
+
+    ks = start + jnp.arange(n)
+    carry0 = (y0, jnp.asarray(FORWARD), jnp.asarray(OK), jnp.zeros(3, dtype), jnp.asarray(0))
+    (y_last, _, status, acc_tot, imp_tot), outs = lax.scan(step, carry0, ks)
+    if last_only:
+        y_last = jnp.where(status == OK, y_last, jnp.nan)
+        return Iterates(y=y_last, status=status, contact=acc_tot / n, impacts=imp_tot)
+    ys, fr, imps = outs
+    return Iterates(y=ys, status=status, contact=fr, impacts=imps)
+
+
+def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
+            solver: Solver | None = None) -> Iterates:
+    """Iterate the micro map: the micro-section states y_{start+1} … y_{start+n}.
+
+    **Arguments:**
+    - ``model``: a `gj.Model`. ``y0``: the state (x̄, x̄') at the start of mesh ``start``.
+    - ``n``: number of meshes (static). ``start``: index of the first mesh (may be traced).
+    - ``last_only``: keep only y_{start+n} (memory O(1) in n).
+    - ``solver``: a `gj.Solver`; default exact switch.
+
+    **Returns:** an `Iterates` (states in units of b and b·ω_n; see its fields). Pure and
+    jit-able; batch with ``jax.vmap`` over ``y0``, over models, or both. A trajectory that
+    diverges or turns non-finite is flagged in ``status`` and NaN from then on; it never
+    affects other trajectories of a batch.
+    """
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"n (number of meshes) must be a positive integer, got {n!r}")
+    solver = _resolve(model, solver)
+    y0 = _check_state(y0)
+    return _iterate(model, y0, jnp.asarray(start), int(n), bool(last_only), solver)
+
+
+def mesh_map(model: Model, y, k=0, *, solver: Solver | None = None):
+    """The micro map M_k: the state at the start of mesh k → the state at the start of mesh k+1.
+
+    Returns the new state (x̄, x̄'); NaN if the trajectory failed (see `iterate` for status).
+    """
+    return iterate(model, y, 1, k, last_only=True, solver=solver).y
+
+
+def macro_map(model: Model, y, n: int = 1, *, start=0, solver: Solver | None = None):
+    """n combination cycles of r meshes: Y → M_{r−1} ∘ … ∘ M_0 (Y), applied n times.
+
+    Uses the model's static combination period ``model.r``. Returns the state after n·r meshes.
+    """
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"n (number of combination cycles) must be a positive integer, got {n!r}")
+    return iterate(model, y, int(n) * model.r, start, last_only=True, solver=solver).y
+
+
+@eqx.filter_jit
+def _simulate(model, y0, start, n_meshes, spm, solver):
+    _TRACES["simulate"] += 1
+    q = solver.substeps // spm
+    tab = _tables(model, solver.substeps)
+
+    def step(carry, k):
+        y, R_prev, status = carry
+        safe = status == OK
+        y_in = jnp.where(safe, y, jnp.zeros_like(y))
+        y1, R1, acc, imp, ovf, (ys, Rs) = _mesh_exact(tab, model, y_in, k, R_prev,
+                                                     solver.max_kinks, record=True)
+        finite = jnp.all(jnp.isfinite(y1))
+        big = jnp.any(jnp.abs(y1) > solver.bound)
+        new_status = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED,
+                               jnp.where(ovf, EVENT_OVERFLOW, OK)))
+        ys = jnp.where(safe, ys[::q], jnp.nan)
+        status = jnp.where(safe, new_status, status)
+        return (jnp.where(status == OK, y1, jnp.zeros_like(y1)), R1, status), (ys, Rs[::q])
+
+    ks = start + jnp.arange(n_meshes)
+    carry0 = (y0, jnp.asarray(FORWARD), jnp.asarray(OK))
+    (_, _, status), (ys, Rs) = lax.scan(step, carry0, ks)
+    T = model.T
+    j = jnp.arange(spm)
+    tau = (ks[:, None] + j[None, :] / spm) * T
+    mesh = jnp.broadcast_to(ks[:, None], (n_meshes, spm))
+    return Trajectory(tau=tau.reshape(-1), x=ys[..., 0].reshape(-1), v=ys[..., 1].reshape(-1),
+                      contact=Rs.reshape(-1), mesh=mesh.reshape(-1), status=status)
+
+
+def simulate(model: Model, y0, n_meshes: int, samples_per_mesh: int = 32, start=0, *,
+             solver: Solver | None = None) -> Trajectory:
+    """A dense trajectory over ``n_meshes`` meshes from mesh ``start``, ``samples_per_mesh``
+    equally spaced samples per mesh (the first at the mesh start), exact switch.
+
+    **Returns:** a `Trajectory` with τ, x̄, x̄' and contact state per sample (flattened over
+    meshes, length n_meshes·samples_per_mesh). Convert with ``model.to_si``.
+    """
+    for name, val in (("n_meshes", n_meshes), ("samples_per_mesh", samples_per_mesh)):
+        if isinstance(val, bool) or int(val) != val or val < 1:
+            raise ValueError(f"{name} must be a positive integer, got {val!r}")
+    solver = _resolve(model, solver)
+    if solver.switch != "exact":
+        raise ValueError("simulate uses the exact switch; got solver.switch = 'smooth'")
+    spm = int(samples_per_mesh)
+    n_sub = spm * max(1, math.ceil(solver.substeps / spm))
+    solver = dataclasses.replace(solver, substeps=n_sub)
+    y0 = _check_state(y0)
+    return _simulate(model, y0, jnp.asarray(start), int(n_meshes), spm, solver)

@@ -1,0 +1,241 @@
+"""The SI description of a spur gear pair (MODEL.md §1)."""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import numpy as np
+
+from . import _pitch
+from . import _validate as v
+
+__all__ = ["GearPair", "stiffness_from_contact_ratio"]
+
+# Seed-table defaults (MODEL.md §1). The table gives no mesh frequency that shows the
+# phenomena, so the default is omega_m = 1e4 rad/s, i.e. Omega = omega_m / omega_n = 1
+# with the default k0 and m_eq: inside the impacting range Omega ≈ 0.8–2.6.
+SEED = dict(
+    Zp=21,
+    Zg=26,
+    m_eq=1.0,
+    k0=1.0e8,
+    zeta=0.05,
+    backlash=20e-6,
+    Fm=300.0,
+    omega_m=1.0e4,
+    kappa1=0.2,
+    delta_p_amp=9e-6,
+    delta_g_amp=10e-6,
+)
+
+
+def stiffness_from_contact_ratio(
+    contact_ratio: float, k_single: float, k_double: float, n_harmonics: int = 8
+):
+    """Mean stiffness and harmonics of the rectangular single/double-contact wave.
+
+    The mesh cycle starts when a new tooth pair enters, so double contact occupies the
+    first fraction d = ε − 1 of each mesh period: k(t) = k_double for t mod T_m < d T_m,
+    k_single otherwise. With Δk = k_double − k_single its Fourier series is
+    k_0 = k_single + d Δk and n-th cosine amplitude 2 Δk sin(nπd)/(nπ) about the centre
+    of the double-contact interval (MODEL.md §1).
+
+    **Returns:** ``(k0, kappa, phi)`` with k0 in the units of ``k_single`` and the
+    harmonics as ``stiffness_harmonics``/``stiffness_phases`` (κ_n >= 0, the sign folded
+    into φ_n), so that k(t) = k0 [1 + Σ κ_n cos(n ω_m t + φ_n)].
+    """
+    eps = float(v.finite_array("contact_ratio", contact_ratio, ndim=0))
+    if not 1.0 <= eps < 2.0:
+        raise ValueError(
+            f"contact_ratio must be in [1, 2) for a single/double-contact spur mesh, got {eps!r}"
+        )
+    ks = v.positive("k_single", k_single, "N/m")
+    kd = v.positive("k_double", k_double, "N/m")
+    if isinstance(n_harmonics, bool) or int(n_harmonics) != n_harmonics or n_harmonics < 1:
+        raise ValueError(f"n_harmonics must be an integer >= 1, got {n_harmonics!r}")
+    d = eps - 1.0
+    dk = kd - ks
+    k0 = ks + d * dk
+    n = np.arange(1, int(n_harmonics) + 1)
+    a = 2.0 * dk * np.sin(n * np.pi * d) / (n * np.pi)
+    # centred at t = d T / 2: cos(n w (t - dT/2)) = cos(n w t - n pi d)
+    phi = -n * np.pi * d
+    phi = np.where(a < 0, phi + np.pi, phi)
+    kappa = np.abs(a) / k0
+    phi = np.angle(np.exp(1j * phi))  # wrap to (-pi, pi]
+    return k0, kappa, phi
+
+
+class GearPair(eqx.Module):
+    """A spur gear pair in SI units: the parameters of MODEL.md §1.
+
+    Every field defaults to the seed table (MODEL.md §1) with ω_m = 1e4 rad/s (Ω = 1).
+
+    **Fields:**
+    - ``Zp``, ``Zg``: teeth on pinion and gear.
+    - ``m_eq`` [kg]: equivalent mass; ``k0`` [N/m]: mean mesh stiffness; ``zeta``: damping ratio.
+    - ``backlash`` [m]: the total backlash 2b.
+    - ``Fm`` [N]: mean transmitted force; ``omega_m`` [rad/s]: mesh frequency.
+    - ``stiffness_harmonics`` κ_n (relative to k0) and ``stiffness_phases`` φ_n [rad].
+    - ``te_harmonics`` e_n [m] and ``te_phases`` ψ_n: static transmission error.
+    - ``force_harmonics`` F_n [N] and ``force_phases`` χ_n: other excitation at mesh orders.
+    - ``delta_p`` (Zp values) and ``delta_g`` (Zg values) [m]: pitch deviation per tooth.
+
+    Bad input raises ``ValueError`` naming the field, the value and what is allowed.
+    """
+
+    Zp: int = eqx.field(static=True)
+    Zg: int = eqx.field(static=True)
+    m_eq: float
+    k0: float
+    zeta: float
+    backlash: float
+    Fm: float
+    omega_m: float
+    stiffness_harmonics: np.ndarray
+    stiffness_phases: np.ndarray
+    te_harmonics: np.ndarray
+    te_phases: np.ndarray
+    force_harmonics: np.ndarray
+    force_phases: np.ndarray
+    delta_p: np.ndarray
+    delta_g: np.ndarray
+
+    def __init__(
+        self,
+        Zp: int = SEED["Zp"],
+        Zg: int = SEED["Zg"],
+        m_eq: float = SEED["m_eq"],
+        k0: float = SEED["k0"],
+        zeta: float = SEED["zeta"],
+        backlash: float = SEED["backlash"],
+        Fm: float = SEED["Fm"],
+        omega_m: float = SEED["omega_m"],
+        stiffness_harmonics=(SEED["kappa1"],),
+        stiffness_phases=None,
+        te_harmonics=(),
+        te_phases=None,
+        force_harmonics=(),
+        force_phases=None,
+        delta_p=None,
+        delta_g=None,
+    ):
+        self.Zp = v.teeth("Zp", Zp)
+        self.Zg = v.teeth("Zg", Zg)
+        self.m_eq = v.positive("m_eq", m_eq, "kg")
+        self.k0 = v.positive("k0", k0, "N/m")
+        self.zeta = v.nonnegative("zeta", zeta)
+        self.backlash = v.positive("backlash", backlash, "m (the total backlash 2b)")
+        self.Fm = float(v.finite_array("Fm", Fm, ndim=0))
+        self.omega_m = v.positive("omega_m", omega_m, "rad/s")
+        self.stiffness_harmonics, self.stiffness_phases = v.harmonics(
+            "stiffness_harmonics", stiffness_harmonics, "stiffness_phases", stiffness_phases
+        )
+        v.stiffness_positive(self.stiffness_harmonics, self.stiffness_phases)
+        self.te_harmonics, self.te_phases = v.harmonics(
+            "te_harmonics", te_harmonics, "te_phases", te_phases
+        )
+        self.force_harmonics, self.force_phases = v.harmonics(
+            "force_harmonics", force_harmonics, "force_phases", force_phases
+        )
+        if delta_p is None:
+            delta_p = _pitch.sinusoid(self.Zp, SEED["delta_p_amp"])
+        if delta_g is None:
+            delta_g = _pitch.sinusoid(self.Zg, SEED["delta_g_amp"])
+        self.delta_p = v.per_tooth("delta_p", delta_p, self.Zp, "Zp")
+        self.delta_g = v.per_tooth("delta_g", delta_g, self.Zg, "Zg")
+
+    @classmethod
+    def from_torsional(
+        cls,
+        I_p: float,
+        I_g: float,
+        R_bp: float,
+        R_bg: float,
+        torque: float,
+        **fields,
+    ) -> "GearPair":
+        """Build from the two-inertia torsional description.
+
+        ``I_p``, ``I_g`` [kg m²] are the pinion and gear inertias, ``R_bp``, ``R_bg`` [m]
+        the base radii and ``torque`` [N m] the pinion input torque T_p. Derives
+        m_eq = I_p I_g / (I_p R_bg² + I_g R_bp²) and F_m = T_p / R_bp; every other
+        field is passed through (``Fm`` and ``m_eq`` may not be given).
+        """
+        for bad in ("m_eq", "Fm"):
+            if bad in fields:
+                raise ValueError(f"{bad} is derived by from_torsional and may not be given")
+        Ip = v.positive("I_p", I_p, "kg m^2")
+        Ig = v.positive("I_g", I_g, "kg m^2")
+        Rp = v.positive("R_bp", R_bp, "m")
+        Rg = v.positive("R_bg", R_bg, "m")
+        T = float(v.finite_array("torque", torque, ndim=0))
+        m_eq = Ip * Ig / (Ip * Rg**2 + Ig * Rp**2)
+        return cls(m_eq=m_eq, Fm=T / Rp, **fields)
+
+    @classmethod
+    def from_contact_ratio(
+        cls, contact_ratio: float, k_single: float, k_double: float, n_harmonics: int = 8, **fields
+    ) -> "GearPair":
+        """Build with k0 and stiffness harmonics from the rectangular contact-ratio wave.
+
+        See `gj.stiffness_from_contact_ratio`; other fields are passed through.
+        """
+        for bad in ("k0", "stiffness_harmonics", "stiffness_phases"):
+            if bad in fields:
+                raise ValueError(f"{bad} is derived by from_contact_ratio and may not be given")
+        k0, kappa, phi = stiffness_from_contact_ratio(contact_ratio, k_single, k_double, n_harmonics)
+        return cls(k0=k0, stiffness_harmonics=kappa, stiffness_phases=phi, **fields)
+
+    @property
+    def omega_n(self) -> float:
+        """Natural frequency sqrt(k0 / m_eq) [rad/s]."""
+        return math.sqrt(self.k0 / self.m_eq)
+
+    @property
+    def r(self) -> int:
+        """Combination period in meshes (MODEL.md §3)."""
+        return _pitch.combination_period(self.delta_p, self.delta_g)
+
+    def replace(self, **fields) -> "GearPair":
+        """A copy with some fields changed (validated again)."""
+        names = [
+            "Zp", "Zg", "m_eq", "k0", "zeta", "backlash", "Fm", "omega_m",
+            "stiffness_harmonics", "stiffness_phases", "te_harmonics", "te_phases",
+            "force_harmonics", "force_phases", "delta_p", "delta_g",
+        ]  # fmt: skip
+        unknown = set(fields) - set(names)
+        if unknown:
+            raise ValueError(f"unknown GearPair field(s) {sorted(unknown)}; allowed: {names}")
+        kw = {n: getattr(self, n) for n in names}
+        if ("Zp" in fields) and "delta_p" not in fields:
+            kw["delta_p"] = None
+        if ("Zg" in fields) and "delta_g" not in fields:
+            kw["delta_g"] = None
+        kw.update(fields)
+        return GearPair(**kw)
+
+    def nondim(self):
+        """The nondimensional `gj.Model` of this pair (MODEL.md §2)."""
+        from ._model import Model
+
+        b = self.backlash / 2.0
+        return Model(
+            Zp=self.Zp,
+            Zg=self.Zg,
+            Omega=self.omega_m / self.omega_n,
+            zeta=self.zeta,
+            Fm=self.Fm / (self.k0 * b),
+            kappa=self.stiffness_harmonics,
+            phi=self.stiffness_phases,
+            e=self.te_harmonics / b,
+            psi=self.te_phases,
+            f=self.force_harmonics / (self.k0 * b),
+            chi=self.force_phases,
+            delta_p=self.delta_p / b,
+            delta_g=self.delta_g / b,
+            b=b,
+            k0=self.k0,
+            m_eq=self.m_eq,
+        )

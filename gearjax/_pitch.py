@@ -1,0 +1,101 @@
+"""Pitch-deviation patterns, composite mesh errors and the combination period (MODEL.md §3).
+
+Patterns are plain functions returning one value per tooth, in whatever length unit the
+amplitude is given in (metres for a ``GearPair``, units of b for a ``Model``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validate as v
+
+__all__ = ["sinusoid", "grouped", "random", "damaged_tooth", "zero"]
+
+
+def zero(Z: int) -> np.ndarray:
+    """No pitch deviation: ``Z`` zeros."""
+    return np.zeros(v.teeth("Z", Z))
+
+
+def sinusoid(Z: int, amplitude: float, harmonic: int = 1, phase: float = 0.0) -> np.ndarray:
+    """``amplitude * sin(2π harmonic i / Z + phase)`` for teeth i = 0..Z-1.
+
+    ``harmonic = 1`` is the one-per-revolution error of an eccentric wheel.
+    """
+    Z = v.teeth("Z", Z)
+    a = float(v.finite_array("amplitude", amplitude, ndim=0))
+    if isinstance(harmonic, bool) or int(harmonic) != harmonic or harmonic < 0:
+        raise ValueError(f"harmonic must be an integer >= 0, got {harmonic!r}")
+    ph = float(v.finite_array("phase", phase, ndim=0))
+    i = np.arange(Z)
+    return a * np.sin(2 * np.pi * int(harmonic) * i / Z + ph)
+
+
+def grouped(Z: int, pattern) -> np.ndarray:
+    """A pattern of P values repeated around the wheel; P must divide ``Z``.
+
+    For example a wheel cut with a P-tooth indexing fault. The pinion with pattern
+    length P and the gear with G give a combination period lcm(P, G) generically.
+    """
+    Z = v.teeth("Z", Z)
+    p = v.finite_array("pattern", pattern, ndim=1)
+    P = p.shape[0]
+    if P < 1 or Z % P != 0:
+        raise ValueError(
+            f"pattern length must divide the teeth count Z = {Z} so the pattern closes "
+            f"around the wheel, got length {P}"
+        )
+    return np.tile(p, Z // P)
+
+
+def random(Z: int, rms: float, seed: int = 0, zero_mean: bool = True) -> np.ndarray:
+    """Seeded Gaussian deviations with root-mean-square ``rms`` (zero mean by default)."""
+    Z = v.teeth("Z", Z)
+    rms = v.nonnegative("rms", rms)
+    x = np.random.default_rng(seed).standard_normal(Z)
+    if zero_mean and Z > 1:
+        x = x - x.mean()
+    s = np.sqrt(np.mean(x**2))
+    return x * (rms / s) if s > 0 else np.zeros(Z)
+
+
+def damaged_tooth(Z: int, tooth: int, depth: float) -> np.ndarray:
+    """All teeth perfect except ``tooth`` (0-based), deviated by ``depth``."""
+    Z = v.teeth("Z", Z)
+    if isinstance(tooth, bool) or int(tooth) != tooth or not 0 <= tooth < Z:
+        raise ValueError(f"tooth must be an integer in [0, {Z - 1}] (Z = {Z}), got {tooth!r}")
+    out = np.zeros(Z)
+    out[int(tooth)] = float(v.finite_array("depth", depth, ndim=0))
+    return out
+
+
+def mesh_errors(delta_p, delta_g, n: int, start: int = 0):
+    """Composite pitch errors δ_k = δ_p[k mod Z_p] − δ_g[k mod Z_g] for k = start..start+n-1."""
+    dp = jnp.asarray(delta_p)
+    dg = jnp.asarray(delta_g)
+    k = jnp.arange(start, start + n)
+    return dp[k % dp.shape[0]] - dg[k % dg.shape[0]]
+
+
+def combination_period(delta_p, delta_g, rtol: float = 1e-9, atol: float = 0.0) -> int:
+    """The combination period r: smallest r >= 1 with δ_{k+r} = δ_k for all k (MODEL.md §3).
+
+    Two errors are equal when they differ by at most ``atol + rtol * max|δ|``. r divides
+    lcm(Z_p, Z_g); zero deviations give r = 1.
+    """
+    dp = v.finite_array("delta_p", delta_p, ndim=1)
+    dg = v.finite_array("delta_g", delta_g, ndim=1)
+    if dp.size == 0 or dg.size == 0:
+        raise ValueError("delta_p and delta_g must have one entry per tooth (non-empty)")
+    L = math.lcm(dp.size, dg.size)
+    k = np.arange(L)
+    d = dp[k % dp.size] - dg[k % dg.size]
+    tol = atol + rtol * float(np.max(np.abs(d), initial=0.0))
+    for r in sorted(q for q in range(1, L + 1) if L % q == 0):
+        if np.all(np.abs(np.roll(d, -r) - d) <= tol):
+            return r
+    return L  # unreachable: r = L always works

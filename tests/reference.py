@@ -1,0 +1,97 @@
+"""An independent reference for the micro map: scipy DOP853 with event location.
+
+Written from MODEL.md directly (it does not use gearjax's engine): the equation is
+integrated region by region, each piece stopped exactly at u = ±1 by scipy's event
+finder, with the right-hand side evaluated from the model's harmonics in numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+def _harm(c, p, s, Om):
+    n = np.arange(1, len(c) + 1)
+    return float(np.sum(np.asarray(c) * np.cos(n * Om * s + np.asarray(p))))
+
+
+def params(model):
+    g = lambda a: np.asarray(a, dtype=float)  # noqa: E731
+    return dict(Om=float(model.Omega), zeta=float(model.zeta), Fm=float(model.Fm),
+                kappa=g(model.kappa), phi=g(model.phi), e=g(model.e), psi=g(model.psi),
+                f=g(model.f), chi=g(model.chi), dp=g(model.delta_p), dg=g(model.delta_g))
+
+
+def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
+    """One mesh from state y at the start of mesh k; returns (y_next, n_kinks)."""
+    Om = P["Om"]
+    T = 2 * np.pi / Om
+    delta = P["dp"][k % len(P["dp"])] - P["dg"][k % len(P["dg"])]
+    kk = lambda s: 1.0 + _harm(P["kappa"], P["phi"], s, Om)  # noqa: E731
+    ee = lambda s: _harm(P["e"], P["psi"], s, Om)  # noqa: E731
+    FF = lambda s: P["Fm"] + _harm(P["f"], P["chi"], s, Om)  # noqa: E731
+
+    if smooth_width is not None:
+        w = smooth_width
+
+        def sp(z):
+            return np.logaddexp(0.0, z)
+
+        def rhs(s, y):
+            u = y[0] - ee(s) - delta
+            fu = w * (sp((u - 1) / w) - sp((-u - 1) / w))
+            return [y[1], FF(s) - 2 * P["zeta"] * y[1] - kk(s) * fu]
+
+        sol = solve_ivp(rhs, (0.0, T), y, method="DOP853", rtol=rtol, atol=atol)
+        return sol.y[:, -1], 0
+
+    def region_of(u):
+        return 1 if u > 1 else (-1 if u < -1 else 0)
+
+    s0, y = 0.0, np.array(y, dtype=float)
+    R = region_of(y[0] - ee(0.0) - delta)
+    kinks = 0
+    while s0 < T:
+        def rhs(s, yy, R=R):
+            if R == 0:
+                force = 0.0
+            else:
+                force = kk(s) * (yy[0] - ee(s) - delta - R)
+            return [yy[1], FF(s) - 2 * P["zeta"] * yy[1] - force]
+
+        events = []
+        if R >= 0:
+            ev = lambda s, yy: yy[0] - ee(s) - delta - 1.0  # noqa: E731
+            ev.terminal = True
+            ev.direction = -1 if R == 1 else 1
+            events.append(ev)
+        if R <= 0:
+            ev2 = lambda s, yy: yy[0] - ee(s) - delta + 1.0  # noqa: E731
+            ev2.terminal = True
+            ev2.direction = 1 if R == -1 else -1
+            events.append(ev2)
+        sol = solve_ivp(rhs, (s0, T), y, method="DOP853", rtol=rtol, atol=atol, events=events,
+                        first_step=None)
+        if sol.status == 1:
+            # event: find which
+            t_ev, y_ev = None, None
+            for i, te in enumerate(sol.t_events):
+                if len(te) and (t_ev is None or te[0] < t_ev):
+                    t_ev, y_ev, which = te[0], sol.y_events[i][0], i
+            lvl_A = events[which] is events[0] and R >= 0
+            if R == 1:
+                R = 0
+            elif R == -1:
+                R = 0
+            else:
+                R = 1 if (which == 0) else -1
+            del lvl_A
+            s0, y = t_ev, y_ev
+            kinks += 1
+            if kinks > 200:
+                raise RuntimeError("too many kinks in reference")
+        else:
+            y = sol.y[:, -1]
+            s0 = T
+    return y, kinks
