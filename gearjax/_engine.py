@@ -212,33 +212,6 @@ def _tables(model: Model, n_sub: int) -> _Tables:
 # ---------------------------------------------------------------------------------------
 # Polynomials in t ∈ [−1, 1], coefficients in increasing powers along the last axis
 # ---------------------------------------------------------------------------------------
-def _horner(c, t):
-    y = c[..., -1]
-    for i in range(_D - 2, -1, -1):
-        y = y * t + c[..., i]
-    return y
-
-
-def _horner_d(c, t):
-    y = c[..., -1] * jnp.ones_like(t)
-    dy = jnp.zeros_like(y)
-    for i in range(_D - 2, -1, -1):
-        dy = dy * t + y
-        y = y * t + c[..., i]
-    return y, dy
-
-
-def _horner_dd(c, t):
-    y = c[..., -1] * jnp.ones_like(t)
-    dy = jnp.zeros_like(y)
-    ddy = jnp.zeros_like(y)
-    for i in range(_D - 2, -1, -1):
-        ddy = ddy * t + 2 * dy
-        dy = dy * t + y
-        y = y * t + c[..., i]
-    return y, dy, ddy
-
-
 def _region(u):
     return jnp.where(u > 1.0, FORWARD, jnp.where(u < -1.0, BACK, LOST))
 
@@ -246,57 +219,102 @@ def _region(u):
 # ---------------------------------------------------------------------------------------
 # One substep, one trajectory, exact switch
 # ---------------------------------------------------------------------------------------
-def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks):
-    """Advance one trajectory over one substep; returns (y_end, R_end, time[3], impacts, overflow)."""
-    dtype = y.dtype
-    lvl_unit = jnp.zeros(_D, dtype).at[0].set(1.0)
-    frac = jnp.arange(_M + 1, dtype=dtype) / _M
+def _hz(c, t):
+    """Horner on a polynomial stored as a tuple of coefficients (scalars per trajectory)."""
+    y = c[-1]
+    for ci in c[-2::-1]:
+        y = y * t + ci
+    return y
 
-    def region_rows(R):
-        return jnp.where(R == LOST, rows_j[0], rows_j[1])
+
+def _hz_d(c, t):
+    y, dy = c[-1], 0.0
+    for ci in c[-2::-1]:
+        dy = dy * t + y
+        y = y * t + ci
+    return y, dy
+
+
+def _hz_dd(c, t):
+    y, dy, ddy = c[-1], 0.0, 0.0
+    for ci in c[-2::-1]:
+        ddy = ddy * t + 2.0 * dy
+        dy = dy * t + y
+        y = y * t + ci
+    return y, dy, ddy
+
+
+def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks):
+    """Advance one trajectory over one substep; returns (y_end, R_end, time[3], impacts, overflow).
+
+    Written with scalars and Python-unrolled loops on purpose: under ``vmap`` every
+    quantity becomes one flat array over the batch, which XLA fuses into a few loops.
+    """
+    dtype = y.dtype
+
+    def sel(isL, r):
+        """Row r of the region's table as a tuple of coefficients."""
+        return tuple(jnp.where(isL, rows_j[0, r, i], rows_j[1, r, i]) for i in range(_D))
 
     def cond(st):
-        tc, c, R, done, n, acc, imp = st
+        tc, c0, c1, R, done, n, acc, imp = st
         return (~done) & (n < max_kinks)
 
     def body(st):
-        tc, c, R, done, n, acc, imp = st
-        rows = region_rows(R)
+        tc, c0, c1, R, done, n, acc, imp = st
+        isL = R == LOST
         sig = delta + R
-        ux = rows[0] * c[0] + rows[1] * c[1] + rows[4] + sig * rows[6]
-        U = ux - ecoef_j - delta * lvl_unit
-        tm = tc + (1.0 - tc) * frac
-        Uv, Ud = _horner_d(U, tm)
-        # interior extrema of u: secant on u' then one Newton step on u'
-        ua, ub, da, db = Uv[:-1], Uv[1:], Ud[:-1], Ud[1:]
-        a, b = tm[:-1], tm[1:]
-        ext = (da * db) < 0
-        denom = jnp.where(ext, da - db, 1.0)
-        tpk = a + (b - a) * jnp.where(ext, da / denom, 0.5)
-        _, d1, d2 = _horner_dd(U, tpk)
-        tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
-        upk = _horner(U, tpk)
-
-        # walls: A is u = +1 (outside: u < 1 in forward, u > 1 in lost), B is u = −1.
+        # u(t) = x(t) − e(t) − δ as a polynomial in t
+        U = tuple(
+            jnp.where(isL, rows_j[0, 0, i], rows_j[1, 0, i]) * c0
+            + jnp.where(isL, rows_j[0, 1, i], rows_j[1, 1, i]) * c1
+            + jnp.where(isL, rows_j[0, 4, i], rows_j[1, 4, i])
+            + sig * jnp.where(isL, 0.0, rows_j[1, 6, i])
+            - ecoef_j[i]
+            - (delta if i == 0 else 0.0)
+            for i in range(_D)
+        )
+        # materialise U once: otherwise XLA re-derives it inside every fused consumer
+        Ua = jnp.stack(U)
+        Uc = lambda: tuple(Ua[i] for i in range(_D))  # noqa: E731  (read inside loops)
+        span = 1.0 - tc
         enA, sA = R >= 0, jnp.where(R == FORWARD, -1.0, 1.0)
         enB, sB = R <= 0, jnp.where(R == LOST, -1.0, 1.0)
 
-        def wall(en, s, lvl):
-            wa, wb = s * (ua - lvl), s * (ub - lvl)
-            wpk = s * (upk - lvl)
-            end_out = wb > 0
-            pk_out = ext & (s * da > 0) & (wpk > 0) & ~end_out
-            flag = en & (end_out | pk_out)
-            hi = jnp.where(end_out, b, tpk)
-            whi = jnp.where(end_out, wb, wpk)
-            m = jnp.argmax(flag)
-            lo = a[m] + jnp.where(m == 0, 1e-12, 0.0)
-            wlo = jnp.minimum(wa[m], 0.0)
-            t_est = lo + (hi[m] - lo) * (-wlo) / jnp.maximum(whi[m] - wlo, 1e-300)
-            return jnp.any(flag), lo, hi[m], t_est
+        # subintervals from the last to the first, so that the earliest crossing wins
+        def scan_sub(i, st):
+            ub, db, hasA, loA, hiA, tA, hasB, loB, hiB, tB = st
+            m = _M - 1 - i
+            a = tc + span * (m / _M)
+            b = tc + span * ((m + 1) / _M)
+            Uloc = Uc()
+            ua, da = _hz_d(Uloc, a)
+            ext = (da * db) < 0
+            tpk = a + (b - a) * da / jnp.where(ext, da - db, 1.0)
+            tpk = jnp.where(ext, tpk, 0.5 * (a + b))
+            _, d1, d2 = _hz_dd(Uloc, tpk)
+            tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
+            upk = _hz(Uloc, tpk)
+            lo = a + jnp.where(m == 0, 1e-12, 0.0)
+            out = []
+            for en, s_, lvl, has_, lo_, hi_, t_ in ((enA, sA, 1.0, hasA, loA, hiA, tA),
+                                                    (enB, sB, -1.0, hasB, loB, hiB, tB)):
+                wa, wb, wpk = s_ * (ua - lvl), s_ * (ub - lvl), s_ * (upk - lvl)
+                end_out = wb > 0
+                pk_out = ext & (s_ * da > 0) & (wpk > 0) & ~end_out
+                flag = en & (end_out | pk_out)
+                hi = jnp.where(end_out, b, tpk)
+                whi = jnp.where(end_out, wb, wpk)
+                wlo = jnp.minimum(wa, 0.0)
+                t_est = lo + (hi - lo) * (-wlo) / jnp.maximum(whi - wlo, 1e-300)
+                out += [has_ | flag, jnp.where(flag, lo, lo_), jnp.where(flag, hi, hi_),
+                        jnp.where(flag, t_est, t_)]
+            return (ua, da, *out)
 
-        hasA, loA, hiA, tA = wall(enA, sA, 1.0)
-        hasB, loB, hiB, tB = wall(enB, sB, -1.0)
+        u1, d1 = _hz_d(U, 1.0)
+        one = jnp.ones_like(tc)
+        st = (u1, d1, jnp.asarray(False), one, one, one, jnp.asarray(False), one, one, one)
+        _, _, hasA, loA, hiA, tA, hasB, loB, hiB, tB = lax.fori_loop(0, _M, scan_sub, st)
         useA = hasA & (~hasB | (tA <= tB))
         has = hasA | hasB
         s_w = jnp.where(useA, sA, sB)
@@ -304,45 +322,52 @@ def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks):
         lo = jnp.where(useA, loA, loB)
         hi = jnp.where(useA, hiA, hiB)
         t = jnp.where(useA, tA, tB)
-        for _ in range(_NEWTON):
-            u, du = _horner_d(U, t)
+        def newton(_, st):
+            t, lo, hi = st
+            u, du = _hz_d(Uc(), t)
             w = s_w * (u - lvl)
             lo = jnp.where(w <= 0, t, lo)
             hi = jnp.where(w > 0, t, hi)
             tn = t - w / (s_w * du)
-            t = jnp.where((tn > lo) & (tn < hi), tn, 0.5 * (lo + hi))
+            return jnp.where((tn >= lo) & (tn <= hi), tn, 0.5 * (lo + hi)), lo, hi
+
+        t, lo, hi = lax.fori_loop(0, _NEWTON, newton, (t, lo, hi))
         t_star = jnp.clip(t, tc, 1.0)
 
-        # state at the kink, then the new region's coefficients
-        vx = rows[2] * c[0] + rows[3] * c[1] + rows[5] + sig * rows[7]
-        y_star = jnp.stack([_horner(ux, t_star), _horner(vx, t_star)])
+        # state at the kink (x from u: x = u + e + δ), then the new region's coefficients
+        x_star = _hz(U, t_star) + _hz(tuple(ecoef_j[i] for i in range(_D)), t_star) + delta
+        v_star = _hz(tuple(
+            jnp.where(isL, rows_j[0, 2, i], rows_j[1, 2, i]) * c0
+            + jnp.where(isL, rows_j[0, 3, i], rows_j[1, 3, i]) * c1
+            + jnp.where(isL, rows_j[0, 5, i], rows_j[1, 5, i])
+            + sig * jnp.where(isL, 0.0, rows_j[1, 7, i])
+            for i in range(_D)), t_star)
         R_new = jnp.where(useA, jnp.where(R == FORWARD, LOST, FORWARD),
                           jnp.where(R == BACK, LOST, BACK))
-        rows_n = region_rows(R_new)
-        vals = _horner(rows_n, t_star)  # (8,)
+        isLn = R_new == LOST
+        f00, f01, f10, f11, p0, p1, q0, q1 = (_hz(sel(isLn, r), t_star) for r in range(8))
         sig_n = delta + R_new
-        g = jnp.stack([vals[4] + sig_n * vals[6], vals[5] + sig_n * vals[7]])
-        det = vals[0] * vals[3] - vals[1] * vals[2]
-        r0, r1 = y_star - g
-        c_new = jnp.stack([vals[3] * r0 - vals[1] * r1, -vals[2] * r0 + vals[0] * r1]) / det
+        r0 = x_star - (p0 + sig_n * q0)
+        r1 = v_star - (p1 + sig_n * q1)
+        det = f00 * f11 - f01 * f10
+        n0 = (f11 * r0 - f01 * r1) / det
+        n1 = (-f10 * r0 + f00 * r1) / det
 
         t_end = jnp.where(has, t_star, 1.0)
         dt = (t_end - tc) * h / 2.0
         acc = acc + dt * jnp.stack([R == FORWARD, R == LOST, R == BACK]).astype(dtype)
         imp = imp + (has & (R == LOST)).astype(imp.dtype)
-        tc = jnp.where(has, t_star, tc)
-        c = jnp.where(has, c_new, c)
-        R = jnp.where(has, R_new, R)
-        return tc, c, R, ~has, n + has.astype(n.dtype), acc, imp
+        return (jnp.where(has, t_star, tc), jnp.where(has, n0, c0), jnp.where(has, n1, c1),
+                jnp.where(has, R_new, R), ~has, n + has.astype(n.dtype), acc, imp)
 
-    st0 = (jnp.asarray(-1.0, dtype), y, R, jnp.asarray(False), jnp.asarray(0),
+    st0 = (jnp.asarray(-1.0, dtype), y[0], y[1], R, jnp.asarray(False), jnp.asarray(0),
            jnp.zeros(3, dtype), jnp.asarray(0, int))
-    tc, c, R, done, n, acc, imp = lax.while_loop(cond, body, st0)
+    tc, c0, c1, R, done, n, acc, imp = lax.while_loop(cond, body, st0)
     e_rows = jnp.where(R == LOST, end_j[0], end_j[1])
     sig = delta + R
     y_end = jnp.stack([
-        e_rows[0] * c[0] + e_rows[1] * c[1] + e_rows[4] + sig * e_rows[6],
-        e_rows[2] * c[0] + e_rows[3] * c[1] + e_rows[5] + sig * e_rows[7],
+        e_rows[0] * c0 + e_rows[1] * c1 + e_rows[4] + sig * e_rows[6],
+        e_rows[2] * c0 + e_rows[3] * c1 + e_rows[5] + sig * e_rows[7],
     ])
     return y_end, R, acc, imp, ~done
 
