@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from . import _validate
 from ._model import Model
 
 __all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate"]
@@ -148,14 +149,17 @@ def auto_substeps(model: Model) -> int:
     return int(min(max(_pow2ceil(T * w_max / 1.0), 4), 4096))
 
 
-def _resolve(model: Model, solver: Solver | None) -> Solver:
+def _resolve(model: Model, solver: Solver | None) -> tuple[Model, Solver]:
     if solver is None:
         solver = Solver()
     if not isinstance(model, Model):
         raise TypeError(f"model must be a gj.Model (use GearPair.nondim()), got {type(model).__name__}")
+    if not _validate.is_traced(model):
+        # strip weak types (a leaf set from a Python float) so new values never retrace
+        model = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), model)
     if solver.switch == "exact" and solver.substeps is None:
         solver = dataclasses.replace(solver, substeps=auto_substeps(model))
-    return solver
+    return model, solver
 
 
 # ---------------------------------------------------------------------------------------
@@ -167,6 +171,33 @@ class _Tables(NamedTuple):
     ecoef: jax.Array  # (N, D): e(s) coefficients
     h: jax.Array  # substep length in τ
     e0: jax.Array  # e at the start of a mesh
+
+
+def _gauss_jordan(A, B):
+    """Solve A X = B for small dense systems batched over leading axes, with partial pivoting.
+
+    Plain XLA operations on purpose: in one executable with the kink loops, the LAPACK
+    custom call behind ``jnp.linalg.solve`` was seen to deadlock XLA:CPU intermittently
+    (jax 0.10.2, 2 cores).
+    """
+    n = A.shape[-1]
+    M = jnp.concatenate([A, B], axis=-1)
+    rows = jnp.arange(n)
+    for j in range(n):
+        col = jnp.abs(M[..., :, j]) * (rows >= j)
+        p = jnp.argmax(col, axis=-1)
+        onehot_p = (rows == p[..., None]).astype(M.dtype)
+        onehot_j = (rows == j).astype(M.dtype)
+        row_p = jnp.einsum("...r,...rc->...c", onehot_p, M)
+        row_j = M[..., j, :]
+        # swap rows j and p
+        M = (M + onehot_j[..., :, None] * (row_p - row_j)[..., None, :]
+             + onehot_p[..., :, None] * (row_j - row_p)[..., None, :] * (1 - onehot_j[..., :, None]))
+        pivot = M[..., j, :] / M[..., j, j][..., None]
+        factor = M[..., :, j] - onehot_j
+        M = M - factor[..., :, None] * pivot[..., None, :]
+        M = M.at[..., j, :].set(pivot)
+    return M[..., n:]
 
 
 def _tables(model: Model, n_sub: int) -> _Tables:
@@ -183,21 +214,15 @@ def _tables(model: Model, n_sub: int) -> _Tables:
     zeros = jnp.zeros((n_sub, _D), dtype)
 
     def solve(K, forcing_p, forcing_q):
-        # Picard collocation: X = x0 + S V,  V = v0 + S(−2ζ V − K X + b)
-        top = jnp.concatenate([jnp.broadcast_to(eye, (n_sub, _D, _D)),
-                               jnp.broadcast_to(-S, (n_sub, _D, _D))], axis=2)
-        bot = jnp.concatenate([S[None] * K[:, None, :],
-                               jnp.broadcast_to(eye + 2 * model.zeta * S, (n_sub, _D, _D))], axis=2)
-        A = jnp.concatenate([top, bot], axis=1)
-        rhs_v = lambda b: jnp.concatenate([zeros, jnp.einsum("il,nl->ni", S, b)], axis=1)  # noqa: E731
-        rhs = jnp.stack([
-            jnp.concatenate([ones, zeros], axis=1),
-            jnp.concatenate([zeros, ones], axis=1),
-            rhs_v(forcing_p),
-            rhs_v(forcing_q),
-        ], axis=-1)  # (N, 2D, 4)
-        sol = jnp.linalg.solve(A, rhs)
-        X, V = sol[:, :_D, :], sol[:, _D:, :]
+        # Picard collocation: X = x0 + S V,  V = v0 + S(−2ζ V − K X + b). Eliminating X,
+        # (I + 2ζ S + S K S) V = v0 1 − x0 S K 1 + S b, then X = x0 1 + S V.
+        SK = S[None] * K[:, None, :]  # (N, D, D)
+        A = eye + 2 * model.zeta * S + jnp.einsum("nil,lm->nim", SK, S)
+        Sb = lambda b: jnp.einsum("il,nl->ni", S, b)  # noqa: E731
+        rhs = jnp.stack([-SK.sum(-1), ones, Sb(forcing_p), Sb(forcing_q)], axis=-1)  # (N, D, 4)
+        V = _gauss_jordan(A, rhs)
+        x0 = jnp.asarray([1.0, 0.0, 0.0, 0.0], dtype)
+        X = x0 + jnp.einsum("il,nlc->nic", S, V)
         vals = jnp.stack([X[..., 0], X[..., 1], V[..., 0], V[..., 1],
                           X[..., 2], V[..., 2], X[..., 3], V[..., 3]], axis=1)  # (N, 8, D)
         return jnp.einsum("ml,nrl->nrm", jnp.asarray(_VMINV, dtype), vals)
@@ -493,7 +518,7 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ValueError(f"n (number of meshes) must be a positive integer, got {n!r}")
-    solver = _resolve(model, solver)
+    model, solver = _resolve(model, solver)
     y0 = _check_state(y0)
     return _iterate(model, y0, jnp.asarray(start), int(n), bool(last_only), solver)
 
@@ -558,7 +583,7 @@ def simulate(model: Model, y0, n_meshes: int, samples_per_mesh: int = 32, start=
     for name, val in (("n_meshes", n_meshes), ("samples_per_mesh", samples_per_mesh)):
         if isinstance(val, bool) or int(val) != val or val < 1:
             raise ValueError(f"{name} must be a positive integer, got {val!r}")
-    solver = _resolve(model, solver)
+    model, solver = _resolve(model, solver)
     if solver.switch != "exact":
         raise ValueError("simulate uses the exact switch; got solver.switch = 'smooth'")
     spm = int(samples_per_mesh)

@@ -24,7 +24,7 @@ def params(model):
 
 
 def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
-    """One mesh from state y at the start of mesh k; returns (y_next, n_kinks)."""
+    """One mesh from state y at the start of mesh k; returns (y_next, n_kinks, regions visited)."""
     Om = P["Om"]
     T = 2 * np.pi / Om
     delta = P["dp"][k % len(P["dp"])] - P["dg"][k % len(P["dg"])]
@@ -44,7 +44,7 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
             return [y[1], FF(s) - 2 * P["zeta"] * y[1] - kk(s) * fu]
 
         sol = solve_ivp(rhs, (0.0, T), y, method="DOP853", rtol=rtol, atol=atol)
-        return sol.y[:, -1], 0
+        return sol.y[:, -1], 0, set()
 
     def region_of(u):
         return 1 if u > 1 else (-1 if u < -1 else 0)
@@ -52,6 +52,7 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
     s0, y = 0.0, np.array(y, dtype=float)
     R = region_of(y[0] - ee(0.0) - delta)
     kinks = 0
+    visited = {R}
     while s0 < T:
         def rhs(s, yy, R=R):
             if R == 0:
@@ -87,6 +88,7 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
             else:
                 R = 1 if (which == 0) else -1
             del lvl_A
+            visited.add(R)
             s0, y = t_ev, y_ev
             kinks += 1
             if kinks > 200:
@@ -94,4 +96,4 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
         else:
             y = sol.y[:, -1]
             s0 = T
-    return y, kinks
+    return y, kinks, visited

@@ -1,0 +1,43 @@
+"""The notebooks run, and the command line writes its report."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+import gearjax as gj
+from gearjax import _cli
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("nb", sorted((ROOT / "notebooks").glob("*.ipynb")), ids=lambda p: p.name)
+def test_notebook_runs(nb, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cells = json.loads(nb.read_text())["cells"]
+    ns = {}
+    for cell in cells:
+        if cell["cell_type"] == "code":
+            exec(compile("".join(cell["source"]), f"{nb.name}", "exec"), ns)  # noqa: S102
+
+
+def test_demo_writes_report(tmp_path):
+    out = tmp_path / "demo"
+    rc = _cli.main(["demo", "--out", str(out), "--cycles", "2", "--transient-cycles", "1"])
+    assert rc == 0
+    for name in ("demo.png", "summary.txt", "summary.json"):
+        assert (out / name).stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["r"] == 546 == gj.presets.seed().r
+    assert summary["Omega"] == pytest.approx(1.0)
+    frac = summary["contact_fraction"]
+    assert sum(frac.values()) == pytest.approx(1.0, abs=1e-9)
+    assert summary["contact_loss_fraction"] == frac["lost"]
+    assert summary["status"] == "ok"
+
+
+def test_cli_bad_preset_is_a_clear_error(tmp_path, capsys):
+    rc = _cli.main(["demo", "--out", os.fspath(tmp_path), "--preset", "nope"])
+    assert rc == 2
+    assert "nope" in capsys.readouterr().err
