@@ -30,3 +30,12 @@ from ._pitch import combination_period as combination_period  # noqa: E402
 from ._pitch import mesh_errors as mesh_errors  # noqa: E402
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    # gj.plot is imported on first use, so `import gearjax` does not pull in matplotlib
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module(".plot", __name__)
+    raise AttributeError(f"module 'gearjax' has no attribute {name!r}")
