@@ -100,7 +100,7 @@ def main():
     # ---------------- scipy DOP853 with events, rtol 1e-10 -----------------
     def scipy_run(y):
         for k in range(N):
-            y, _, _ = mesh_map_ref(P, y, k, rtol=1e-10, atol=1e-12)
+            y, _, _ = mesh_map_ref(P, y, k, rtol=1e-10, atol=1e-12, max_step=np.inf)
         return y
 
     t = time.perf_counter()

@@ -23,8 +23,12 @@ def params(model):
                 f=g(model.f), chi=g(model.chi), dp=g(model.delta_p), dg=g(model.delta_g))
 
 
-def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
-    """One mesh from state y at the start of mesh k; returns (y_next, n_kinks, regions visited)."""
+def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None, max_step=0.05):
+    """One mesh from state y at the start of mesh k; returns (y_next, n_kinks, regions visited).
+
+    scipy looks for events only as sign changes between steps, so ``max_step`` (in τ) bounds
+    the steps: a brief excursion past u = ±1 inside one long step would be missed.
+    """
     Om = P["Om"]
     T = 2 * np.pi / Om
     delta = P["dp"][k % len(P["dp"])] - P["dg"][k % len(P["dg"])]
@@ -73,7 +77,7 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None):
             ev2.direction = 1 if R == -1 else -1
             events.append(ev2)
         sol = solve_ivp(rhs, (s0, T), y, method="DOP853", rtol=rtol, atol=atol, events=events,
-                        first_step=None)
+                        max_step=max_step)
         if sol.status == 1:
             # event: find which
             t_ev, y_ev = None, None
