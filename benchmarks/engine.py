@@ -71,7 +71,8 @@ def main():
     T = 2 * np.pi / P["Om"]
 
     # ---------------- gearjax -----------------
-    run = jax.jit(jax.vmap(lambda y: gj.iterate(m, y, N, last_only=True).y))
+    run = jax.jit(lambda y: gj.iterate(m, y, N, last_only=True).y)  # a batch of states
+    run_vmap = jax.jit(jax.vmap(lambda y: gj.iterate(m, y, N, last_only=True).y))
     ys_j = jnp.asarray(ys)
     t = time.perf_counter()
     run(ys_j).block_until_ready()
@@ -79,9 +80,13 @@ def main():
     t_gj = _timeit(lambda: run(ys_j).block_until_ready())
     y_gj = np.asarray(run(ys_j))
     rate_gj = B * N / t_gj
+    run_vmap(ys_j).block_until_ready()
+    t_gv = _timeit(lambda: run_vmap(ys_j).block_until_ready())
+    rate_gv = B * N / t_gv
+    err_gv = float(np.max(np.abs(np.asarray(run_vmap(ys_j)) - y_gj)))
 
     # scaling: half batch, half meshes
-    run_half = jax.jit(jax.vmap(lambda y: gj.iterate(m, y, N // 2, last_only=True).y))
+    run_half = jax.jit(lambda y: gj.iterate(m, y, N // 2, last_only=True).y)
     run_half(ys_j).block_until_ready()
     t_halfN = _timeit(lambda: run_half(ys_j).block_until_ready())
     t_halfB = _timeit(lambda: run(ys_j[: B // 2]).block_until_ready())
@@ -157,7 +162,9 @@ def main():
     print(f"seed case, Omega = 1, batch {B} x {N} meshes (diffrax batch {Bd}, scipy {n_ref} "
           "trajectories; rates are per trajectory-mesh)")
     print(f"{'method':54s} {'traj-meshes/s':>14s} {'max |err|':>11s}")
-    print(f"{'gearjax default (exact switch, vmap)':54s} {rate_gj:14.4g} {err_gj:11.2e}")
+    print(f"{'gearjax default (exact switch, batch of states)':54s} {rate_gj:14.4g} {err_gj:11.2e}")
+    print(f"{'gearjax under jax.vmap (same results, diff ' + format(err_gv, '.0e') + ')':54s} "
+          f"{rate_gv:14.4g}")
     print(f"{'scipy solve_ivp DOP853 + events, rtol 1e-10 (per traj)':54s} {rate_sc:14.4g} {err_sc:11.2e}")
     print(f"{'diffrax Tsit5 + PID rtol 1e-10 + jump_ts (vmap)':54s} {rate_d:14.4g} {err_d:11.2e}")
     print()

@@ -269,7 +269,7 @@ def _hz_dd(c, t):
     return y, dy, ddy
 
 
-def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks):
+def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks, batched=False):
     """Advance one trajectory over one substep; returns (y_end, R_end, time[3], impacts, overflow).
 
     Written with scalars and Python-unrolled loops on purpose: under ``vmap`` every
@@ -385,32 +385,58 @@ def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks):
         return (jnp.where(has, t_star, tc), jnp.where(has, n0, c0), jnp.where(has, n1, c1),
                 jnp.where(has, R_new, R), ~has, n + has.astype(n.dtype), acc, imp)
 
-    st0 = (jnp.asarray(-1.0, dtype), y[0], y[1], R, jnp.asarray(False), jnp.asarray(0),
-           jnp.zeros(3, dtype), jnp.asarray(0, int))
-    tc, c0, c1, R, done, n, acc, imp = lax.while_loop(cond, body, st0)
-    e_rows = jnp.where(R == LOST, end_j[0], end_j[1])
+    if not batched:
+        st0 = (jnp.asarray(-1.0, dtype), y[0], y[1], R, jnp.asarray(False), jnp.asarray(0),
+               jnp.zeros(3, dtype), jnp.asarray(0, int))
+        st = lax.while_loop(cond, body, st0)
+    else:
+        # A batch of states sharing one model: the first pass runs on every trajectory;
+        # further passes only on those still inside the interval, compacted into a
+        # sub-batch of size K, so a kink costs work only where it happens.
+        B = y.shape[0]
+        K = max(1, B // 8)
+        st0 = (jnp.full(B, -1.0, dtype), y[:, 0], y[:, 1], R, jnp.zeros(B, bool),
+               jnp.zeros(B, int), jnp.zeros((B, 3), dtype), jnp.zeros(B, int))
+        vbody = jax.vmap(body)
+        st = vbody(st0)
+
+        def bcond(st):
+            return jnp.any((~st[4]) & (st[5] < max_kinks))
+
+        def bstep(st):
+            pending = (~st[4]) & (st[5] < max_kinks)
+            idx = jnp.nonzero(pending, size=K, fill_value=B)[0]
+            sub = jax.tree_util.tree_map(lambda a: a.at[idx].get(mode="fill", fill_value=0), st)
+            new = vbody(sub)
+            return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b, mode="drop"), st, new)
+
+        st = lax.while_loop(bcond, bstep, st)
+    tc, c0, c1, R, done, n, acc, imp = st
+    isL = (R == LOST)[..., None]
+    e_rows = jnp.where(isL, end_j[0], end_j[1])
     sig = delta + R
     y_end = jnp.stack([
-        e_rows[0] * c0 + e_rows[1] * c1 + e_rows[4] + sig * e_rows[6],
-        e_rows[2] * c0 + e_rows[3] * c1 + e_rows[5] + sig * e_rows[7],
-    ])
+        e_rows[..., 0] * c0 + e_rows[..., 1] * c1 + e_rows[..., 4] + sig * e_rows[..., 6],
+        e_rows[..., 2] * c0 + e_rows[..., 3] * c1 + e_rows[..., 5] + sig * e_rows[..., 7],
+    ], axis=-1)
     return y_end, R, acc, imp, ~done
 
 
 def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=False):
     """One mesh of the exact engine: returns (y_next, R_end, time[3], impacts, overflow[, rec])."""
     delta = model.mesh_error(k)
-    R0 = _region(y[0] - tab.e0 - delta)
+    R0 = _region(y[..., 0] - tab.e0 - delta)
     imp0 = ((R_prev == LOST) & (R0 != LOST)).astype(int)
 
     def sub(carry, xs):
         y, R, acc, imp, ovf = carry
         rows_j, end_j, ecoef_j = xs
-        y1, R1, a1, i1, o1 = _substep(rows_j, end_j, ecoef_j, tab.h, delta, y, R, max_kinks)
+        y1, R1, a1, i1, o1 = _substep(rows_j, end_j, ecoef_j, tab.h, delta, y, R, max_kinks,
+                                      batched=y.ndim == 2)
         out = (y, R) if record else None
         return (y1, R1, acc + a1, imp + i1, ovf | o1), out
 
-    carry0 = (y, R0, jnp.zeros(3, y.dtype), imp0, jnp.asarray(False))
+    carry0 = (y, R0, jnp.zeros(y.shape[:-1] + (3,), y.dtype), imp0, jnp.zeros(y.shape[:-1], bool))
     (y1, R1, acc, imp, ovf), rec = lax.scan(sub, carry0, (tab.rows, tab.end, tab.ecoef))
     if record:
         return y1, R1, acc, imp, ovf, rec
@@ -449,12 +475,14 @@ def _mesh_smooth(model: Model, y, k, solver: Solver):
 # ---------------------------------------------------------------------------------------
 # Public maps
 # ---------------------------------------------------------------------------------------
-def _check_state(y0):
+def _check_state(y0, allow_batch=True):
     y0 = jnp.asarray(y0)
-    if y0.shape[-1:] != (2,) or y0.ndim != 1:
+    ok = y0.ndim == 1 or (allow_batch and y0.ndim == 2)
+    if y0.shape[-1:] != (2,) or not ok:
+        allowed = "(2,) or a batch (B, 2)" if allow_batch else "(2,)"
         raise ValueError(
-            f"y0 must be one state (x̄, x̄') of shape (2,); got shape {y0.shape}. "
-            "Batch with jax.vmap, e.g. jax.vmap(lambda y: gj.iterate(model, y, n))(ys)"
+            f"y0 must be a state (x̄, x̄') of shape {allowed}; got shape {y0.shape}. "
+            "For other batch shapes use jax.vmap"
         )
     return jnp.asarray(y0, dtype=jnp.result_type(float))
 
@@ -463,41 +491,43 @@ def _check_state(y0):
 def _iterate(model, y0, start, n, last_only, solver):
     _TRACES["iterate"] += 1
     dtype = y0.dtype
+    bs = y0.shape[:-1]  # () for one state, (B,) for a batch sharing the model
     exact = solver.switch == "exact"
     tab = _tables(model, solver.substeps) if exact else None
 
     def step(carry, k):
         y, R_prev, status, acc_tot, imp_tot = carry
         safe = status == OK
-        y_in = jnp.where(safe, y, jnp.zeros_like(y))
+        y_in = jnp.where(safe[..., None], y, jnp.zeros_like(y))
         if exact:
             y1, R1, acc, imp, ovf = _mesh_exact(tab, model, y_in, k, R_prev, solver.max_kinks)
         else:
-            y1, R1 = _mesh_smooth(model, y_in, k, solver)
-            acc = jnp.full(3, jnp.nan, dtype)
-            imp = jnp.asarray(0)
-            ovf = jnp.asarray(False)
-        finite = jnp.all(jnp.isfinite(y1))
-        big = jnp.any(jnp.abs(y1) > solver.bound)
+            smooth = lambda yy: _mesh_smooth(model, yy, k, solver)  # noqa: E731
+            y1, R1 = jax.vmap(smooth)(y_in) if bs else smooth(y_in)
+            acc = jnp.full(bs + (3,), jnp.nan, dtype)
+            imp = jnp.zeros(bs, int)
+            ovf = jnp.zeros(bs, bool)
+        finite = jnp.all(jnp.isfinite(y1), axis=-1)
+        big = jnp.any(jnp.abs(y1) > solver.bound, axis=-1)
         new_status = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED,
                                jnp.where(ovf, EVENT_OVERFLOW, OK)))
         status = jnp.where(safe, new_status, status)
-        ok = status == OK
+        ok = (status == OK)[..., None]
         y_out = jnp.where(ok, y1, jnp.nan)
-        T = model.T
-        frac = acc / T
+        frac = acc / model.T
         carry = (jnp.where(ok, y1, jnp.zeros_like(y1)), R1, status,
                  acc_tot + frac, imp_tot + imp)
         out = None if last_only else (y_out, frac, imp)
         return carry, out
 
     ks = start + jnp.arange(n)
-    carry0 = (y0, jnp.asarray(FORWARD), jnp.asarray(OK), jnp.zeros(3, dtype), jnp.asarray(0))
+    carry0 = (y0, jnp.full(bs, FORWARD), jnp.full(bs, OK), jnp.zeros(bs + (3,), dtype),
+              jnp.zeros(bs, int))
     (y_last, _, status, acc_tot, imp_tot), outs = lax.scan(step, carry0, ks)
     if last_only:
-        y_last = jnp.where(status == OK, y_last, jnp.nan)
+        y_last = jnp.where((status == OK)[..., None], y_last, jnp.nan)
         return Iterates(y=y_last, status=status, contact=acc_tot / n, impacts=imp_tot)
-    ys, fr, imps = outs
+    ys, fr, imps = (jnp.moveaxis(a, 0, len(bs)) for a in outs)
     return Iterates(y=ys, status=status, contact=fr, impacts=imps)
 
 
@@ -506,12 +536,16 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
     """Iterate the micro map: the micro-section states y_{start+1} … y_{start+n}.
 
     **Arguments:**
-    - ``model``: a `gj.Model`. ``y0``: the state (x̄, x̄') at the start of mesh ``start``.
+    - ``model``: a `gj.Model`. ``y0``: the state (x̄, x̄') at the start of mesh ``start``,
+      shape (2,); or a batch of states sharing the model, shape (B, 2) — the fastest way
+      to run many initial conditions (trajectories with a kink in an interval are compacted
+      into a sub-batch; results equal those of ``jax.vmap``).
     - ``n``: number of meshes (static). ``start``: index of the first mesh (may be traced).
     - ``last_only``: keep only y_{start+n} (memory O(1) in n).
     - ``solver``: a `gj.Solver`; default exact switch.
 
-    **Returns:** an `Iterates` (states in units of b and b·ω_n; see its fields). Pure and
+    **Returns:** an `Iterates` (states in units of b and b·ω_n; see its fields; a batch
+    adds a leading axis B to every field). Pure and
     jit-able; batch with ``jax.vmap`` over ``y0``, over models, or both. A trajectory that
     diverges or turns non-finite is flagged in ``status`` and NaN from then on; it never
     affects other trajectories of a batch.
@@ -587,6 +621,7 @@ def simulate(model: Model, y0, n_meshes: int, samples_per_mesh: int = 32, start=
     if solver.switch != "exact":
         raise ValueError("simulate uses the exact switch; got solver.switch = 'smooth'")
     spm = int(samples_per_mesh)
+    _check_state(y0, allow_batch=False)
     n_sub = spm * max(1, math.ceil(solver.substeps / spm))
     solver = dataclasses.replace(solver, substeps=n_sub)
     y0 = _check_state(y0)

@@ -235,3 +235,17 @@ def test_bad_arguments():
         gj.Solver(switch="fuzzy")
     with pytest.raises(TypeError, match="GearPair"):
         gj.iterate(gj.presets.seed(), jnp.zeros(2), 2)
+
+
+def test_batched_states_equal_vmap():
+    m = gj.presets.seed().nondim()
+    rng = np.random.default_rng(5)
+    ys = jnp.asarray(np.stack([rng.uniform(-2, 4, 40), rng.uniform(-1.5, 1.5, 40)], 1))
+    ys = ys.at[3].set(jnp.array([jnp.nan, 0.0]))
+    batched = gj.iterate(m, ys, 12)
+    mapped = jax.vmap(lambda y: gj.iterate(m, y, 12))(ys)
+    assert batched.y.shape == (40, 12, 2) and batched.status.shape == (40,)
+    assert int(batched.status[3]) == 2 and int(jnp.sum(batched.status != 0)) == 1
+    for a, b in zip(batched, mapped):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(batched.impacts.sum()) > 20  # the batch really exercises the kink passes
