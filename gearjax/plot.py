@@ -78,7 +78,7 @@ def sections(micro, macro=None, model=None, *, si: bool = False, ax=None, title=
                    label="macro section Σ_M (every r meshes)")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.legend(loc="lower left", bbox_to_anchor=(0, 1.0), fontsize=7, frameon=False, ncol=2)
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
     if title:
         ax.set_title(title, fontsize=9)
     return ax
