@@ -79,19 +79,14 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None, max_step=0.
         sol = solve_ivp(rhs, (s0, T), y, method="DOP853", rtol=rtol, atol=atol, events=events,
                         max_step=max_step)
         if sol.status == 1:
-            # event: find which
+            # the earliest event ends this piece
             t_ev, y_ev = None, None
             for i, te in enumerate(sol.t_events):
                 if len(te) and (t_ev is None or te[0] < t_ev):
                     t_ev, y_ev, which = te[0], sol.y_events[i][0], i
-            lvl_A = events[which] is events[0] and R >= 0
-            if R == 1:
-                R = 0
-            elif R == -1:
-                R = 0
-            else:
-                R = 1 if (which == 0) else -1
-            del lvl_A
+            # forward or back-side contact can only end in lost contact; lost contact ends
+            # at u = +1 (event 0, forward) or u = -1 (event 1, back-side)
+            R = 0 if R != 0 else (1 if which == 0 else -1)
             visited.add(R)
             s0, y = t_ev, y_ev
             kinks += 1
