@@ -64,8 +64,8 @@ def _demo(args) -> int:
         "back_side_fraction": contact[2],
         "impacts_per_mesh": impacts,
         "status": status,
-        "dte_range_um": [float(np.min(micro[:, 0]) * pair.backlash / 2 * 1e6),
-                         float(np.max(micro[:, 0]) * pair.backlash / 2 * 1e6)],
+        "dte_range_um": [float(model.to_si(x=np.min(micro[:, 0])).x),
+                         float(model.to_si(x=np.max(micro[:, 0])).x)],
     }
     summary = json.loads(json.dumps(summary, default=float))
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -281,6 +281,12 @@ def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks, batched=False):
         """Row r of the region's table as a tuple of coefficients."""
         return tuple(jnp.where(isL, rows_j[0, r, i], rows_j[1, r, i]) for i in range(_D))
 
+    def combo(isL, row, c0, c1, sig):
+        """Coefficients of x (row 0) or x' (row 1): Φ_{row,0} c0 + Φ_{row,1} c1 + p + σ q.
+        In lost contact the q rows are zero, so σ drops out there."""
+        f0, f1, p, q = (sel(isL, r) for r in (2 * row, 2 * row + 1, 4 + row, 6 + row))
+        return tuple(f0[i] * c0 + f1[i] * c1 + p[i] + sig * q[i] for i in range(_D))
+
     def cond(st):
         tc, c0, c1, R, done, n, acc, imp = st
         return (~done) & (n < max_kinks)
@@ -290,15 +296,8 @@ def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks, batched=False):
         isL = R == LOST
         sig = delta + R
         # u(t) = x(t) − e(t) − δ as a polynomial in t
-        U = tuple(
-            jnp.where(isL, rows_j[0, 0, i], rows_j[1, 0, i]) * c0
-            + jnp.where(isL, rows_j[0, 1, i], rows_j[1, 1, i]) * c1
-            + jnp.where(isL, rows_j[0, 4, i], rows_j[1, 4, i])
-            + sig * jnp.where(isL, 0.0, rows_j[1, 6, i])
-            - ecoef_j[i]
-            - (delta if i == 0 else 0.0)
-            for i in range(_D)
-        )
+        ux = combo(isL, 0, c0, c1, sig)
+        U = tuple(ux[i] - ecoef_j[i] - (delta if i == 0 else 0.0) for i in range(_D))
         # materialise U once: otherwise XLA re-derives it inside every fused consumer
         Ua = jnp.stack(U)
         Uc = lambda: tuple(Ua[i] for i in range(_D))  # noqa: E731  (read inside loops)
@@ -359,14 +358,9 @@ def _substep(rows_j, end_j, ecoef_j, h, delta, y, R, max_kinks, batched=False):
         t, lo, hi = lax.fori_loop(0, _NEWTON, newton, (t, lo, hi))
         t_star = jnp.clip(t, tc, 1.0)
 
-        # state at the kink (x from u: x = u + e + δ), then the new region's coefficients
-        x_star = _hz(U, t_star) + _hz(tuple(ecoef_j[i] for i in range(_D)), t_star) + delta
-        v_star = _hz(tuple(
-            jnp.where(isL, rows_j[0, 2, i], rows_j[1, 2, i]) * c0
-            + jnp.where(isL, rows_j[0, 3, i], rows_j[1, 3, i]) * c1
-            + jnp.where(isL, rows_j[0, 5, i], rows_j[1, 5, i])
-            + sig * jnp.where(isL, 0.0, rows_j[1, 7, i])
-            for i in range(_D)), t_star)
+        # state at the kink, then the new region's coefficients
+        x_star = _hz(ux, t_star)
+        v_star = _hz(combo(isL, 1, c0, c1, sig), t_star)
         R_new = jnp.where(useA, jnp.where(R == FORWARD, LOST, FORWARD),
                           jnp.where(R == BACK, LOST, BACK))
         isLn = R_new == LOST
@@ -487,6 +481,14 @@ def _check_state(y0, allow_batch=True):
     return jnp.asarray(y0, dtype=jnp.result_type(float))
 
 
+def _update_status(status, y1, ovf, bound):
+    """Status after a mesh: the first failure sticks; a trajectory already failed stays so."""
+    finite = jnp.all(jnp.isfinite(y1), axis=-1)
+    big = jnp.any(jnp.abs(y1) > bound, axis=-1)
+    new = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED, jnp.where(ovf, EVENT_OVERFLOW, OK)))
+    return jnp.where(status == OK, new, status)
+
+
 @eqx.filter_jit
 def _iterate(model, y0, start, n, last_only, solver):
     _TRACES["iterate"] += 1
@@ -507,11 +509,7 @@ def _iterate(model, y0, start, n, last_only, solver):
             acc = jnp.full(bs + (3,), jnp.nan, dtype)
             imp = jnp.zeros(bs, int)
             ovf = jnp.zeros(bs, bool)
-        finite = jnp.all(jnp.isfinite(y1), axis=-1)
-        big = jnp.any(jnp.abs(y1) > solver.bound, axis=-1)
-        new_status = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED,
-                               jnp.where(ovf, EVENT_OVERFLOW, OK)))
-        status = jnp.where(safe, new_status, status)
+        status = _update_status(status, y1, ovf, solver.bound)
         ok = (status == OK)[..., None]
         y_out = jnp.where(ok, y1, jnp.nan)
         frac = acc / model.T
@@ -587,12 +585,8 @@ def _simulate(model, y0, start, n_meshes, spm, solver):
         y_in = jnp.where(safe, y, jnp.zeros_like(y))
         y1, R1, acc, imp, ovf, (ys, Rs) = _mesh_exact(tab, model, y_in, k, R_prev,
                                                      solver.max_kinks, record=True)
-        finite = jnp.all(jnp.isfinite(y1))
-        big = jnp.any(jnp.abs(y1) > solver.bound)
-        new_status = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED,
-                               jnp.where(ovf, EVENT_OVERFLOW, OK)))
         ys = jnp.where(safe, ys[::q], jnp.nan)
-        status = jnp.where(safe, new_status, status)
+        status = _update_status(status, y1, ovf, solver.bound)
         return (jnp.where(status == OK, y1, jnp.zeros_like(y1)), R1, status), (ys, Rs[::q])
 
     ks = start + jnp.arange(n_meshes)
