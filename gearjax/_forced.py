@@ -6,6 +6,11 @@ one forcing period (the analogue of the gear's micro map, with r = 1). Optional 
 functions ``switches = (g_1, g_2, …)``, each ``g(t, y, args) -> scalar``, mark surfaces
 where the field is not smooth: the integrator stops at every sign change of a g (located by
 a root finder), and restarts there, so no step crosses a kink.
+
+For a smooth field, ``steps_per_period=N`` replaces the adaptive solver (Dopri8, rtol
+1e-10) by N fixed steps of Dopri8 per period: much cheaper for large batches (basins),
+with an accuracy stated in docs/basins.md. It is refused together with ``switches`` (a
+fixed step would cross a kink).
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ class ForcedSystem(eqx.Module):
     - ``rtol``, ``atol``: tolerances of the adaptive solver (Dopri8 with a PID controller).
     - ``max_steps``: steps per period; ``max_events``: switch crossings per period;
       ``bound``: a state with a component above this in size is flagged diverged.
+    - ``steps_per_period``: ``None`` (default, adaptive) or N fixed Dopri8 steps per
+      period (smooth fields only).
     - ``name``: for reports.
 
     Exponents of a ForcedSystem are per unit ``t`` (or per period on request).
@@ -56,9 +63,11 @@ class ForcedSystem(eqx.Module):
     max_events: int = eqx.field(static=True, default=64)
     bound: float = eqx.field(static=True, default=1e8)
     name: str = eqx.field(static=True, default="forced system")
+    steps_per_period: int | None = eqx.field(static=True, default=None)
 
     def __init__(self, field, period, args=None, *, switches=(), rtol=1e-10, atol=1e-12,
-                 max_steps=20_000, max_events=64, bound=1e8, name="forced system"):
+                 max_steps=20_000, max_events=64, bound=1e8, name="forced system",
+                 steps_per_period=None):
         if not callable(field):
             raise TypeError(f"field must be a function (t, y, args) -> dy/dt, got {type(field).__name__}")
         try:
@@ -81,6 +90,17 @@ class ForcedSystem(eqx.Module):
         self.max_steps, self.max_events = int(max_steps), int(max_events)
         self.bound = float(bound)
         self.name = str(name)
+        if steps_per_period is not None:
+            if (isinstance(steps_per_period, bool) or int(steps_per_period) != steps_per_period
+                    or steps_per_period < 1):
+                raise ValueError("steps_per_period must be None (adaptive) or an integer >= 1, "
+                                 f"got {steps_per_period!r}")
+            if switches:
+                raise ValueError("steps_per_period (fixed steps) needs a smooth field: a fixed "
+                                 f"step would cross the {len(switches)} switching surface(s); "
+                                 "drop switches or use the adaptive default (None)")
+            steps_per_period = int(steps_per_period)
+        self.steps_per_period = steps_per_period
 
     @property
     def r(self) -> int:
@@ -101,6 +121,15 @@ def _period_map(system: ForcedSystem, y, k):
     """One period [kP, (k+1)P] from state y (one trajectory): returns (y_next, status)."""
     t0 = k * system.period
     t1 = t0 + system.period
+    if system.steps_per_period is not None:
+        h = system.period / system.steps_per_period
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(system.field), diffrax.Dopri8(), t0=t0, t1=t1, dt0=h, y0=y,
+            args=system.args, stepsize_controller=diffrax.ConstantStepSize(),
+            saveat=diffrax.SaveAt(t1=True), max_steps=system.steps_per_period + 1, throw=False,
+            adjoint=diffrax.ForwardMode())
+        ok = sol.result == diffrax.RESULTS.successful
+        return sol.ys[0], jnp.where(ok, OK, NONFINITE)
     if not system.switches:
         sol = _solve(system, t0, t1, y)
         y1 = sol.ys[0]
@@ -164,3 +193,17 @@ def forced_block(system: ForcedSystem, y, k0, n):
         return lax.fori_loop(0, n, step, (y, jnp.asarray(OK)))
 
     return jax.vmap(one)(y)
+
+
+@eqx.filter_jit
+def forced_points(system: ForcedSystem, y, first, n_keep):
+    """The states at the start of periods first … first + n_keep − 1 from y (B, d):
+    (points (B, n_keep, d), status)."""
+    def step(carry, j):
+        yy, st = carry
+        y1, s1 = forced_block(system, jnp.where(jnp.isfinite(yy), yy, 0.0), first + j, 1)
+        st = jnp.where(st == OK, s1, st)
+        return (y1, st), yy
+
+    (_, st), pts = lax.scan(step, (y, jnp.full(y.shape[:1], OK)), jnp.arange(n_keep))
+    return jnp.moveaxis(pts, 0, 1), st

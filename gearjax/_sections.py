@@ -15,16 +15,14 @@ import dataclasses
 import json
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from . import _engine, _validate
+from . import _validate
 from ._engine import OK, Solver
-from ._forced import ForcedSystem, forced_block
 from ._model import Model
+from ._system import as_system
 
 __all__ = ["Section", "Motion", "poincare", "classify", "analyse_points"]
 
@@ -59,22 +57,6 @@ class Section:
 _check_count = _validate.count
 
 
-@eqx.filter_jit
-def _macro_points(model, y0, start, n_keep, r, solver):
-
-    def cycle(carry, j):
-        y, status, acc, imp = carry
-        it = _engine._iterate(model, y, start + j * r, _engine._n_arg(r, True, solver), True, solver)
-        st = jnp.where(status == OK, it.status, status)
-        return (it.y, st, acc + it.contact, imp + it.impacts), y  # the state at the cycle start
-
-    bs = y0.shape[:-1]
-    carry0 = (y0, jnp.full(bs, OK), jnp.zeros(bs + (3,), y0.dtype), jnp.zeros(bs, int))
-    (_, status, acc, imp), pts = lax.scan(cycle, carry0, jnp.arange(n_keep))
-    pts = jnp.moveaxis(pts, 0, len(bs))
-    return pts, status, acc / n_keep, imp / (n_keep * r)
-
-
 def poincare(model: Model, y0, n_transient: int, n_keep: int, scale: str = "micro", *,
              start: int = 0, solver: Solver | None = None) -> Section:
     """Section points after a transient, for one state (2,) or a batch of states (B, 2).
@@ -93,33 +75,15 @@ def poincare(model: Model, y0, n_transient: int, n_keep: int, scale: str = "micr
         raise ValueError(f"scale must be 'micro' or 'macro', got {scale!r}")
     n_transient = _check_count("n_transient", n_transient, 0)
     n_keep = _check_count("n_keep", n_keep, 1)
-    if isinstance(model, ForcedSystem):
-        return _forced_poincare(model, y0, n_transient, n_keep, scale, int(start))
-    if not isinstance(model, Model):
-        raise TypeError("model must be a gj.Model or a gj.ForcedSystem, got "
-                        f"{type(model).__name__}")
-    r = model.r
-    model, solver = _engine._resolve(model, solver)
-    y0 = _engine._check_state(y0)
-    step = 1 if scale == "micro" else r
+    sys = as_system(model, solver)
+    y0 = sys.check_state(y0)
+    r = sys.r
+    step = sys.section_step(scale)
     first = int(start) + n_transient * step
     y, status = y0, None
     if n_transient:
-        tr = _engine._iterate(model, y0, jnp.asarray(start),
-                              _engine._n_arg(n_transient * step, True, solver), True, solver)
-        y, status = tr.y, tr.status
-    if scale == "micro":
-        it = _engine._iterate(model, jnp.where(jnp.isfinite(y), y, 0.0), jnp.asarray(first),
-                              n_keep, False, solver)
-        # points: the states at the start of meshes first, first + 1, …, first + n_keep − 1
-        y_start = jnp.where(jnp.isfinite(y), y, 0.0)
-        pts = jnp.concatenate([y_start[..., None, :], it.y[..., :-1, :]], axis=-2)
-        st2 = it.status
-        contact = jnp.mean(it.contact, axis=-2)
-        impacts = jnp.mean(it.impacts, axis=-1)
-    else:
-        pts, st2, contact, impacts = _macro_points(
-            model, jnp.where(jnp.isfinite(y), y, 0.0), jnp.asarray(first), n_keep, r, solver)
+        y, status = sys.block(y0, jnp.asarray(start), n_transient * step)
+    pts, st2, contact, impacts = sys.section_points(y, first, n_keep, step)
     st = st2 if status is None else jnp.where(status == OK, st2, status)
     failed = np.asarray(st != OK)
     pts = np.asarray(pts)
@@ -127,40 +91,6 @@ def poincare(model: Model, y0, n_transient: int, n_keep: int, scale: str = "micr
         pts = np.where(failed[..., None, None], np.nan, pts)
     return Section(points=pts, scale=scale, r=r, first=first, status=np.asarray(st),
                    contact=np.asarray(contact), impacts=np.asarray(impacts))
-
-
-@eqx.filter_jit
-def _forced_points(system, y, first, n_keep):
-    def step(carry, j):
-        yy, st = carry
-        y1, s1 = forced_block(system, jnp.where(jnp.isfinite(yy), yy, 0.0), first + j, 1)
-        st = jnp.where(st == OK, s1, st)
-        return (y1, st), yy
-
-    (_, st), pts = lax.scan(step, (y, jnp.full(y.shape[:1], OK)), jnp.arange(n_keep))
-    return jnp.moveaxis(pts, 0, 1), st
-
-
-def _forced_poincare(system, y0, n_transient, n_keep, scale, start):
-    y0 = jnp.asarray(y0, dtype=jnp.result_type(float))
-    if y0.ndim not in (1, 2):
-        raise ValueError(f"y0 must be a state (d,) or a batch (B, d); got shape {y0.shape}")
-    single = y0.ndim == 1
-    y = y0[None] if single else y0
-    first = start + n_transient
-    status = jnp.full(y.shape[:1], OK)
-    if n_transient:
-        y, status = forced_block(system, y, jnp.asarray(start), n_transient)
-    pts, st2 = _forced_points(system, y, jnp.asarray(first), n_keep)
-    st = np.asarray(jnp.where(status == OK, st2, status))
-    pts = np.where((st != OK)[:, None, None], np.nan, np.asarray(pts))
-    nan3 = np.full((len(pts), 3), np.nan)
-    nan1 = np.full(len(pts), np.nan)
-    if single:
-        pts, st, nan3, nan1 = pts[0], st[0], nan3[0], nan1[0]
-    # a generic system has no contact states: contact and impacts are NaN
-    return Section(points=pts, scale=scale, r=1, first=first, status=st, contact=nan3,
-                   impacts=nan1)
 
 
 # ---------------------------------------------------------------------------------------
@@ -421,14 +351,28 @@ def classify(model: Model, y0, n_transient: int = 300, n_keep: int | None = None
             raise ValueError(f"{name} must be a positive number, got {val!r}")
     if max_period is not None:
         max_period = _check_count("max_period", max_period, 1)
-    if not isinstance(model, (Model, ForcedSystem)):
-        raise TypeError("model must be a gj.Model (use GearPair.nondim()) or a gj.ForcedSystem, "
-                        f"got {type(model).__name__}")
-    r = model.r
+    sys = as_system(model, solver)
+    r = sys.r
     if n_keep is None:
         n_keep = max(64, 4 * r)
     n_keep = _check_count("n_keep", n_keep, 2 * r)
-    sec = poincare(model, y0, n_transient, n_keep, "micro", start=start, solver=solver)
+    sec = poincare(sys, y0, n_transient, n_keep, "micro", start=start)
+    return classify_section(sys, sec, n_transient=n_transient, tol=tol, cluster_tol=cluster_tol,
+                            max_period=max_period, lyapunov=lyapunov,
+                            lyapunov_meshes=lyapunov_meshes, qp_tol=qp_tol, shoot=shoot)
+
+
+def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
+                     cluster_tol: float = 0.1, max_period: int | None = None,
+                     lyapunov: bool | str = "aperiodic", lyapunov_meshes: int = 512,
+                     qp_tol: float = 5e-3, shoot: int = 2) -> Motion:
+    """`classify` from micro-section points already computed (a `Section` of consecutive
+    micro points, e.g. collected by the basin tools): the same period test, clusters,
+    Lyapunov verdict and shooting check. ``sys`` is the system the points came from."""
+    sys = as_system(sys)
+    r = sys.r
+    n_keep = int(np.shape(sec.points)[-2])
+    solver = None
     a = analyse_points(sec.points, r, tol=tol, cluster_tol=cluster_tol, max_period=max_period)
     p = np.asarray(a["micro_period"])
     status = np.asarray(sec.status)
@@ -452,8 +396,8 @@ def classify(model: Model, y0, n_transient: int = 300, n_keep: int | None = None
         # padded: few distinct compiled sizes (the whole batch when it is small)
         size = n_all if n_all <= 64 else 1 << int(np.ceil(np.log2(len(idx))))
         sub = pts[np.concatenate([idx, np.full(size - len(idx), idx[0])]), -1]
-        L = largest_lyapunov(model, jnp.asarray(sub), lyap_meshes, transient=0,
-                             start=sec.first + n_keep - 1, solver=solver)
+        L = largest_lyapunov(sys, jnp.asarray(sub), lyap_meshes, transient=0,
+                             start=sec.first + n_keep - 1)
         lam = np.atleast_1d(lyap).copy()
         lam_e = np.atleast_1d(lyap_err).copy()
         lam[idx] = L.exponents[: len(idx), 0]
@@ -469,7 +413,7 @@ def classify(model: Model, y0, n_transient: int = 300, n_keep: int | None = None
     extra = {}
     if shoot and np.any(np.atleast_1d(label) == "QP"):
         label, settled, extra = _settle_by_shooting(
-            model, sec, a, label, settled, r, n_keep, int(shoot), tol, cluster_tol, solver,
+            sys, sec, a, label, settled, r, n_keep, int(shoot), tol, cluster_tol, solver,
             np.atleast_1d(lyap), np.atleast_1d(lyap_err))
     p = extra.get("micro_period", p)
     n = p // r
@@ -491,7 +435,8 @@ def classify(model: Model, y0, n_transient: int = 300, n_keep: int | None = None
 
 def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cluster_tol, solver,
                         lam, lam_err):
-    """Relabel ``QP`` states that are slow transients toward a stable periodic orbit."""
+    """Relabel ``QP`` states that are slow transients toward a stable periodic orbit.
+    ``model`` is a `System`."""
     from ._stability import find_periodic_orbit, floquet
 
     lab = np.atleast_1d(label).astype(object).copy()
@@ -525,7 +470,7 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
         d_first = np.max(np.abs(orb.y - pts[pick, j0]), axis=1)
         # approaching it: the distance falls and the trajectory's λ_max is the orbit's own
         # slowest Floquet exponent (a linear approach), within 5 errors
-        T = float(model.T) if isinstance(model, Model) else float(model.period)
+        T = float(model.step_time)
         lam_orbit = np.log(np.max(np.abs(fl.multipliers), axis=1)) / (steps_n * T)
         lam_match = np.abs(lam[pick] - lam_orbit) <= 5 * lam_err[pick] + 1e-6
         near = (d_last < 0.1 * scale[pick]) | ((j0 < n_keep - 1) & (d_last < d_first) & lam_match)

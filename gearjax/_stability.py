@@ -17,10 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import _engine, _validate
+from . import _validate
 from ._engine import OK, Solver
-from ._forced import ForcedSystem, forced_block
-from ._model import Model
+from ._system import as_system
 
 __all__ = ["Lyapunov", "PeriodicOrbit", "Floquet", "lyapunov_spectrum", "largest_lyapunov",
            "find_periodic_orbit", "floquet"]
@@ -30,22 +29,14 @@ __all__ = ["Lyapunov", "PeriodicOrbit", "Floquet", "lyapunov_spectrum", "largest
 # The map, for either kind of system
 # ---------------------------------------------------------------------------------------
 def _prepare(system, solver):
-    """(system ready for the engine, solver, step length in time units, state dimension)."""
-    if isinstance(system, Model):
-        model, solver = _engine._resolve(system, solver)
-        return model, solver, model.T, 2
-    if isinstance(system, ForcedSystem):
-        return system, solver, system.period, None
-    raise TypeError("system must be a gj.Model or a gj.ForcedSystem, got "
-                    f"{type(system).__name__}")
+    """(the `System` wrapper, step length in time units, state dimension or None)."""
+    sys = as_system(system, solver)
+    return sys, sys.step_time, sys.dim
 
 
-def _block(system, solver, y, k0, n):
+def _block(sys, y, k0, n):
     """n map steps from step index k0 for a batch of states (B, d): (y_n, status)."""
-    if isinstance(system, Model):
-        it = _engine._iterate(system, y, k0, _engine._n_arg(n, True, solver), True, solver)
-        return it.y, it.status
-    return forced_block(system, y, k0, n)
+    return sys.block(y, k0, n)
 
 
 def _states(y0, d=None):
@@ -92,7 +83,7 @@ class Lyapunov:
 
 
 @eqx.filter_jit
-def _lyap_core(system, solver, y0, k0, n_blocks, every, m, n_seg):
+def _lyap_core(system, y0, k0, n_blocks, every, m, n_seg):
     B, d = y0.shape
     V0 = jnp.broadcast_to(jnp.eye(d, dtype=y0.dtype)[:, :m], (B, d, m))
 
@@ -101,7 +92,7 @@ def _lyap_core(system, solver, y0, k0, n_blocks, every, m, n_seg):
         k = k0 + i * every
 
         def g(yy):
-            y1, st = _block(system, solver, yy, k, every)
+            y1, st = _block(system, yy, k, every)
             return y1, st
 
         def jv(v):
@@ -162,7 +153,7 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
     n_blocks = n_periods // every
     if n_blocks < n_seg:
         raise ValueError(f"n_periods / renormalise_every = {n_blocks} must be >= n_segments = {n_seg}")
-    system, solver, dt, d = _prepare(system, solver)
+    system, dt, d = _prepare(system, solver)
     y0 = _states(y0, d)
     single = y0.ndim == 1
     y = y0[None] if single else y0
@@ -172,9 +163,9 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
         raise ValueError(f"n_exponents must be <= the state dimension {d}, got {m}")
     status0 = jnp.full(y.shape[:1], OK)
     if transient:
-        y, status0 = _block(system, solver, y, jnp.asarray(start), transient)
+        y, status0 = _block(system, y, jnp.asarray(start), transient)
         y = jnp.where(jnp.isfinite(y), y, 0.0)
-    y_end, S, seg, status = _lyap_core(system, solver, y, jnp.asarray(start + transient),
+    y_end, S, seg, status = _lyap_core(system, y, jnp.asarray(start + transient),
                                        n_blocks, every, m, n_seg)
     status = np.where(np.asarray(status0) == OK, np.asarray(status), np.asarray(status0))
     unit = float(dt) if per == "time" else 1.0
@@ -224,17 +215,18 @@ class PeriodicOrbit:
     iterations: np.ndarray
 
 
-def _period_steps(system, n):
-    return n * (system.r if isinstance(system, Model) else 1)
+def _period_steps(sys, n):
+    """Map steps in n iterations of the section map (n·r meshes for a gear model)."""
+    return n * sys.r
 
 
 @eqx.filter_jit
-def _G_and_J(system, solver, y, start, steps):
+def _G_and_J(system, y, start, steps):
     """G(y) = P^steps(y) − y, its Jacobian (B, d, d) by one jvp per direction, and status."""
     d = y.shape[-1]
 
     def g(yy):
-        y1, st = _block(system, solver, yy, start, steps)
+        y1, st = _block(system, yy, start, steps)
         return y1 - yy, st
 
     def col(e):
@@ -244,8 +236,8 @@ def _G_and_J(system, solver, y, start, steps):
 
 
 @eqx.filter_jit
-def _G_only(system, solver, y, start, steps):
-    y1, st = _block(system, solver, y, start, steps)
+def _G_only(system, y, start, steps):
+    y1, st = _block(system, y, start, steps)
     return y1 - y, st
 
 
@@ -276,21 +268,20 @@ def find_periodic_orbit(system, y_guess, n: int = 1, *, start: int = 0, tol: flo
     max_iter = _check_int("max_iter", max_iter, 1)
     if not tol > 0:
         raise ValueError(f"tol must be > 0, got {tol!r}")
-    raw = system
-    system, solver, _, d = _prepare(system, solver)
+    system, _, d = _prepare(system, solver)
     y = np.array(_states(y_guess, d), dtype=float)
     single = y.ndim == 1
     if single:
         y = y[None]
     d = y.shape[-1]
-    steps = _period_steps(raw, n)
+    steps = _period_steps(system, n)
     k0, ns = jnp.asarray(start), jnp.asarray(steps)
     alphas = 0.5 ** np.arange(9)
     res = np.full(len(y), np.inf)
     iters = np.zeros(len(y), int)
     active = np.ones(len(y), bool)
     for it in range(max_iter + 1):
-        Gv, J, st = _G_and_J(system, solver, jnp.asarray(y), k0, ns)
+        Gv, J, st = _G_and_J(system, jnp.asarray(y), k0, ns)
         Gv, J, st = np.asarray(Gv), np.asarray(J), np.asarray(st)
         res = np.where(st == OK, np.max(np.abs(Gv), axis=1), np.inf)
         active = ~(res <= tol * np.maximum(1.0, np.max(np.abs(y), axis=1))) & np.isfinite(res)
@@ -301,7 +292,7 @@ def find_periodic_orbit(system, y_guess, n: int = 1, *, start: int = 0, tol: flo
         # backtracking for every guess at once: all trial points in one batch
         trial = y[:, None, :] + alphas[None, :, None] * dy[:, None, :]
         trial = np.where(np.isfinite(trial), trial, y[:, None, :])
-        Gt, stt = _G_only(system, solver, jnp.asarray(trial.reshape(-1, d)), k0, ns)
+        Gt, stt = _G_only(system, jnp.asarray(trial.reshape(-1, d)), k0, ns)
         rt = np.where(np.asarray(stt) == OK, np.max(np.abs(np.asarray(Gt)), axis=1), np.inf)
         rt = rt.reshape(len(y), len(alphas))
         better = rt < res[:, None]
@@ -353,14 +344,13 @@ def floquet(system, orbit: PeriodicOrbit, *, near: float = 0.02,
             solver: Solver | None = None) -> Floquet:
     """Floquet multipliers of ``orbit`` (from `find_periodic_orbit`) by forward-mode
     differentiation of the period-n map through the exact engine."""
-    raw = system
-    system, solver, _, d = _prepare(system, solver)
+    system, _, d = _prepare(system, solver)
     y = np.asarray(orbit.y, dtype=float)
     single = y.ndim == 1
     yb = y[None] if single else y
     d = yb.shape[-1]
-    steps = _period_steps(raw, orbit.n)
-    _, J, st = _G_and_J(system, solver, jnp.asarray(yb), jnp.asarray(orbit.start),
+    steps = _period_steps(system, orbit.n)
+    _, J, st = _G_and_J(system, jnp.asarray(yb), jnp.asarray(orbit.start),
                         jnp.asarray(steps))
     Mono = np.asarray(J) + np.eye(d)
     Mono[np.asarray(st) != OK] = np.nan

@@ -94,7 +94,11 @@ def test_hill_multipliers_against_scipy_monodromy_and_liouville():
     assert orb.converged and orb.steps == 42
     Fp = gj.floquet(mp, orb)
     expect = np.exp(-2 * float(mp.zeta) * 42 * float(mp.T))
-    np.testing.assert_allclose(np.prod(Fp.multipliers).real, expect, rtol=1e-10)
+    # det M from the eigenvalues cancels: its rounding error is about eps·‖M‖², which at
+    # |det M| ≈ 2e-6 is 1e-10 relative; allow that (and no more) besides rtol 1e-10
+    norm2 = float(np.linalg.norm(Fp.monodromy)) ** 2
+    np.testing.assert_allclose(np.prod(Fp.multipliers).real, expect, rtol=1e-10,
+                               atol=1e-15 * max(norm2, 1.0))
     assert Fp.stable
 
 
@@ -152,7 +156,7 @@ def test_forced_system_with_switches_equals_the_engine():
     ref = gj.poincare(m, ys, 2, 3)
     assert np.max(np.abs(sec.points - ref.points)) < 1e-8
     # Jacobians through the event-located solve and through the exact engine agree
-    J1 = jax.jacfwd(lambda y: _stability._block(fs, None, y[None], 0, 2)[0][0])(ys[0])
+    J1 = jax.jacfwd(lambda y: _stability._block(gj._system.as_system(fs), y[None], 0, 2)[0][0])(ys[0])
     J2 = jax.jacfwd(lambda y: gj.iterate(m, y, 2, last_only=True).y)(ys[0])
     np.testing.assert_allclose(np.asarray(J1), np.asarray(J2), rtol=0, atol=1e-7)
 

@@ -1,0 +1,1006 @@
+"""Basins of attraction: batched brute force with early stopping, cell mapping, an attractor
+catalogue and basin metrics (MODEL.md §6).
+
+Everything reaches the system through `gearjax._system.System`: *n steps of the map from
+step k for a batch of states, with status*. One compiled shape serves a whole run: a
+working set of ``batch`` trajectories advances one section step per call, and finished
+trajectories are replaced from the queue of grid points (a stream, not a shrinking batch,
+so nothing recompiles).
+
+**Brute force.** After every section step each unfinished trajectory's state is looked up
+in a grid of cells on the section ("fate grid"): cells holding a point of a confirmed
+attractor, and cells of grid points whose fate is already known. A trajectory stops when
+``stop_after[0]`` consecutive states fall in cells of one attractor, or ``stop_after[1]``
+in basin cells of one fate. Trajectories that have not stopped after ``discover_meshes``
+meshes are candidates for new attractors: `classify_section` (the analysis of
+`gj.classify`) runs on their own micro-section points, and a periodic, QP or chaotic verdict
+is matched against the catalogue (section point sets within ``match_tol``) or enters it;
+its cells are then marked. A cell claimed by two fates (two attractors, or an attractor
+and another attractor's basin point) is marked *shared* and never stops a trajectory:
+this is how the run detects the case where early stopping could mislabel, and the count
+is reported (``attrs["shared_cells"]``).
+
+**Cell mapping.** The grid's cells (centred on the grid points) are mapped one section
+step from their centres; the cell-to-cell map's periodic groups are found by pointer
+doubling; each group's representative is classified through the brute-force path (so
+every attractor is confirmed and matched to the same catalogue); transient cells take the
+fate of the group they lead to. Each cell is also sampled at its four corners (shared with
+the neighbours): a cell whose corner images lead to another fate, or that leads off the
+grid (the sink), is a boundary cell and is redone by brute force.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+import warnings
+from pathlib import Path
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from . import _validate
+from ._engine import OK, Solver
+from ._sections import Section, classify_section
+from ._system import System, as_system
+
+__all__ = ["basins", "basin_fractions", "basin_entropy", "uncertainty_exponent"]
+
+DIVERGED_FATE, UNRESOLVED_FATE = -1, -2
+_UNKNOWN, _SHARED = 0, -1
+
+
+# ---------------------------------------------------------------------------------------
+# Input checks
+# ---------------------------------------------------------------------------------------
+def _axis(name, spec):
+    try:
+        lo, hi, n = spec
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (lo, hi, n), got {spec!r}") from None
+    for what, val in (("lo", lo), ("hi", hi)):
+        if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(float(val)):
+            raise ValueError(f"{name}: {what} must be a finite number, got {val!r}")
+    if not float(lo) < float(hi):
+        raise ValueError(f"{name}: lo must be < hi, got lo = {lo!r}, hi = {hi!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise ValueError(f"{name}: n must be an integer >= 2 grid points, got {n!r}")
+    return float(lo), float(hi), int(n)
+
+
+def _as_system(system, solver):
+    from ._gearpair import GearPair
+
+    if isinstance(system, GearPair):
+        system = system.nondim()
+    return as_system(system, solver)
+
+
+def _check_choice(name, value, allowed):
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
+    return value
+
+
+# ---------------------------------------------------------------------------------------
+# The fate grid: codes per (phase, cell)
+# ---------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class _Grid:
+    """Cells of size (dx, dv) with cell (i, j) centred at (x0 + i dx, v0 + j dv)."""
+
+    x0: float
+    v0: float
+    dx: float
+    dv: float
+    nx: int
+    nv: int
+    phases: int
+
+    def index(self, y):
+        """Flat cell index of states (…, 2); −1 outside the grid or non-finite."""
+        y = np.asarray(y)
+        fi = np.floor((y[..., 0] - self.x0) / self.dx + 0.5)
+        fj = np.floor((y[..., 1] - self.v0) / self.dv + 0.5)
+        ok = np.isfinite(fi) & np.isfinite(fj) & (fi >= 0) & (fi < self.nx) & (fj >= 0) & (fj < self.nv)
+        i = np.where(ok, fi, 0).astype(np.int64)
+        j = np.where(ok, fj, 0).astype(np.int64)
+        return np.where(ok, j * self.nx + i, -1)
+
+    @property
+    def size(self):
+        return self.nx * self.nv
+
+
+def _att_code(a):
+    return 1 + 2 * np.asarray(a)
+
+
+def _bas_code(a):
+    return 2 + 2 * np.asarray(a)
+
+
+def _claim(codes, flat, fate, attractor):
+    """Claim cells ``flat`` (indices into the flattened (phase × cell) code array) for
+    ``fate`` (array or scalar). Order-independent: a cell claimed by one fate holds it (as
+    an attractor cell if any claim was), by two fates it is shared (−1) for good."""
+    flat = np.asarray(flat).reshape(-1)
+    fate = np.broadcast_to(np.asarray(fate), flat.shape)
+    keep = flat >= 0
+    flat, fate = flat[keep], fate[keep]
+    if not len(flat):
+        return 0
+    # several claims on one cell within this call
+    order = np.argsort(flat, kind="stable")
+    flat, fate = flat[order], fate[order]
+    uniq, first = np.unique(flat, return_index=True)
+    fmin = np.minimum.reduceat(fate, first)
+    fmax = np.maximum.reduceat(fate, first)
+    cur = codes[uniq]
+    cur_fate = np.where(cur > 0, (cur - 1) // 2, -1)
+    cur_att = (cur > 0) & (cur % 2 == 1)
+    conflict = (fmin != fmax) | (cur == _SHARED) | ((cur > 0) & (cur_fate != fmin))
+    new = np.where(attractor | cur_att, _att_code(fmin), _bas_code(fmin))
+    new = np.where(conflict, _SHARED, new)
+    n_new_shared = int(np.sum(conflict & (cur != _SHARED)))
+    codes[uniq] = new.astype(codes.dtype)
+    return n_new_shared
+
+
+# ---------------------------------------------------------------------------------------
+# The attractor catalogue
+# ---------------------------------------------------------------------------------------
+def _hausdorff(a, b):
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    return max(d.min(axis=1).max(), d.min(axis=0).max())
+
+
+class _Catalogue:
+    """Confirmed attractors: label, periods, clusters, λ_max, section points."""
+
+    FIELDS = ("label", "micro_period", "macro_period", "n_clusters", "cluster_sizes",
+              "lyapunov", "lyapunov_error", "contact", "impacts")
+
+    def __init__(self):
+        self.items = []
+
+    def __len__(self):
+        return len(self.items)
+
+    def match(self, item, grid, match_tol):
+        """Index of the entry ``item`` coincides with, or −1."""
+        for a, e in enumerate(self.items):
+            if e["periodic"] != item["periodic"]:
+                continue
+            if item["periodic"]:
+                if len(e["macro"]) == len(item["macro"]) and \
+                        _hausdorff(e["macro"], item["macro"]) <= match_tol:
+                    return a
+            else:
+                # non-periodic sets: most points of each in the (dilated) cells of the other
+                if _overlap(e["macro"], item["macro"], grid) >= 0.9 and \
+                        _overlap(item["macro"], e["macro"], grid) >= 0.9:
+                    return a
+        return -1
+
+    def to_json(self):
+        out = []
+        for e in self.items:
+            d = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in e.items()}
+            out.append(d)
+        return json.dumps(out)
+
+    @classmethod
+    def from_json(cls, text):
+        cat = cls()
+        for d in json.loads(text):
+            d = dict(d)
+            for k in ("macro", "reg_points", "reg_phase", "contact", "cluster_sizes"):
+                d[k] = np.asarray(d[k], dtype=int if k in ("reg_phase", "cluster_sizes") else float)
+            if d["macro"].ndim == 1:
+                d["macro"] = d["macro"].reshape(-1, 2)
+            if d["reg_points"].ndim == 1:
+                d["reg_points"] = d["reg_points"].reshape(-1, 2)
+            cat.items.append(d)
+        return cat
+
+
+def _overlap(a, b, grid):
+    """Fraction of points of b whose cell or a neighbouring cell holds a point of a."""
+    ia = np.floor((a - [grid.x0, grid.v0]) / [grid.dx, grid.dv] + 0.5).astype(np.int64)
+    ib = np.floor((b - [grid.x0, grid.v0]) / [grid.dx, grid.dv] + 0.5).astype(np.int64)
+    cells = set()
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            cells.update(map(tuple, ia + [di, dj]))
+    return float(np.mean([tuple(c) in cells for c in ib])) if len(ib) else 0.0
+
+
+def _merge(mo, mo2, idx):
+    """Motion ``mo`` with the entries ``idx`` replaced by those of ``mo2``."""
+    out = {}
+    for f in ("label", "micro_period", "macro_period", "n_clusters", "lyapunov",
+              "lyapunov_error"):
+        a = np.array(np.atleast_1d(getattr(mo, f)), dtype=object if f == "label" else None)
+        a[idx] = np.atleast_1d(getattr(mo2, f))
+        out[f] = a
+    cs = np.asarray(mo.cluster_sizes)
+    cs2 = np.asarray(mo2.cluster_sizes)
+    w = max(cs.shape[-1], cs2.shape[-1])
+    c = np.zeros((len(np.atleast_1d(mo.label)), w), int)
+    c[:, : cs.shape[-1]] = cs
+    c[idx] = 0
+    c[idx, : cs2.shape[-1]] = cs2
+    out["cluster_sizes"] = c
+    return dataclasses.replace(mo, **out)
+
+
+# ---------------------------------------------------------------------------------------
+# The stepping core
+# ---------------------------------------------------------------------------------------
+@eqx.filter_jit
+def _advance(sys, y, k0, n):
+    return sys.block_stats(y, k0, n)
+
+
+@dataclasses.dataclass
+class _Settings:
+    section: str
+    start: int
+    batch: int
+    max_steps: int
+    discover_steps: int
+    stop_after: tuple
+    n_keep: int
+    match_tol: float
+    chaos_steps: int
+    lyapunov_meshes: int
+
+
+class _Runner:
+    """Runs batches of initial conditions through the early-stopping brute force, sharing
+    one fate grid and one catalogue."""
+
+    def __init__(self, sys: System, grid: _Grid, cfg: _Settings, catalogue=None):
+        self.sys, self.grid, self.cfg = sys, grid, cfg
+        self.r = sys.r
+        self.step = sys.section_step(cfg.section)
+        self.P = grid.phases
+        self.codes = np.zeros(self.P * grid.size, np.int32)
+        self.cat = catalogue if catalogue is not None else _Catalogue()
+        self.shared = 0
+        self.confirmations = 0
+        for a, e in enumerate(self.cat.items):
+            self._register(a, e)
+
+    # -- engine calls at the one working shape --------------------------------------------
+    def _call(self, y, k0, n):
+        W = self.cfg.batch
+        B = len(y)
+        pad = np.zeros((W, y.shape[1]))
+        pad[:B] = y
+        y1, st, contact, imp = _advance(self.sys, jnp.asarray(pad), jnp.asarray(k0), jnp.asarray(n))
+        return (np.asarray(y1)[:B], np.asarray(st)[:B], np.asarray(contact)[:B],
+                np.asarray(imp)[:B])
+
+    def _collect(self, y, k_first, n_points, step):
+        """States at the start of n_points steps of ``step`` map steps each, in slices of
+        the working shape: (points (C, n_points, d), status, contact mean, impacts per step)."""
+        W = self.cfg.batch
+        out_p, out_s, out_c, out_i = [], [], [], []
+        for a in range(0, len(y), W):
+            yy = y[a:a + W]
+            pts = np.empty((len(yy), n_points, y.shape[1]))
+            st = np.zeros(len(yy), int)
+            acc = np.zeros((len(yy), 3))
+            imp = np.zeros(len(yy))
+            for j in range(n_points):
+                pts[:, j] = yy
+                safe = np.where(np.isfinite(yy), yy, 0.0)
+                yy, s1, c1, i1 = self._call(safe, k_first + j * step, step)
+                st = np.where(st == OK, s1, st)
+                acc += c1
+                imp += i1
+            bad = st != OK
+            pts[bad] = np.nan
+            out_p.append(pts)
+            out_s.append(st)
+            out_c.append(acc / n_points)
+            out_i.append(imp / (n_points * step))
+        return (np.concatenate(out_p), np.concatenate(out_s), np.concatenate(out_c),
+                np.concatenate(out_i))
+
+    # -- the catalogue ------------------------------------------------------------------
+    def _register(self, a, e):
+        g = self.grid
+        cells = g.index(e["reg_points"])
+        flat = np.where(cells >= 0, np.asarray(e["reg_phase"]) % self.P * g.size + cells, -1)
+        self.shared += _claim(self.codes, flat, a, True)
+
+    def confirm(self, y, phase, old=None):
+        """Classify states y (C, d) at section phase ``phase`` (their mesh index ≡ start +
+        phase·step mod r) from their own micro-section points; match each verdict to the
+        catalogue or add it. Returns the fate of each (attractor index, −1 diverged, −2 no
+        verdict yet). λ_max (chaos or QP against a slow transient) is computed only for the
+        ``old`` ones without a period: the others get another chance later."""
+        cfg, r = self.cfg, self.r
+        self.confirmations += len(y)
+        k_first = cfg.start + phase * self.step
+        pts, st, contact, imp = self._collect(y, k_first, cfg.n_keep, 1)
+        sec = Section(points=pts, scale="micro", r=r, first=int(k_first), status=st,
+                      contact=contact, impacts=imp)
+        mo = classify_section(self.sys, sec, n_transient=0, lyapunov=False)
+        labels = np.atleast_1d(mo.label).astype(object)
+        want = (labels == "aperiodic") & (np.ones(len(y), bool) if old is None else old)
+        if np.any(want):
+            sub = dataclasses.replace(sec, points=pts[want], status=st[want], contact=contact[want],
+                                      impacts=imp[want])
+            mo2 = classify_section(self.sys, sub, n_transient=0, lyapunov="aperiodic",
+                                   lyapunov_meshes=cfg.lyapunov_meshes)
+            idx = np.nonzero(want)[0]
+            mo = _merge(mo, mo2, idx)
+        fates = np.full(len(y), UNRESOLVED_FATE)
+        labels = np.atleast_1d(mo.label)
+        for i in range(len(y)):
+            lab = str(labels[i])
+            if lab == "diverged":
+                fates[i] = DIVERGED_FATE
+                continue
+            if lab == "aperiodic":
+                continue
+            periodic = lab.startswith(("P-", "N-"))
+            p = int(np.atleast_1d(mo.micro_period)[i])
+            if periodic:
+                # one period of micro points, with their phases of the combination cycle
+                micro = pts[i, -p:]
+                ph = (k_first - cfg.start + np.arange(cfg.n_keep - p, cfg.n_keep)) % r
+            else:
+                # a non-periodic attractor: many more section points, from the last kept
+                # point in phase with the section
+                rel = (k_first - cfg.start + np.arange(cfg.n_keep)) % r
+                js = np.nonzero(rel == 0)[0] if self.step > 1 else np.arange(cfg.n_keep)
+                j = int(js[-1]) if len(js) else cfg.n_keep - 1
+                k_more = k_first + j
+                more, st2, _, _ = self._collect(pts[i, j][None], k_more, cfg.chaos_steps,
+                                                self.step)
+                if st2[0] != OK:
+                    fates[i] = DIVERGED_FATE
+                    continue
+                micro = more[0]
+                ph = (k_more - cfg.start + np.arange(len(micro)) * self.step) % r
+            macro = micro[ph == 0] if np.any(ph == 0) else micro[:1]
+            if self.step == 1:  # micro section: every phase is looked up
+                reg, reg_phase = micro, ph
+            else:
+                reg, reg_phase = macro, np.zeros(len(macro), int)
+            item = {"label": lab, "periodic": periodic, "micro_period": p,
+                    "macro_period": p // r, "n_clusters": int(np.atleast_1d(mo.n_clusters)[i]),
+                    "cluster_sizes": np.atleast_1d(np.asarray(mo.cluster_sizes)[i]).astype(int),
+                    "lyapunov": float(np.atleast_1d(mo.lyapunov)[i]),
+                    "lyapunov_error": float(np.atleast_1d(mo.lyapunov_error)[i]),
+                    "contact": np.asarray(contact[i], float), "impacts": float(imp[i]),
+                    "macro": np.asarray(macro, float), "reg_points": np.asarray(reg, float),
+                    "reg_phase": np.asarray(reg_phase, int)}
+            a = self.cat.match(item, self.grid, cfg.match_tol)
+            if a < 0:
+                self.cat.items.append(item)
+                a = len(self.cat) - 1
+                self._register(a, item)
+            fates[i] = a
+        return fates
+
+    # -- the stream -----------------------------------------------------------------------
+    def run(self, ics, progress=None):
+        """Fates (N,) and section steps used (N,) of initial states ics (N, d) at the start
+        of mesh ``start``."""
+        cfg, g, P = self.cfg, self.grid, self.P
+        n_att, n_bas = cfg.stop_after
+        N, d = ics.shape
+        W = cfg.batch
+        fate = np.full(N, UNRESOLVED_FATE)
+        used = np.zeros(N, int)
+        ic_cells = g.index(ics)
+        queue = list(range(N))[::-1]  # pop() takes the next
+        slot = np.full(W, -1)
+        y = np.zeros((W, d))
+        steps = np.zeros(W, int)
+        run_f = np.full(W, -9)
+        run_n = np.zeros(W, int)
+        phase = 0
+        tail = False
+
+        def finish(sl, f):
+            idx = slot[sl]
+            fate[idx] = f
+            used[idx] = steps[sl]
+            good = f >= 0
+            if np.any(good):
+                self.shared += _claim(self.codes, ic_cells[idx[good]], f[good], False)
+            slot[sl] = -1
+            if progress is not None:
+                progress.step(len(idx))
+
+        while True:
+            if phase == 0 and queue:
+                free = np.nonzero(slot < 0)[0]
+                take = min(len(free), len(queue))
+                if take:
+                    new = [queue.pop() for _ in range(take)]
+                    fs = free[:take]
+                    slot[fs] = new
+                    y[fs] = ics[new]
+                    steps[fs] = 0
+                    run_f[fs] = -9
+                    run_n[fs] = 0
+            act = slot >= 0
+            if not np.any(act):
+                break
+            y1, st, _, _ = self._call(np.where(act[:, None], y, 0.0),
+                                      cfg.start + phase * self.step, self.step)
+            y = np.where(act[:, None], y1, 0.0)
+            steps = steps + act
+            phase = (phase + 1) % P
+            failed = act & (st != OK)
+            if np.any(failed):
+                finish(np.nonzero(failed)[0], np.full(int(failed.sum()), DIVERGED_FATE))
+                act = slot >= 0
+            cells = g.index(y)
+            code = np.where(act & (cells >= 0), self.codes[np.where(cells >= 0, phase * g.size + cells, 0)], 0)
+            known = code > 0
+            f_now = np.where(known, (code - 1) // 2, -9)
+            is_att = known & (code % 2 == 1)
+            same = known & (f_now == run_f)
+            run_n = np.where(same, run_n + 1, np.where(known, 1, 0))
+            run_f = np.where(known, f_now, -9)
+            need = np.where(is_att, n_att, n_bas)
+            done = act & known & (run_n >= need)
+            if np.any(done):
+                sl = np.nonzero(done)[0]
+                finish(sl, f_now[sl])
+            act = slot >= 0
+            if not queue and phase == 0 and 0 < act.sum() <= max(1, W // 16):
+                tail = True
+            # candidates: unstopped after discover_steps (every discover_steps after that),
+            # or everything left in the tail, or out of steps
+            over = act & (steps >= cfg.max_steps)
+            cand = act & (steps >= cfg.discover_steps) & (steps % cfg.discover_steps == 0)
+            if tail:
+                cand = cand | (act & (steps % max(1, cfg.discover_steps // 4) == 0))
+            cand = cand | over
+            if np.any(cand):
+                sl = np.nonzero(cand)[0]
+                # one per distinct cell (others wait for the marked cells), plus all over
+                key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
+                _, first = np.unique(key, return_index=True)
+                pick = np.union1d(sl[np.sort(first)][:64], np.nonzero(over)[0])
+                old = (steps[pick] >= 3 * cfg.discover_steps) | over[pick]
+                f = self.confirm(y[pick], phase, old)
+                ok = f != UNRESOLVED_FATE
+                lost = over[pick] & ~ok
+                if np.any(ok):
+                    finish(pick[ok], f[ok])
+                if np.any(lost):
+                    finish(pick[lost], np.full(int(lost.sum()), UNRESOLVED_FATE))
+        return fate, used
+
+
+# ---------------------------------------------------------------------------------------
+# Cell mapping
+# ---------------------------------------------------------------------------------------
+def _groups(f):
+    """For a map f on {0 … n−1} (the last index the sink, f(sink) = sink): the periodic
+    group each cell ends in (the smallest cell of that cycle), by pointer doubling."""
+    n = len(f)
+    K = max(1, int(math.ceil(math.log2(n))) + 1)
+    g = f.copy()
+    m = np.arange(n)
+    for _ in range(K):  # after k steps: g = f^(2^k), m = min over the first 2^k iterates
+        m = np.minimum(m, m[g])
+        g = g[g]
+    # g(c) is on c's cycle; m over 2^K ≥ n iterates of a cycle cell covers the cycle
+    return m[g]
+
+
+def _cell_map(runner: _Runner, xs, vs, cell_steps):
+    sys, cfg, r = runner.sys, runner.cfg, runner.r
+    nx, nv = len(xs), len(vs)
+    dx, dv = xs[1] - xs[0], vs[1] - vs[0]
+    nc = nx * nv
+    P = runner.P
+    X, V = np.meshgrid(xs, vs)
+    centres = np.stack([X.ravel(), V.ravel()], 1)  # flat index j * nx + i
+    cx = np.concatenate([xs - dx / 2, [xs[-1] + dx / 2]])
+    cv = np.concatenate([vs - dv / 2, [vs[-1] + dv / 2]])
+    CX, CV = np.meshgrid(cx, cv)
+    corners = np.stack([CX.ravel(), CV.ravel()], 1)
+    cgrid = _Grid(xs[0], vs[0], dx, dv, nx, nv, P)
+    step = runner.step * cell_steps
+    # images of every (phase, cell) centre, and of the corners at phase 0
+    img = np.empty(P * nc + 1, np.int64)
+    img[-1] = P * nc  # the sink maps to itself
+    for ph in range(P):
+        y1, st = _map_states(runner, centres, cfg.start + ph * runner.step, step)
+        c = cgrid.index(y1)
+        nxt = (ph + cell_steps) % P
+        img[ph * nc:(ph + 1) * nc] = np.where((c >= 0) & (st == OK), nxt * nc + c, P * nc)
+    y1, st = _map_states(runner, corners, cfg.start, step)
+    cc = cgrid.index(y1)
+    corner_img = np.where((cc >= 0) & (st == OK), (cell_steps % P) * nc + cc, P * nc)
+    grp = _groups(img)
+    reps = np.unique(grp[:-1])
+    reps = reps[reps != P * nc]
+    # each group: its representative cell centre through the brute-force path
+    rep_states = centres[reps % nc]
+    rep_phase = reps // nc
+    rep_fate = np.full(len(reps), UNRESOLVED_FATE)
+    for ph in np.unique(rep_phase):
+        sel = rep_phase == ph
+        rep_fate[sel] = _run_at_phase(runner, rep_states[sel], int(ph))
+    fate_of_group = dict(zip(reps.tolist(), rep_fate.tolist()))
+    fate_of_group[P * nc] = UNRESOLVED_FATE  # the sink: left the grid
+    gf = np.array([fate_of_group[int(k)] for k in grp])  # fate per (phase, cell) and sink
+    cell_fate = gf[:nc]
+    # corners: the fate their image leads to; a cell is a boundary cell if a corner
+    # disagrees with its centre, or if it leads off the grid
+    cfate = gf[corner_img].reshape(nv + 1, nx + 1)
+    F = cell_fate.reshape(nv, nx)
+    quad = np.stack([cfate[:-1, :-1], cfate[:-1, 1:], cfate[1:, :-1], cfate[1:, 1:]])
+    boundary = np.any(quad != F[None], axis=0) | (F < 0)
+    sink = (F == UNRESOLVED_FATE)
+    return F, boundary, sink, len(reps)
+
+
+def _map_states(runner, states, k0, step):
+    out_y, out_s = [], []
+    W = runner.cfg.batch
+    for a in range(0, len(states), W):
+        y1, st, _, _ = runner._call(states[a:a + W], k0, step)
+        out_y.append(y1)
+        out_s.append(st)
+    return np.concatenate(out_y), np.concatenate(out_s)
+
+
+def _run_at_phase(runner, states, ph):
+    """Brute-force fates of states whose mesh index is start + ph·step (mod r)."""
+    if ph == 0:
+        return runner.run(states)[0]
+    # bring them to phase 0 first (the remaining steps of the cycle)
+    n = (runner.P - ph) * runner.step
+    y1, st = _map_states(runner, states, runner.cfg.start + ph * runner.step, n)
+    f = np.full(len(states), DIVERGED_FATE)
+    ok = st == OK
+    if np.any(ok):
+        f[ok] = runner.run(y1[ok])[0]
+    return f
+
+
+# ---------------------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------------------
+def basin_entropy(basin, box: int = 5) -> dict:
+    """Basin entropy S_b and boundary basin entropy S_bb (Daza et al., Sci. Rep. 6, 31416,
+    2016) of a label image (ny, nx), in boxes of ``box`` × ``box`` grid points: each box's
+    Gibbs entropy S_i = −Σ_j p_ij ln p_ij over the outcomes in it (every distinct label,
+    −1 diverged included), S_b = mean over all N boxes, S_bb = mean over the N_b boxes with
+    more than one outcome. ``fractal``: S_bb > ln 2, the sufficient condition for a
+    fractal boundary. Incomplete boxes at the edges are dropped."""
+    b = np.asarray(basin)
+    box = _validate.count("box", box, 1)
+    if b.ndim != 2 or b.shape[0] < box or b.shape[1] < box:
+        raise ValueError(f"basin must be a 2-d label image at least box × box = {box} × {box}, "
+                         f"got shape {b.shape}")
+    ny, nx = (b.shape[0] // box) * box, (b.shape[1] // box) * box
+    tiles = b[:ny, :nx].reshape(ny // box, box, nx // box, box).transpose(0, 2, 1, 3)
+    tiles = tiles.reshape(-1, box * box)
+    S = np.zeros(len(tiles))
+    n_out = np.zeros(len(tiles), int)
+    for lab in np.unique(tiles):
+        p = np.mean(tiles == lab, axis=1)
+        nz = p > 0
+        S[nz] -= p[nz] * np.log(p[nz])
+        n_out += nz
+    on_b = n_out > 1
+    Sb = float(S.mean())
+    Sbb = float(S[on_b].mean()) if np.any(on_b) else 0.0
+    return {"S_b": Sb, "S_bb": Sbb, "boundary_boxes": int(on_b.sum()), "boxes": len(tiles),
+            "fractal": bool(Sbb > math.log(2)), "box": box}
+
+
+def uncertainty_exponent(basin, eps=None) -> dict:
+    """Uncertainty exponent α from the ε-uncertain fraction f(ε) ∝ ε^α (Grebogi et al.
+    1983) on a label image (ny, nx): a grid point is ε-uncertain when a point ε = k grid
+    spacings away along x or v (either side) has another label; α is the least-squares
+    slope of ln f against ln k over ``eps`` (grid spacings, default 1, 2, 4, 8 up to a
+    quarter of the grid). α ≈ 1 for a smooth boundary, α < 1 for a fractal one (boundary
+    dimension d − α). Returns α, its standard error, and the (k, f) pairs."""
+    b = np.asarray(basin)
+    if b.ndim != 2 or min(b.shape) < 8:
+        raise ValueError(f"basin must be a 2-d label image at least 8 × 8, got shape {b.shape}")
+    if eps is None:
+        kmax = max(2, min(b.shape) // 4)
+        eps = [k for k in (1, 2, 4, 8, 16, 32, 64) if k <= kmax]
+    ks = np.asarray(eps, int)
+    if np.any(ks < 1) or len(ks) < 2:
+        raise ValueError(f"eps must hold at least two grid-spacing counts >= 1, got {eps!r}")
+    f = []
+    for k in ks:
+        c = b[k:-k, k:-k]
+        unc = ((b[2 * k:, k:-k] != c) | (b[:-2 * k, k:-k] != c) |
+               (b[k:-k, 2 * k:] != c) | (b[k:-k, :-2 * k] != c))
+        f.append(unc.mean())
+    f = np.asarray(f)
+    ok = f > 0
+    if ok.sum() < 2:
+        return {"alpha": float("nan"), "alpha_error": float("nan"), "eps": ks.tolist(),
+                "f": f.tolist()}
+    X, Y = np.log(ks[ok]), np.log(f[ok])
+    A = np.stack([X, np.ones_like(X)], 1)
+    coef, res, *_ = np.linalg.lstsq(A, Y, rcond=None)
+    dof = max(1, ok.sum() - 2)
+    s2 = float(np.sum((Y - A @ coef) ** 2)) / dof
+    cov = s2 * np.linalg.inv(A.T @ A)
+    return {"alpha": float(coef[0]), "alpha_error": float(np.sqrt(cov[0, 0])), "eps": ks.tolist(),
+            "f": f.tolist()}
+
+
+# ---------------------------------------------------------------------------------------
+# The public entry points
+# ---------------------------------------------------------------------------------------
+def _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
+              match_tol, chaos_steps, lyapunov_meshes):
+    step = sys.section_step(section)
+    if batch is None:
+        batch = 1 << max(8, min(12, int(math.floor(math.log2(max(N // 16, 1))))))
+    batch = _validate.count("batch", batch, 1)
+    max_meshes = _validate.count("max_meshes", max_meshes, 1)
+    discover_meshes = _validate.count("discover_meshes", discover_meshes, 1)
+    try:
+        sa = tuple(int(s) for s in stop_after)
+        assert len(sa) == 2 and min(sa) >= 1
+    except (TypeError, ValueError, AssertionError):
+        raise ValueError(f"stop_after must be two integers >= 1 (attractor hits, basin hits), "
+                         f"got {stop_after!r}") from None
+    if n_keep is None:
+        n_keep = max(64, 4 * sys.r)
+    n_keep = _validate.count("n_keep", n_keep, 2 * sys.r)
+    if not (isinstance(match_tol, (int, float)) and math.isfinite(match_tol) and match_tol > 0):
+        raise ValueError(f"match_tol must be a positive number (state units), got {match_tol!r}")
+    start = _validate.count("start", start, 0)
+    return _Settings(section=section, start=start, batch=batch,
+                     max_steps=max(1, -(-max_meshes // step)),
+                     discover_steps=max(2, -(-discover_meshes // step)), stop_after=sa,
+                     n_keep=n_keep, match_tol=float(match_tol),
+                     chaos_steps=_validate.count("chaos_steps", chaos_steps, 16),
+                     lyapunov_meshes=_validate.count("lyapunov_meshes", lyapunov_meshes, 20))
+
+
+def _check_section(sys, section, method):
+    _check_choice("section", section, ("macro", "micro"))
+    if section == "micro" and sys.r > 1 and method == "cell" and sys.r > 64:
+        raise ValueError(f"section='micro' cell mapping holds r = {sys.r} copies of the grid (one "
+                         "per mesh phase); allowed: r <= 64, or section='macro'")
+
+
+def _state_names(sys):
+    if sys.kind == "gear":
+        return ("x", "v"), ("x/b (DTE over half backlash)", "dx/dτ / b (τ = ω_n t)")
+    return ("x", "v"), ("y[0]", "y[1]")
+
+
+def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "brute",
+           section: str = "macro", start: int = 0, solver: Solver | None = None,
+           batch: int | None = None, max_meshes: int = 3000, discover_meshes: int = 100,
+           stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
+           margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
+           entropy_box: int = 5, cell_steps: int | None = None, directory=None,
+           chunk: int | None = None, progress: bool = False):
+    """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``.
+
+    **Arguments:**
+    - ``system``: a `gj.Model`, a `gj.GearPair` (its nondimensional model) or a
+      `gj.ForcedSystem` with a 2-d state.
+    - ``x``, ``v``: (lo, hi, n) of the grid (nondimensional x̄ = x/b and x̄' for a gear
+      model; y[0], y[1] for a ForcedSystem). Grid point (i, j) is the state at the start of
+      mesh ``start`` (default 0): for r > 1 the basin depends on the phase of the
+      combination cycle, which is part of the question (MODEL.md §6).
+    - ``method``: ``"brute"`` (every grid point integrated, with early stopping) or
+      ``"cell"`` (cell mapping, boundary cells redone by brute force).
+    - ``section``: ``"macro"`` (default; the map of r meshes, whose steady motions are
+      fixed sets) or ``"micro"`` (one mesh per step; for r > 1 the fate grid holds one copy
+      per mesh phase). Both are the same when r = 1.
+    - ``batch``: trajectories advanced together (default from the grid size, 256–4096).
+    - ``max_meshes``: a trajectory with no verdict after this many meshes is labelled
+      unresolved (−2); ``discover_meshes``: meshes after which an unstopped trajectory
+      is classified as a candidate attractor (and again every as many meshes).
+    - ``stop_after``: (consecutive section steps in cells of one attractor, in basin cells
+      of one fate) before a trajectory stops.
+    - ``n_keep``: micro points classified per candidate (default max(64, 4 r), as
+      `gj.classify`); ``match_tol``: section point sets of periodic attractors closer than
+      this (Hausdorff, state units) are the same attractor.
+    - ``margin``: the fate grid extends the basin grid by this fraction of its size on
+      every side (states outside it are never looked up, only integrated).
+    - ``cell_steps``: section steps per cell-mapping step (default: at least 8 meshes), so
+      that the map contracts more than a cell across a step.
+    - ``directory``: write each chunk of ``chunk`` grid points there as it finishes and
+      resume from it (a directory written with other settings is refused).
+
+    **Returns:** an ``xarray.Dataset``: ``basin`` (v, x), the attractor index of each grid
+    point (−1 diverged, −2 unresolved); ``steps`` (v, x), section steps integrated; per
+    attractor ``label`` (as `gj.classify` names it), ``fraction``, ``fraction_error``
+    (binomial standard error over the grid points), ``micro_period``, ``macro_period``,
+    ``n_clusters``, ``lyapunov``, ``contact_*``, ``impacts`` and the representative
+    section points ``points_x``, ``points_v`` on Σ_M (NaN-padded); attrs with the settings,
+    the system, the basin entropy, the uncertainty exponent, the shared cells and, for cell
+    mapping, the boundary and sink fractions.
+    """
+    import xarray as xr
+
+    _check_choice("method", method, ("brute", "cell"))
+    x = _axis("x", x)
+    v = _axis("v", v)
+    sys = _as_system(system, solver)
+    if sys.dim not in (None, 2):
+        raise ValueError(f"basins need a 2-d state, the system has {sys.dim}")
+    _check_section(sys, section, method)
+    if not (isinstance(margin, (int, float)) and 0 <= margin <= 4):
+        raise ValueError(f"margin must be a number in [0, 4], got {margin!r}")
+    xs = np.linspace(*x)
+    vs = np.linspace(*v)
+    N = len(xs) * len(vs)
+    cfg = _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
+                    match_tol, chaos_steps, lyapunov_meshes)
+    grid = _fate_grid(sys, cfg, xs, vs, margin)
+    step = sys.section_step(section)
+    if cell_steps is None:
+        cell_steps = max(1, -(-8 // step))
+    cell_steps = _validate.count("cell_steps", cell_steps, 1)
+    X, V = np.meshgrid(xs, vs)
+    ics = np.stack([X.ravel(), V.ravel()], 1)
+    settings = {"method": method, "section": section, "x": list(x), "v": list(v),
+                "settings": dataclasses.asdict(cfg), "margin": margin, "cell_steps": cell_steps,
+                "system": _describe(system)}
+    t0 = time.perf_counter()
+    extra = {}
+    from ._bifurcation import _Progress
+
+    bar = _Progress(N, f"basins ({method})", progress)
+    complete = True
+    if method == "brute":
+        fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk, settings,
+                                                     bar)
+    else:
+        runner = _Runner(sys, grid, cfg)
+        cgrid_fate, boundary, sink, n_groups = _cell_map(runner, xs, vs, cell_steps)
+        fate = cgrid_fate.ravel().copy()
+        used = np.full(N, cell_steps)
+        redo = np.nonzero(boundary.ravel())[0]
+        keep = np.nonzero(~boundary.ravel() & (fate >= 0))[0]
+        # the mapped cells are known basin cells for the brute-force redo
+        runner.shared += _claim(runner.codes, grid.index(ics[keep]), fate[keep], False)
+        if len(redo):
+            f2, u2 = runner.run(ics[redo])
+            fate[redo] = f2
+            used[redo] = u2 + cell_steps
+        cat, shared = runner.cat, runner.shared
+        bar.step(N)
+        extra = {"boundary_fraction": float(boundary.mean()), "sink_fraction": float(sink.mean()),
+                 "cell_groups": int(n_groups)}
+    wall = time.perf_counter() - t0
+    ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
+                  cat, settings, shared, entropy_box, complete)
+    ds.attrs.update(extra)
+    ds.attrs["wall_time_s"] = wall
+    return ds
+
+
+def _fate_grid(sys, cfg, xs, vs, margin):
+    dx, dv = xs[1] - xs[0], vs[1] - vs[0]
+    mx = int(round(margin * len(xs)))
+    mv = int(round(margin * len(vs)))
+    P = sys.r if (cfg.section == "micro" and sys.r > 1) else 1
+    return _Grid(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
+
+
+def _describe(system):
+    from ._bifurcation import _describe as describe
+
+    try:
+        return describe(system)
+    except Exception:  # noqa: BLE001  (a description must never stop a run)
+        return json.dumps({"type": type(system).__name__})
+
+
+def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar):
+    """Brute force over the grid in chunks; with a directory each chunk is written as it
+    finishes, and finished chunks are read back instead of recomputed."""
+    N = len(ics)
+    chunk = N if chunk is None and directory is None else (chunk or 16384)
+    chunk = _validate.count("chunk", chunk, 1)
+    # a spread-out order: neighbouring grid points land in different parts of the stream,
+    # so basin cells fill in evenly
+    order = np.random.default_rng(12345).permutation(N)
+    pieces = [order[a:a + chunk] for a in range(0, N, chunk)]
+    fate = np.full(N, UNRESOLVED_FATE)
+    used = np.zeros(N, int)
+    cat = _Catalogue()
+    shared = 0
+    d = None
+    if directory is not None:
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        key = json.dumps({k: settings[k] for k in settings if k != "system"}, sort_keys=True) + \
+            hashlib.sha256(settings["system"].encode()).hexdigest()
+        sfile = d / "settings.json"
+        if sfile.exists():
+            old = sfile.read_text()
+            if old != key:
+                raise ValueError(f"directory {str(d)!r} holds chunks written for different "
+                                 "settings; allowed: the same settings, or a new directory")
+        else:
+            sfile.write_text(key)
+    complete = True
+    try:
+        for c, idx in enumerate(pieces):
+            path = d / f"chunk_{c:04d}.npz" if d is not None else None
+            if path is not None and path.exists():
+                with np.load(path, allow_pickle=False) as z:
+                    fate[idx] = z["fate"]
+                    used[idx] = z["used"]
+                    cat = _Catalogue.from_json(str(z["catalogue"]))
+                bar.step(len(idx))
+                continue
+            # the state every chunk starts from: the catalogue and the finished points
+            runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()))
+            done = np.nonzero(fate >= 0)[0]
+            if len(done):
+                runner.shared += _claim(runner.codes, grid.index(ics[done]), fate[done], False)
+            f, u = runner.run(ics[idx], progress=bar)
+            fate[idx], used[idx] = f, u
+            cat = runner.cat
+            shared = runner.shared
+            if path is not None:
+                tmp = path.with_name(path.stem + ".tmp.npz")
+                np.savez(tmp, fate=f, used=u, catalogue=np.asarray(cat.to_json()))
+                tmp.replace(path)
+    except KeyboardInterrupt:
+        complete = False
+        warnings.warn("basins interrupted: the finished chunks are kept; unfinished points are "
+                      "labelled −2", stacklevel=3)
+    # the shared cells of the final state (the same whichever chunks were resumed)
+    if True:
+        runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()))
+        done = np.nonzero(fate >= 0)[0]
+        runner.shared += _claim(runner.codes, grid.index(ics[done]), fate[done], False)
+        shared = runner.shared
+    return fate, used, cat, shared, complete
+
+
+def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, complete):
+    A = len(cat)
+    N = basin.size
+    names, units = _state_names(sys)
+    npts = max([len(e["macro"]) for e in cat.items] + [1])
+    px = np.full((A, npts), np.nan)
+    pv = np.full((A, npts), np.nan)
+    for a, e in enumerate(cat.items):
+        m = np.asarray(e["macro"]).reshape(-1, 2)
+        px[a, : len(m)] = m[:, 0]
+        pv[a, : len(m)] = m[:, 1]
+    counts = np.array([np.sum(basin == a) for a in range(A)], float)
+    frac = counts / N
+    err = np.sqrt(frac * (1 - frac) / N)
+    get = lambda k, dt=float: np.array([e[k] for e in cat.items], dtype=dt)  # noqa: E731
+    contact = np.array([e["contact"] for e in cat.items], float).reshape(A, 3)
+    ds = xr.Dataset(
+        {
+            "basin": (("v", "x"), basin.astype(np.int32)),
+            "steps": (("v", "x"), used.astype(np.int32)),
+            "label": (("attractor",), np.array([e["label"] for e in cat.items], dtype=str)),
+            "fraction": (("attractor",), frac),
+            "fraction_error": (("attractor",), err),
+            "micro_period": (("attractor",), get("micro_period", int)),
+            "macro_period": (("attractor",), get("macro_period", int)),
+            "n_clusters": (("attractor",), get("n_clusters", int)),
+            "lyapunov": (("attractor",), get("lyapunov")),
+            "contact_forward": (("attractor",), contact[:, 0]),
+            "contact_lost": (("attractor",), contact[:, 1]),
+            "contact_back": (("attractor",), contact[:, 2]),
+            "impacts": (("attractor",), get("impacts")),
+            "points_x": (("attractor", "point"), px),
+            "points_v": (("attractor", "point"), pv),
+        },
+        coords={"x": ("x", xs, {"long_name": names[0], "units": units[0]}),
+                "v": ("v", vs, {"long_name": names[1], "units": units[1]}),
+                "attractor": np.arange(A), "point": np.arange(npts)},
+    )
+    ent = basin_entropy(basin, entropy_box) if min(basin.shape) >= entropy_box else {}
+    unc = uncertainty_exponent(basin) if min(basin.shape) >= 8 else {}
+    from ._bifurcation import _version
+
+    ds.attrs.update({
+        "kind": "basins", "method": settings["method"], "section": settings["section"],
+        "start": int(settings["settings"]["start"]), "r": int(sys.r),
+        "grid_note": f"grid points are the states at the start of mesh {settings['settings']['start']}",
+        "settings": json.dumps(settings["settings"]), "system": settings["system"],
+        "diverged_fraction": float(np.mean(basin == DIVERGED_FATE)),
+        "unresolved_fraction": float(np.mean(basin == UNRESOLVED_FATE)),
+        "shared_cells": int(shared),
+        "basin_entropy": ent.get("S_b", float("nan")),
+        "boundary_basin_entropy": ent.get("S_bb", float("nan")),
+        "fractal_boundary": int(ent.get("fractal", False)),
+        "entropy_box": int(entropy_box),
+        "uncertainty_exponent": unc.get("alpha", float("nan")),
+        "uncertainty_exponent_error": unc.get("alpha_error", float("nan")),
+        "complete": int(complete), "catalogue": cat.to_json(), "gearjax": _version(),
+    })
+    return ds
+
+
+def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
+                    solver: Solver | None = None, batch: int | None = None,
+                    max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
+                    n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
+                    chaos_steps: int = 256, lyapunov_meshes: int = 512):
+    """Monte Carlo basin fractions from arbitrary initial states ``ics`` (B, 2) at the start
+    of mesh ``start``, by the same early-stopping brute force as `basins` (fate grid of
+    ``cell``-sized cells over the states' bounding box, doubled).
+
+    **Returns:** an ``xarray.Dataset``: ``fate`` (ic) (attractor index, −1 diverged, −2
+    unresolved), per attractor ``label``, ``fraction`` and ``fraction_error`` (the
+    binomial standard error sqrt(f (1 − f) / B)), periods, λ_max and section points; attrs
+    ``diverged_fraction`` and ``unresolved_fraction`` with their errors.
+    """
+    import xarray as xr
+
+    sys = _as_system(system, solver)
+    arr = np.asarray(ics, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 1:
+        raise ValueError(f"ics must be an array of initial states (B, 2), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("ics must be finite (no NaN or infinity)")
+    if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
+        raise ValueError(f"cell must be a positive number (state units), got {cell!r}")
+    _check_section(sys, section, "brute")
+    cfg = _settings(sys, section, start, batch, len(arr), max_meshes, discover_meshes, stop_after,
+                    n_keep, match_tol, chaos_steps, lyapunov_meshes)
+    lo, hi = arr.min(0), arr.max(0)
+    span = np.maximum(hi - lo, 10 * cell)
+    lo, hi = lo - span / 2, hi + span / 2
+    n = np.ceil((hi - lo) / cell).astype(int) + 1
+    P = sys.r if (section == "micro" and sys.r > 1) else 1
+    grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), P)
+    runner = _Runner(sys, grid, cfg)
+    fate, used = runner.run(arr)
+    cat = runner.cat
+    A, B = len(cat), len(arr)
+    frac = np.array([np.mean(fate == a) for a in range(A)])
+    err = np.sqrt(frac * (1 - frac) / B)
+    npts = max([len(e["macro"]) for e in cat.items] + [1])
+    px = np.full((A, npts), np.nan)
+    pv = np.full((A, npts), np.nan)
+    for a, e in enumerate(cat.items):
+        px[a, : len(e["macro"])] = e["macro"][:, 0]
+        pv[a, : len(e["macro"])] = e["macro"][:, 1]
+    fd = float(np.mean(fate == DIVERGED_FATE))
+    fu = float(np.mean(fate == UNRESOLVED_FATE))
+    ds = xr.Dataset(
+        {"fate": (("ic",), fate.astype(np.int32)), "steps": (("ic",), used.astype(np.int32)),
+         "label": (("attractor",), np.array([e["label"] for e in cat.items], dtype=str)),
+         "fraction": (("attractor",), frac), "fraction_error": (("attractor",), err),
+         "micro_period": (("attractor",), np.array([e["micro_period"] for e in cat.items], int)),
+         "macro_period": (("attractor",), np.array([e["macro_period"] for e in cat.items], int)),
+         "lyapunov": (("attractor",), np.array([e["lyapunov"] for e in cat.items], float)),
+         "points_x": (("attractor", "point"), px), "points_v": (("attractor", "point"), pv)},
+        coords={"x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1]), "attractor": np.arange(A),
+                "point": np.arange(npts)},
+        attrs={"kind": "basin_fractions", "section": section, "start": int(start), "r": int(sys.r),
+               "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
+               "unresolved_fraction": fu, "shared_cells": int(runner.shared),
+               "settings": json.dumps(dataclasses.asdict(cfg)), "system": _describe(system),
+               "catalogue": cat.to_json()})
+    return ds

@@ -1,0 +1,158 @@
+"""The one interface every analysis uses to reach a system (gear `Model` or `ForcedSystem`).
+
+Sections, classification, stability, bifurcation and basins all need the same few things
+of a system: *n steps of its map from step k for a batch of states, with a status per
+state*, the per-step section points, the step length, the state dimension and the
+combination period r. `as_system(system, solver)` wraps either kind once, and the analyses
+speak only to the wrapper — the way every tool of Attractors.jl speaks to one abstract
+dynamical system. Nothing outside this module dispatches on the kind of system.
+
+What a new kind of system must provide (a subclass of `System`): ``block``,
+``block_stats``, ``section_points``, ``step_time``, ``dim``, ``r``, ``check_state``.
+
+A *step* is one application of the system's basic map: one mesh for a gear model (the
+micro map), one forcing period for a `ForcedSystem`. The macro map is r steps.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax import lax
+
+from . import _engine
+from ._engine import OK, Solver
+from ._forced import ForcedSystem, forced_block, forced_points
+from ._model import Model
+
+__all__ = ["System", "as_system"]
+
+
+class System(eqx.Module):
+    """A prepared system: the model the integrator runs, its solver, and its time scales.
+
+    - ``model``: the engine view of a `gj.Model`, or the `gj.ForcedSystem` itself.
+    - ``solver``: the `gj.Solver` (gear models; ``None`` for a ForcedSystem).
+    - ``kind``: ``"gear"`` or ``"forced"``; ``r``: steps per combination cycle (1 for a
+      ForcedSystem).
+    """
+
+    model: object
+    solver: object
+    kind: str = eqx.field(static=True)
+    r: int = eqx.field(static=True)
+
+    # -- time scales -----------------------------------------------------------------
+    @property
+    def step_time(self):
+        """Length of one step: T = 2π/Ω in τ (gear), the forcing period in t (forced)."""
+        return self.model.T if self.kind == "gear" else self.model.period
+
+    @property
+    def dim(self):
+        """State dimension: 2 for a gear model; ``None`` (taken from the states) otherwise."""
+        return 2 if self.kind == "gear" else None
+
+    @property
+    def has_contact(self) -> bool:
+        """Whether contact fractions and impacts are defined (gear models only)."""
+        return self.kind == "gear"
+
+    @property
+    def time_unit(self) -> str:
+        return "tau" if self.kind == "gear" else "t"
+
+    def section_step(self, scale: str) -> int:
+        """Steps per section step: 1 on Σ_μ, r on Σ_M."""
+        return 1 if scale == "micro" else self.r
+
+    # -- states ------------------------------------------------------------------------
+    def check_state(self, y0, allow_batch: bool = True):
+        """The state(s) as a float array, (d,) or (B, d); a ValueError naming y0 otherwise."""
+        if self.kind == "gear":
+            return _engine._check_state(y0, allow_batch)
+        y0 = jnp.asarray(y0, dtype=jnp.result_type(float))
+        if y0.ndim not in ((1, 2) if allow_batch else (1,)):
+            raise ValueError(f"y0 must be a state (d,) or a batch (B, d); got shape {y0.shape}")
+        return y0
+
+    # -- the map -------------------------------------------------------------------------
+    def block(self, y, k0, n):
+        """n steps from step index k0 for a batch of states (B, d) (or one state (d,)):
+        (y_n, status). ``n`` may be traced for a gear model (one compilation for every n).
+        A failed trajectory is NaN from its failure on and flagged in status."""
+        y1, st, _, _ = self.block_stats(y, k0, n)
+        return y1, st
+
+    def block_stats(self, y, k0, n):
+        """`block` plus contact fractions (…, 3) and impacts (…) over the n steps (NaN and
+        0 for a system without contact states)."""
+        if self.kind == "gear":
+            it = _engine._iterate(self.model, y, k0, _engine._n_arg(n, True, self.solver),
+                                  True, self.solver)
+            return it.y, it.status, it.contact, it.impacts
+        single = y.ndim == 1
+        yb = y[None] if single else y
+        y1, st = forced_block(self.model, yb, k0, n)
+        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
+        impacts = jnp.zeros(yb.shape[:1], int)
+        if single:
+            return y1[0], st[0], contact[0], impacts[0]
+        return y1, st, contact, impacts
+
+    def section_points(self, y, first, n_keep: int, step: int):
+        """The states at the start of steps first, first + step, …, (n_keep of them) from
+        ``y`` (the state at step ``first``): (points (…, n_keep, d), status, contact (…, 3),
+        impacts per step (…)). Non-finite starting states are replaced by 0 (their status
+        is already failed)."""
+        y = jnp.where(jnp.isfinite(y), y, 0.0)
+        if self.kind == "gear":
+            if step == 1:
+                it = _engine._iterate(self.model, y, jnp.asarray(first), n_keep, False, self.solver)
+                pts = jnp.concatenate([y[..., None, :], it.y[..., :-1, :]], axis=-2)
+                return (pts, it.status, jnp.mean(it.contact, axis=-2),
+                        jnp.mean(it.impacts, axis=-1))
+            return _macro_points(self.model, y, jnp.asarray(first), n_keep, step, self.solver)
+        if step != 1:
+            raise ValueError(f"a ForcedSystem has r = 1: one step per section step, got {step}")
+        single = y.ndim == 1
+        yb = y[None] if single else y
+        pts, st = forced_points(self.model, yb, jnp.asarray(first), n_keep)
+        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
+        impacts = jnp.full(yb.shape[:1], jnp.nan, yb.dtype)
+        if single:
+            return pts[0], st[0], contact[0], impacts[0]
+        return pts, st, contact, impacts
+
+
+@eqx.filter_jit
+def _macro_points(model, y0, start, n_keep, r, solver):
+
+    def cycle(carry, j):
+        y, status, acc, imp = carry
+        it = _engine._iterate(model, y, start + j * r, _engine._n_arg(r, True, solver), True, solver)
+        st = jnp.where(status == OK, it.status, status)
+        return (it.y, st, acc + it.contact, imp + it.impacts), y  # the state at the cycle start
+
+    bs = y0.shape[:-1]
+    carry0 = (y0, jnp.full(bs, OK), jnp.zeros(bs + (3,), y0.dtype), jnp.zeros(bs, int))
+    (_, status, acc, imp), pts = lax.scan(cycle, carry0, jnp.arange(n_keep))
+    pts = jnp.moveaxis(pts, 0, len(bs))
+    return pts, status, acc / n_keep, imp / (n_keep * r)
+
+
+def as_system(system, solver: Solver | None = None) -> System:
+    """Wrap a `gj.Model` or a `gj.ForcedSystem` (or pass a `System` through).
+
+    A gear model is prepared for the engine once (weak types stripped, substeps chosen
+    from Ω when ``solver.substeps`` is None). Anything else is refused with a TypeError
+    naming the argument and what is allowed."""
+    if isinstance(system, System):
+        return system
+    if isinstance(system, Model):
+        model, solver = _engine._resolve(system, solver)
+        return System(model=model, solver=solver, kind="gear", r=int(system.r))
+    if isinstance(system, ForcedSystem):
+        return System(model=system, solver=None, kind="forced", r=1)
+    raise TypeError("system must be a gj.Model (use GearPair.nondim()) or a gj.ForcedSystem, got "
+                    f"{type(system).__name__}")
