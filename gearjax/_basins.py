@@ -221,6 +221,20 @@ def _overlap(a, b, grid):
     return float(np.mean([tuple(c) in cells for c in ib])) if len(ib) else 0.0
 
 
+def _settled(pts, p, r, tol):
+    """Whether period p of the window ``pts`` (n_keep, d) is its minimal period beyond
+    doubt: no shorter lag q (a multiple of r dividing p) comes within 1000·tol. A slowly
+    converging transient (multipliers near the unit circle) can pass the period test at a
+    longer lag before it passes at its own period; such a verdict waits for more meshes."""
+    scale = max(float(np.max(np.ptp(pts, axis=0))), 1.0)
+    for q in range(r, p, r):
+        if p % q == 0:
+            res = float(np.max(np.abs(pts[q:] - pts[:-q]))) / scale
+            if res <= 1e3 * tol:
+                return False
+    return True
+
+
 def _merge(mo, mo2, idx):
     """Motion ``mo`` with the entries ``idx`` replaced by those of ``mo2``."""
     out = {}
@@ -322,67 +336,88 @@ class _Runner:
         flat = np.where(cells >= 0, np.asarray(e["reg_phase"]) % self.P * g.size + cells, -1)
         self.shared += _claim(self.codes, flat, a, True)
 
-    def confirm(self, y, phase, old=None):
-        """Classify states y (C, d) at section phase ``phase`` (their mesh index ≡ start +
-        phase·step mod r) from their own micro-section points; match each verdict to the
-        catalogue or add it. Returns the fate of each (attractor index, −1 diverged, −2 no
-        verdict yet). λ_max (chaos or QP against a slow transient) is computed only for the
-        ``old`` ones without a period: the others get another chance later."""
+    def confirm(self, pts, st, contact, imp, k_first, old):
+        """Classify candidates from their own micro-section points ``pts`` (C, n_keep, d)
+        (consecutive, the first at mesh ``k_first[i]`` ≡ start + phase mod r), match each
+        verdict to the catalogue or add it. Returns the fate of each (attractor index, −1
+        diverged, −2 no verdict yet). λ_max (chaos or QP against a slow transient) is
+        computed only for the ``old`` ones without a period: the others get another
+        chance later."""
         cfg, r = self.cfg, self.r
-        self.confirmations += len(y)
-        k_first = cfg.start + phase * self.step
-        pts, st, contact, imp = self._collect(y, k_first, cfg.n_keep, 1)
-        sec = Section(points=pts, scale="micro", r=r, first=int(k_first), status=st,
-                      contact=contact, impacts=imp)
-        mo = classify_section(self.sys, sec, n_transient=0, lyapunov=False)
-        labels = np.atleast_1d(mo.label).astype(object)
-        want = (labels == "aperiodic") & (np.ones(len(y), bool) if old is None else old)
-        if np.any(want):
-            sub = dataclasses.replace(sec, points=pts[want], status=st[want], contact=contact[want],
-                                      impacts=imp[want])
-            mo2 = classify_section(self.sys, sub, n_transient=0, lyapunov="aperiodic",
-                                   lyapunov_meshes=cfg.lyapunov_meshes)
-            idx = np.nonzero(want)[0]
-            mo = _merge(mo, mo2, idx)
-        fates = np.full(len(y), UNRESOLVED_FATE)
-        labels = np.atleast_1d(mo.label)
-        for i in range(len(y)):
-            lab = str(labels[i])
+        self.confirmations += len(pts)
+        fates = np.full(len(pts), UNRESOLVED_FATE)
+        # classify_section takes one mesh phase per call: group by phase
+        rel = (np.asarray(k_first) - cfg.start) % r
+        items = {}
+        for ph in np.unique(rel):
+            sel = np.nonzero(rel == ph)[0]
+            k0 = cfg.start + int(ph)
+            sec = Section(points=pts[sel], scale="micro", r=r, first=k0, status=st[sel],
+                          contact=contact[sel], impacts=imp[sel])
+            mo = classify_section(self.sys, sec, n_transient=0, lyapunov=False)
+            labels = np.atleast_1d(mo.label).astype(object)
+            want = (labels == "aperiodic") & old[sel]
+            if np.any(want):
+                sub = dataclasses.replace(sec, points=sec.points[want], status=sec.status[want],
+                                          contact=sec.contact[want], impacts=sec.impacts[want])
+                mo2 = classify_section(self.sys, sub, n_transient=0, lyapunov="aperiodic",
+                                       lyapunov_meshes=cfg.lyapunov_meshes)
+                mo = _merge(mo, mo2, np.nonzero(want)[0])
+            for j, i in enumerate(sel):
+                items[i] = (k0, mo, j)
+        # non-periodic verdicts: many more section points, all such candidates at once
+        chaos = [i for i, (k0, mo, j) in items.items()
+                 if str(np.atleast_1d(mo.label)[j]) in ("chaos", "QP")]
+        more = {}
+        if chaos:
+            ys, ks = [], []
+            for i in chaos:
+                k0 = items[i][0]
+                relj = (k0 - cfg.start + np.arange(cfg.n_keep)) % r
+                js = np.nonzero(relj == 0)[0] if self.step > 1 else np.arange(cfg.n_keep)
+                jj = int(js[-1]) if len(js) else cfg.n_keep - 1
+                ys.append(pts[i, jj])
+                ks.append(k0 + jj)
+            ks = np.asarray(ks)
+            for kk in np.unique((ks - cfg.start) % r):
+                sel = [c for c, k in zip(chaos, ks) if (k - cfg.start) % r == kk]
+                ysel = np.stack([ys[chaos.index(c)] for c in sel])
+                mp, st2, _, _ = self._collect(ysel, cfg.start + int(kk), cfg.chaos_steps, self.step)
+                for c, m_, s_ in zip(sel, mp, st2):
+                    more[c] = (m_, s_, cfg.start + int(kk))
+        for i in sorted(items):
+            k0, mo, j = items[i]
+            lab = str(np.atleast_1d(mo.label)[j])
             if lab == "diverged":
                 fates[i] = DIVERGED_FATE
                 continue
             if lab == "aperiodic":
                 continue
             periodic = lab.startswith(("P-", "N-"))
-            p = int(np.atleast_1d(mo.micro_period)[i])
+            p = int(np.atleast_1d(mo.micro_period)[j])
+            if periodic and not _settled(pts[i], p, r, mo.tol):
+                continue  # a slow transient that passes a longer lag first: not yet
             if periodic:
                 # one period of micro points, with their phases of the combination cycle
                 micro = pts[i, -p:]
-                ph = (k_first - cfg.start + np.arange(cfg.n_keep - p, cfg.n_keep)) % r
+                ph = (k0 - cfg.start + np.arange(cfg.n_keep - p, cfg.n_keep)) % r
             else:
-                # a non-periodic attractor: many more section points, from the last kept
-                # point in phase with the section
-                rel = (k_first - cfg.start + np.arange(cfg.n_keep)) % r
-                js = np.nonzero(rel == 0)[0] if self.step > 1 else np.arange(cfg.n_keep)
-                j = int(js[-1]) if len(js) else cfg.n_keep - 1
-                k_more = k_first + j
-                more, st2, _, _ = self._collect(pts[i, j][None], k_more, cfg.chaos_steps,
-                                                self.step)
-                if st2[0] != OK:
+                micro, st2, km = more[i]
+                if st2 != OK:
                     fates[i] = DIVERGED_FATE
                     continue
-                micro = more[0]
-                ph = (k_more - cfg.start + np.arange(len(micro)) * self.step) % r
+                ph = (km - cfg.start + np.arange(len(micro)) * self.step) % r
             macro = micro[ph == 0] if np.any(ph == 0) else micro[:1]
-            if self.step == 1:  # micro section: every phase is looked up
+            if self.P > 1:  # micro section with r > 1: every phase is looked up
                 reg, reg_phase = micro, ph
             else:
                 reg, reg_phase = macro, np.zeros(len(macro), int)
+            cs = np.asarray(mo.cluster_sizes)
             item = {"label": lab, "periodic": periodic, "micro_period": p,
-                    "macro_period": p // r, "n_clusters": int(np.atleast_1d(mo.n_clusters)[i]),
-                    "cluster_sizes": np.atleast_1d(np.asarray(mo.cluster_sizes)[i]).astype(int),
-                    "lyapunov": float(np.atleast_1d(mo.lyapunov)[i]),
-                    "lyapunov_error": float(np.atleast_1d(mo.lyapunov_error)[i]),
+                    "macro_period": p // r, "n_clusters": int(np.atleast_1d(mo.n_clusters)[j]),
+                    "cluster_sizes": np.atleast_1d(cs[j] if cs.ndim > 1 else cs).astype(int),
+                    "lyapunov": float(np.atleast_1d(mo.lyapunov)[j]),
+                    "lyapunov_error": float(np.atleast_1d(mo.lyapunov_error)[j]),
                     "contact": np.asarray(contact[i], float), "impacts": float(imp[i]),
                     "macro": np.asarray(macro, float), "reg_points": np.asarray(reg, float),
                     "reg_phase": np.asarray(reg_phase, int)}
@@ -396,28 +431,37 @@ class _Runner:
 
     # -- the stream -----------------------------------------------------------------------
     def run(self, ics, progress=None):
-        """Fates (N,) and section steps used (N,) of initial states ics (N, d) at the start
-        of mesh ``start``."""
-        cfg, g, P = self.cfg, self.grid, self.P
+        """Fates (N,) and meshes (steps) integrated (N,) of initial states ics (N, d) at
+        the start of mesh ``start``. Every call advances the working set by one step (one
+        mesh, or one period); section lookups every ``step`` calls, at the phase of the
+        combination cycle; new trajectories enter at phase 0 only, so the whole working
+        set stays in phase and one call serves it."""
+        cfg, g, P, r = self.cfg, self.grid, self.P, self.r
+        step = self.step
         n_att, n_bas = cfg.stop_after
         N, d = ics.shape
-        W = cfg.batch
+        W, H = cfg.batch, cfg.n_keep
         fate = np.full(N, UNRESOLVED_FATE)
         used = np.zeros(N, int)
         ic_cells = g.index(ics)
-        queue = list(range(N))[::-1]  # pop() takes the next
+        nxt = 0  # the next initial condition to enter
         slot = np.full(W, -1)
         y = np.zeros((W, d))
-        steps = np.zeros(W, int)
+        meshes = np.zeros(W, int)
+        last_try = np.zeros(W, int)
         run_f = np.full(W, -9)
         run_n = np.zeros(W, int)
-        phase = 0
-        tail = False
+        hist = np.zeros((W, H, d))
+        hist_c = np.zeros((W, H, 3))
+        hist_i = np.zeros((W, H))
+        calls = 0
+        max_m = cfg.max_steps * step
+        disc = cfg.discover_steps * step
 
         def finish(sl, f):
             idx = slot[sl]
             fate[idx] = f
-            used[idx] = steps[sl]
+            used[idx] = meshes[sl] // step
             good = f >= 0
             if np.any(good):
                 self.shared += _claim(self.codes, ic_cells[idx[good]], f[good], False)
@@ -426,31 +470,41 @@ class _Runner:
                 progress.step(len(idx))
 
         while True:
-            if phase == 0 and queue:
+            cyc = calls % r  # mesh phase of the working set
+            if cyc == 0 and nxt < N:
                 free = np.nonzero(slot < 0)[0]
-                take = min(len(free), len(queue))
+                take = min(len(free), N - nxt)
                 if take:
-                    new = [queue.pop() for _ in range(take)]
                     fs = free[:take]
-                    slot[fs] = new
-                    y[fs] = ics[new]
-                    steps[fs] = 0
+                    slot[fs] = np.arange(nxt, nxt + take)
+                    y[fs] = ics[nxt:nxt + take]
+                    nxt += take
+                    meshes[fs] = 0
+                    last_try[fs] = 0
                     run_f[fs] = -9
                     run_n[fs] = 0
             act = slot >= 0
             if not np.any(act):
                 break
-            y1, st, _, _ = self._call(np.where(act[:, None], y, 0.0),
-                                      cfg.start + phase * self.step, self.step)
+            hpos = calls % H
+            hist[:, hpos] = y
+            y1, st, c1, i1 = self._call(np.where(act[:, None], y, 0.0), cfg.start + cyc, 1)
+            hist_c[:, hpos] = c1
+            hist_i[:, hpos] = i1
+            calls += 1
             y = np.where(act[:, None], y1, 0.0)
-            steps = steps + act
-            phase = (phase + 1) % P
+            meshes = meshes + act
             failed = act & (st != OK)
             if np.any(failed):
                 finish(np.nonzero(failed)[0], np.full(int(failed.sum()), DIVERGED_FATE))
                 act = slot >= 0
+            cyc = calls % r
+            if cyc % step:  # not on the section
+                continue
+            ph = (cyc // step) % P
             cells = g.index(y)
-            code = np.where(act & (cells >= 0), self.codes[np.where(cells >= 0, phase * g.size + cells, 0)], 0)
+            inside = act & (cells >= 0)
+            code = np.where(inside, self.codes[np.where(inside, ph * g.size + cells, 0)], 0)
             known = code > 0
             f_now = np.where(known, (code - 1) // 2, -9)
             is_att = known & (code % 2 == 1)
@@ -462,30 +516,35 @@ class _Runner:
             if np.any(done):
                 sl = np.nonzero(done)[0]
                 finish(sl, f_now[sl])
-            act = slot >= 0
-            if not queue and phase == 0 and 0 < act.sum() <= max(1, W // 16):
-                tail = True
-            # candidates: unstopped after discover_steps (every discover_steps after that),
-            # or everything left in the tail, or out of steps
-            over = act & (steps >= cfg.max_steps)
-            cand = act & (steps >= cfg.discover_steps) & (steps % cfg.discover_steps == 0)
-            if tail:
-                cand = cand | (act & (steps % max(1, cfg.discover_steps // 4) == 0))
-            cand = cand | over
-            if np.any(cand):
-                sl = np.nonzero(cand)[0]
-                # one per distinct cell (others wait for the marked cells), plus all over
-                key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
-                _, first = np.unique(key, return_index=True)
-                pick = np.union1d(sl[np.sort(first)][:64], np.nonzero(over)[0])
-                old = (steps[pick] >= 3 * cfg.discover_steps) | over[pick]
-                f = self.confirm(y[pick], phase, old)
-                ok = f != UNRESOLVED_FATE
-                lost = over[pick] & ~ok
-                if np.any(ok):
-                    finish(pick[ok], f[ok])
-                if np.any(lost):
-                    finish(pick[lost], np.full(int(lost.sum()), UNRESOLVED_FATE))
+                act = slot >= 0
+            # candidates: a whole window of history, unstopped for discover_meshes since the
+            # last try (a quarter of that once no new states are left), or out of meshes
+            wait = disc if nxt < N else max(H, disc // 4)
+            over = act & (meshes >= max_m)
+            cand = (act & (meshes >= max(H, disc)) & (meshes - last_try >= wait)) | over
+            if not np.any(cand):
+                continue
+            sl = np.nonzero(cand)[0]
+            key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
+            _, first = np.unique(key, return_index=True)
+            pick = np.union1d(sl[np.sort(first)][:256], np.nonzero(over)[0])
+            last_try[pick] = meshes[pick]
+            # the window: the states at meshes calls − H + 1 … calls (the last is y), and
+            # the contact over the last H meshes
+            pos = np.arange(calls - H + 1, calls) % H
+            pts = np.concatenate([hist[pick][:, pos], y[pick][:, None]], axis=1)
+            cs = hist_c[pick].mean(axis=1)
+            im = hist_i[pick].mean(axis=1)
+            stp = np.zeros(len(pick), int)
+            k_first = np.full(len(pick), cfg.start + (calls - H + 1) % r)
+            old = (meshes[pick] >= 3 * disc) | over[pick]
+            f = self.confirm(pts, stp, cs, im, k_first, old)
+            ok = f != UNRESOLVED_FATE
+            lost = over[pick] & ~ok
+            if np.any(ok):
+                finish(pick[ok], f[ok])
+            if np.any(lost):
+                finish(pick[lost], np.full(int(lost.sum()), UNRESOLVED_FATE))
         return fate, used
 
 
