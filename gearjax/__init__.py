@@ -14,7 +14,12 @@ if _os.environ.get("GEARJAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
 
 from . import _pitch as pitch  # noqa: E402
+from . import _system  # noqa: E402,F401  (the one system interface of the analyses)
 from . import presets  # noqa: E402
+from ._basins import basin_entropy as basin_entropy  # noqa: E402
+from ._basins import basin_fractions as basin_fractions  # noqa: E402
+from ._basins import basins as basins  # noqa: E402
+from ._basins import uncertainty_exponent as uncertainty_exponent  # noqa: E402
 from ._bifurcation import bifurcation as bifurcation  # noqa: E402
 from ._bifurcation import load as load  # noqa: E402
 from ._bifurcation import parameter_names as parameter_names  # noqa: E402

@@ -672,7 +672,8 @@ def basin_entropy(basin, box: int = 5) -> dict:
 
 def uncertainty_exponent(basin, eps=None) -> dict:
     """Uncertainty exponent α from the ε-uncertain fraction f(ε) ∝ ε^α (Grebogi et al.
-    1983) on a label image (ny, nx): a grid point is ε-uncertain when a point ε = k grid
+    1983) on a label image (ny, nx): a grid point (of the same inner points for every ε) is
+    ε-uncertain when a point ε = k grid
     spacings away along x or v (either side) has another label; α is the least-squares
     slope of ln f against ln k over ``eps`` (grid spacings, default 1, 2, 4, 8 up to a
     quarter of the grid). α ≈ 1 for a smooth boundary, α < 1 for a fractal one (boundary
@@ -686,11 +687,16 @@ def uncertainty_exponent(basin, eps=None) -> dict:
     ks = np.asarray(eps, int)
     if np.any(ks < 1) or len(ks) < 2:
         raise ValueError(f"eps must hold at least two grid-spacing counts >= 1, got {eps!r}")
+    if 2 * ks.max() >= min(b.shape):
+        raise ValueError(f"eps up to {int(ks.max())} grid spacings needs a grid wider than "
+                         f"{2 * int(ks.max())}, got shape {b.shape}")
+    K = int(ks.max())
+    ny, nx = b.shape
+    c = b[K:ny - K, K:nx - K]  # the same points for every ε
     f = []
     for k in ks:
-        c = b[k:-k, k:-k]
-        unc = ((b[2 * k:, k:-k] != c) | (b[:-2 * k, k:-k] != c) |
-               (b[k:-k, 2 * k:] != c) | (b[k:-k, :-2 * k] != c))
+        unc = ((b[K + k:ny - K + k, K:nx - K] != c) | (b[K - k:ny - K - k, K:nx - K] != c) |
+               (b[K:ny - K, K + k:nx - K + k] != c) | (b[K:ny - K, K - k:nx - K - k] != c))
         f.append(unc.mean())
     f = np.asarray(f)
     ok = f > 0

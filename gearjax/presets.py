@@ -11,7 +11,7 @@ from . import _pitch
 from ._gearpair import GearPair
 
 __all__ = ["seed", "perfect_p2", "neighboring_p2", "tight_n1", "grouped_r3", "grouped_r6",
-           "chaos", "names", "get", "initial_state"]
+           "chaos", "bistable", "names", "get", "initial_state"]
 
 
 def seed() -> GearPair:
@@ -76,6 +76,17 @@ def chaos() -> GearPair:
                     delta_g=_pitch.zero(26))
 
 
+def bistable() -> GearPair:
+    """Two coexisting motions of the perfect pair: `perfect_p2` at ω_m = 1.7e4 rad/s
+    (Ω = 1.7, inside the hysteresis interval Ω ≈ 1.5–1.88 of the run-up/run-down sweep,
+    docs/report_seed.md; outside the table's ω_m range). A small **P-1** (x̄ ≈ 1.34, in
+    contact all the time) and a **P-2** with contact loss (x̄ between 0.58 and 1.83) share the
+    section; `gj.basins` on x̄ ∈ [−2, 4], x̄' ∈ [−2, 2] gives them about 37 % and 63 % of the
+    grid, in interleaved bands (basin entropy about 0.35 in 5 × 5 boxes), and a third,
+    violent P-2 with back-side impacts (x̄ from −2.3 to 3.0) holds a few isolated points."""
+    return perfect_p2().replace(omega_m=1.7e4)
+
+
 def initial_state(pair: GearPair) -> np.ndarray:
     """A default nondimensional initial state for a pair: static deflection plus one b,
     at rest (x̄ = F̄_m + 1, x̄' = 0)."""
@@ -84,7 +95,7 @@ def initial_state(pair: GearPair) -> np.ndarray:
 
 _PRESETS = {"seed": seed, "perfect_p2": perfect_p2, "neighboring_p2": neighboring_p2,
             "tight_n1": tight_n1, "grouped_r3": grouped_r3, "grouped_r6": grouped_r6,
-            "chaos": chaos}
+            "chaos": chaos, "bistable": bistable}
 
 
 def names() -> list[str]:
