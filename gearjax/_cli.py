@@ -1,4 +1,4 @@
-"""Command line: ``gearjax demo`` (and later batch jobs)."""
+"""Command line: ``gearjax demo``, ``gearjax bifurcation``, ``gearjax basins``."""
 
 from __future__ import annotations
 
@@ -62,6 +62,19 @@ def _demo(args) -> int:
         gj.save(diag, out / "bifurcation.npz")
         _bifurcation_figure(diag, out / "bifurcation.png", f"preset '{args.preset}': Σ_μ against Ω, "
                             f"2 initial states, {r} transient meshes")
+    basin_line = None
+    if args.basin_points > 0:
+        # coexisting motions: the basin map of the bistable preset (P-1 and P-2)
+        n = int(args.basin_points)
+        bds = gj.basins(gj.presets.bistable(), x=(-2.0, 4.0, n), v=(-2.0, 2.0, n))
+        gj.save(bds, out / "basins.npz")
+        fig, ax = plt.subplots(figsize=(6.8, 5), constrained_layout=True)
+        plot.basins(bds, ax=ax, title=f"preset 'bistable' (Ω = 1.7): which motion each start "
+                    f"state reaches, {n} × {n} states at mesh 0")
+        fig.savefig(out / "basins.png", dpi=130)
+        plt.close(fig)
+        basin_line = ", ".join(f"{bds['label'].values[a]} {100 * float(bds['fraction'][a]):.1f} %"
+                               for a in range(bds.sizes["attractor"]))
     spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == 0 else None
     fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
     fig.savefig(out / "identification.png", dpi=130)
@@ -86,6 +99,9 @@ def _demo(args) -> int:
         "dte_range_um": [float(model.to_si(x=np.min(micro[:, 0])).x),
                          float(model.to_si(x=np.max(micro[:, 0])).x)],
     }
+    if basin_line:
+        summary["basins_bistable"] = {str(bds["label"].values[a]) + f"#{a}": float(bds["fraction"][a])
+                                      for a in range(bds.sizes["attractor"])}
     summary = json.loads(json.dumps(summary, default=float))
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     lines = [
@@ -99,11 +115,13 @@ def _demo(args) -> int:
         f"impacts per mesh            : {impacts:.4f}",
         f"trajectory status           : {status}",
         f"identified motion           : {plot.verdict(mo)}",
+    ] + ([f"basins (preset 'bistable')  : {basin_line} of the start states"] if basin_line else []) + [
         f"wall time                   : {time.perf_counter() - t0:.1f} s",
     ]
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    names = ["demo.png", "identification.png"] + (["bifurcation.png"] if args.bifurcation_points > 0 else [])
+    names = ["demo.png", "identification.png"] + (["bifurcation.png"] if args.bifurcation_points > 0 else []) \
+        + (["basins.png"] if args.basin_points > 0 else [])
     print("wrote " + ", ".join(str(out / n) for n in names + ["summary.txt", "summary.json"]))
     return 0
 
@@ -186,6 +204,76 @@ def _bifurcation_cmd(args) -> int:
     return 130 if interrupted else 0
 
 
+def _basins_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import numpy as np
+
+    import gearjax as gj
+
+    if args.config:
+        cfg = json.loads(Path(args.config).read_text())
+        allowed = {"preset", "param", "x", "v", "method", "section", "start", "chunk", "out",
+                   "max_meshes", "batch"}
+        unknown = set(cfg) - allowed
+        if unknown:
+            raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: {sorted(allowed)}")
+        for k, v in cfg.items():
+            setattr(args, k, v)
+    pair = gj.presets.get(args.preset)
+    system = pair.nondim()
+    for item in args.param or []:
+        if not isinstance(item, (list, tuple)) or len(item) != 2:
+            raise ValueError(f"--param takes a name and a value, got {item!r}")
+        name, value = item
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"--param {name}: the value must be a number, got {value!r}") from None
+        if name in ("omega_m", "backlash", "k0", "m_eq"):  # SI names set on the GearPair
+            gj.with_parameter(pair, name, value)
+            pair = pair.replace(**{name: value})
+            system = pair.nondim()
+        else:
+            system = gj.with_parameter(system, name, value)
+    for name in ("x", "v"):
+        val = getattr(args, name)
+        if val is None or len(val) != 3:
+            raise ValueError(f"--{name} takes lo hi n, got {val!r}")
+    x = (float(args.x[0]), float(args.x[1]), int(float(args.x[2])))
+    v = (float(args.v[0]), float(args.v[1]), int(float(args.v[2])))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    directory = out / "chunks" if args.method == "brute" else None
+    kw = {}
+    if args.max_meshes is not None:
+        kw["max_meshes"] = int(args.max_meshes)
+    if args.batch is not None:
+        kw["batch"] = int(args.batch)
+    ds = gj.basins(system, x=x, v=v, method=args.method, section=args.section,
+                   start=int(args.start), directory=directory, chunk=int(args.chunk),
+                   progress=True, **kw)
+    gj.save(ds, out / "basins.npz")
+    import matplotlib.pyplot as plt
+
+    from gearjax import plot
+
+    fig, ax = plt.subplots(figsize=(6.8, 5), constrained_layout=True)
+    plot.basins(ds, ax=ax, title=f"preset '{args.preset}'"
+                + "".join(f", {n} = {val}" for n, val in (args.param or []))
+                + f": {args.method}, {args.section} section, r = {ds.attrs['r']}")
+    fig.savefig(out / "basins.png", dpi=130)
+    plt.close(fig)
+    for a in range(ds.sizes["attractor"]):
+        print(f"attractor {a}: {ds['label'].values[a]:8s} fraction {float(ds['fraction'][a]):.4f} "
+              f"± {float(ds['fraction_error'][a]):.4f}")
+    print(f"diverged {ds.attrs['diverged_fraction']:.4f}, unresolved {ds.attrs['unresolved_fraction']:.4f}; "
+          f"basin entropy {ds.attrs['basin_entropy']:.3f}, boundary {ds.attrs['boundary_basin_entropy']:.3f}")
+    print(f"wrote {out / 'basins.npz'} and {out / 'basins.png'}")
+    return 0 if ds.attrs["complete"] else 130
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -197,6 +285,8 @@ def main(argv=None) -> int:
                    help="combination cycles discarded as transient (default 2)")
     d.add_argument("--bifurcation-points", type=int, default=16,
                    help="values of Ω in the small bifurcation diagram (0: none; default 16)")
+    d.add_argument("--basin-points", dest="basin_points", type=int, default=60,
+                   help="grid points per axis of the basin map of preset 'bistable' (0: none; default 60)")
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")
     b.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
     b.add_argument("--preset", default="seed", help="preset name (default: seed)")
@@ -212,8 +302,27 @@ def main(argv=None) -> int:
     b.add_argument("--lyapunov", action="store_true", help="λ_max for every point")
     b.add_argument("--chunk", type=int, default=20, help="values per saved chunk (default 20)")
     b.add_argument("--out", default="gearjax-bifurcation", help="output folder")
+    c = sub.add_parser("basins", help="a basin map: data (.npz) and figure (.png)")
+    c.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    c.add_argument("--preset", default="bistable", help="preset name (default: bistable)")
+    c.add_argument("--param", nargs=2, action="append", metavar=("NAME", "VALUE"),
+                   help="set a parameter (repeatable): nondimensional (Omega, Fm, zeta, kappa1, "
+                   "e1, …, pitch_scale) or SI (omega_m [rad/s], backlash [m], k0, m_eq)")
+    c.add_argument("--x", nargs=3, default=["-2", "4", "100"], metavar=("LO", "HI", "N"),
+                   help="grid of x̄ = x/b (default -2 4 100)")
+    c.add_argument("--v", nargs=3, default=["-2", "2", "100"], metavar=("LO", "HI", "N"),
+                   help="grid of x̄' (default -2 2 100)")
+    c.add_argument("--method", choices=("brute", "cell"), default="brute")
+    c.add_argument("--section", choices=("macro", "micro"), default="macro")
+    c.add_argument("--start", type=int, default=0, help="mesh index of the grid states")
+    c.add_argument("--chunk", type=int, default=16384, help="grid points per saved chunk")
+    c.add_argument("--max-meshes", dest="max_meshes", type=int, default=None)
+    c.add_argument("--batch", type=int, default=None, help="trajectories advanced together")
+    c.add_argument("--out", default="gearjax-basins", help="output folder")
     args = parser.parse_args(argv)
     try:
+        if args.command == "basins":
+            return _basins_cmd(args)
         if args.command == "bifurcation":
             return _bifurcation_cmd(args)
         if args.command == "demo":

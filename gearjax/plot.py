@@ -12,7 +12,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
-           "bifurcation"]
+           "bifurcation", "basins"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -248,6 +248,53 @@ def bifurcation(ds, *, ax=None, colour: str = "label", variable: str = "x", s: f
             ax.legend(loc="best", fontsize=7, markerscale=6, ncol=2)
     ax.set_xlabel(param)
     ax.set_ylabel(yl)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def basins(ds, *, ax=None, title=None, points: bool = True):
+    """A basin map from `gj.basins`: one colour per attractor (legend: index, label and
+    basin fraction ± its error), diverged points grey, unresolved white, and each
+    attractor's section points on Σ_M on top (black-edged markers in its colour)."""
+    from matplotlib.colors import ListedColormap
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    b = np.asarray(ds["basin"].values)
+    xs, vs = np.asarray(ds["x"].values), np.asarray(ds["v"].values)
+    A = int(ds.sizes.get("attractor", 0))
+    palette = plt.get_cmap("tab10" if A <= 10 else "tab20")
+    colours = ["white", "0.6"] + [palette(a % palette.N) for a in range(A)]
+    cmap = ListedColormap(colours)
+    dx, dv = xs[1] - xs[0], vs[1] - vs[0]
+    ax.imshow(b + 2, origin="lower", cmap=cmap, vmin=-0.5, vmax=A + 1.5, interpolation="nearest",
+              aspect="auto", extent=(xs[0] - dx / 2, xs[-1] + dx / 2, vs[0] - dv / 2, vs[-1] + dv / 2))
+    from matplotlib.patches import Patch
+
+    handles = []
+    for a in range(A):
+        f, e = float(ds["fraction"][a]), float(ds["fraction_error"][a])
+        handles.append(Patch(color=colours[a + 2],
+                             label=f"{a}: {ds['label'].values[a]}  {100 * f:.1f} ± {100 * e:.1f} %"))
+        if points:
+            px, pv = np.asarray(ds["points_x"].values[a]), np.asarray(ds["points_v"].values[a])
+            ok = np.isfinite(px)
+            ax.scatter(px[ok], pv[ok], s=18 if ok.sum() < 50 else 3, color=colours[a + 2],
+                       edgecolor="k", lw=0.6, zorder=3)
+    for val, name, col in ((-1, "diverged", "0.6"), (-2, "unresolved", "white")):
+        n = float(np.mean(b == val))
+        if n > 0:
+            handles.append(Patch(facecolor=col, edgecolor="k", lw=0.3, label=f"{name}  {100 * n:.1f} %"))
+    ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.85)
+    ax.set_xlim(xs[0] - dx / 2, xs[-1] + dx / 2)
+    ax.set_ylim(vs[0] - dv / 2, vs[-1] + dv / 2)
+    gear = "b" in str(ds["x"].attrs.get("units", ""))
+    ax.set_xlabel("x̄ = x/b at the start of mesh %d" % ds.attrs.get("start", 0) if gear else "y[0]")
+    ax.set_ylabel("x̄' = (dx/dτ)/b" if gear else "y[1]")
+    if title is None:
+        title = (f"basins ({ds.attrs.get('method')}, {ds.attrs.get('section')} section, "
+                 f"r = {ds.attrs.get('r')}); S_b = {ds.attrs.get('basin_entropy', float('nan')):.3f}")
     if title:
         ax.set_title(title, fontsize=9)
     return ax

@@ -25,9 +25,10 @@ def test_notebook_runs(nb, tmp_path, monkeypatch):
 def test_demo_writes_report(tmp_path):
     out = tmp_path / "demo"
     rc = _cli.main(["demo", "--out", str(out), "--cycles", "2", "--transient-cycles", "1",
-                    "--bifurcation-points", "3"])
+                    "--bifurcation-points", "3", "--basin-points", "10"])
     assert rc == 0
-    for name in ("demo.png", "identification.png", "bifurcation.png", "summary.txt", "summary.json"):
+    for name in ("demo.png", "identification.png", "bifurcation.png", "basins.png", "summary.txt",
+                 "summary.json"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["r"] == 546 == gj.presets.seed().r
@@ -39,6 +40,9 @@ def test_demo_writes_report(tmp_path):
     # the classifier's verdict is in the report: the seed case is N-1 (p = r = 546)
     assert summary["motion"]["label"] == "N-1" and summary["motion"]["micro_period"] == 546
     assert "N-1" in (out / "summary.txt").read_text()
+    assert "P-1" in (out / "summary.txt").read_text().split("basins")[1]
+    labels = {k.split("#")[0] for k in summary["basins_bistable"]}
+    assert {"P-1", "P-2"} <= labels
     diag = gj.load(out / "bifurcation.npz")
     assert diag["label"].shape == (3, 2) and diag.attrs["param"] == "Omega"
 
@@ -47,3 +51,20 @@ def test_cli_bad_preset_is_a_clear_error(tmp_path, capsys):
     rc = _cli.main(["demo", "--out", os.fspath(tmp_path), "--preset", "nope"])
     assert rc == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_cli_basins_writes_data_and_figure(tmp_path, capsys):
+    out = tmp_path / "b"
+    rc = _cli.main(["basins", "--preset", "bistable", "--param", "zeta", "0.05", "--x", "-1", "3.5",
+                    "12", "--v", "-1.5", "1.5", "10", "--batch", "256", "--out", str(out)])
+    assert rc == 0
+    ds = gj.load(out / "basins.npz")
+    assert ds["basin"].shape == (10, 12) and (out / "basins.png").stat().st_size > 0
+    assert set(ds["label"].values.tolist()) >= {"P-1", "P-2"}
+    assert list((out / "chunks").glob("chunk_*.npz"))
+    # a rerun reads the finished chunk back and gives the same map
+    rc = _cli.main(["basins", "--preset", "bistable", "--param", "zeta", "0.05", "--x", "-1", "3.5",
+                    "12", "--v", "-1.5", "1.5", "10", "--batch", "256", "--out", str(out)])
+    assert rc == 0 and (gj.load(out / "basins.npz")["basin"].values == ds["basin"].values).all()
+    rc = _cli.main(["basins", "--x", "1", "1", "12", "--out", str(tmp_path / "c")])
+    assert rc == 2 and "lo must be < hi" in capsys.readouterr().err

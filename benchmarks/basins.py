@@ -1,0 +1,177 @@
+"""Basins benchmark (run by hand; each measurement in a fresh process, compilation included).
+
+    python benchmarks/basins.py            # the issue's three cases
+    python benchmarks/basins.py --quick    # smaller grids
+
+Cases:
+- gear: preset `bistable` (coexisting P-1 and P-2, r = 1), x̄ ∈ [−2, 4], x̄' ∈ [−2, 2],
+  200 × 200: brute force and cell mapping, their agreement, and the agreement of brute force
+  with `gj.classify` (300 + 64 meshes, no early stopping) on a random sample of grid points;
+- n2: `neighboring_p2` at Ω = 1.7 (N-1 and N-2, r = 21), 512 × 512, macro section;
+- duffing: x'' + 0.15 x' − x + x³ = 0.2 cos t on [−2.2, 2.2]², 200 × 200, fixed step
+  (64 Dopri8 steps per period).
+Baseline in the same run: `gj.classify` on every grid point (the path before gj.basins),
+timed on a sample of grid points after its compilation and extrapolated, plus that
+compilation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def _system(case):
+    import jax.numpy as jnp
+
+    import gearjax as gj
+
+    if case == "gear":
+        return gj.presets.bistable().nondim(), (-2.0, 4.0), (-2.0, 2.0)
+    if case == "n2":
+        return gj.presets.neighboring_p2().replace(omega_m=1.7e4).nondim(), (-2.0, 4.0), (-2.0, 2.0)
+
+    def duff(t, y, a):
+        return jnp.stack([y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * jnp.cos(t)])
+
+    return gj.ForcedSystem(duff, 2 * np.pi, None, steps_per_period=64, name="duffing"), \
+        (-2.2, 2.2), (-2.2, 2.2)
+
+
+def _one(case, method, n, out):
+    import gearjax as gj
+
+    sysm, xr, vr = _system(case)
+    t = time.perf_counter()
+    ds = gj.basins(sysm, x=(*xr, n), v=(*vr, n), method=method)
+    wall = time.perf_counter() - t
+    gj.save(ds, out)
+    print(json.dumps({"wall": wall, "labels": ds["label"].values.tolist(),
+                      "fractions": ds["fraction"].values.tolist(),
+                      "steps": float(ds["steps"].values.mean()),
+                      "boundary": ds.attrs.get("boundary_fraction"),
+                      "unresolved": ds.attrs["unresolved_fraction"],
+                      "shared": ds.attrs["shared_cells"]}))
+
+
+def _baseline(case, n, sample, out):
+    import jax.numpy as jnp
+
+    import gearjax as gj
+
+    sysm, xr, vr = _system(case)
+    xs, vs = np.linspace(*xr, n), np.linspace(*vr, n)
+    rng = np.random.default_rng(0)
+    ij = np.stack([rng.integers(0, n, sample), rng.integers(0, n, sample)], 1)
+    ys = jnp.asarray(np.stack([xs[ij[:, 1]], vs[ij[:, 0]]], 1))
+    t = time.perf_counter()
+    gj.classify(sysm, ys[:64])  # compile (λ where needed, as gj.classify does by default)
+    t_compile = time.perf_counter() - t
+    t = time.perf_counter()
+    mo = gj.classify(sysm, ys)
+    t_run = time.perf_counter() - t
+    np.savez(out, ij=ij, label=np.asarray(mo.label, dtype=str),
+             pts=np.asarray(mo.macro_points())[:, -2:])
+    print(json.dumps({"compile": t_compile, "extrapolated": t_compile + t_run * n * n / sample}))
+
+
+def _run(args):
+    p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True)
+    if p.returncode:
+        print(p.stderr[-3000:])
+        raise SystemExit(p.returncode)
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _agreement(a, b):
+    """Fraction of grid points where two basin maps name the same attractor (attractors
+    matched by label and section points)."""
+    amap = {}
+    for i in range(a.sizes["attractor"]):
+        pa = np.stack([a["points_x"].values[i], a["points_v"].values[i]], 1)
+        pa = pa[np.isfinite(pa[:, 0])]
+        best, dbest = -9, np.inf
+        for j in range(b.sizes["attractor"]):
+            if b["label"].values[j] != a["label"].values[i]:
+                continue
+            pb = np.stack([b["points_x"].values[j], b["points_v"].values[j]], 1)
+            pb = pb[np.isfinite(pb[:, 0])]
+            d = np.min(np.linalg.norm(pa[:, None] - pb[None], axis=-1))
+            if d < dbest:
+                best, dbest = j, d
+        amap[i] = best
+    ma = np.vectorize(lambda k: amap.get(int(k), -9) if k >= 0 else k)(a["basin"].values)
+    return float(np.mean(ma == b["basin"].values))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--one", nargs=4, metavar=("CASE", "METHOD", "N", "OUT"))
+    ap.add_argument("--baseline", nargs=4, metavar=("CASE", "N", "SAMPLE", "OUT"))
+    ap.add_argument("--cases", default="gear,n2,duffing")
+    args = ap.parse_args()
+    if args.one:
+        return _one(args.one[0], args.one[1], int(args.one[2]), args.one[3])
+    if args.baseline:
+        return _baseline(args.baseline[0], int(args.baseline[1]), int(args.baseline[2]),
+                         args.baseline[3])
+    import tempfile
+
+    import jax
+
+    import gearjax as gj
+
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64; each figure in a fresh "
+          "process, compilation included")
+    sizes = {"gear": 200, "n2": 512, "duffing": 200}
+    if args.quick:
+        sizes = {"gear": 100, "n2": 128, "duffing": 100}
+    targets = {("gear", "brute"): 15, ("gear", "cell"): 5, ("n2", "brute"): 120,
+               ("n2", "cell"): 30, ("duffing", "brute"): 30}
+    tmp = tempfile.mkdtemp()
+    rows = []
+    for case in args.cases.split(","):
+        n = sizes[case]
+        methods = ["brute", "cell"] if case != "duffing" else ["brute"]
+        res = {}
+        for m in methods:
+            res[m] = _run(["--one", case, m, str(n), f"{tmp}/{case}_{m}.npz"])
+        base = _run(["--baseline", case, str(n), "1024" if case != "n2" else "512",
+                     f"{tmp}/{case}_base.npz"])
+        ds = gj.load(f"{tmp}/{case}_brute.npz")
+        z = np.load(f"{tmp}/{case}_base.npz")
+        lab_b = ds["label"].values[ds["basin"].values]
+        lab_b = np.where(ds["basin"].values < 0, "diverged/unresolved", lab_b)
+        ij = z["ij"]
+        ref = z["label"]
+        settled = ~np.isin(ref, ["aperiodic", "QP", "diverged"])
+        agree_cls = float(np.mean(lab_b[ij[:, 0], ij[:, 1]][settled] == ref[settled]))
+        print(f"\n{case}: {n} x {n} grid; attractors (brute) "
+              + ", ".join(f"{lab} {100 * f:.1f} %" for lab, f in zip(res["brute"]["labels"],
+                                                                   res["brute"]["fractions"])))
+        for m in methods:
+            r = res[m]
+            extra = f", boundary cells redone {100 * r['boundary']:.1f} %" if m == "cell" else ""
+            print(f"  {m:5s} {r['wall']:7.1f} s  (target <= {targets[(case, m)]} s)  ratio vs "
+                  f"baseline {base['extrapolated'] / r['wall']:6.1f}x; mean section steps "
+                  f"{r['steps']:.1f}, unresolved {100 * r['unresolved']:.2f} %, shared cells "
+                  f"{r['shared']}{extra}")
+        print(f"  baseline: gj.classify on every point (extrapolated from a sample, compile "
+              f"{base['compile']:.1f} s) {base['extrapolated']:7.1f} s")
+        print(f"  brute vs classify on {int(settled.sum())} sampled points with a period: "
+              f"{100 * agree_cls:.2f} % same label")
+        if "cell" in res:
+            dc = gj.load(f"{tmp}/{case}_cell.npz")
+            print(f"  brute vs cell mapping: {100 * _agreement(ds, dc):.2f} % of points agree "
+                  "(target >= 97 %)")
+        rows.append((case, res, base))
+
+
+if __name__ == "__main__":
+    main()
