@@ -70,11 +70,12 @@ def _baseline(case, n, sample, out):
     ij = np.stack([rng.integers(0, n, sample), rng.integers(0, n, sample)], 1)
     ys = jnp.asarray(np.stack([xs[ij[:, 1]], vs[ij[:, 0]]], 1))
     t = time.perf_counter()
-    gj.classify(sysm, ys[:64])  # compile (λ where needed, as gj.classify does by default)
-    t_compile = time.perf_counter() - t
+    gj.classify(sysm, ys)  # compile at this batch size (λ where needed, as by default)
+    t_first = time.perf_counter() - t
     t = time.perf_counter()
     mo = gj.classify(sysm, ys)
     t_run = time.perf_counter() - t
+    t_compile = max(t_first - t_run, 0.0)
     np.savez(out, ij=ij, label=np.asarray(mo.label, dtype=str),
              pts=np.asarray(mo.macro_points())[:, -2:])
     print(json.dumps({"compile": t_compile, "extrapolated": t_compile + t_run * n * n / sample}))

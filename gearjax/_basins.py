@@ -74,10 +74,6 @@ def _axis(name, spec):
 
 
 def _as_system(system, solver):
-    from ._gearpair import GearPair
-
-    if isinstance(system, GearPair):
-        system = system.nondim()
     return as_system(system, solver)
 
 
@@ -587,9 +583,6 @@ def _cell_map(runner: _Runner, xs, vs, cell_steps):
         c = cgrid.index(y1)
         nxt = (ph + cell_steps) % P
         img[ph * nc:(ph + 1) * nc] = np.where((c >= 0) & (st == OK), nxt * nc + c, P * nc)
-    y1, st = _map_states(runner, corners, cfg.start, step)
-    cc = cgrid.index(y1)
-    corner_img = np.where((cc >= 0) & (st == OK), (cell_steps % P) * nc + cc, P * nc)
     grp = _groups(img)
     reps = np.unique(grp[:-1])
     reps = reps[reps != P * nc]
@@ -600,16 +593,40 @@ def _cell_map(runner: _Runner, xs, vs, cell_steps):
     for ph in np.unique(rep_phase):
         sel = rep_phase == ph
         rep_fate[sel] = _run_at_phase(runner, rep_states[sel], int(ph))
-    fate_of_group = dict(zip(reps.tolist(), rep_fate.tolist()))
-    fate_of_group[P * nc] = UNRESOLVED_FATE  # the sink: left the grid
-    gf = np.array([fate_of_group[int(k)] for k in grp])  # fate per (phase, cell) and sink
-    cell_fate = gf[:nc]
-    # corners: the fate their image leads to; a cell is a boundary cell if a corner
-    # disagrees with its centre, or if it leads off the grid
-    cfate = gf[corner_img].reshape(nv + 1, nx + 1)
-    F = cell_fate.reshape(nv, nx)
+    lut = np.full(P * nc + 1, UNRESOLVED_FATE)  # the sink (left the grid): no fate
+    lut[reps] = rep_fate
+    gf = lut[grp]  # fate per (phase, cell) and sink
+    F = gf[:nc].reshape(nv, nx)
+    # samples at the cell corners (shared with the neighbours): a cell is a boundary cell if
+    # a corner's image leads to another fate than its centre's, or if it leads off the grid.
+    # Corners are integrated only around cells next to a change of fate (dilated by one
+    # cell): inside a region of one fate the corners' images follow the same cell chains.
+    edge = np.zeros((nv, nx), bool)
+    edge[:, 1:] |= F[:, 1:] != F[:, :-1]
+    edge[:, :-1] |= F[:, 1:] != F[:, :-1]
+    edge[1:, :] |= F[1:, :] != F[:-1, :]
+    edge[:-1, :] |= F[1:, :] != F[:-1, :]
+    edge |= F < 0
+    near = edge.copy()
+    near[1:, :] |= edge[:-1, :]
+    near[:-1, :] |= edge[1:, :]
+    near[:, 1:] |= near[:, :-1].copy()
+    near[:, :-1] |= near[:, 1:].copy()
+    need = np.zeros((nv + 1, nx + 1), bool)
+    for dj in (0, 1):
+        for di in (0, 1):
+            need[dj:dj + nv, di:di + nx] |= near
+    idx = np.nonzero(need.ravel())[0]
+    cfate = np.zeros((nv + 1) * (nx + 1), np.int64)
+    if len(idx):
+        y1, st = _map_states(runner, corners[idx], cfg.start, step)
+        cc = cgrid.index(y1)
+        cimg = np.where((cc >= 0) & (st == OK), (cell_steps % P) * nc + cc, P * nc)
+        cfate[idx] = gf[cimg]
+    cfate = cfate.reshape(nv + 1, nx + 1)
     quad = np.stack([cfate[:-1, :-1], cfate[:-1, 1:], cfate[1:, :-1], cfate[1:, 1:]])
-    boundary = np.any(quad != F[None], axis=0) | (F < 0)
+    boundary = near & (np.any(quad != F[None], axis=0) | (F < 0))
+    runner.corner_samples = int(len(idx))
     sink = (F == UNRESOLVED_FATE)
     return F, boundary, sink, len(reps)
 
@@ -854,7 +871,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
         cat, shared = runner.cat, runner.shared
         bar.step(N)
         extra = {"boundary_fraction": float(boundary.mean()), "sink_fraction": float(sink.mean()),
-                 "cell_groups": int(n_groups)}
+                 "cell_groups": int(n_groups), "corner_samples": runner.corner_samples}
     wall = time.perf_counter() - t0
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
                   cat, settings, shared, entropy_box, complete)

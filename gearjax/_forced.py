@@ -8,7 +8,8 @@ where the field is not smooth: the integrator stops at every sign change of a g 
 a root finder), and restarts there, so no step crosses a kink.
 
 For a smooth field, ``steps_per_period=N`` replaces the adaptive solver (Dopri8, rtol
-1e-10) by N fixed steps of Dopri8 per period: much cheaper for large batches (basins),
+1e-10) by N fixed steps of Dopri8 per period (diffrax's tableau in a plain loop): much
+cheaper for large batches (basins),
 with an accuracy stated in docs/basins.md. It is refused together with ``switches`` (a
 fixed step would cross a kink).
 """
@@ -117,19 +118,35 @@ def _solve(system, t0, t1, y0, event=None):
         adjoint=diffrax.ForwardMode(), event=event)
 
 
+def _fixed_period(system, y, t0):
+    """N fixed steps of Dopri8 (diffrax's tableau) over one period: a plain loop, without
+    the step-size and output machinery of an adaptive solve, which dominates the cost of a
+    cheap field under vmap (about 50x)."""
+    tab = diffrax.Dopri8.tableau
+    N = system.steps_per_period
+    h = system.period / N
+    c = [float(ci) for ci in tab.c]
+    a = [[float(x) for x in row] for row in tab.a_lower]
+    b = [float(x) for x in tab.b_sol]
+    f = system.field
+
+    def step(i, yy):
+        t = t0 + i * h
+        ks = [f(t, yy, system.args)]
+        for ci, row in zip(c, a):
+            inc = sum((aj * kj for aj, kj in zip(row, ks) if aj != 0.0), jnp.zeros_like(yy))
+            ks.append(f(t + ci * h, yy + h * inc, system.args))
+        return yy + h * sum((bj * kj for bj, kj in zip(b, ks) if bj != 0.0), jnp.zeros_like(yy))
+
+    return lax.fori_loop(0, N, step, y)
+
+
 def _period_map(system: ForcedSystem, y, k):
     """One period [kP, (k+1)P] from state y (one trajectory): returns (y_next, status)."""
     t0 = k * system.period
     t1 = t0 + system.period
     if system.steps_per_period is not None:
-        h = system.period / system.steps_per_period
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(system.field), diffrax.Dopri8(), t0=t0, t1=t1, dt0=h, y0=y,
-            args=system.args, stepsize_controller=diffrax.ConstantStepSize(),
-            saveat=diffrax.SaveAt(t1=True), max_steps=system.steps_per_period + 1, throw=False,
-            adjoint=diffrax.ForwardMode())
-        ok = sol.result == diffrax.RESULTS.successful
-        return sol.ys[0], jnp.where(ok, OK, NONFINITE)
+        return _fixed_period(system, y, t0), OK
     if not system.switches:
         sol = _solve(system, t0, t1, y)
         y1 = sol.ys[0]

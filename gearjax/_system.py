@@ -142,13 +142,18 @@ def _macro_points(model, y0, start, n_keep, r, solver):
 
 
 def as_system(system, solver: Solver | None = None) -> System:
-    """Wrap a `gj.Model` or a `gj.ForcedSystem` (or pass a `System` through).
+    """Wrap a `gj.Model`, a `gj.GearPair` (its nondimensional model) or a `gj.ForcedSystem`
+    (or pass a `System` through).
 
     A gear model is prepared for the engine once (weak types stripped, substeps chosen
     from Ω when ``solver.substeps`` is None). Anything else is refused with a TypeError
     naming the argument and what is allowed."""
+    from ._gearpair import GearPair
+
     if isinstance(system, System):
         return system
+    if isinstance(system, GearPair):
+        system = system.nondim()
     if isinstance(system, Model):
         model, solver = _engine._resolve(system, solver)
         return System(model=model, solver=solver, kind="gear", r=int(system.r))
