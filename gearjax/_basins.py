@@ -24,8 +24,8 @@ is reported (``attrs["shared_cells"]``).
 step from their centres; the cell-to-cell map's periodic groups are found by pointer
 doubling; each group's representative is classified through the brute-force path (so
 every attractor is confirmed and matched to the same catalogue); transient cells take the
-fate of the group they lead to. Each cell is also sampled at its four corners (shared with
-the neighbours): a cell whose corner images lead to another fate, or that leads off the
+fate of the group they lead to. Cells next to a change of fate are also sampled at their four
+corners (shared with the neighbours): a cell whose corner images lead to another fate, or that leads off the
 grid (the sink), is a boundary cell and is redone by brute force.
 """
 

@@ -253,6 +253,12 @@ def bifurcation(ds, *, ax=None, colour: str = "label", variable: str = "x", s: f
     return ax
 
 
+def _pct(f):
+    """A fraction as a percentage that stays readable for tiny basins."""
+    p = 100 * float(f)
+    return f"{p:.1f} %" if p >= 0.1 or p == 0 else f"{p:.2g} %"
+
+
 def basins(ds, *, ax=None, title=None, points: bool = True):
     """A basin map from `gj.basins`: one colour per attractor (legend: index, label and
     basin fraction ± its error), diverged points grey, unresolved white, and each
@@ -276,16 +282,22 @@ def basins(ds, *, ax=None, title=None, points: bool = True):
     for a in range(A):
         f, e = float(ds["fraction"][a]), float(ds["fraction_error"][a])
         handles.append(Patch(color=colours[a + 2],
-                             label=f"{a}: {ds['label'].values[a]}  {100 * f:.1f} ± {100 * e:.1f} %"))
+                             label=f"{a}: {ds['label'].values[a]}  {_pct(f)} ± {_pct(e)}"))
         if points:
             px, pv = np.asarray(ds["points_x"].values[a]), np.asarray(ds["points_v"].values[a])
             ok = np.isfinite(px)
-            ax.scatter(px[ok], pv[ok], s=18 if ok.sum() < 50 else 3, color=colours[a + 2],
-                       edgecolor="k", lw=0.6, zorder=3)
+            few = ok.sum() < 50
+            # the attractor's own points lie in its own basin: white markers edged in its colour
+            ax.scatter(px[ok], pv[ok], s=46 if few else 4, facecolor="white" if few else "k",
+                       edgecolor=colours[a + 2] if few else "none", lw=2.0, zorder=3)
+            if few:
+                for xx, vv in zip(px[ok], pv[ok]):
+                    ax.annotate(str(a), (xx, vv), xytext=(4, 4), textcoords="offset points",
+                                fontsize=7, color="k", zorder=4)
     for val, name, col in ((-1, "diverged", "0.6"), (-2, "unresolved", "white")):
         n = float(np.mean(b == val))
         if n > 0:
-            handles.append(Patch(facecolor=col, edgecolor="k", lw=0.3, label=f"{name}  {100 * n:.1f} %"))
+            handles.append(Patch(facecolor=col, edgecolor="k", lw=0.3, label=f"{name}  {_pct(n)}"))
     ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_xlim(xs[0] - dx / 2, xs[-1] + dx / 2)
     ax.set_ylim(vs[0] - dv / 2, vs[-1] + dv / 2)

@@ -269,3 +269,21 @@ def test_bad_input_fractions_and_system():
         gj.basin_fractions(fs, np.array([[0.0, np.nan]]))
     with pytest.raises(TypeError, match="system must be"):
         gj.basins("a gear", x=(-1.0, 1.0, 4), v=(-1.0, 1.0, 4))
+
+
+def test_micro_section_with_r3_matches_macro():
+    # r = 3: on Σ_μ the fate grid holds one copy per mesh phase and lookups run every mesh;
+    # the basins of the start states must be those found on Σ_M
+    m = gj.presets.grouped_r3().replace(omega_m=1.7e4).nondim()
+    assert m.r == 3
+    grid = dict(x=(-1.0, 3.5, 10), v=(-1.5, 1.5, 8))
+    mac = _basins.basins(m, **grid, batch=256)
+    mic = _basins.basins(m, **grid, batch=256, section="micro")
+    lab_a = mac["label"].values[mac["basin"].values]
+    lab_i = mic["label"].values[mic["basin"].values]
+    assert {"N-1", "N-2"} <= set(mac["label"].values.tolist())
+    assert np.mean(lab_a == lab_i) >= 0.95
+    # N-2 on Σ_M: two points, matched as a whole; on Σ_μ its 2 clusters of 3 points
+    a = int(np.nonzero(mac["label"].values == "N-2")[0][0])
+    assert np.isfinite(mac["points_x"].values[a]).sum() == 2
+    assert int(mac["n_clusters"][a]) == 2 and int(mac["micro_period"][a]) == 6
