@@ -9,7 +9,8 @@ so nothing recompiles).
 
 **Brute force.** After every section step each unfinished trajectory's state is looked up
 in a grid of cells on the section ("fate grid"): cells holding a point of a confirmed
-attractor, and cells of grid points whose fate is already known. A trajectory stops when
+attractor (for periodic attractors a finer grid of ``attractor_cell``), and cells of grid
+points whose fate is already known and shared by all their grid neighbours. A trajectory stops when
 ``stop_after[0]`` consecutive states fall in cells of one attractor, or ``stop_after[1]``
 in basin cells of one fate. Trajectories that have not stopped after ``discover_meshes``
 meshes are candidates for new attractors: `classify_section` (the analysis of
@@ -270,18 +271,29 @@ class _Settings:
     match_tol: float
     chaos_steps: int
     lyapunov_meshes: int
+    attractor_cell: float
 
 
 class _Runner:
     """Runs batches of initial conditions through the early-stopping brute force, sharing
     one fate grid and one catalogue."""
 
-    def __init__(self, sys: System, grid: _Grid, cfg: _Settings, catalogue=None):
+    def __init__(self, sys: System, grid: _Grid, cfg: _Settings, catalogue=None, topo=None):
         self.sys, self.grid, self.cfg = sys, grid, cfg
         self.r = sys.r
         self.step = sys.section_step(cfg.section)
         self.P = grid.phases
-        self.codes = np.zeros(self.P * grid.size, np.int32)
+        self.codes = np.zeros(self.P * grid.size, np.int32)  # basin cells, non-periodic attractors
+        # periodic attractors: a finer grid of cells of attractor_cell (their points are few)
+        h = cfg.attractor_cell
+        nxa = min(4096, int(math.ceil(grid.nx * grid.dx / h)))
+        nva = min(4096, int(math.ceil(grid.nv * grid.dv / h)))
+        hx, hv = grid.nx * grid.dx / nxa, grid.nv * grid.dv / nva
+        self.agrid = _Grid(grid.x0 - grid.dx / 2 + hx / 2, grid.v0 - grid.dv / 2 + hv / 2, hx, hv,
+                           nxa, nva, self.P)
+        self.acodes = np.zeros(self.P * self.agrid.size, np.int32)
+        # the basin grid: (ny, nx), the fate of every grid point so far, the cell of each
+        self.topo = topo
         self.cat = catalogue if catalogue is not None else _Catalogue()
         self.shared = 0
         self.confirmations = 0
@@ -327,10 +339,45 @@ class _Runner:
 
     # -- the catalogue ------------------------------------------------------------------
     def _register(self, a, e):
-        g = self.grid
+        g, codes = (self.agrid, self.acodes) if e["periodic"] else (self.grid, self.codes)
         cells = g.index(e["reg_points"])
         flat = np.where(cells >= 0, np.asarray(e["reg_phase"]) % self.P * g.size + cells, -1)
-        self.shared += _claim(self.codes, flat, a, True)
+        self.shared += _claim(codes, flat, a, True)
+
+    def claim_interior(self, gidx):
+        """Mark as basin cells the cells of grid points ``gidx`` (global flat indices) whose
+        fate is known and equals that of each of their grid neighbours (left, right, below,
+        above). A grid point next to another fate is never used to stop a trajectory: its
+        cell may hold the boundary."""
+        if self.topo is None or not len(gidx):
+            return
+        (ny, nx), gfate, cell_of = self.topo
+        c = np.unique(np.asarray(gidx))
+        f = gfate[c]
+        j, i = c // nx, c % nx
+        ok = f >= 0
+        for dj, di in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            jj, ii = j + dj, i + di
+            inside = (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx)
+            nb = np.where(inside, jj * nx + ii, 0)
+            ok &= ~inside | (gfate[nb] == f)
+        if np.any(ok):
+            self.shared += _claim(self.codes, cell_of[c[ok]], f[ok], False)
+
+    def finished(self, gidx, f):
+        """Record fates of grid points and claim the cells that became interior."""
+        if self.topo is None:
+            return
+        (ny, nx), gfate, _ = self.topo
+        gidx = np.asarray(gidx)
+        gfate[gidx] = f
+        j, i = gidx // nx, gidx % nx
+        around = [gidx]
+        for dj, di in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            jj, ii = j + dj, i + di
+            inside = (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx)
+            around.append((jj * nx + ii)[inside])
+        self.claim_interior(np.concatenate(around))
 
     def confirm(self, pts, st, contact, imp, k_first, old):
         """Classify candidates from their own micro-section points ``pts`` (C, n_keep, d)
@@ -426,7 +473,7 @@ class _Runner:
         return fates
 
     # -- the stream -----------------------------------------------------------------------
-    def run(self, ics, progress=None):
+    def run(self, ics, progress=None, gidx=None):
         """Fates (N,) and meshes (steps) integrated (N,) of initial states ics (N, d) at
         the start of mesh ``start``. Every call advances the working set by one step (one
         mesh, or one period); section lookups every ``step`` calls, at the phase of the
@@ -439,7 +486,6 @@ class _Runner:
         W, H = cfg.batch, cfg.n_keep
         fate = np.full(N, UNRESOLVED_FATE)
         used = np.zeros(N, int)
-        ic_cells = g.index(ics)
         nxt = 0  # the next initial condition to enter
         slot = np.full(W, -1)
         y = np.zeros((W, d))
@@ -458,9 +504,8 @@ class _Runner:
             idx = slot[sl]
             fate[idx] = f
             used[idx] = meshes[sl] // step
-            good = f >= 0
-            if np.any(good):
-                self.shared += _claim(self.codes, ic_cells[idx[good]], f[good], False)
+            if gidx is not None:
+                self.finished(gidx[idx], f)
             slot[sl] = -1
             if progress is not None:
                 progress.step(len(idx))
@@ -501,6 +546,10 @@ class _Runner:
             cells = g.index(y)
             inside = act & (cells >= 0)
             code = np.where(inside, self.codes[np.where(inside, ph * g.size + cells, 0)], 0)
+            acell = self.agrid.index(y)
+            ain = act & (acell >= 0)
+            acode = np.where(ain, self.acodes[np.where(ain, ph * self.agrid.size + acell, 0)], 0)
+            code = np.where(acode != 0, acode, code)
             known = code > 0
             f_now = np.where(known, (code - 1) // 2, -9)
             is_att = known & (code % 2 == 1)
@@ -734,7 +783,7 @@ def uncertainty_exponent(basin, eps=None) -> dict:
 # The public entry points
 # ---------------------------------------------------------------------------------------
 def _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
-              match_tol, chaos_steps, lyapunov_meshes):
+              match_tol, chaos_steps, lyapunov_meshes, attractor_cell=0.01):
     step = sys.section_step(section)
     if batch is None:
         batch = 1 << max(8, min(12, int(math.floor(math.log2(max(N // 16, 1))))))
@@ -753,7 +802,10 @@ def _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_a
     if not (isinstance(match_tol, (int, float)) and math.isfinite(match_tol) and match_tol > 0):
         raise ValueError(f"match_tol must be a positive number (state units), got {match_tol!r}")
     start = _validate.count("start", start, 0)
-    return _Settings(section=section, start=start, batch=batch,
+    if not (isinstance(attractor_cell, (int, float)) and math.isfinite(attractor_cell)
+            and attractor_cell > 0):
+        raise ValueError(f"attractor_cell must be a positive number (state units), got {attractor_cell!r}")
+    return _Settings(attractor_cell=float(attractor_cell), section=section, start=start, batch=batch,
                      max_steps=max(1, -(-max_meshes // step)),
                      discover_steps=max(2, -(-discover_meshes // step)), stop_after=sa,
                      n_keep=n_keep, match_tol=float(match_tol),
@@ -779,7 +831,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
            batch: int | None = None, max_meshes: int = 3000, discover_meshes: int = 100,
            stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
            margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
-           entropy_box: int = 5, cell_steps: int | None = None, directory=None,
+           entropy_box: int = 5, cell_steps: int | None = None, attractor_cell: float = 0.01,
+           directory=None,
            chunk: int | None = None, progress: bool = False):
     """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``.
 
@@ -806,6 +859,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
       this (Hausdorff, state units) are the same attractor.
     - ``margin``: the fate grid extends the basin grid by this fraction of its size on
       every side (states outside it are never looked up, only integrated).
+    - ``attractor_cell``: the cell size (state units) of the grid that marks the points of
+      periodic attractors; a trajectory must come this close to stop on an attractor.
     - ``cell_steps``: section steps per cell-mapping step (default: at least 8 meshes), so
       that the map contracts more than a cell across a step.
     - ``directory``: write each chunk of ``chunk`` grid points there as it finishes and
@@ -835,7 +890,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     vs = np.linspace(*v)
     N = len(xs) * len(vs)
     cfg = _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
-                    match_tol, chaos_steps, lyapunov_meshes)
+                    match_tol, chaos_steps, lyapunov_meshes, attractor_cell)
     grid = _fate_grid(sys, cfg, xs, vs, margin)
     step = sys.section_step(section)
     if cell_steps is None:
@@ -843,6 +898,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     cell_steps = _validate.count("cell_steps", cell_steps, 1)
     X, V = np.meshgrid(xs, vs)
     ics = np.stack([X.ravel(), V.ravel()], 1)
+    shape = (len(vs), len(xs))
     settings = {"method": method, "section": section, "x": list(x), "v": list(v),
                 "settings": dataclasses.asdict(cfg), "margin": margin, "cell_steps": cell_steps,
                 "system": _describe(system)}
@@ -854,18 +910,20 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     complete = True
     if method == "brute":
         fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk, settings,
-                                                     bar)
+                                                     bar, shape)
     else:
-        runner = _Runner(sys, grid, cfg)
+        gfate = np.full(N, UNRESOLVED_FATE)
+        runner = _Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
         cgrid_fate, boundary, sink, n_groups = _cell_map(runner, xs, vs, cell_steps)
         fate = cgrid_fate.ravel().copy()
         used = np.full(N, cell_steps)
         redo = np.nonzero(boundary.ravel())[0]
         keep = np.nonzero(~boundary.ravel() & (fate >= 0))[0]
         # the mapped cells are known basin cells for the brute-force redo
-        runner.shared += _claim(runner.codes, grid.index(ics[keep]), fate[keep], False)
+        gfate[keep] = fate[keep]
+        runner.claim_interior(keep)
         if len(redo):
-            f2, u2 = runner.run(ics[redo])
+            f2, u2 = runner.run(ics[redo], gidx=redo)
             fate[redo] = f2
             used[redo] = u2 + cell_steps
         cat, shared = runner.cat, runner.shared
@@ -885,7 +943,13 @@ def _fate_grid(sys, cfg, xs, vs, margin):
     mx = int(round(margin * len(xs)))
     mv = int(round(margin * len(vs)))
     P = sys.r if (cfg.section == "micro" and sys.r > 1) else 1
-    return _Grid(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
+    g = _Grid(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
+    if P * g.size > 60_000_000:
+        raise ValueError(f"the fate grid would hold {P} phases × {g.size} cells = {P * g.size:.3g} "
+                         "cells (section='micro' keeps one copy per mesh phase of r = "
+                         f"{sys.r}); allowed: at most 6e7 — use section='macro', a coarser grid or "
+                         "a smaller margin")
+    return g
 
 
 def _describe(system):
@@ -897,7 +961,7 @@ def _describe(system):
         return json.dumps({"type": type(system).__name__})
 
 
-def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar):
+def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape):
     """Brute force over the grid in chunks; with a directory each chunk is written as it
     finishes, and finished chunks are read back instead of recomputed."""
     N = len(ics)
@@ -937,11 +1001,8 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar):
                 bar.step(len(idx))
                 continue
             # the state every chunk starts from: the catalogue and the finished points
-            runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()))
-            done = np.nonzero(fate >= 0)[0]
-            if len(done):
-                runner.shared += _claim(runner.codes, grid.index(ics[done]), fate[done], False)
-            f, u = runner.run(ics[idx], progress=bar)
+            runner = _restored(sys, grid, cfg, cat, fate, ics, shape)
+            f, u = runner.run(ics[idx], progress=bar, gidx=idx)
             fate[idx], used[idx] = f, u
             cat = runner.cat
             shared = runner.shared
@@ -954,12 +1015,17 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar):
         warnings.warn("basins interrupted: the finished chunks are kept; unfinished points are "
                       "labelled −2", stacklevel=3)
     # the shared cells of the final state (the same whichever chunks were resumed)
-    if True:
-        runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()))
-        done = np.nonzero(fate >= 0)[0]
-        runner.shared += _claim(runner.codes, grid.index(ics[done]), fate[done], False)
-        shared = runner.shared
+    shared = _restored(sys, grid, cfg, cat, fate, ics, shape).shared
     return fate, used, cat, shared, complete
+
+
+def _restored(sys, grid, cfg, cat, fate, ics, shape):
+    """A runner in the state rebuilt from saved data alone: the catalogue's cells and the
+    interior grid points among the finished ones."""
+    runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()),
+                     topo=(shape, fate.copy(), grid.index(ics)))
+    runner.claim_interior(np.nonzero(fate >= 0)[0])
+    return runner
 
 
 def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, complete):

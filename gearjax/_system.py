@@ -7,8 +7,10 @@ combination period r. `as_system(system, solver)` wraps either kind once, and th
 speak only to the wrapper — the way every tool of Attractors.jl speaks to one abstract
 dynamical system. Nothing outside this module dispatches on the kind of system.
 
-What a new kind of system must provide (a subclass of `System`): ``block``,
-``block_stats``, ``section_points``, ``step_time``, ``dim``, ``r``, ``check_state``.
+The interface is ``block`` / ``block_stats`` (n steps for a batch, with status, contact and
+impacts), ``section_points`` (the states at every section step), ``step_time``, ``dim``,
+``r``, ``has_contact`` and ``check_state``. A new kind of system gets a branch in
+`as_system` and in those methods; the analyses do not change.
 
 A *step* is one application of the system's basic map: one mesh for a gear model (the
 micro map), one forcing period for a `ForcedSystem`. The macro map is r steps.
