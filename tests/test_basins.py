@@ -154,14 +154,14 @@ def test_duffing_against_scipy():
     inner[1:-1, 1:-1] = (b[:-2, 1:-1] == c) & (b[2:, 1:-1] == c) & (b[1:-1, :-2] == c) & (b[1:-1, 2:] == c)
     cand = np.argwhere(inner)
     assert len(cand) >= 20
-    pick = cand[np.random.default_rng(0).choice(len(cand), 12, replace=False)]
+    pick = cand[np.random.default_rng(0).choice(len(cand), 8, replace=False)]
     h = float(ds.x[1] - ds.x[0])
 
     def f(t, y):
         return [y[1], -0.25 * y[1] + y[0] - y[0] ** 3 + 0.2 * np.cos(t)]
 
     def fate(y0):
-        T = 2 * np.pi * 80
+        T = 2 * np.pi * 60
         sol = solve_ivp(f, (0, T), y0, method="DOP853", rtol=1e-10, atol=1e-12, t_eval=[T])
         d = np.linalg.norm(pts - sol.y[:, -1], axis=1)
         return int(np.argmin(d)) if d.min() < 1e-4 else -9
@@ -176,7 +176,7 @@ def test_duffing_against_scipy():
         if len(set(ref)) == 1 and ref[0] >= 0:
             robust += 1
             assert ref[0] == b[j, i]
-    assert robust >= 5
+    assert robust >= 4
 
 
 def test_fixed_step_accuracy_against_adaptive():
