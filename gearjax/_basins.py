@@ -611,7 +611,7 @@ def _groups(f):
 
 
 def _cell_map(runner: _Runner, xs, vs, cell_steps):
-    sys, cfg, r = runner.sys, runner.cfg, runner.r
+    cfg = runner.cfg
     nx, nv = len(xs), len(vs)
     dx, dv = xs[1] - xs[0], vs[1] - vs[0]
     nc = nx * nv

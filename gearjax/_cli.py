@@ -73,7 +73,7 @@ def _demo(args) -> int:
                     f"state reaches, {n} × {n} states at mesh 0")
         fig.savefig(out / "basins.png", dpi=130)
         plt.close(fig)
-        basin_line = ", ".join(f"{bds['label'].values[a]} {100 * float(bds['fraction'][a]):.1f} %"
+        basin_line = ", ".join(f"{bds['label'].values[a]} {100 * float(bds['fraction'][a]):.3g} %"
                                for a in range(bds.sizes["attractor"]))
     spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == 0 else None
     fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
@@ -208,7 +208,6 @@ def _basins_cmd(args) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    import numpy as np
 
     import gearjax as gj
 
