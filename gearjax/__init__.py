@@ -39,6 +39,9 @@ from ._engine import mesh_map as mesh_map  # noqa: E402
 from ._engine import simulate as simulate  # noqa: E402
 from ._forced import ForcedSystem as ForcedSystem  # noqa: E402
 from ._gearpair import GearPair as GearPair  # noqa: E402
+from ._record import TERecord as TERecord  # noqa: E402
+from ._record import load_record as load_record  # noqa: E402
+from ._record import synthetic_record as synthetic_record  # noqa: E402
 from ._stability import Floquet as Floquet  # noqa: E402
 from ._stability import Lyapunov as Lyapunov  # noqa: E402
 from ._stability import PeriodicOrbit as PeriodicOrbit  # noqa: E402

@@ -1,0 +1,198 @@
+"""Measured transmission-error records (MODEL.md §5): the data side of identification.
+
+`TERecord` holds samples of the dynamic transmission error x (``quantity="dte"``) or of
+the encoder quantity R_bp θ_p − R_bg θ_g = x + e(t) (``quantity="te"``), in metres, at
+uniformly spaced times t [s] with t = 0 at the start of mesh ``first_mesh``.
+`load_record` reads CSV or NPZ files; `synthetic_record` makes test data from the exact
+engine. (The fit itself, `gj.fit`, is issue 11's next part.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["TERecord", "load_record", "synthetic_record"]
+
+_UNITS = {"m": 1.0, "um": 1e-6}
+
+
+@dataclasses.dataclass(frozen=True, init=False)
+class TERecord:
+    """A transmission-error record.
+
+    - ``t``: sample times [s], uniformly spaced, t = 0 at the start of mesh ``first_mesh``.
+    - ``values``: the samples in metres (converted from ``unit`` on construction).
+    - ``quantity``: ``"dte"`` (x) or ``"te"`` (x + e(t)); ``omega_m``: mesh frequency [rad/s].
+    - ``first_mesh``: the mesh index at t = 0 (``None``: unknown, to be found by the fit).
+    """
+
+    t: np.ndarray
+    values: np.ndarray
+    quantity: str
+    omega_m: float
+    first_mesh: int | None
+
+    def __init__(self, t, values, *, quantity: str = "dte", unit: str = "m", omega_m,
+                 first_mesh: int | None = 0):
+        t = np.asarray(t, dtype=float)
+        x = np.asarray(values, dtype=float)
+        if t.ndim != 1 or x.ndim != 1:
+            raise ValueError(f"t and values must be 1-d arrays, got shapes {t.shape} and {x.shape}")
+        if len(t) != len(x):
+            raise ValueError(f"t and values must have the same length, got {len(t)} and {len(x)}")
+        if len(t) < 4:
+            raise ValueError(f"a record needs at least 4 samples, got {len(t)}")
+        if quantity not in ("dte", "te"):
+            raise ValueError(f"quantity must be 'dte' or 'te', got {quantity!r}")
+        if unit not in _UNITS:
+            raise ValueError(f"unit must be one of {sorted(_UNITS)}, got {unit!r}")
+        for name, arr in (("t", t), ("values", x)):
+            bad = ~np.isfinite(arr)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                raise ValueError(f"{name} must be finite: sample {i} is {arr[i]!r}")
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            i = int(np.argmax(dt <= 0))
+            raise ValueError(f"t must be increasing: t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r}")
+        h = (t[-1] - t[0]) / (len(t) - 1)
+        dev = float(np.max(np.abs(dt - h)) / h)
+        if dev > 1e-6:
+            raise ValueError(f"t must be uniformly spaced: the steps deviate from their mean "
+                             f"{h:.6g} s by up to {100 * dev:.3g} %; allowed: 1e-4 %")
+        try:
+            w = float(omega_m)
+        except (TypeError, ValueError):
+            raise ValueError(f"omega_m must be a number (rad/s), got {omega_m!r}") from None
+        if not (math.isfinite(w) and w > 0):
+            raise ValueError(f"omega_m must be a positive finite mesh frequency (rad/s), got {omega_m!r}")
+        T_m = 2 * math.pi / w
+        span = t[-1] - t[0] + h
+        if span < 2 * T_m * (1 - 1e-9):
+            raise ValueError(f"a record must cover at least two meshes (2 T_m = {2 * T_m:.6g} s at "
+                             f"omega_m = {w:.6g} rad/s), got {span:.6g} s")
+        if first_mesh is not None:
+            if isinstance(first_mesh, bool) or int(first_mesh) != first_mesh or first_mesh < 0:
+                raise ValueError(f"first_mesh must be None (unknown) or an integer >= 0, "
+                                 f"got {first_mesh!r}")
+            first_mesh = int(first_mesh)
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "values", x * _UNITS[unit])
+        object.__setattr__(self, "quantity", quantity)
+        object.__setattr__(self, "omega_m", w)
+        object.__setattr__(self, "first_mesh", first_mesh)
+
+    @property
+    def dt(self) -> float:
+        """Sample spacing [s]."""
+        return float((self.t[-1] - self.t[0]) / (len(self.t) - 1))
+
+    @property
+    def mesh_period(self) -> float:
+        """T_m = 2π / ω_m [s]."""
+        return 2 * math.pi / self.omega_m
+
+    @property
+    def samples_per_mesh(self) -> float:
+        return self.mesh_period / self.dt
+
+    @property
+    def n_meshes(self) -> float:
+        """Meshes covered by the record."""
+        return (self.t[-1] - self.t[0] + self.dt) / self.mesh_period
+
+    def __len__(self):
+        return len(self.t)
+
+
+def load_record(path, *, omega_m, quantity: str | None = None, unit: str | None = None,
+                first_mesh: int | None = 0) -> TERecord:
+    """Read a record from CSV or NPZ.
+
+    - CSV: a header naming the columns, ``t`` in seconds and ``dte`` or ``te``; the unit of
+      the samples in the header (``dte[um]``, ``te[m]``) or as ``unit``; ``#`` lines are
+      comments.
+    - NPZ: arrays ``t`` and ``dte`` or ``te``; optional scalars ``unit`` (str),
+      ``omega_m``, ``first_mesh``. Read with ``allow_pickle=False``.
+
+    Arguments given here override what the file says; a conflict is refused.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"path {str(path)!r} does not exist")
+    if path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as z:
+            keys = set(z.files)
+            q = [k for k in ("dte", "te") if k in keys]
+            if "t" not in keys or len(q) != 1:
+                raise ValueError(f"{path.name}: an NPZ record needs arrays 't' and one of 'dte', "
+                                 f"'te'; found {sorted(keys)}")
+            t, vals = z["t"], z[q[0]]
+            f_unit = str(z["unit"]) if "unit" in keys else None
+        col, f_q = q[0], q[0]
+    elif path.suffix in (".csv", ".txt"):
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        if not lines:
+            raise ValueError(f"{path.name}: empty file")
+        header = [h.strip().lower() for h in lines[0].split(",")]
+        names = [h.split("[")[0].strip() for h in header]
+        if "t" not in names or sum(n in ("dte", "te") for n in names) != 1:
+            raise ValueError(f"{path.name}: the header must name a column 't' and one of 'dte', "
+                             f"'te'; got {lines[0]!r}")
+        it = names.index("t")
+        iv = next(i for i, n in enumerate(names) if n in ("dte", "te"))
+        f_q = names[iv]
+        f_unit = header[iv].split("[")[1].rstrip("]").strip() if "[" in header[iv] else None
+        if f_unit == "μm":
+            f_unit = "um"
+        try:
+            data = np.array([[float(c) for c in ln.split(",")] for ln in lines[1:]])
+        except ValueError as exc:
+            raise ValueError(f"{path.name}: a data row is not numeric ({exc})") from None
+        if data.ndim != 2 or data.shape[0] < 1 or data.shape[1] != len(names):
+            raise ValueError(f"{path.name}: rows must have {len(names)} comma-separated numbers")
+        t, vals = data[:, it], data[:, iv]
+    else:
+        raise ValueError(f"path must be a .csv or .npz file, got {path.name!r}")
+    if quantity is not None and quantity != f_q:
+        raise ValueError(f"quantity={quantity!r} but {path.name} holds {f_q!r}")
+    if unit is not None and f_unit is not None and unit != f_unit:
+        raise ValueError(f"unit={unit!r} but {path.name} says {f_unit!r}")
+    return TERecord(t, vals, quantity=f_q, unit=unit or f_unit or "m", omega_m=omega_m,
+                    first_mesh=first_mesh)
+
+
+def synthetic_record(pair, y0, n_meshes: int, samples_per_mesh: int = 32, *, noise: float = 0.0,
+                     seed: int = 0, quantity: str = "dte", start: int = 0) -> TERecord:
+    """A record from the exact engine: ``pair`` (a `gj.GearPair`) simulated from the
+    nondimensional state ``y0`` at the start of mesh ``start`` over ``n_meshes`` meshes,
+    ``samples_per_mesh`` samples each, plus Gaussian noise of standard deviation ``noise``
+    [m]. ``quantity="te"`` adds the static transmission error e(t)."""
+    from ._engine import simulate
+    from ._gearpair import GearPair
+
+    if not isinstance(pair, GearPair):
+        raise TypeError(f"pair must be a gj.GearPair, got {type(pair).__name__}")
+    if quantity not in ("dte", "te"):
+        raise ValueError(f"quantity must be 'dte' or 'te', got {quantity!r}")
+    if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise must be a standard deviation >= 0 (m), got {noise!r}")
+    m = pair.nondim()
+    tr = simulate(m, np.asarray(y0, dtype=float), int(n_meshes), int(samples_per_mesh), start)
+    if int(tr.status) != 0:
+        raise ValueError("the simulated trajectory failed (diverged or non-finite); "
+                         "choose another y0 or pair")
+    tau = np.asarray(tr.tau) - float(start) * float(m.T)
+    x = np.asarray(tr.x)
+    if quantity == "te":
+        s = np.asarray(tr.tau) - np.asarray(tr.mesh) * float(m.T)  # time since the mesh began
+        x = x + np.asarray(m.te(s))
+    t = tau / float(m.omega_n)
+    vals = x * float(m.b)
+    if noise > 0:
+        vals = vals + np.random.default_rng(seed).normal(0.0, noise, len(vals))
+    return TERecord(t, vals, quantity=quantity, unit="m", omega_m=pair.omega_m, first_mesh=int(start))
