@@ -133,7 +133,7 @@ def load_record(path, *, omega_m, quantity: str | None = None, unit: str | None 
                                  f"'te'; found {sorted(keys)}")
             t, vals = z["t"], z[q[0]]
             f_unit = str(z["unit"]) if "unit" in keys else None
-        col, f_q = q[0], q[0]
+        f_q = q[0]
     elif path.suffix in (".csv", ".txt"):
         lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
         if not lines:
