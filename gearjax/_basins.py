@@ -74,10 +74,6 @@ def _axis(name, spec):
     return float(lo), float(hi), int(n)
 
 
-def _as_system(system, solver):
-    return as_system(system, solver)
-
-
 def _check_choice(name, value, allowed):
     if value not in allowed:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
@@ -160,14 +156,22 @@ def _hausdorff(a, b):
 class _Catalogue:
     """Confirmed attractors: label, periods, clusters, λ_max, section points."""
 
-    FIELDS = ("label", "micro_period", "macro_period", "n_clusters", "cluster_sizes",
-              "lyapunov", "lyapunov_error", "contact", "impacts")
-
     def __init__(self):
         self.items = []
 
     def __len__(self):
         return len(self.items)
+
+    def points(self):
+        """The Σ_M points of every entry, NaN-padded: (x (A, P), v (A, P))."""
+        n = max([len(e["macro"]) for e in self.items] + [1])
+        px = np.full((len(self.items), n), np.nan)
+        pv = np.full((len(self.items), n), np.nan)
+        for a, e in enumerate(self.items):
+            m = np.asarray(e["macro"]).reshape(-1, 2)
+            px[a, : len(m)] = m[:, 0]
+            pv[a, : len(m)] = m[:, 1]
+        return px, pv
 
     def match(self, item, grid, match_tol):
         """Index of the entry ``item`` coincides with, or −1."""
@@ -296,7 +300,6 @@ class _Runner:
         self.topo = topo
         self.cat = catalogue if catalogue is not None else _Catalogue()
         self.shared = 0
-        self.confirmations = 0
         for a, e in enumerate(self.cat.items):
             self._register(a, e)
 
@@ -387,7 +390,6 @@ class _Runner:
         computed only for the ``old`` ones without a period: the others get another
         chance later."""
         cfg, r = self.cfg, self.r
-        self.confirmations += len(pts)
         fates = np.full(len(pts), UNRESOLVED_FATE)
         # classify_section takes one mesh phase per call: group by phase
         rel = (np.asarray(k_first) - cfg.start) % r
@@ -880,7 +882,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     _check_choice("method", method, ("brute", "cell"))
     x = _axis("x", x)
     v = _axis("v", v)
-    sys = _as_system(system, solver)
+    sys = as_system(system, solver)
     if sys.dim not in (None, 2):
         raise ValueError(f"basins need a 2-d state, the system has {sys.dim}")
     _check_section(sys, section, method)
@@ -938,11 +940,16 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     return ds
 
 
+def _phases(sys, section):
+    """Copies of the fate grid: one per mesh phase on Σ_μ when r > 1, else one."""
+    return sys.r if (section == "micro" and sys.r > 1) else 1
+
+
 def _fate_grid(sys, cfg, xs, vs, margin):
     dx, dv = xs[1] - xs[0], vs[1] - vs[0]
     mx = int(round(margin * len(xs)))
     mv = int(round(margin * len(vs)))
-    P = sys.r if (cfg.section == "micro" and sys.r > 1) else 1
+    P = _phases(sys, cfg.section)
     g = _Grid(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
     if P * g.size > 60_000_000:
         raise ValueError(f"the fate grid would hold {P} phases × {g.size} cells = {P * g.size:.3g} "
@@ -974,7 +981,6 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape):
     fate = np.full(N, UNRESOLVED_FATE)
     used = np.zeros(N, int)
     cat = _Catalogue()
-    shared = 0
     d = None
     if directory is not None:
         d = Path(directory)
@@ -1005,7 +1011,6 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape):
             f, u = runner.run(ics[idx], progress=bar, gidx=idx)
             fate[idx], used[idx] = f, u
             cat = runner.cat
-            shared = runner.shared
             if path is not None:
                 tmp = path.with_name(path.stem + ".tmp.npz")
                 np.savez(tmp, fate=f, used=u, catalogue=np.asarray(cat.to_json()))
@@ -1032,13 +1037,8 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     A = len(cat)
     N = basin.size
     names, units = _state_names(sys)
-    npts = max([len(e["macro"]) for e in cat.items] + [1])
-    px = np.full((A, npts), np.nan)
-    pv = np.full((A, npts), np.nan)
-    for a, e in enumerate(cat.items):
-        m = np.asarray(e["macro"]).reshape(-1, 2)
-        px[a, : len(m)] = m[:, 0]
-        pv[a, : len(m)] = m[:, 1]
+    px, pv = cat.points()
+    npts = px.shape[1]
     counts = np.array([np.sum(basin == a) for a in range(A)], float)
     frac = counts / N
     err = np.sqrt(frac * (1 - frac) / N)
@@ -1105,7 +1105,7 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     """
     import xarray as xr
 
-    sys = _as_system(system, solver)
+    sys = as_system(system, solver)
     arr = np.asarray(ics, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 1:
         raise ValueError(f"ics must be an array of initial states (B, 2), got shape {arr.shape}")
@@ -1120,20 +1120,15 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     span = np.maximum(hi - lo, 10 * cell)
     lo, hi = lo - span / 2, hi + span / 2
     n = np.ceil((hi - lo) / cell).astype(int) + 1
-    P = sys.r if (section == "micro" and sys.r > 1) else 1
-    grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), P)
+    grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, section))
     runner = _Runner(sys, grid, cfg)
     fate, used = runner.run(arr)
     cat = runner.cat
     A, B = len(cat), len(arr)
     frac = np.array([np.mean(fate == a) for a in range(A)])
     err = np.sqrt(frac * (1 - frac) / B)
-    npts = max([len(e["macro"]) for e in cat.items] + [1])
-    px = np.full((A, npts), np.nan)
-    pv = np.full((A, npts), np.nan)
-    for a, e in enumerate(cat.items):
-        px[a, : len(e["macro"])] = e["macro"][:, 0]
-        pv[a, : len(e["macro"])] = e["macro"][:, 1]
+    px, pv = cat.points()
+    npts = px.shape[1]
     fd = float(np.mean(fate == DIVERGED_FATE))
     fu = float(np.mean(fate == UNRESOLVED_FATE))
     ds = xr.Dataset(

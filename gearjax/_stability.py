@@ -34,11 +34,6 @@ def _prepare(system, solver):
     return sys, sys.step_time, sys.dim
 
 
-def _block(sys, y, k0, n):
-    """n map steps from step index k0 for a batch of states (B, d): (y_n, status)."""
-    return sys.block(y, k0, n)
-
-
 def _states(y0, d=None):
     y0 = jnp.asarray(y0, dtype=jnp.result_type(float))
     if y0.ndim not in (1, 2) or (d is not None and y0.shape[-1] != d):
@@ -92,7 +87,7 @@ def _lyap_core(system, y0, k0, n_blocks, every, m, n_seg):
         k = k0 + i * every
 
         def g(yy):
-            y1, st = _block(system, yy, k, every)
+            y1, st = system.block(yy, k, every)
             return y1, st
 
         def jv(v):
@@ -163,7 +158,7 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
         raise ValueError(f"n_exponents must be <= the state dimension {d}, got {m}")
     status0 = jnp.full(y.shape[:1], OK)
     if transient:
-        y, status0 = _block(system, y, jnp.asarray(start), transient)
+        y, status0 = system.block(y, jnp.asarray(start), transient)
         y = jnp.where(jnp.isfinite(y), y, 0.0)
     y_end, S, seg, status = _lyap_core(system, y, jnp.asarray(start + transient),
                                        n_blocks, every, m, n_seg)
@@ -226,7 +221,7 @@ def _G_and_J(system, y, start, steps):
     d = y.shape[-1]
 
     def g(yy):
-        y1, st = _block(system, yy, start, steps)
+        y1, st = system.block(yy, start, steps)
         return y1 - yy, st
 
     def col(e):
@@ -237,7 +232,7 @@ def _G_and_J(system, y, start, steps):
 
 @eqx.filter_jit
 def _G_only(system, y, start, steps):
-    y1, st = _block(system, y, start, steps)
+    y1, st = system.block(y, start, steps)
     return y1 - y, st
 
 
