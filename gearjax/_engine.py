@@ -518,6 +518,35 @@ def _mesh_smooth(model: Model, y, k, solver: Solver):
     return y1, R1
 
 
+def _dense_smooth(model: Model, y0, start, n_meshes: int, spm: int, solver: Solver):
+    """`_dense` for the smoothed switch: fixed Tsit5 steps (``solver.smooth_steps`` per mesh,
+    a multiple of ``spm`` so every sample is a step end), reverse-mode differentiable."""
+    T = model.T
+    ts = T * jnp.arange(1, spm + 1) / spm
+
+    def step(y, k):
+        delta = model.mesh_error(k)
+
+        def field(s, y, args):
+            u = y[0] - model.te(s) - delta
+            a = (model.force(s) - 2 * model.zeta * y[1]
+                 - model.stiffness(s) * smooth_force(u, solver.smooth_width))
+            return jnp.stack([y[1], a])
+
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(field), diffrax.Tsit5(), t0=0.0, t1=T, dt0=T / solver.smooth_steps,
+            y0=y, stepsize_controller=diffrax.ConstantStepSize(), saveat=diffrax.SaveAt(ts=ts),
+            max_steps=solver.smooth_steps + 1, throw=False)
+        ys = jnp.concatenate([y[None], sol.ys[:-1]], axis=0)
+        u = ys[:, 0] - model.te(ts - ts[0]) - delta
+        return sol.ys[-1], (ys, _region(u))
+
+    ks = start + jnp.arange(n_meshes)
+    y_end, (ys, Rs) = lax.scan(step, y0, ks)
+    ok = jnp.all(jnp.isfinite(ys)) & jnp.all(jnp.abs(ys) <= solver.bound)
+    return ys, Rs, jnp.where(ok, OK, DIVERGED), y_end
+
+
 # ---------------------------------------------------------------------------------------
 # Public maps
 # ---------------------------------------------------------------------------------------
@@ -639,11 +668,16 @@ def macro_map(model: Model, y, n: int = 1, *, start=0, solver: Solver | None = N
     return iterate(model, y, int(n) * model.r, start, last_only=True, solver=solver).y
 
 
-@eqx.filter_jit
-def _simulate(model, y0, start, n_meshes, spm, solver):
-    _TRACES["simulate"] += 1
+def _dense(tab: _Tables, model: Model, y0, start, n_meshes: int, spm: int, solver: Solver):
+    """States at ``spm`` equally spaced samples in each of ``n_meshes`` meshes from mesh
+    ``start`` (the first sample at the mesh start), for coefficient tables ``tab`` built with
+    ``solver.substeps`` (a multiple of ``spm``) intervals per mesh. One trajectory; pure, and
+    differentiable in forward mode (also with respect to the model, through ``tab``).
+
+    Returns ``(ys (n, spm, 2), contact (n, spm), status, y_end)``: samples after a failure
+    are NaN; ``y_end`` is the state at the end of the last mesh.
+    """
     q = solver.substeps // spm
-    tab = _tables(model, solver.substeps)
 
     def step(carry, k):
         y, R_prev, status = carry
@@ -657,7 +691,16 @@ def _simulate(model, y0, start, n_meshes, spm, solver):
 
     ks = start + jnp.arange(n_meshes)
     carry0 = (y0, jnp.asarray(FORWARD), jnp.asarray(OK))
-    (_, _, status), (ys, Rs) = lax.scan(step, carry0, ks)
+    (y_end, _, status), (ys, Rs) = lax.scan(step, carry0, ks)
+    return ys, Rs, status, jnp.where(status == OK, y_end, jnp.nan)
+
+
+@eqx.filter_jit
+def _simulate(model, y0, start, n_meshes, spm, solver):
+    _TRACES["simulate"] += 1
+    tab = _tables(model, solver.substeps)
+    ys, Rs, status, _ = _dense(tab, model, y0, start, n_meshes, spm, solver)
+    ks = start + jnp.arange(n_meshes)
     T = model.T
     j = jnp.arange(spm)
     tau = (ks[:, None] + j[None, :] / spm) * T

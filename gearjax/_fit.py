@@ -1,0 +1,941 @@
+"""Identification (MODEL.md §5): fit a `GearPair` to a measured transmission-error record.
+
+The method
+----------
+- **Multiple shooting.** The record is cut into segments of ``segment_meshes`` meshes. Each
+  segment is integrated by the exact engine from its own start state (x̄, x̄'), and those
+  start states are fit variables next to the pair's free parameters, initialised from the
+  data (a local quadratic fit of the samples at the segment start). Segments do not have to
+  join up: each one is a short, well-conditioned single-shooting problem, so a multi-stable
+  or chaotic record cannot make the loss a rugged function of the parameters, and the
+  parameters are shared by every segment. The defects where consecutive segments meet are
+  reported (`Fit.continuity`) as a check of the model: with the right parameters and
+  little noise they are small.
+- **Loss.** ½ Σ (record − model)², in units of the template's half-backlash b₀, always with
+  the exact switch for what is reported.
+- **Gradients.** Forward mode (`jax.jvp`) through the exact engine, kinks included (the
+  force is continuous, so no saltation). The Jacobian has P + 2 tangent directions for P
+  parameters: every segment depends only on its own start state, so one tangent that moves
+  every start state's x̄ (and one for x̄') gives all the state columns at once.
+- **Optimiser.** `optax.lbfgs` (zoom line search) in whitened variables: the variables are
+  transformed by the Cholesky factor of the Gauss–Newton matrix JᵀJ at the start of each
+  round, so the first L-BFGS step of a round is a Gauss–Newton step and the problem is
+  nearly isotropic. The loss is an ordinary JAX function to optax; its reverse-mode
+  gradient is supplied by a `jax.custom_vjp` as Jᵀr from the forward-mode Jacobian.
+  ``gradient="smooth"`` instead takes reverse-mode gradients through the smoothed switch
+  (widths ``smooth_widths``, reduced towards zero); its loss, residual and standard errors
+  are still evaluated with the exact switch.
+- **Bounds** by reparameterisation: ζ, b, k₀, m_eq and a harmonic amplitude fitted alone
+  are exp(·) of a free variable; a harmonic fitted with its phase is fitted as its
+  Cartesian pair (κ cos φ, κ sin φ), which keeps κ ≥ 0 and has no singularity at κ = 0.
+- **Gauge.** Only δ_k = δ_p,i − δ_g,j enters the model. With both gears' deviations free,
+  the gear deviations are constrained to sum to zero (``gauge="delta_g"``, the default; or
+  the pinion's with ``gauge="delta_p"``), by fitting them in an orthonormal basis of the
+  zero-sum subspace.
+- **Uncertainty.** Covariance s² (JᵀJ)⁻¹ at the optimum (Gauss–Newton), with
+  s² = Σ r² / (N − n) the residual variance, over all variables (parameters and segment
+  states); the parameter block is mapped to the reported quantities by the Jacobian of the
+  reparameterisation (delta method).
+- **First guess** (``initial="linear"``, no optimisation): linear least squares on the
+  forward-contact linearisation x̄ = 1 + F̄ + w, w'' + 2ζw' + w = Δ(τ) − 1 − F̄ − F̄ Σκ cos(…),
+  discretised exactly for the piecewise-constant δ_k; its per-mesh levels give δ_k (and
+  with it δ_p, δ_g) and its within-mesh harmonics, divided by the linear frequency response,
+  the stiffness (or static-error) harmonics. For Ω ≪ 1 this is the quasi-static estimate
+  (per-mesh means give δ_k plus the mean deflection, the within-mesh shape gives κ_n).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import _engine
+from ._engine import Solver
+from ._gearpair import GearPair
+from ._model import Model
+from ._record import TERecord
+
+__all__ = ["Fit", "fit", "FREE_FIELDS"]
+
+#: GearPair fields that `fit` can free, with their units.
+FREE_FIELDS = {
+    "stiffness_harmonics": "-", "stiffness_phases": "rad",
+    "te_harmonics": "m", "te_phases": "rad",
+    "force_harmonics": "N", "force_phases": "rad",
+    "delta_p": "m", "delta_g": "m",
+    "zeta": "-", "Fm": "N", "backlash": "m", "k0": "N/m", "m_eq": "kg",
+}  # fmt: skip
+_HARMONIC_PAIRS = {"stiffness_harmonics": "stiffness_phases", "te_harmonics": "te_phases",
+                   "force_harmonics": "force_phases"}
+_SCALE = {  # the unit each field is fitted in: multiples of the template's scales
+    "stiffness_harmonics": "1", "stiffness_phases": "1", "te_harmonics": "b", "te_phases": "1",
+    "force_harmonics": "kb", "force_phases": "1", "delta_p": "b", "delta_g": "b",
+    "zeta": "1", "Fm": "kb", "backlash": "2b", "k0": "k", "m_eq": "m",
+}
+_LOG = {"zeta", "backlash", "k0", "m_eq"}  # positive: fitted as exp(variable)
+
+
+# ---------------------------------------------------------------------------------------
+# The problem: data, segments and the parameter layout (static) with the template (leaves)
+# ---------------------------------------------------------------------------------------
+class _Problem(eqx.Module):
+    Zp: int = eqx.field(static=True)
+    Zg: int = eqx.field(static=True)
+    blocks: tuple = eqx.field(static=True)  # (kind, field, phase_field | None, size)
+    L: int = eqx.field(static=True)  # meshes per segment
+    spm: int = eqx.field(static=True)  # samples per mesh
+    substeps: int = eqx.field(static=True)
+    te_model: bool = eqx.field(static=True)  # the model output adds e(t) (a te record, e free)
+    tpl: dict  # template fields in SI (jnp)
+    scales: dict  # b, kb, 2b, k, m, 1
+    omega_m: jax.Array
+    basis: jax.Array  # (Zg or Zp, Z − 1) orthonormal zero-sum basis for the gauged field
+    data: jax.Array  # (S, L, spm) in units of b0
+    mask: jax.Array  # (S, L, spm) 1 where the record has a sample
+    ks: jax.Array  # (S,) first mesh of each segment
+
+    @property
+    def n_params(self):
+        return sum(b[3] for b in self.blocks)
+
+    @property
+    def n_segments(self):
+        return self.data.shape[0]
+
+
+def _si(prob: _Problem, theta):
+    """All GearPair fields in SI from the internal parameter vector (traceable)."""
+    out = dict(prob.tpl)
+    i = 0
+    for kind, field, pfield, size in prob.blocks:
+        z = theta[i:i + size]
+        i += size
+        sc = prob.scales[_SCALE[field]]
+        if kind == "polar":  # z = (a_1..a_n, c_1..c_n): amplitude·(cos φ, sin φ)
+            n = size // 2
+            a, c = z[:n], z[n:]
+            r2 = a * a + c * c
+            pos = r2 > 0
+            a_s, c_s = jnp.where(pos, a, 1.0), jnp.where(pos, c, 0.0)
+            out[field] = sc * jnp.where(pos, jnp.sqrt(jnp.where(pos, r2, 1.0)), 0.0)
+            out[pfield] = jnp.where(pos, jnp.arctan2(c_s, a_s), 0.0)
+        elif kind == "log":
+            out[field] = sc * jnp.exp(z)
+        elif kind == "gauge":
+            out[field] = sc * (prob.basis @ z)
+        else:
+            out[field] = sc * z
+        if out[field].ndim == 1 and size == 1 and field in ("zeta", "Fm", "backlash", "k0", "m_eq"):
+            out[field] = out[field][0]
+    return out
+
+
+def _model(prob: _Problem, si) -> Model:
+    b = si["backlash"] / 2
+    k0, m = si["k0"], si["m_eq"]
+    return Model(prob.Zp, prob.Zg, Omega=prob.omega_m / jnp.sqrt(k0 / m), zeta=si["zeta"],
+                 Fm=si["Fm"] / (k0 * b), kappa=si["stiffness_harmonics"],
+                 phi=si["stiffness_phases"], e=si["te_harmonics"] / b, psi=si["te_phases"],
+                 f=si["force_harmonics"] / (k0 * b), chi=si["force_phases"],
+                 delta_p=si["delta_p"] / b, delta_g=si["delta_g"] / b, b=b, k0=k0, m_eq=m, r=0)
+
+
+def _predict(prob: _Problem, theta, states, smooth=None):
+    """Model samples (S, L, spm) in units of b0, contact state and status per segment.
+
+    ``states`` (S, 2) are the segment start states in units of b0 (and b0 ω_n of the model).
+    ``smooth``: None for the exact switch, else (width, steps) of the smoothed one.
+    """
+    si = _si(prob, theta)
+    model = _model(prob, si)
+    rb = (si["backlash"] / 2) / prob.scales["b"]  # b / b0
+    y0 = states / rb
+    if smooth is None:
+        solver = Solver(substeps=prob.substeps)
+        tab = _engine._tables(model, prob.substeps)
+        seg = lambda y, k: _engine._dense(tab, model, y, k, prob.L, prob.spm, solver)  # noqa: E731
+    else:
+        solver = Solver(switch="smooth", smooth_width=smooth[0], smooth_steps=smooth[1])
+        seg = lambda y, k: _engine._dense_smooth(model, y, k, prob.L, prob.spm, solver)  # noqa: E731
+    ys, R, status, y_end = jax.vmap(seg)(y0, prob.ks)
+    out = ys[..., 0] * rb
+    if prob.te_model:
+        s = model.T * jnp.arange(prob.spm) / prob.spm
+        out = out + model.te(s) * rb
+    return out, R, status, y_end * rb
+
+
+def _residual(prob, theta, states, smooth=None):
+    out, _, _, _ = _predict(prob, theta, states, smooth)
+    r = (prob.data - out) * prob.mask
+    return jnp.where(jnp.isfinite(r), r, prob.data * prob.mask)  # a failed segment: model 0
+
+
+def _jacobian(prob, theta, states):
+    """Residual (S, L, spm) and its Jacobian: J_θ (P, S, L, spm) and the per-segment state
+    columns J_s (2, S, L, spm), from P + 2 forward-mode tangents."""
+    P, S = theta.shape[0], states.shape[0]
+    t_th = jnp.concatenate([jnp.eye(P), jnp.zeros((2, P))])
+    t_st = jnp.concatenate([jnp.zeros((P, S, 2)),
+                            jnp.broadcast_to(jnp.eye(2)[:, None, :], (2, S, 2))])
+    f = lambda th, st: _residual(prob, th, st)  # noqa: E731
+    r, jac = jax.vmap(lambda a, b: jax.jvp(f, (theta, states), (a, b)), out_axes=(None, 0))(t_th, t_st)
+    jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
+    return r, jac[:P], jac[P:]
+
+
+def _normal(prob, theta, states):
+    """Residual, loss, gradient g and Gauss–Newton matrix N = JᵀJ over w = (θ, states)."""
+    r, Jt, Js = _jacobian(prob, theta, states)
+    P, S = Jt.shape[0], states.shape[0]
+    A = Jt.reshape(P, -1)
+    rf = r.reshape(-1)
+    Ntt = A @ A.T
+    Jsr = Js.reshape(2, S, -1)
+    Jtr = Jt.reshape(P, S, -1)
+    Nts = jnp.einsum("psn,csn->psc", Jtr, Jsr).reshape(P, 2 * S)
+    Nss_blocks = jnp.einsum("asn,bsn->sab", Jsr, Jsr)  # (S, 2, 2)
+    Nss = _block_diag(Nss_blocks)
+    N = jnp.block([[Ntt, Nts], [Nts.T, Nss]])
+    # the gradient of ½ r·r with r = data − model is −Jᵀr with J the model Jacobian; here the
+    # Jacobian is that of the residual itself, so g = J_rᵀ r
+    g = jnp.concatenate([A @ rf, jnp.einsum("csn,sn->sc", Jsr, r.reshape(S, -1)).reshape(-1)])
+    return r, 0.5 * jnp.sum(rf * rf), g, N
+
+
+def _block_diag(blocks):
+    S = blocks.shape[0]
+    eye = jnp.eye(S)
+    return jnp.einsum("st,sab->satb", eye, blocks).reshape(2 * S, 2 * S)
+
+
+_normal_jit = eqx.filter_jit(_normal)
+_predict_jit = eqx.filter_jit(_predict)
+
+
+def _split(prob, w):
+    P = prob.n_params
+    return w[:P], w[P:].reshape(-1, 2)
+
+
+def _loss(prob, smooth, w):
+    """½ Σ r² over the flat variables w = (θ, states)."""
+    th, st = _split(prob, w)
+    r = _residual(prob, th, st, smooth)
+    return 0.5 * jnp.sum(r * r)
+
+
+# L-BFGS in whitened variables. Its gradients come from outside the step (the forward-mode
+# Jacobian for the exact switch, reverse mode for the smoothed one), so the line search
+# needs only loss values: a backtracking (Armijo) search from the full step, which in the
+# whitened variables is the Gauss–Newton step.
+_OPT = optax.lbfgs(memory_size=10, scale_init_precond=False,
+                   linesearch=optax.scale_by_backtracking_linesearch(
+                       max_backtracking_steps=30, decrease_factor=0.5, store_grad=False))
+
+
+@eqx.filter_jit
+def _lbfgs_step(prob, smooth, w0, M, z, state, value, grad_w):
+    f = lambda z: _loss(prob, smooth, w0 + M @ z)  # noqa: E731
+    grad = M.T @ grad_w
+    updates, state = _OPT.update(grad, state, z, value=value, grad=grad, value_fn=f)
+    return z + updates, state
+
+
+@eqx.filter_jit
+def _smooth_value_and_grad(prob, smooth, w):
+    return jax.value_and_grad(lambda w: _loss(prob, smooth, w))(w)
+
+
+def _whiten(N):
+    """(M, solve) for the normal matrix N: w = w0 + M z makes Mᵀ N M = I (Jacobi-scaled
+    Cholesky, a hair of ridge for safety); ``solve(g)`` is the Gauss–Newton step N⁻¹ g."""
+    N = np.asarray(N)
+    d = np.sqrt(np.maximum(np.diag(N), 1e-300))
+    Nd = N / d[:, None] / d[None, :] + 1e-10 * np.eye(len(d))
+    Lc = np.linalg.cholesky(Nd)
+    M = np.linalg.solve(Lc.T, np.eye(len(d))) / d[:, None]
+
+    def solve(g):
+        gn = np.asarray(g) / d
+        return np.linalg.solve(Lc.T, np.linalg.solve(Lc, gn)) / d
+
+    return jnp.asarray(M), solve
+
+
+# ---------------------------------------------------------------------------------------
+# The result
+# ---------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Fit:
+    """The result of `gj.fit`.
+
+    - ``pair``: the fitted `GearPair` (free fields fitted, gauge applied; others the template's).
+    - ``table``: a pandas DataFrame, one row per free parameter (``delta_p[3]``, …) with
+      ``value``, ``se`` (standard error) and ``unit`` (SI).
+    - ``covariance``: covariance of the table's values (rows and columns in table order).
+    - ``loss_history``: the exact-switch loss ½ Σ r² (units of b₀²) after each iteration.
+    - ``t``, ``record``, ``model``, ``residual``: record times [s], the record, the fitted
+      model and record − model [m] (``quantity`` says DTE or TE). Samples outside the
+      whole meshes used are NaN in ``model`` and ``residual``.
+    - ``sigma``: the residual standard deviation s [m] that scales the covariance.
+    - ``converged``: the last Gauss–Newton step predicted a decrease below ``tol`` · s².
+    - ``gauge``: how the common pitch-deviation offset was fixed (``None`` when not needed).
+    - ``first_mesh``: the mesh at t = 0 (found when the record's was ``None``);
+      ``phase_scores``: the first-guess loss of every candidate phase when it was searched.
+    - ``continuity``: per segment join, |x̄_end − x̄_start| of consecutive segments [m].
+    - ``contact_lost``: fraction of model samples out of forward contact.
+    - ``failed_segments``: segments whose integration failed at the optimum (their samples
+      count as misfit).
+    - ``gradient``: ``"exact"`` or ``"smooth"``; ``iterations``, ``evaluations``, ``wall_s``.
+    - ``notes``: what the fit decided on its own (initial guess, rank deficiency, …).
+    """
+
+    pair: GearPair
+    table: object
+    covariance: np.ndarray
+    loss_history: np.ndarray
+    t: np.ndarray
+    record: np.ndarray
+    model: np.ndarray
+    residual: np.ndarray
+    quantity: str
+    sigma: float
+    converged: bool
+    gauge: str | None
+    first_mesh: int
+    phase_scores: np.ndarray | None
+    continuity: np.ndarray
+    contact_lost: float
+    failed_segments: tuple
+    free: tuple
+    gradient: str
+    segment_meshes: int
+    iterations: int
+    evaluations: int
+    wall_s: float
+    notes: tuple
+
+    def value(self, field):
+        """The fitted value(s) of a free ``field`` as a numpy array (SI)."""
+        return self._rows(field)["value"].to_numpy()
+
+    def se(self, field):
+        """The standard error(s) of a free ``field`` (SI)."""
+        return self._rows(field)["se"].to_numpy()
+
+    def _rows(self, field):
+        if field not in self.free:
+            raise ValueError(f"{field!r} was not fitted; free fields: {list(self.free)}")
+        idx = [n for n in self.table.index if n == field or n.startswith(field + "[")]
+        return self.table.loc[idx]
+
+    def summary(self) -> str:
+        lines = [f"gearjax fit: {len(self.table)} parameters, {len(self.record)} samples, "
+                 f"{self.segment_meshes}-mesh segments, gradient {self.gradient}",
+                 f"converged: {self.converged} after {self.iterations} iterations "
+                 f"({self.evaluations} Jacobians, {self.wall_s:.1f} s); residual s = "
+                 f"{self.sigma * 1e6:.4g} um; first mesh {self.first_mesh}",
+                 f"gauge: {self.gauge}" if self.gauge else "gauge: not needed"]
+        lines += [f"note: {n}" for n in self.notes]
+        for name, row in self.table.iterrows():
+            lines.append(f"  {name:<24s} {row['value']: .6g} ± {row['se']:.3g} {row['unit']}")
+        return "\n".join(lines)
+
+    def __repr__(self):
+        return (f"Fit({len(self.table)} parameters, converged={self.converged}, "
+                f"sigma={self.sigma * 1e6:.3g} um, free={list(self.free)})")
+
+
+# ---------------------------------------------------------------------------------------
+# Setting up
+# ---------------------------------------------------------------------------------------
+def _check_free(free, template):
+    if isinstance(free, str):
+        free = tuple(s.strip() for s in free.split(",") if s.strip())
+    try:
+        free = tuple(free)
+    except TypeError:
+        raise ValueError(f"free must be a sequence of GearPair field names, got {free!r}") from None
+    if not free:
+        raise ValueError(f"free must name at least one field; allowed: {list(FREE_FIELDS)}")
+    for f in free:
+        if f == "omega_m":
+            raise ValueError("free: omega_m cannot be fitted; the mesh frequency is the record's "
+                             "omega_m (the time base of the samples)")
+        if f not in FREE_FIELDS:
+            raise ValueError(f"free: {f!r} is not a numeric GearPair field that can be fitted; "
+                             f"allowed: {list(FREE_FIELDS)}")
+    dup = sorted({f for f in free if free.count(f) > 1})
+    if dup:
+        raise ValueError(f"free: {dup} given more than once")
+    for amp, ph in _HARMONIC_PAIRS.items():
+        for f in (amp, ph):
+            if f in free and np.asarray(getattr(template, amp)).size == 0:
+                raise ValueError(f"free: {f!r} but the template has no {amp}; give the template "
+                                 f"the number of harmonics to fit, e.g. {amp}=(0.0, 0.0)")
+    return free
+
+
+def _blocks(free, template, gauge):
+    blocks = []
+    done = set()
+    for f in free:
+        if f in done:
+            continue
+        if f in _HARMONIC_PAIRS and _HARMONIC_PAIRS[f] in free:
+            n = np.asarray(getattr(template, f)).size
+            blocks.append(("polar", f, _HARMONIC_PAIRS[f], 2 * n))
+            done |= {f, _HARMONIC_PAIRS[f]}
+            continue
+        if f in _HARMONIC_PAIRS.values():
+            amp = next(a for a, p in _HARMONIC_PAIRS.items() if p == f)
+            if amp in free:
+                continue  # handled with its amplitude
+        size = int(np.asarray(getattr(template, f)).size)
+        if f in ("delta_p", "delta_g") and gauge == f:
+            blocks.append(("gauge", f, None, size - 1))
+        elif f in _LOG or (f in _HARMONIC_PAIRS):
+            blocks.append(("log", f, None, size))
+        else:
+            blocks.append(("lin", f, None, size))
+        done.add(f)
+    return tuple(blocks)
+
+
+def _zero_sum_basis(Z):
+    """Orthonormal basis (Z, Z−1) of the vectors with zero sum (Helmert)."""
+    H = np.zeros((Z, Z - 1))
+    for j in range(1, Z):
+        H[:j, j - 1] = 1.0 / math.sqrt(j * (j + 1))
+        H[j, j - 1] = -j / math.sqrt(j * (j + 1))
+    return H
+
+
+def _pack(prob: _Problem, si: dict) -> np.ndarray:
+    """Internal parameter vector from SI field values (numpy)."""
+    parts = []
+    for kind, field, pfield, size in prob.blocks:
+        sc = float(prob.scales[_SCALE[field]])
+        val = np.atleast_1d(np.asarray(si[field], dtype=float))
+        if kind == "polar":
+            ph = np.atleast_1d(np.asarray(si[pfield], dtype=float))
+            parts += [val * np.cos(ph) / sc, val * np.sin(ph) / sc]
+            # (0, 0) is where (κ, φ) is not smooth: start a hair away so gradients exist
+            zero = (val == 0)
+            parts[-2] = np.where(zero, 1e-9, parts[-2])
+        elif kind == "log":
+            parts.append(np.log(np.maximum(val / sc, 1e-6)))
+        elif kind == "gauge":
+            parts.append(np.asarray(prob.basis).T @ (val / sc))
+        else:
+            parts.append(val / sc)
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _template_si(pair: GearPair) -> dict:
+    names = ["m_eq", "k0", "zeta", "backlash", "Fm", "stiffness_harmonics", "stiffness_phases",
+             "te_harmonics", "te_phases", "force_harmonics", "force_phases", "delta_p", "delta_g"]
+    return {n: jnp.asarray(getattr(pair, n), dtype=float) for n in names}
+
+
+def _mesh_layout(record: TERecord, first_mesh: int):
+    """(samples per mesh, index of the first sample of the first whole mesh, whole meshes)."""
+    spm_f = record.samples_per_mesh
+    spm = int(round(spm_f))
+    if abs(spm_f - spm) > 1e-6 * spm or spm < 2:
+        raise ValueError(f"record: {spm_f:.6g} samples per mesh; the fit needs an integer number "
+                         f">= 2 of samples per mesh (resample with record.resample(n))")
+    off = record.t[0] / record.dt
+    if abs(off - round(off)) > 1e-6:
+        raise ValueError("record: t[0] is not a whole number of sample steps after the start of "
+                         f"mesh first_mesh (t[0] / dt = {off:.6g}); t = 0 must fall on a sample")
+    off = int(round(off))  # samples since t = 0, the start of mesh first_mesh
+    i0 = (-off) % spm  # first sample at a mesh start
+    mesh0 = first_mesh + (off + i0) // spm
+    n_whole = (len(record) - i0) // spm
+    if n_whole < 2:
+        raise ValueError(f"record: {n_whole} whole meshes; the fit needs at least 2")
+    return spm, i0, mesh0, n_whole
+
+
+def _data(record: TERecord, template: GearPair, spm, i0, n_whole, e_free):
+    """Whole-mesh samples (M, spm) in units of b0, DTE-equivalent unless the model adds e."""
+    b0 = template.backlash / 2
+    x = record.values[i0:i0 + n_whole * spm].reshape(n_whole, spm) / b0
+    te_model = record.quantity == "te" and e_free
+    if record.quantity == "te" and not e_free:
+        m = template.nondim()
+        s = float(m.T) * np.arange(spm) / spm
+        x = x - np.asarray(m.te(s))[None, :]  # TE − e(t) = DTE (e is the template's, known)
+    return x, te_model
+
+
+def _segment_states(x, spm, L, n_seg, h):
+    """Start state of each segment from the data: a local quadratic fit over 7 samples."""
+    flat = x.reshape(-1)
+    out = np.zeros((n_seg, 2))
+    for i in range(n_seg):
+        j = i * L * spm
+        lo = max(0, min(j - 3, len(flat) - 7))
+        idx = np.arange(lo, lo + 7)
+        c = np.polyfit((idx - j) * h, flat[idx], 2)
+        out[i] = c[2], c[1]
+    return out
+
+
+def _linear_guess(x, template, free, first, spm, gauge):
+    """The first guess from the forward-contact linearisation (see the module docstring).
+
+    Returns SI values for the free fields it estimates (deviations, harmonics, F_m); the
+    others keep the template's values."""
+    m = template.nondim()
+    b0 = template.backlash / 2
+    Om, zeta, Fb = float(m.Omega), float(m.zeta), float(m.Fm)
+    M = x.shape[0]
+    T = 2 * np.pi / Om
+    h = T / spm
+    # exact zero-order-hold discretisation of y' = A y + B u over one sample
+    A = np.array([[0.0, 1.0], [-1.0, -2 * zeta]])
+    from scipy.linalg import expm
+
+    E = expm(np.block([[A, np.array([[0.0], [1.0]])], [np.zeros((1, 3))]]) * h)
+    Ad, Bd = E[:2, :2], E[:2, 2]
+    k = first + np.arange(M)
+    ip, ig = k % template.Zp, k % template.Zg
+    names = []
+    # pitch-deviation columns: response of x to a unit δ on the teeth of each mesh
+    dev_fields = [f for f in ("delta_p", "delta_g") if f in free]
+    U = []
+    for f in dev_fields:
+        Z = template.Zp if f == "delta_p" else template.Zg
+        ind = np.zeros((M, Z))
+        ind[np.arange(M), ip if f == "delta_p" else ig] = 1.0 if f == "delta_p" else -1.0
+        U.append(ind)
+        names.append(f)
+    Uall = np.concatenate(U, axis=1) if U else np.zeros((M, 0))
+    # the deviations not fitted are known: their response is subtracted as data
+    known = np.zeros(M)
+    if "delta_p" not in free:
+        known += np.asarray(m.delta_p)[ip]
+    if "delta_g" not in free:
+        known -= np.asarray(m.delta_g)[ig]
+
+    def respond(u_mesh):  # (M, c) inputs per mesh -> (M*spm, c) responses, zero start
+        u = np.repeat(u_mesh, spm, axis=0)
+        y = np.zeros((2, u.shape[1]))
+        out = np.empty_like(u)
+        for n in range(u.shape[0]):
+            out[n] = y[0]
+            y = Ad @ y + Bd[:, None] * u[n][None, :]
+        return out
+
+    resp = respond(np.concatenate([Uall, known[:, None]], axis=1))
+    G, g_known = resp[:, :-1], resp[:, -1]
+    # free response from the unknown state at the record start
+    y = np.eye(2)
+    free_resp = np.empty((M * spm, 2))
+    for n in range(M * spm):
+        free_resp[n] = y[0]
+        y = Ad @ y
+    jj = np.tile(np.arange(spm), M)
+    n_h = max(np.asarray(template.stiffness_harmonics).size, np.asarray(template.te_harmonics).size, 1)
+    harm = []
+    for n in range(1, n_h + 1):
+        harm += [np.cos(2 * np.pi * n * jj / spm), np.sin(2 * np.pi * n * jj / spm)]
+    harm = np.stack(harm, axis=1)
+    Fm_free = "Fm" in free
+    gcols = G
+    basis = None
+    if gauge in dev_fields:
+        off = 0 if gauge == "delta_p" or "delta_p" not in dev_fields else template.Zp
+        Zgau = template.Zp if gauge == "delta_p" else template.Zg
+        basis = _zero_sum_basis(Zgau)
+        full = np.eye(G.shape[1])
+        T_map = np.concatenate([full[:, :off], full[:, off:off + Zgau] @ basis, full[:, off + Zgau:]], axis=1)
+        gcols = G @ T_map
+    else:
+        T_map = np.eye(G.shape[1])
+    design = [gcols, free_resp, harm]
+    rhs = x.reshape(-1) - g_known
+    if Fm_free:
+        design.append(np.ones((M * spm, 1)))
+    else:
+        rhs = rhs - (1.0 + Fb)
+    D = np.concatenate(design, axis=1)
+    coef, *_ = np.linalg.lstsq(D, rhs, rcond=None)
+    resid = rhs - D @ coef
+    out = {}
+    nd = gcols.shape[1]
+    dev = T_map @ coef[:nd]
+    off = 0
+    for f in dev_fields:
+        Z = template.Zp if f == "delta_p" else template.Zg
+        out[f] = dev[off:off + Z] * b0
+        off += Z
+    hc = coef[nd + 2:nd + 2 + 2 * n_h]
+    X = hc[0::2] - 1j * hc[1::2]  # Σ a cos + b sin = Re[(a − i b) e^{i n θ}]
+    w = np.arange(1, n_h + 1) * Om
+    H = 1.0 / (1.0 - w**2 + 2j * zeta * w)
+    Fb_hat = (coef[-1] - 1.0) if Fm_free else Fb
+    if Fm_free:
+        out["Fm"] = Fb_hat * template.k0 * b0
+    kap = np.asarray(template.stiffness_harmonics)
+    E_t = (np.asarray(template.te_harmonics) / b0) * np.exp(1j * np.asarray(template.te_phases))
+    if ("stiffness_harmonics" in free or "stiffness_phases" in free) and abs(Fb_hat) > 1e-12:
+        nk = kap.size
+        Et = np.zeros(nk, complex)
+        Et[:min(nk, E_t.size)] = E_t[:nk]
+        K = (Et - X[:nk] / H[:nk]) / Fb_hat
+        if "stiffness_harmonics" in free:
+            out["stiffness_harmonics"] = np.abs(K)
+        if "stiffness_phases" in free:
+            out["stiffness_phases"] = np.angle(K)
+    elif "te_harmonics" in free or "te_phases" in free:
+        ne = E_t.size
+        Kt = np.zeros(ne, complex)
+        nk = min(ne, kap.size)
+        Kt[:nk] = kap[:nk] * np.exp(1j * np.asarray(template.stiffness_phases)[:nk])
+        Ehat = X[:ne] / H[:ne] + Fb_hat * Kt
+        if "te_harmonics" in free:
+            out["te_harmonics"] = np.abs(Ehat) * b0
+        if "te_phases" in free:
+            out["te_phases"] = np.angle(Ehat)
+    return out, float(np.sqrt(np.mean(resid**2)))
+
+
+def _known_period(template, free):
+    """The period (in meshes) of the known deviations: candidate phases for first_mesh=None."""
+    from ._pitch import combination_period
+
+    dp = np.asarray(template.delta_p) if "delta_p" not in free else np.zeros(template.Zp)
+    dg = np.asarray(template.delta_g) if "delta_g" not in free else np.zeros(template.Zg)
+    return combination_period(dp, dg)
+
+
+# ---------------------------------------------------------------------------------------
+# The fit
+# ---------------------------------------------------------------------------------------
+def fit(record: TERecord, template: GearPair,
+        free=("stiffness_harmonics", "stiffness_phases", "delta_p", "delta_g"), *,
+        gauge: str = "delta_g", segment_meshes: int = 8, initial: str = "auto",
+        gradient: str = "exact", smooth_widths=(0.1, 0.03, 0.01), smooth_steps: int | None = None,
+        max_iterations: int = 60, round_iterations: int = 6, tol: float = 1e-4,
+        progress=False) -> Fit:
+    """Fit the free fields of ``template`` to a transmission-error ``record``.
+
+    **Arguments:**
+    - ``record``: a `gj.TERecord` (DTE or TE) with an integer number of samples per mesh.
+      ``record.first_mesh = None``: the phase of the combination cycle is searched (every
+      candidate phase of the known deviations is scored by the first guess, the best few by
+      the exact model); it needs the deviations of at least one gear to be known (not free).
+    - ``template``: a `gj.GearPair` with the fixed fields and the starting values; its
+      ``omega_m`` is replaced by the record's.
+    - ``free``: field names (a sequence or a comma-separated string), from `FREE_FIELDS`.
+    - ``gauge``: ``"delta_g"`` (default: the gear deviations sum to zero) or ``"delta_p"``;
+      used when both deviations are free.
+    - ``segment_meshes``: meshes per multiple-shooting segment.
+    - ``initial``: ``"linear"`` (the linearised first guess), ``"template"`` (the template's
+      values) or ``"auto"`` (whichever has the smaller exact loss).
+    - ``gradient``: ``"exact"`` (forward mode through the exact switch) or ``"smooth"``
+      (reverse mode through the smoothed switch at ``smooth_widths`` in units of b, with
+      ``smooth_steps`` fixed Tsit5 steps per mesh).
+    - ``max_iterations``: L-BFGS iterations in all; ``round_iterations`` per whitening round.
+    - ``tol``: converged when a Gauss–Newton step would lower the loss by less than
+      ``tol`` · s² (s² the residual variance), i.e. by far less than the noise resolves.
+    - ``progress``: True prints one line per iteration to stderr; a callable gets
+      ``(iteration, loss)``.
+
+    **Returns:** a `gj.Fit`.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(record, TERecord):
+        raise TypeError(f"record must be a gj.TERecord (see gj.load_record), got {type(record).__name__}")
+    if not isinstance(template, GearPair):
+        raise TypeError(f"template must be a gj.GearPair, got {type(template).__name__}")
+    free = _check_free(free, template)
+    if gauge not in ("delta_g", "delta_p"):
+        raise ValueError(f"gauge must be 'delta_g' or 'delta_p', got {gauge!r}")
+    if initial not in ("auto", "linear", "template"):
+        raise ValueError(f"initial must be 'auto', 'linear' or 'template', got {initial!r}")
+    if gradient not in ("exact", "smooth"):
+        raise ValueError(f"gradient must be 'exact' or 'smooth', got {gradient!r}")
+    for name, val, lo in (("segment_meshes", segment_meshes, 1), ("max_iterations", max_iterations, 1),
+                          ("round_iterations", round_iterations, 1)):
+        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
+            raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
+    if not (isinstance(tol, (int, float)) and tol > 0):
+        raise ValueError(f"tol must be > 0, got {tol!r}")
+    widths = tuple(float(w) for w in np.atleast_1d(smooth_widths))
+    if gradient == "smooth" and (not widths or any(not w > 0 for w in widths)):
+        raise ValueError(f"smooth_widths must be positive widths (units of b), got {smooth_widths!r}")
+    gauge_used = gauge if ("delta_p" in free and "delta_g" in free) else None
+    template = template.replace(omega_m=record.omega_m)
+    notes = []
+    first = record.first_mesh
+    e_free = "te_harmonics" in free or "te_phases" in free
+    spm, i0, mesh0_rel, n_whole = _mesh_layout(record, 0)  # meshes counted from first_mesh
+    x_all, te_model = _data(record, template, spm, i0, n_whole, e_free)
+    L = int(min(segment_meshes, n_whole))
+    S = -(-n_whole // L)
+    # the teeth that mesh in the record must include every free deviation
+    blocks = _blocks(free, template, gauge_used)
+    n_params = sum(b[3] for b in blocks)
+    n_obs = n_whole * spm
+    if n_obs <= n_params + 2 * S:
+        raise ValueError(f"record: {n_obs} samples in whole meshes for {n_params} parameters and "
+                         f"{2 * S} segment states; use a longer record or longer segments")
+    if n_whole < max(template.Zp if "delta_p" in free else 0, template.Zg if "delta_g" in free else 0):
+        who = [f"{f} ({template.Zp if f == 'delta_p' else template.Zg} teeth)" for f in ("delta_p", "delta_g")
+               if f in free and n_whole < (template.Zp if f == "delta_p" else template.Zg)]
+        raise ValueError(f"record: only {n_whole} whole meshes, so some teeth never mesh; "
+                         f"free {', '.join(who)} needs at least one mesh per tooth")
+    m0 = template.nondim()
+    n_sub = spm * max(1, math.ceil(_engine.auto_substeps(m0) / spm))
+    if "k0" in free or "m_eq" in free:
+        n_sub *= 2  # Ω may move: keep a margin on the substep length
+    b0 = template.backlash / 2
+    scales = {"1": 1.0, "b": b0, "2b": 2 * b0, "kb": template.k0 * b0, "k": template.k0,
+              "m": template.m_eq}
+    basis = _zero_sum_basis(template.Zg if gauge_used == "delta_g" else template.Zp) \
+        if gauge_used else np.zeros((1, 0))
+    pad = S * L - n_whole
+    data = np.concatenate([x_all, np.zeros((pad, spm))]).reshape(S, L, spm)
+    mask = np.concatenate([np.ones((n_whole, spm)), np.zeros((pad, spm))]).reshape(S, L, spm)
+    h = float(m0.T) / spm
+    states0 = _segment_states(x_all - (np.asarray(m0.te(h * np.arange(spm)))[None, :] if te_model else 0.0),
+                              spm, L, S, h)
+
+    def problem(first_mesh, tpl_pair):
+        ks = first_mesh + mesh0_rel + L * np.arange(S)
+        return _Problem(Zp=template.Zp, Zg=template.Zg, blocks=blocks, L=L, spm=spm, substeps=n_sub,
+                        te_model=te_model, tpl=_template_si(tpl_pair),
+                        scales={k: jnp.asarray(v) for k, v in scales.items()},
+                        omega_m=jnp.asarray(record.omega_m), basis=jnp.asarray(basis),
+                        data=jnp.asarray(data), mask=jnp.asarray(mask), ks=jnp.asarray(ks))
+
+    def start_values(first_mesh):
+        guess, rms = _linear_guess(x_all, template, free, first_mesh + mesh0_rel, spm, gauge_used)
+        si_t = {k: np.asarray(v) for k, v in _template_si(template).items()}
+        si_l = dict(si_t)
+        si_l.update(guess)
+        return si_t, si_l, rms
+
+    # -- the phase of the combination cycle ---------------------------------------------
+    phase_scores = None
+    if first is None:
+        if "delta_p" in free and "delta_g" in free:
+            raise ValueError("record.first_mesh is None, but with delta_p and delta_g both free "
+                             "the phase of the combination cycle only relabels the teeth; give "
+                             "first_mesh or fix one gear's deviations")
+        period = _known_period(template, free)
+        scores = np.array([start_values(p)[2] for p in range(period)])
+        best = np.argsort(scores)[: min(3, period)]
+        exact = []
+        for p in best:
+            prob_p = problem(int(p), template)
+            _, si_l, _ = start_values(int(p))
+            exact.append(_exact_loss(prob_p, _pack(prob_p, si_l), states0))
+        first = int(best[int(np.argmin(exact))])
+        phase_scores = scores
+        notes.append(f"first_mesh searched over {period} phases of the known deviations: {first}")
+    prob = problem(first, template)
+
+    # -- starting point -----------------------------------------------------------------
+    si_t, si_l, _ = start_values(first)
+    th_t, th_l = _pack(prob, si_t), _pack(prob, si_l)
+    st0 = jnp.asarray(states0)
+    if initial == "auto":
+        lt = _exact_loss(prob, th_t, st0)
+        ll = _exact_loss(prob, th_l, st0)
+        initial_used = "linear" if ll <= lt else "template"
+        notes.append(f"initial guess: {initial_used} (exact loss {0.5 * min(ll, lt):.4g} against "
+                     f"{0.5 * max(ll, lt):.4g})")
+    else:
+        initial_used = initial
+    w = jnp.concatenate([jnp.asarray(th_l if initial_used == "linear" else th_t), st0.reshape(-1)])
+
+    # -- optimisation -------------------------------------------------------------------
+    report = _reporter(progress)
+    r, val, g, N = _normal_jit(prob, *_split(prob, w))
+    history, it, evals = [float(val)], 0, 1
+    dof = n_obs - w.shape[0]
+
+    def gn_decrease(val, g, N):
+        _, solve = _whiten(N)
+        return 0.5 * float(np.asarray(g) @ solve(g)), 2 * float(val) / dof
+
+    if gradient == "exact":
+        done = False
+        while it < max_iterations and not done:
+            pred, s2 = gn_decrease(val, g, N)
+            if pred <= tol * s2 + 1e-28 * n_obs:
+                break
+            M, _ = _whiten(N)  # a new round: whiten at the current point
+            w0, z = w, jnp.zeros(w.shape[0])
+            state = _strong(_OPT.init(z))
+            for _ in range(round_iterations):
+                z, state = _lbfgs_step(prob, None, w0, M, z, state, val, g)
+                w = w0 + M @ z
+                r, val, g, N = _normal_jit(prob, *_split(prob, w))
+                it, evals = it + 1, evals + 1
+                history.append(float(val))
+                report(it, history[-1])
+                pred, s2 = gn_decrease(val, g, N)
+                if pred <= tol * s2 + 1e-28 * n_obs:
+                    done = True
+                if done or it >= max_iterations:
+                    break
+    else:
+        steps = smooth_steps or spm * max(1, math.ceil(128 / spm))
+        if steps % spm:
+            raise ValueError(f"smooth_steps must be a multiple of the samples per mesh ({spm}), "
+                             f"got {steps}")
+        per_width = max(1, max_iterations // len(widths))
+        for wd in widths:
+            smooth = (wd, int(steps))
+            n_it = 0
+            while n_it < per_width:
+                M, _ = _whiten(N)  # whitened by the exact Gauss–Newton matrix
+                w0, z = w, jnp.zeros(w.shape[0])
+                state = _strong(_OPT.init(z))
+                small = False
+                for _ in range(round_iterations):
+                    vs, gs = _smooth_value_and_grad(prob, smooth, w0 + M @ z)
+                    gz = np.asarray(M.T @ gs)
+                    s2 = 2 * float(vs) / dof
+                    if 0.5 * float(gz @ gz) <= tol * s2 + 1e-28 * n_obs:
+                        small = True
+                        break
+                    z, state = _lbfgs_step(prob, smooth, w0, M, z, state, vs, gs)
+                    it, n_it, evals = it + 1, n_it + 1, evals + 1
+                    history.append(float(vs))
+                    report(it, history[-1])
+                    if n_it >= per_width:
+                        break
+                w = w0 + M @ z
+                r, val, g, N = _normal_jit(prob, *_split(prob, w))
+                if small:
+                    break
+        notes.append(f"smoothed switch, widths {list(widths)} (units of b); loss_history holds "
+                     "the smoothed loss, the table and residual are from the exact switch")
+    # -- the result, exact switch ---------------------------------------------------------
+    val = float(val)
+    s2 = 2 * val / dof
+    Nn = np.asarray(N)
+    d = np.sqrt(np.maximum(np.diag(Nn), 1e-300))
+    Nd = Nn / d[:, None] / d[None, :]
+    ev, V = np.linalg.eigh(Nd)
+    small = ev < 1e-12 * ev.max()
+    if np.any(small):
+        notes.append(f"Gauss–Newton matrix rank-deficient ({int(small.sum())} directions): some "
+                     "parameters are not identifiable from this record; their standard errors "
+                     "are infinite")
+    inv_ev = np.where(small, 0.0, 1.0 / np.where(small, 1.0, ev))
+    Ninv = (V * inv_ev) @ V.T / d[:, None] / d[None, :]
+    Cw = Ninv * s2
+    pred = 0.5 * float(np.asarray(g) @ Ninv @ np.asarray(g))
+    converged = bool(pred <= tol * s2 + 1e-28 * n_obs)
+    th, st = _split(prob, w)
+    P = prob.n_params
+    C_th = Cw[:P, :P]
+    rep = lambda t: _reported(prob, t, free)  # noqa: E731
+    values = np.asarray(rep(th))
+    G = np.asarray(jax.jacfwd(rep)(th))
+    cov = G @ C_th @ G.T
+    if np.any(small):
+        # directions with no information: infinite variance on what they touch
+        Vs = V[:, small][:P] / d[:P, None]
+        touched = np.any(np.abs(G @ Vs) > 1e-8 * (np.abs(G).max() + 1e-300), axis=1)
+        cov[touched, :] = np.nan
+        cov[:, touched] = np.nan
+    se = np.sqrt(np.where(np.isfinite(np.diag(cov)), np.maximum(np.diag(cov), 0.0), np.inf))
+    names, units = _names_units(prob, free)
+    import pandas as pd
+
+    table = pd.DataFrame({"value": values, "se": se, "unit": units}, index=pd.Index(names, name="parameter"))
+    si = _si(prob, th)
+    fitted = template.replace(**{f: np.asarray(si[f]) for f in _fitted_fields(free)})
+    # the model on the record's own samples: data − residual
+    b0 = float(prob.scales["b"])
+    out_b0 = np.asarray(prob.data - r).reshape(-1)[:n_obs]
+    body = out_b0 * b0
+    if record.quantity == "te" and not te_model:
+        body = body + np.tile(np.asarray(m0.te(h * np.arange(spm))), n_whole) * b0
+    model_vals = np.full(len(record), np.nan)
+    model_vals[i0:i0 + n_obs] = body
+    resid = record.values - model_vals
+    _, R, status, y_end = _predict_jit(prob, th, st)
+    cont = np.abs(np.asarray(y_end)[:-1, 0] - np.asarray(st)[1:, 0]) * b0
+    lost = float(np.mean(np.asarray(R).reshape(-1)[:n_obs] != 1))
+    failed = tuple(int(i) for i in np.nonzero(np.asarray(status) != 0)[0])
+    if failed:
+        notes.append(f"segments {list(failed)} failed to integrate at the optimum")
+    return Fit(pair=fitted, table=table, covariance=cov, loss_history=np.asarray(history),
+               t=record.t, record=record.values, model=model_vals, residual=resid,
+               quantity=record.quantity, sigma=float(np.sqrt(s2) * b0), converged=converged,
+               gauge=(f"sum of {gauge_used} = 0 (the common offset of delta_p and delta_g is not "
+                      "observable)") if gauge_used else None,
+               first_mesh=int(first), phase_scores=phase_scores, continuity=cont,
+               contact_lost=lost, failed_segments=failed, free=free, gradient=gradient,
+               segment_meshes=L, iterations=it, evaluations=evals,
+               wall_s=time.perf_counter() - t_start, notes=tuple(notes))
+
+
+def _strong(tree):
+    """Strip weak types (the optimiser state after init has some, after update none), so
+    the L-BFGS step compiles once."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
+
+
+def _exact_loss(prob, theta, states):
+    """Σ r² with the exact switch (through the compiled `_predict`)."""
+    out, _, _, _ = _predict_jit(prob, jnp.asarray(theta), jnp.asarray(states))
+    r = (prob.data - out) * prob.mask
+    r = jnp.where(jnp.isfinite(r), r, prob.data * prob.mask)
+    return float(jnp.sum(r * r))
+
+
+def _fitted_fields(free):
+    out = list(free)
+    return out
+
+
+def _reported(prob, theta, free):
+    si = _si(prob, theta)
+    return jnp.concatenate([jnp.atleast_1d(si[f]) for f in free])
+
+
+def _names_units(prob, free):
+    names, units = [], []
+    for f in free:
+        size = int(np.atleast_1d(np.asarray(prob.tpl[f])).size)
+        if size == 1 and f in ("zeta", "Fm", "backlash", "k0", "m_eq"):
+            names.append(f)
+        else:
+            names += [f"{f}[{i}]" for i in range(size)]
+        units += [FREE_FIELDS[f]] * size
+    return names, units
+
+
+def _reporter(progress):
+    if callable(progress):
+        return progress
+    if not progress:
+        return lambda it, loss: None
+    t0 = time.perf_counter()
+
+    def rep(it, loss):
+        sys.stderr.write(f"fit: iteration {it:4d}  loss {loss:.6e}  {time.perf_counter() - t0:7.1f} s\n")
+        sys.stderr.flush()
+
+    return rep
+
