@@ -90,7 +90,7 @@ class _Problem(eqx.Module):
     Zp: int = eqx.field(static=True)
     Zg: int = eqx.field(static=True)
     blocks: tuple = eqx.field(static=True)  # (kind, field, phase_field | None, size)
-    L: int = eqx.field(static=True)  # meshes per segment
+    L: int = eqx.field(static=True)  # meshes per group (the longest segment)
     spm: int = eqx.field(static=True)  # samples per mesh
     substeps: int = eqx.field(static=True)
     te_model: bool = eqx.field(static=True)  # the model output adds e(t) (a te record, e free)
@@ -100,7 +100,8 @@ class _Problem(eqx.Module):
     basis: jax.Array  # (Zg or Zp, Z − 1) orthonormal zero-sum basis for the gauged field
     data: jax.Array  # (S, L, spm) in units of b0
     mask: jax.Array  # (S, L, spm) 1 where the record has a sample
-    ks: jax.Array  # (S,) first mesh of each segment
+    ks: jax.Array  # (S,) first mesh of each group
+    reset: jax.Array  # (S, L) True where a segment starts (its start state is a variable)
 
     @property
     def n_params(self):
@@ -149,9 +150,13 @@ def _model(prob: _Problem, si) -> Model:
 
 
 def _predict(prob: _Problem, theta, states, smooth=None):
-    """Model samples (S, L, spm) in units of b0, contact state and status per segment.
+    """Model samples (S, L, spm) in units of b0, contact state, failure flag and the state at
+    the end of every mesh (S, L, 2).
 
-    ``states`` (S, 2) are the segment start states in units of b0 (and b0 ω_n of the model).
+    The record is cut into S groups of L meshes (integrated side by side); inside a group a
+    segment starts wherever ``prob.reset`` is set, from its start state in ``states``
+    (S, L, 2; units of b0 and b0 ω_n of the model; entries where no segment starts are
+    unused). So one compiled shape serves every segment length that divides L.
     ``smooth``: None for the exact switch, else (width, steps) of the smoothed one.
     """
     si = _si(prob, theta)
@@ -161,16 +166,30 @@ def _predict(prob: _Problem, theta, states, smooth=None):
     if smooth is None:
         solver = Solver(substeps=prob.substeps)
         tab = _engine._tables(model, prob.substeps)
-        seg = lambda y, k: _engine._dense(tab, model, y, k, prob.L, prob.spm, solver)  # noqa: E731
+        mesh = lambda y, k: _engine._dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
     else:
         solver = Solver(switch="smooth", smooth_width=smooth[0], smooth_steps=smooth[1])
-        seg = lambda y, k: _engine._dense_smooth(model, y, k, prob.L, prob.spm, solver)  # noqa: E731
-    ys, R, status, y_end = jax.vmap(seg)(y0, prob.ks)
+        mesh = lambda y, k: _engine._dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
+
+    def group(st, rs, k0):
+        def step(carry, inp):
+            y, bad = carry
+            s_i, r_i, k = inp
+            y = jnp.where(r_i, s_i, y)
+            ys, R, status, y_end = mesh(y, k)
+            bad = jnp.where(r_i, False, bad) | (status != 0)
+            return (y_end, bad), (ys[0], R[0], bad, y_end)
+
+        ks = k0 + jnp.arange(prob.L)
+        _, out = jax.lax.scan(step, (st[0], jnp.asarray(False)), (st, rs, ks))
+        return out
+
+    ys, R, bad, y_end = jax.vmap(group)(y0, prob.reset, prob.ks)
     out = ys[..., 0] * rb
     if prob.te_model:
         s = model.T * jnp.arange(prob.spm) / prob.spm
         out = out + model.te(s) * rb
-    return out, R, status, y_end * rb
+    return out, R, bad, y_end * rb
 
 
 def _residual(prob, theta, states, smooth=None):
@@ -179,13 +198,22 @@ def _residual(prob, theta, states, smooth=None):
     return jnp.where(jnp.isfinite(r), r, prob.data * prob.mask)  # a failed segment: model 0
 
 
+def _owner(prob):
+    """For every mesh (flattened S·L), the flat index of the mesh where its segment starts."""
+    flat = prob.reset.reshape(-1)
+    idx = jnp.arange(flat.shape[0])
+    return jax.lax.cummax(jnp.where(flat, idx, 0))
+
+
 def _jacobian(prob, theta, states):
-    """Residual (S, L, spm) and its Jacobian: J_θ (P, S, L, spm) and the per-segment state
-    columns J_s (2, S, L, spm), from P + 2 forward-mode tangents."""
-    P, S = theta.shape[0], states.shape[0]
+    """Residual (S, L, spm) and its Jacobian: J_θ (P, S, L, spm) and the state columns
+    J_s (2, S, L, spm) — each sample's derivative with respect to the start state of its own
+    segment — from P + 2 forward-mode tangents (one tangent moves every start state's x̄,
+    one every x̄': segments do not interact)."""
+    P = theta.shape[0]
     t_th = jnp.concatenate([jnp.eye(P), jnp.zeros((2, P))])
-    t_st = jnp.concatenate([jnp.zeros((P, S, 2)),
-                            jnp.broadcast_to(jnp.eye(2)[:, None, :], (2, S, 2))])
+    t_st = jnp.concatenate([jnp.zeros((P,) + states.shape),
+                            jnp.broadcast_to(jnp.eye(2)[:, None, None, :], (2,) + states.shape)])
     f = lambda th, st: _residual(prob, th, st)  # noqa: E731
     r, jac = jax.vmap(lambda a, b: jax.jvp(f, (theta, states), (a, b)), out_axes=(None, 0))(t_th, t_st)
     jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
@@ -193,21 +221,25 @@ def _jacobian(prob, theta, states):
 
 
 def _normal(prob, theta, states):
-    """Residual, loss, gradient g and Gauss–Newton matrix N = JᵀJ over w = (θ, states)."""
+    """Residual, loss, gradient g and Gauss–Newton matrix N = JᵀJ over w = (θ, states);
+    rows and columns of unused states (no segment starts there) carry the identity."""
     r, Jt, Js = _jacobian(prob, theta, states)
-    P, S = Jt.shape[0], states.shape[0]
+    P = Jt.shape[0]
+    n_m = prob.reset.size
+    owner = _owner(prob)
     A = Jt.reshape(P, -1)
     rf = r.reshape(-1)
-    Ntt = A @ A.T
-    Jsr = Js.reshape(2, S, -1)
-    Jtr = Jt.reshape(P, S, -1)
-    Nts = jnp.einsum("psn,csn->psc", Jtr, Jsr).reshape(P, 2 * S)
-    Nss_blocks = jnp.einsum("asn,bsn->sab", Jsr, Jsr)  # (S, 2, 2)
-    Nss = _block_diag(Nss_blocks)
-    N = jnp.block([[Ntt, Nts], [Nts.T, Nss]])
-    # the gradient of ½ r·r with r = data − model is −Jᵀr with J the model Jacobian; here the
-    # Jacobian is that of the residual itself, so g = J_rᵀ r
-    g = jnp.concatenate([A @ rf, jnp.einsum("csn,sn->sc", Jsr, r.reshape(S, -1)).reshape(-1)])
+    Jtm = Jt.reshape(P, n_m, -1)
+    Jsm = Js.reshape(2, n_m, -1)
+    rm = r.reshape(n_m, -1)
+    seg = lambda x: jax.ops.segment_sum(x, owner, num_segments=n_m)  # noqa: E731
+    Nts = seg(jnp.einsum("pmn,cmn->mpc", Jtm, Jsm))  # (n_m, P, 2)
+    Nts = jnp.transpose(Nts, (1, 0, 2)).reshape(P, 2 * n_m)
+    unused = (~prob.reset.reshape(-1)).astype(r.dtype)
+    Nss_blocks = seg(jnp.einsum("amn,bmn->mab", Jsm, Jsm)) + unused[:, None, None] * jnp.eye(2)
+    N = jnp.block([[A @ A.T, Nts], [Nts.T, _block_diag(Nss_blocks)]])
+    # J here is the Jacobian of the residual itself, so the gradient of ½ r·r is Jᵀ r
+    g = jnp.concatenate([A @ rf, seg(jnp.einsum("cmn,mn->mc", Jsm, rm)).reshape(-1)])
     return r, 0.5 * jnp.sum(rf * rf), g, N
 
 
@@ -223,7 +255,7 @@ _predict_jit = eqx.filter_jit(_predict)
 
 def _split(prob, w):
     P = prob.n_params
-    return w[:P], w[P:].reshape(-1, 2)
+    return w[:P], w[P:].reshape(prob.reset.shape + (2,))
 
 
 def _loss(prob, smooth, w):
@@ -628,7 +660,7 @@ def fit(record: TERecord, template: GearPair,
         free=("stiffness_harmonics", "stiffness_phases", "delta_p", "delta_g"), *,
         gauge: str = "delta_g", segment_meshes: int = 8, initial: str = "auto",
         gradient: str = "exact", smooth_widths=(0.1, 0.03, 0.01), smooth_steps: int | None = None,
-        max_iterations: int = 60, round_iterations: int = 6, tol: float = 1e-4,
+        schedule=None, max_iterations: int = 100, round_iterations: int = 6, tol: float = 1e-4,
         progress=False) -> Fit:
     """Fit the free fields of ``template`` to a transmission-error ``record``.
 
@@ -684,20 +716,34 @@ def fit(record: TERecord, template: GearPair,
     e_free = "te_harmonics" in free or "te_phases" in free
     spm, i0, mesh0_rel, n_whole = _mesh_layout(record, 0)  # meshes counted from first_mesh
     x_all, te_model = _data(record, template, spm, i0, n_whole, e_free)
-    L = int(min(segment_meshes, n_whole))
-    S = -(-n_whole // L)
-    # the teeth that mesh in the record must include every free deviation
+    L_final = int(min(segment_meshes, n_whole))
+    if schedule is None:
+        schedule = [1]
+        for q in range(2, L_final + 1):
+            if L_final % q == 0 and q >= 2 * schedule[-1]:
+                schedule.append(q)
+        if schedule[-1] != L_final:
+            schedule.append(L_final)
+    schedule = tuple(schedule)
+    if (not schedule or any(isinstance(q, bool) or int(q) != q or q < 1 or L_final % int(q)
+                            for q in schedule) or list(schedule) != sorted(set(schedule))):
+        raise ValueError(f"schedule must be increasing segment lengths that divide "
+                         f"segment_meshes = {L_final}, got {schedule!r}")
+    schedule = tuple(int(q) for q in schedule)
     blocks = _blocks(free, template, gauge_used)
     n_params = sum(b[3] for b in blocks)
     n_obs = n_whole * spm
-    if n_obs <= n_params + 2 * S:
+    S1 = -(-n_whole // schedule[0])
+    if n_obs <= n_params + 2 * S1:
         raise ValueError(f"record: {n_obs} samples in whole meshes for {n_params} parameters and "
-                         f"{2 * S} segment states; use a longer record or longer segments")
-    if n_whole < max(template.Zp if "delta_p" in free else 0, template.Zg if "delta_g" in free else 0):
-        who = [f"{f} ({template.Zp if f == 'delta_p' else template.Zg} teeth)" for f in ("delta_p", "delta_g")
-               if f in free and n_whole < (template.Zp if f == "delta_p" else template.Zg)]
+                         f"{2 * S1} segment states; use a longer record or a schedule that "
+                         "starts with longer segments")
+    # every free deviation must mesh in the record
+    short = [f"{f} ({Z} teeth)" for f, Z in (("delta_p", template.Zp), ("delta_g", template.Zg))
+             if f in free and n_whole < Z]
+    if short:
         raise ValueError(f"record: only {n_whole} whole meshes, so some teeth never mesh; "
-                         f"free {', '.join(who)} needs at least one mesh per tooth")
+                         f"free {', '.join(short)} needs at least one mesh per tooth")
     m0 = template.nondim()
     n_sub = spm * max(1, math.ceil(_engine.auto_substeps(m0) / spm))
     if "k0" in free or "m_eq" in free:
@@ -707,20 +753,30 @@ def fit(record: TERecord, template: GearPair,
               "m": template.m_eq}
     basis = _zero_sum_basis(template.Zg if gauge_used == "delta_g" else template.Zp) \
         if gauge_used else np.zeros((1, 0))
-    pad = S * L - n_whole
-    data = np.concatenate([x_all, np.zeros((pad, spm))]).reshape(S, L, spm)
-    mask = np.concatenate([np.ones((n_whole, spm)), np.zeros((pad, spm))]).reshape(S, L, spm)
     h = float(m0.T) / spm
-    states0 = _segment_states(x_all - (np.asarray(m0.te(h * np.arange(spm)))[None, :] if te_model else 0.0),
-                              spm, L, S, h)
+    x_dte = x_all - (np.asarray(m0.te(h * np.arange(spm)))[None, :] if te_model else 0.0)
 
-    def problem(first_mesh, tpl_pair):
-        ks = first_mesh + mesh0_rel + L * np.arange(S)
-        return _Problem(Zp=template.Zp, Zg=template.Zg, blocks=blocks, L=L, spm=spm, substeps=n_sub,
-                        te_model=te_model, tpl=_template_si(tpl_pair),
+    S = -(-n_whole // L_final)
+    pad = S * L_final - n_whole
+    data = np.concatenate([x_all, np.zeros((pad, spm))]).reshape(S, L_final, spm)
+    mask = np.concatenate([np.ones((n_whole, spm)), np.zeros((pad, spm))]).reshape(S, L_final, spm)
+    real = np.arange(S * L_final).reshape(S, L_final) < n_whole
+
+    def problem(first_mesh, L):
+        reset = (np.arange(L_final)[None, :] % L == 0) & real
+        ks = first_mesh + mesh0_rel + L_final * np.arange(S)
+        return _Problem(Zp=template.Zp, Zg=template.Zg, blocks=blocks, L=L_final, spm=spm,
+                        substeps=n_sub, te_model=te_model, tpl=_template_si(template),
                         scales={k: jnp.asarray(v) for k, v in scales.items()},
                         omega_m=jnp.asarray(record.omega_m), basis=jnp.asarray(basis),
-                        data=jnp.asarray(data), mask=jnp.asarray(mask), ks=jnp.asarray(ks))
+                        data=jnp.asarray(data), mask=jnp.asarray(mask), ks=jnp.asarray(ks),
+                        reset=jnp.asarray(reset))
+
+    states_data = np.concatenate([_segment_states(x_dte, spm, 1, n_whole, h),
+                                  np.zeros((pad, 2))]).reshape(S, L_final, 2)
+
+    def data_states(L):
+        return states_data
 
     def start_values(first_mesh):
         guess, rms = _linear_guess(x_all, template, free, first_mesh + mesh0_rel, spm, gauge_used)
@@ -731,6 +787,7 @@ def fit(record: TERecord, template: GearPair,
 
     # -- the phase of the combination cycle ---------------------------------------------
     phase_scores = None
+    L0 = schedule[0]
     if first is None:
         if "delta_p" in free and "delta_g" in free:
             raise ValueError("record.first_mesh is None, but with delta_p and delta_g both free "
@@ -741,18 +798,19 @@ def fit(record: TERecord, template: GearPair,
         best = np.argsort(scores)[: min(3, period)]
         exact = []
         for p in best:
-            prob_p = problem(int(p), template)
-            _, si_l, _ = start_values(int(p))
-            exact.append(_exact_loss(prob_p, _pack(prob_p, si_l), states0))
+            prob_p = problem(int(p), L0)
+            si_t, si_l, _ = start_values(int(p))
+            exact.append(min(_exact_loss(prob_p, _pack(prob_p, si), data_states(L0))
+                             for si in (si_t, si_l)))
         first = int(best[int(np.argmin(exact))])
         phase_scores = scores
         notes.append(f"first_mesh searched over {period} phases of the known deviations: {first}")
-    prob = problem(first, template)
 
     # -- starting point -----------------------------------------------------------------
+    prob = problem(first, L0)
     si_t, si_l, _ = start_values(first)
     th_t, th_l = _pack(prob, si_t), _pack(prob, si_l)
-    st0 = jnp.asarray(states0)
+    st0 = data_states(L0)
     if initial == "auto":
         lt = _exact_loss(prob, th_t, st0)
         ll = _exact_loss(prob, th_l, st0)
@@ -761,72 +819,48 @@ def fit(record: TERecord, template: GearPair,
                      f"{0.5 * max(ll, lt):.4g})")
     else:
         initial_used = initial
-    w = jnp.concatenate([jnp.asarray(th_l if initial_used == "linear" else th_t), st0.reshape(-1)])
+    theta = jnp.asarray(th_l if initial_used == "linear" else th_t)
+    states = jnp.asarray(st0)
 
-    # -- optimisation -------------------------------------------------------------------
+    # -- optimisation, segment lengths as scheduled -------------------------------------
     report = _reporter(progress)
-    r, val, g, N = _normal_jit(prob, *_split(prob, w))
-    history, it, evals = [float(val)], 0, 1
-    dof = n_obs - w.shape[0]
-
-    def gn_decrease(val, g, N):
-        _, solve = _whiten(N)
-        return 0.5 * float(np.asarray(g) @ solve(g)), 2 * float(val) / dof
-
-    if gradient == "exact":
-        done = False
-        while it < max_iterations and not done:
-            pred, s2 = gn_decrease(val, g, N)
-            if pred <= tol * s2 + 1e-28 * n_obs:
-                break
-            M, _ = _whiten(N)  # a new round: whiten at the current point
-            w0, z = w, jnp.zeros(w.shape[0])
-            state = _strong(_OPT.init(z))
-            for _ in range(round_iterations):
-                z, state = _lbfgs_step(prob, None, w0, M, z, state, val, g)
-                w = w0 + M @ z
-                r, val, g, N = _normal_jit(prob, *_split(prob, w))
-                it, evals = it + 1, evals + 1
-                history.append(float(val))
-                report(it, history[-1])
-                pred, s2 = gn_decrease(val, g, N)
-                if pred <= tol * s2 + 1e-28 * n_obs:
-                    done = True
-                if done or it >= max_iterations:
-                    break
-    else:
-        steps = smooth_steps or spm * max(1, math.ceil(128 / spm))
-        if steps % spm:
-            raise ValueError(f"smooth_steps must be a multiple of the samples per mesh ({spm}), "
-                             f"got {steps}")
-        per_width = max(1, max_iterations // len(widths))
-        for wd in widths:
-            smooth = (wd, int(steps))
-            n_it = 0
-            while n_it < per_width:
-                M, _ = _whiten(N)  # whitened by the exact Gauss–Newton matrix
-                w0, z = w, jnp.zeros(w.shape[0])
-                state = _strong(_OPT.init(z))
-                small = False
-                for _ in range(round_iterations):
-                    vs, gs = _smooth_value_and_grad(prob, smooth, w0 + M @ z)
-                    gz = np.asarray(M.T @ gs)
-                    s2 = 2 * float(vs) / dof
-                    if 0.5 * float(gz @ gz) <= tol * s2 + 1e-28 * n_obs:
-                        small = True
-                        break
-                    z, state = _lbfgs_step(prob, smooth, w0, M, z, state, vs, gs)
-                    it, n_it, evals = it + 1, n_it + 1, evals + 1
-                    history.append(float(vs))
-                    report(it, history[-1])
-                    if n_it >= per_width:
-                        break
-                w = w0 + M @ z
-                r, val, g, N = _normal_jit(prob, *_split(prob, w))
-                if small:
-                    break
+    opt = dict(gradient=gradient, widths=widths, smooth_steps=smooth_steps, tol=tol,
+               round_iterations=round_iterations, n_obs=n_obs, report=report)
+    history, it, evals = [], 0, 0
+    kept = w = r = val = g = N = None
+    for q, L in enumerate(schedule):
+        if q > 0:
+            # the new segments start where old ones did: their start states carry over
+            prob = problem(first, L)
+            kept = (w, (r, val, g, N), schedule[q - 1])
+        budget = max_iterations - it if q == len(schedule) - 1 else \
+            max(1, (max_iterations - it) // (len(schedule) - q))
+        w, (r, val, g, N), hist, n_it, n_ev = _optimise(
+            prob, jnp.concatenate([theta, states.reshape(-1)]), budget, it, **opt)
+        theta, states = _split(prob, w)
+        history += hist
+        it += n_it
+        evals += n_ev
+        if kept is not None and float(val) > 1.2 * float(kept[1][1]):
+            # longer segments fit worse: sensitive dynamics; keep the shorter ones
+            w, (r, val, g, N), L_back = kept
+            prob = problem(first, L_back)
+            theta, states = _split(prob, w)
+            history.append(float(val))
+            notes.append(f"{L}-mesh segments fit worse than {L_back}-mesh ones (loss "
+                         f"{float(hist[-1]):.4g} against {float(val):.4g}): the dynamics are too "
+                         f"sensitive for long segments; kept {L_back}-mesh segments")
+            break
+    if gradient == "smooth":
         notes.append(f"smoothed switch, widths {list(widths)} (units of b); loss_history holds "
                      "the smoothed loss, the table and residual are from the exact switch")
+    L_used = int(np.diff(np.nonzero(np.asarray(prob.reset).reshape(-1))[0][:2])[0]) \
+        if int(np.asarray(prob.reset).sum()) > 1 else L_final
+    if len(schedule) > 1:
+        notes.append(f"segment lengths {' -> '.join(map(str, schedule))} meshes scheduled; "
+                     f"final {L_used}")
+    n_states = 2 * int(np.asarray(prob.reset).sum())
+    dof = n_obs - prob.n_params - n_states
     # -- the result, exact switch ---------------------------------------------------------
     val = float(val)
     s2 = 2 * val / dof
@@ -873,10 +907,15 @@ def fit(record: TERecord, template: GearPair,
     model_vals = np.full(len(record), np.nan)
     model_vals[i0:i0 + n_obs] = body
     resid = record.values - model_vals
-    _, R, status, y_end = _predict_jit(prob, th, st)
-    cont = np.abs(np.asarray(y_end)[:-1, 0] - np.asarray(st)[1:, 0]) * b0
+    _, R, bad, y_end = _predict_jit(prob, th, st)
+    starts = np.nonzero(np.asarray(prob.reset).reshape(-1))[0]
+    ye = np.asarray(y_end).reshape(-1, 2)
+    sf = np.asarray(st).reshape(-1, 2)
+    cont = np.abs(ye[starts[1:] - 1, 0] - sf[starts[1:], 0]) * b0
     lost = float(np.mean(np.asarray(R).reshape(-1)[:n_obs] != 1))
-    failed = tuple(int(i) for i in np.nonzero(np.asarray(status) != 0)[0])
+    owner = np.asarray(_owner(prob))
+    bad_m = np.asarray(bad).reshape(-1)[:n_whole]
+    failed = tuple(int(np.searchsorted(starts, o)) for o in np.unique(owner[:n_whole][bad_m]))
     if failed:
         notes.append(f"segments {list(failed)} failed to integrate at the optimum")
     return Fit(pair=fitted, table=table, covariance=cov, loss_history=np.asarray(history),
@@ -886,7 +925,7 @@ def fit(record: TERecord, template: GearPair,
                       "observable)") if gauge_used else None,
                first_mesh=int(first), phase_scores=phase_scores, continuity=cont,
                contact_lost=lost, failed_segments=failed, free=free, gradient=gradient,
-               segment_meshes=L, iterations=it, evaluations=evals,
+               segment_meshes=L_used, iterations=it, evaluations=evals,
                wall_s=time.perf_counter() - t_start, notes=tuple(notes))
 
 
@@ -894,6 +933,69 @@ def _strong(tree):
     """Strip weak types (the optimiser state after init has some, after update none), so
     the L-BFGS step compiles once."""
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
+
+
+def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, round_iterations,
+              n_obs, report):
+    """Minimise the loss of one segment layout from w; returns (w, (r, loss, g, N) at w with
+    the exact switch, the loss history, iterations, Jacobian evaluations)."""
+    r, val, g, N = _normal_jit(prob, *_split(prob, w))
+    history, it, evals = [float(val)], 0, 1
+    dof = n_obs - prob.n_params - 2 * int(np.asarray(prob.reset).sum())
+
+    def small(val, g, N):
+        _, solve = _whiten(N)
+        pred = 0.5 * float(np.asarray(g) @ solve(g))
+        return pred <= tol * 2 * float(val) / dof + 1e-28 * n_obs
+
+    if gradient == "exact":
+        done = small(val, g, N)
+        while it < budget and not done:
+            M, _ = _whiten(N)  # a new round: whiten at the current point
+            w0, z = w, jnp.zeros(w.shape[0])
+            state = _strong(_OPT.init(z))
+            for _ in range(round_iterations):
+                z, state = _lbfgs_step(prob, None, w0, M, z, state, val, g)
+                w = w0 + M @ z
+                r, val, g, N = _normal_jit(prob, *_split(prob, w))
+                it, evals = it + 1, evals + 1
+                history.append(float(val))
+                report(it0 + it, history[-1])
+                done = small(val, g, N)
+                if done or it >= budget:
+                    break
+        return w, (r, val, g, N), history, it, evals
+    spm = prob.spm
+    steps = smooth_steps or spm * max(1, math.ceil(128 / spm))
+    if steps % spm:
+        raise ValueError(f"smooth_steps must be a multiple of the samples per mesh ({spm}), "
+                         f"got {steps}")
+    per_width = max(1, budget // len(widths))
+    for wd in widths:
+        smooth = (wd, int(steps))
+        n_it = 0
+        while n_it < per_width:
+            M, _ = _whiten(N)  # whitened by the exact Gauss–Newton matrix
+            w0, z = w, jnp.zeros(w.shape[0])
+            state = _strong(_OPT.init(z))
+            flat = False
+            for _ in range(round_iterations):
+                vs, gs = _smooth_value_and_grad(prob, smooth, w0 + M @ z)
+                gz = np.asarray(M.T @ gs)
+                if 0.5 * float(gz @ gz) <= tol * 2 * float(vs) / dof + 1e-28 * n_obs:
+                    flat = True
+                    break
+                z, state = _lbfgs_step(prob, smooth, w0, M, z, state, vs, gs)
+                it, n_it, evals = it + 1, n_it + 1, evals + 1
+                history.append(float(vs))
+                report(it0 + it, history[-1])
+                if n_it >= per_width:
+                    break
+            w = w0 + M @ z
+            r, val, g, N = _normal_jit(prob, *_split(prob, w))
+            if flat:
+                break
+    return w, (r, val, g, N), history, it, evals
 
 
 def _exact_loss(prob, theta, states):
