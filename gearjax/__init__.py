@@ -37,6 +37,10 @@ from ._engine import iterate as iterate  # noqa: E402
 from ._engine import macro_map as macro_map  # noqa: E402
 from ._engine import mesh_map as mesh_map  # noqa: E402
 from ._engine import simulate as simulate  # noqa: E402
+from ._fit import FREE_FIELDS as FREE_FIELDS  # noqa: E402
+from ._fit import Fit as Fit  # noqa: E402
+from ._fit import first_guess as first_guess  # noqa: E402
+from ._fit import fit as fit  # noqa: E402
 from ._forced import ForcedSystem as ForcedSystem  # noqa: E402
 from ._gearpair import GearPair as GearPair  # noqa: E402
 from ._record import TERecord as TERecord  # noqa: E402

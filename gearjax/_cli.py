@@ -273,6 +273,48 @@ def _basins_cmd(args) -> int:
     return 0 if ds.attrs["complete"] else 130
 
 
+def _fit_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    import gearjax as gj
+
+    tpl_path = Path(args.template)
+    template = gj.GearPair.from_json(tpl_path) if tpl_path.exists() else None
+    if template is None:
+        raise ValueError(f"--template {args.template!r}: no such file (a GearPair JSON, "
+                         "see GearPair.to_json)")
+    first = None if str(args.first_mesh).lower() == "none" else int(args.first_mesh)
+    omega_m = float(args.omega_m) if args.omega_m is not None else template.omega_m
+    record = gj.load_record(args.record, omega_m=omega_m, quantity=args.quantity, unit=args.unit,
+                            first_mesh=first)
+    kw = dict(free=args.free, segment_meshes=int(args.segment_meshes), gradient=args.gradient,
+              max_iterations=int(args.max_iterations), gauge=args.gauge, initial=args.initial)
+    res = gj.fit(record, template, progress=True, **kw)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res.pair.to_json(out / "pair.json")
+    res.table.to_csv(out / "parameters.csv")
+    import numpy as np
+
+    np.savez(out / "residual.npz", t=res.t, record=res.record, model=res.model,
+             residual=res.residual, loss_history=res.loss_history)
+    (out / "summary.txt").write_text(res.summary() + "\n")
+    import matplotlib.pyplot as plt
+
+    from gearjax import plot
+
+    truth = gj.GearPair.from_json(args.truth) if args.truth else None
+    fig = plot.fit(res, truth=truth)
+    fig.savefig(out / "fit.png", dpi=130)
+    plt.close(fig)
+    print(res.summary().split("\n  ")[0])
+    print("wrote " + ", ".join(str(out / n) for n in ("pair.json", "parameters.csv", "residual.npz",
+                                                     "summary.txt", "fit.png")))
+    return 0 if res.converged else 3
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -318,8 +360,30 @@ def main(argv=None) -> int:
     c.add_argument("--max-meshes", dest="max_meshes", type=int, default=None)
     c.add_argument("--batch", type=int, default=None, help="trajectories advanced together")
     c.add_argument("--out", default="gearjax-basins", help="output folder")
+    f = sub.add_parser("fit", help="fit a GearPair to a transmission-error record (CSV or NPZ)")
+    f.add_argument("record", help="the record: CSV with a header naming t and dte or te, or NPZ")
+    f.add_argument("--template", required=True, help="GearPair JSON with the fixed fields and "
+                   "starting values (GearPair.to_json)")
+    f.add_argument("--free", default="stiffness_harmonics,stiffness_phases,delta_p,delta_g",
+                   help="comma-separated fields to fit (default: the stiffness harmonics and "
+                   "phases and both gears' pitch deviations)")
+    f.add_argument("--omega-m", dest="omega_m", default=None,
+                   help="mesh frequency of the record [rad/s] (default: the template's)")
+    f.add_argument("--quantity", choices=("dte", "te"), default=None)
+    f.add_argument("--unit", choices=("m", "um"), default=None)
+    f.add_argument("--first-mesh", dest="first_mesh", default="0",
+                   help="mesh index at t = 0, or 'none' to search the phase (default 0)")
+    f.add_argument("--segment-meshes", dest="segment_meshes", default=8, type=int)
+    f.add_argument("--gradient", choices=("exact", "smooth"), default="exact")
+    f.add_argument("--gauge", choices=("delta_g", "delta_p"), default="delta_g")
+    f.add_argument("--initial", choices=("auto", "linear", "template"), default="auto")
+    f.add_argument("--max-iterations", dest="max_iterations", default=100, type=int)
+    f.add_argument("--truth", default=None, help="GearPair JSON of the true pair, for the figure")
+    f.add_argument("--out", default="gearjax-fit", help="output folder")
     args = parser.parse_args(argv)
     try:
+        if args.command == "fit":
+            return _fit_cmd(args)
         if args.command == "basins":
             return _basins_cmd(args)
         if args.command == "bifurcation":

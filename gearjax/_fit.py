@@ -63,7 +63,7 @@ from ._gearpair import GearPair
 from ._model import Model
 from ._record import TERecord
 
-__all__ = ["Fit", "fit", "FREE_FIELDS"]
+__all__ = ["Fit", "fit", "first_guess", "FREE_FIELDS"]
 
 #: GearPair fields that `fit` can free, with their units.
 FREE_FIELDS = {
@@ -319,7 +319,8 @@ class Fit:
       model and record − model [m] (``quantity`` says DTE or TE). Samples outside the
       whole meshes used are NaN in ``model`` and ``residual``.
     - ``sigma``: the residual standard deviation s [m] that scales the covariance.
-    - ``converged``: the last Gauss–Newton step predicted a decrease below ``tol`` · s².
+    - ``converged``: the last Gauss–Newton step predicted a decrease below ``tol`` · s²
+      (smoothed switch: the smoothed loss's whitened gradient is that small at the last width).
     - ``gauge``: how the common pitch-deviation offset was fixed (``None`` when not needed).
     - ``first_mesh``: the mesh at t = 0 (found when the record's was ``None``);
       ``phase_scores``: the first-guess loss of every candidate phase when it was searched.
@@ -641,6 +642,16 @@ def _linear_guess(x, template, free, first, spm, gauge):
             out["te_harmonics"] = np.abs(Ehat) * b0
         if "te_phases" in free:
             out["te_phases"] = np.angle(Ehat)
+    # second order: the stiffness ripple raises the mean deflection by
+    # F̄ Σ κ_n² Re H(nΩ) / 2 (mean of −ε w₁); the per-mesh levels put it into δ_k
+    kap_now = np.asarray(out.get("stiffness_harmonics", kap))
+    nk = min(kap_now.size, n_h)
+    c2 = Fb_hat * float(np.sum(kap_now[:nk] ** 2 * H[:nk].real)) / 2
+    if not Fm_free:
+        if "delta_p" in out and gauge != "delta_p":
+            out["delta_p"] = out["delta_p"] - c2 * b0
+        elif "delta_g" in out:
+            out["delta_g"] = out["delta_g"] + c2 * b0
     return out, float(np.sqrt(np.mean(resid**2)))
 
 
@@ -827,15 +838,15 @@ def fit(record: TERecord, template: GearPair,
     opt = dict(gradient=gradient, widths=widths, smooth_steps=smooth_steps, tol=tol,
                round_iterations=round_iterations, n_obs=n_obs, report=report)
     history, it, evals = [], 0, 0
-    kept = w = r = val = g = N = None
+    kept = w = r = val = g = N = done = None
     for q, L in enumerate(schedule):
         if q > 0:
             # the new segments start where old ones did: their start states carry over
             prob = problem(first, L)
-            kept = (w, (r, val, g, N), schedule[q - 1])
+            kept = (w, (r, val, g, N), schedule[q - 1], done)
         budget = max_iterations - it if q == len(schedule) - 1 else \
             max(1, (max_iterations - it) // (len(schedule) - q))
-        w, (r, val, g, N), hist, n_it, n_ev = _optimise(
+        w, (r, val, g, N), hist, n_it, n_ev, done = _optimise(
             prob, jnp.concatenate([theta, states.reshape(-1)]), budget, it, **opt)
         theta, states = _split(prob, w)
         history += hist
@@ -843,7 +854,7 @@ def fit(record: TERecord, template: GearPair,
         evals += n_ev
         if kept is not None and float(val) > 1.2 * float(kept[1][1]):
             # longer segments fit worse: sensitive dynamics; keep the shorter ones
-            w, (r, val, g, N), L_back = kept
+            w, (r, val, g, N), L_back, done = kept
             prob = problem(first, L_back)
             theta, states = _split(prob, w)
             history.append(float(val))
@@ -876,8 +887,11 @@ def fit(record: TERecord, template: GearPair,
     inv_ev = np.where(small, 0.0, 1.0 / np.where(small, 1.0, ev))
     Ninv = (V * inv_ev) @ V.T / d[:, None] / d[None, :]
     Cw = Ninv * s2
-    pred = 0.5 * float(np.asarray(g) @ Ninv @ np.asarray(g))
-    converged = bool(pred <= tol * s2 + 1e-28 * n_obs)
+    if gradient == "exact":
+        pred = 0.5 * float(np.asarray(g) @ Ninv @ np.asarray(g))
+        converged = bool(pred <= tol * s2 + 1e-28 * n_obs)
+    else:
+        converged = bool(done)  # the smoothed loss is flat at the last width
     th, st = _split(prob, w)
     P = prob.n_params
     C_th = Cw[:P, :P]
@@ -935,6 +949,35 @@ def _strong(tree):
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
 
 
+def first_guess(record: TERecord, template: GearPair,
+                free=("stiffness_harmonics", "stiffness_phases", "delta_p", "delta_g"), *,
+                gauge: str = "delta_g") -> GearPair:
+    """The first guess of `fit`, needing no optimisation: linear least squares on the
+    forward-contact linearisation (see `gj.fit`); for Ω ≪ 1 the quasi-static estimate
+    (per-mesh levels give δ_k plus the mean deflection, the within-mesh shape gives the
+    stiffness harmonics). Fields it does not estimate (ζ, b, k₀, m_eq) keep the
+    template's values. ``record.first_mesh`` must be known.
+
+    **Returns:** a `gj.GearPair` (gauge applied when both deviations are free).
+    """
+    if not isinstance(record, TERecord):
+        raise TypeError(f"record must be a gj.TERecord, got {type(record).__name__}")
+    if not isinstance(template, GearPair):
+        raise TypeError(f"template must be a gj.GearPair, got {type(template).__name__}")
+    if record.first_mesh is None:
+        raise ValueError("record.first_mesh is None: first_guess needs the mesh at t = 0 "
+                         "(gj.fit searches it)")
+    free = _check_free(free, template)
+    if gauge not in ("delta_g", "delta_p"):
+        raise ValueError(f"gauge must be 'delta_g' or 'delta_p', got {gauge!r}")
+    gauge_used = gauge if ("delta_p" in free and "delta_g" in free) else None
+    template = template.replace(omega_m=record.omega_m)
+    spm, i0, mesh0, n_whole = _mesh_layout(record, record.first_mesh)
+    x, _ = _data(record, template, spm, i0, n_whole, "te_harmonics" in free or "te_phases" in free)
+    guess, _ = _linear_guess(x, template, free, mesh0, spm, gauge_used)
+    return template.replace(**{k: v for k, v in guess.items()})
+
+
 def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, round_iterations,
               n_obs, report):
     """Minimise the loss of one segment layout from w; returns (w, (r, loss, g, N) at w with
@@ -964,7 +1007,7 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
                 done = small(val, g, N)
                 if done or it >= budget:
                     break
-        return w, (r, val, g, N), history, it, evals
+        return w, (r, val, g, N), history, it, evals, done
     spm = prob.spm
     steps = smooth_steps or spm * max(1, math.ceil(128 / spm))
     if steps % spm:
@@ -995,7 +1038,7 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
             r, val, g, N = _normal_jit(prob, *_split(prob, w))
             if flat:
                 break
-    return w, (r, val, g, N), history, it, evals
+    return w, (r, val, g, N), history, it, evals, flat
 
 
 def _exact_loss(prob, theta, states):

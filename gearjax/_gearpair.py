@@ -216,6 +216,60 @@ class GearPair(eqx.Module):
         kw.update(fields)
         return GearPair(**kw)
 
+    _FIELDS = ("Zp", "Zg", "m_eq", "k0", "zeta", "backlash", "Fm", "omega_m",
+               "stiffness_harmonics", "stiffness_phases", "te_harmonics", "te_phases",
+               "force_harmonics", "force_phases", "delta_p", "delta_g")
+
+    def to_dict(self) -> dict:
+        """Every field as plain Python numbers and lists (SI units, as the fields)."""
+        out = {}
+        for n in self._FIELDS:
+            val = getattr(self, n)
+            out[n] = np.asarray(val).tolist() if np.ndim(val) else (int(val) if n in ("Zp", "Zg")
+                                                                    else float(val))
+        return out
+
+    def to_json(self, path=None) -> str:
+        """The pair as JSON text (``{"gearjax": "GearPair", "units": "SI", ...fields}``); written
+        to ``path`` as well when given. Read back with `GearPair.from_json`."""
+        import json
+
+        text = json.dumps({"gearjax": "GearPair", "units": "SI", **self.to_dict()}, indent=1)
+        if path is not None:
+            from pathlib import Path
+
+            Path(path).write_text(text)
+        return text
+
+    @classmethod
+    def from_json(cls, source) -> "GearPair":
+        """A pair from JSON text or a path to a JSON file written by `to_json` (or by hand:
+        any subset of the fields, the others take their defaults)."""
+        import json
+        from pathlib import Path
+
+        text = str(source)
+        if not text.lstrip().startswith("{"):
+            path = Path(source)
+            if not path.exists():
+                raise ValueError(f"from_json: {text!r} is neither JSON text nor an existing file")
+            text = path.read_text()
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"from_json: not valid JSON ({exc})") from None
+        if not isinstance(data, dict):
+            raise ValueError("from_json: expected a JSON object of GearPair fields")
+        kind = data.pop("gearjax", "GearPair")
+        units = data.pop("units", "SI")
+        if kind != "GearPair" or units != "SI":
+            raise ValueError(f"from_json: expected a GearPair in SI units, got {kind!r} in {units!r}")
+        unknown = sorted(set(data) - set(cls._FIELDS))
+        if unknown:
+            raise ValueError(f"from_json: unknown GearPair field(s) {unknown}; allowed: "
+                             f"{list(cls._FIELDS)}")
+        return cls(**data)
+
     def nondim(self):
         """The nondimensional `gj.Model` of this pair (MODEL.md §2)."""
         from ._model import Model

@@ -108,6 +108,26 @@ class TERecord:
     def __len__(self):
         return len(self.t)
 
+    def resample(self, samples_per_mesh: int) -> "TERecord":
+        """The record on a new uniform time base with an integer number of samples per mesh
+        (what `gj.fit` needs), by cubic-spline interpolation; the new times start at the first
+        mesh start at or after t[0] and stay inside the record. Interpolation smooths the
+        noise a little and cannot restore content above the original Nyquist frequency."""
+        from scipy.interpolate import CubicSpline
+
+        if isinstance(samples_per_mesh, bool) or int(samples_per_mesh) != samples_per_mesh \
+                or samples_per_mesh < 2:
+            raise ValueError(f"samples_per_mesh must be an integer >= 2, got {samples_per_mesh!r}")
+        n = int(samples_per_mesh)
+        T = self.mesh_period
+        k0 = math.ceil(self.t[0] / T - 1e-9)
+        h = T / n
+        count = int(math.floor((self.t[-1] - k0 * T) / h + 1e-9)) + 1
+        t_new = k0 * T + h * np.arange(count)
+        vals = CubicSpline(self.t, self.values)(t_new)
+        return TERecord(t_new, vals, quantity=self.quantity, unit="m", omega_m=self.omega_m,
+                        first_mesh=self.first_mesh)
+
 
 def load_record(path, *, omega_m, quantity: str | None = None, unit: str | None = None,
                 first_mesh: int | None = 0) -> TERecord:

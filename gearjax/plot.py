@@ -310,3 +310,58 @@ def basins(ds, *, ax=None, title=None, points: bool = True):
     if title:
         ax.set_title(title, fontsize=9)
     return ax
+
+
+def fit(result, truth=None, *, meshes: int | None = 24, fig=None):
+    """The result of `gj.fit`: record against model (the first ``meshes`` meshes; None for
+    all), the residual over the whole record, and the per-tooth pitch deviations with
+    ±2σ error bars — with the true ones (gauge-fixed like the fit) when ``truth`` (a
+    `GearPair`) is given. Fitted stiffness harmonics are listed in the deviation panel's
+    title. Returns the figure."""
+    r = result
+    if fig is None:
+        fig = plt.figure(figsize=(9.0, 7.2), constrained_layout=True)
+    devs = [f for f in ("delta_p", "delta_g") if f in r.free]
+    gs = fig.add_gridspec(3 if devs else 2, max(len(devs), 1))
+    t_ms = np.asarray(r.t) * 1e3
+    T_m = 2 * np.pi / r.pair.omega_m
+    ax = fig.add_subplot(gs[0, :])
+    sel = slice(None) if meshes is None else (np.asarray(r.t) - r.t[0]) < meshes * T_m
+    ax.plot(t_ms[sel], np.asarray(r.record)[sel] * 1e6, ".", ms=2.5, color="0.35", label="record")
+    ax.plot(t_ms[sel], np.asarray(r.model)[sel] * 1e6, "-", lw=1.0, color="C3", label="fitted model")
+    ax.set_ylabel(("TE" if r.quantity == "te" else "DTE") + " [μm]")
+    ax.set_xlabel("t [ms]")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"record and fit ({'all meshes' if meshes is None else f'first {meshes} meshes'})",
+                 fontsize=9)
+    ax = fig.add_subplot(gs[1, :])
+    ax.plot(t_ms, np.asarray(r.residual) * 1e6, lw=0.5, color="C0")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_ylabel("record − model [μm]")
+    ax.set_xlabel("t [ms]")
+    ax.set_title(f"residual: s = {r.sigma * 1e6:.3g} μm, converged = {r.converged}, "
+                 f"{r.iterations} iterations", fontsize=9)
+    if devs:
+        shift = 0.0
+        if truth is not None and r.gauge:
+            g = "delta_g" if "delta_g = 0" in r.gauge or "sum of delta_g" in r.gauge else "delta_p"
+            shift = float(np.mean(getattr(truth, g)))
+        for c, f in enumerate(devs):
+            ax = fig.add_subplot(gs[2, c])
+            val, se = r.value(f) * 1e6, r.se(f) * 1e6
+            i = np.arange(len(val))
+            ax.errorbar(i, val, yerr=2 * se, fmt="o", ms=3.5, color="C0", capsize=2,
+                        label="fitted ± 2σ")
+            if truth is not None:
+                ax.plot(i, (np.asarray(getattr(truth, f)) - shift) * 1e6, "x", color="C3", ms=6,
+                        label="true")
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_xlabel(("pinion" if f == "delta_p" else "gear") + " tooth")
+            ax.set_ylabel(f"{'δ_p' if f == 'delta_p' else 'δ_g'} [μm]")
+            ax.legend(fontsize=7)
+        kap = [n for n in r.table.index if n.startswith("stiffness_harmonics")]
+        if kap:
+            txt = ", ".join(f"κ{j + 1} = {r.table.loc[n, 'value']:.4f} ± {r.table.loc[n, 'se']:.1g}"
+                            for j, n in enumerate(kap))
+            fig.axes[-len(devs)].set_title(txt, fontsize=8, loc="left")
+    return fig

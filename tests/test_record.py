@@ -83,3 +83,17 @@ def test_bad_records(kw, match):
     t, v = args.pop("t"), args.pop("values")
     with pytest.raises(ValueError, match=match):
         gj.TERecord(t, v, **args)
+
+
+def test_resample_to_whole_samples_per_mesh():
+    w = 1e4
+    T = 2 * math.pi / w
+    t = np.arange(500) * (T / 37.3)  # not a whole number of samples per mesh
+    x = 1e-6 * np.sin(w * t) + 2e-6
+    rec = gj.TERecord(t, x, omega_m=w)
+    new = rec.resample(16)
+    assert new.samples_per_mesh == pytest.approx(16.0) and new.t[0] == 0.0
+    assert new.t[-1] <= t[-1]
+    np.testing.assert_allclose(new.values, 1e-6 * np.sin(w * new.t) + 2e-6, atol=1e-10)
+    with pytest.raises(ValueError, match="samples_per_mesh must be an integer >= 2"):
+        rec.resample(1)

@@ -126,6 +126,7 @@ def test_n2_two_clusters_and_even_r_example():
     assert all(list(s) == [3, 3] for s in mo6.cluster_sizes)
 
 
+@pytest.mark.slow  # heavy (about 40 s); run with -m slow
 def test_chaotic_and_diverging_cases():
     m = gj.presets.chaos().nondim()
     mo = gj.classify(m, ICS, n_transient=2000)

@@ -148,6 +148,7 @@ def _gear_as_forced_system(m, switches=True):
     return gj.ForcedSystem(field, m.T, None, switches=sw if switches else (), name="gear")
 
 
+@pytest.mark.slow  # heavy (about 40 s); run with -m slow
 def test_forced_system_with_switches_equals_the_engine():
     m = gj.presets.chaos().nondim()  # r = 1: the period map is the micro map
     fs = _gear_as_forced_system(m)
