@@ -84,7 +84,8 @@ def run(pair, n_meshes, noise, label, **kw):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="one cycle, noise 0.2 um only")
+    ap.add_argument("--quick", action="store_true", help="one cycle, noise 0.2 um, and the "
+                    "smoothed-switch comparison only")
     args = ap.parse_args()
     fwd = truth(1e-6, 2000.0)
     r = fwd.r
@@ -102,18 +103,21 @@ def main():
         rat = truth(3e-6, 30.0)
         run(rat, r, 0.2e-6, "rattling, noise 0.2 um")
         run(rat, r, 1e-6, "rattling, noise 1 um")
-    print("-- smoothed switch (reverse mode) against exact (forward mode), one cycle, 0.2 um")
-    rec = record(fwd, r, 0.2e-6)
-    t0 = time.perf_counter()
-    sm = gj.fit(rec, template(fwd), initial="template", gradient="smooth")
-    wall = time.perf_counter() - t0
-    bias = (sm.table["value"].to_numpy() - f_ref.table["value"].to_numpy()) / f_ref.table["se"].to_numpy()
-    e = errors(fwd, sm.value("delta_p"), sm.value("delta_g"), sm.value("stiffness_harmonics"),
-               sm.value("stiffness_phases"))
-    print(f"smooth: bias against exact max {np.max(np.abs(bias)):.2f} sigma, rms {np.sqrt(np.mean(bias**2)):.2f} "
-          f"sigma; dev error {e[0] * 1e6:.4f} um, kappa {e[1]:.2e}, phi {e[2]:.2e}; {wall:.1f} s "
-          f"(incl. compile); exact loss {loss(sm, fwd):.4g} against {loss(f_ref, fwd):.4g} "
-          f"at the exact optimum")
+    for name, pair, ref in (("forward contact", fwd, f_ref), ("rattling", truth(3e-6, 30.0), None)):
+        print(f"-- smoothed switch (reverse mode) against exact (forward mode), {name}, one cycle, 0.2 um")
+        if ref is None:
+            ref, _ = run(pair, r, 0.2e-6, f"exact, {name}")
+        rec = record(pair, r, 0.2e-6)
+        t0 = time.perf_counter()
+        sm = gj.fit(rec, template(pair), initial="template", gradient="smooth")
+        wall = time.perf_counter() - t0
+        bias = (sm.table["value"].to_numpy() - ref.table["value"].to_numpy()) / ref.table["se"].to_numpy()
+        e = errors(pair, sm.value("delta_p"), sm.value("delta_g"), sm.value("stiffness_harmonics"),
+                   sm.value("stiffness_phases"))
+        print(f"smooth, {name}: bias against exact max {np.max(np.abs(bias)):.2f} sigma, rms "
+              f"{np.sqrt(np.mean(bias**2)):.2f} sigma; dev error {e[0] * 1e6:.4f} um, kappa {e[1]:.2e}, "
+              f"phi {e[2]:.2e}; {wall:.1f} s; exact loss {loss(sm, pair):.4g} against "
+              f"{loss(ref, pair):.4g} at the exact optimum; converged {sm.converged}", flush=True)
 
 
 def loss(f, pair):

@@ -32,6 +32,14 @@ def case(rms, Fm, name, title):
     f = gj.fit(rec, tpl, initial="template")
     print(name, f)
     print(f.summary().split("\n  ")[0])
+    c = pair.delta_g.mean()
+    e = np.concatenate([f.value("delta_p") - (pair.delta_p - c), f.value("delta_g") - (pair.delta_g - c)])
+    tr = np.concatenate([KAPPA, PHI, pair.delta_p - c, pair.delta_g - c])
+    z = (f.table["value"].to_numpy() - tr) / f.table["se"].to_numpy()
+    print(f"  deviations RMS error {np.sqrt(np.mean(e**2)) * 1e6:.4f} um, kappa error "
+          f"{np.max(np.abs(f.value('stiffness_harmonics') - KAPPA)):.2e}, phi error "
+          f"{np.max(np.abs(f.value('stiffness_phases') - PHI)):.2e} rad, within 3 sigma "
+          f"{np.mean(np.abs(z) <= 3):.2f}, lost {f.contact_lost:.2f}, {f.wall_s:.1f} s")
     fig = gj.plot.fit(f, truth=pair)
     fig.suptitle(title, fontsize=10)
     fig.savefig(OUT / name, dpi=120)

@@ -75,6 +75,21 @@ def _demo(args) -> int:
         plt.close(fig)
         basin_line = ", ".join(f"{bds['label'].values[a]} {100 * float(bds['fraction'][a]):.3g} %"
                                for a in range(bds.sizes["attractor"]))
+    fit_line = None
+    if args.fit:
+        # identification: find the damaged tooth of a 19/21 pair from one cycle of its DTE
+        truth, record, template = _fit_example()
+        res = gj.fit(record, template, initial="template")
+        fig = plot.fit(res, truth=truth)
+        fig.suptitle("identification: one combination cycle (399 meshes) of DTE with 0.2 μm noise; "
+                     "pinion tooth 7 damaged (8 μm)", fontsize=9)
+        fig.savefig(out / "fit.png", dpi=120)
+        plt.close(fig)
+        worst = int(np.argmax(np.abs(res.value("delta_p"))))
+        fit_line = (f"pinion tooth {worst}: {res.value('delta_p')[worst] * 1e6:.3f} ± "
+                    f"{res.se('delta_p')[worst] * 1e6:.3f} um (true 8 um + {1e6 * (truth.delta_p[worst] - 8e-6 - truth.delta_g.mean()):.3f}); "
+                    f"kappa1 {res.value('stiffness_harmonics')[0]:.4f} (true 0.25); "
+                    f"converged {res.converged}")
     spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == 0 else None
     fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
     fig.savefig(out / "identification.png", dpi=130)
@@ -99,6 +114,10 @@ def _demo(args) -> int:
         "dte_range_um": [float(model.to_si(x=np.min(micro[:, 0])).x),
                          float(model.to_si(x=np.max(micro[:, 0])).x)],
     }
+    if fit_line:
+        summary["fit_damaged_tooth"] = {"worst_pinion_tooth": worst, "converged": res.converged,
+                                        "delta_p_um": float(res.value("delta_p")[worst] * 1e6),
+                                        "se_um": float(res.se("delta_p")[worst] * 1e6)}
     if basin_line:
         summary["basins_bistable"] = {str(bds["label"].values[a]) + f"#{a}": float(bds["fraction"][a])
                                       for a in range(bds.sizes["attractor"])}
@@ -115,15 +134,41 @@ def _demo(args) -> int:
         f"impacts per mesh            : {impacts:.4f}",
         f"trajectory status           : {status}",
         f"identified motion           : {plot.verdict(mo)}",
-    ] + ([f"basins (preset 'bistable')  : {basin_line} of the start states"] if basin_line else []) + [
+    ] + ([f"basins (preset 'bistable')  : {basin_line} of the start states"] if basin_line else []) \
+      + ([f"fit (damaged-tooth example) : {fit_line}"] if fit_line else []) + [
         f"wall time                   : {time.perf_counter() - t0:.1f} s",
     ]
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     names = ["demo.png", "identification.png"] + (["bifurcation.png"] if args.bifurcation_points > 0 else []) \
-        + (["basins.png"] if args.basin_points > 0 else [])
+        + (["basins.png"] if args.basin_points > 0 else []) + (["fit.png"] if args.fit else [])
     print("wrote " + ", ".join(str(out / n) for n in names + ["summary.txt", "summary.json"]))
     return 0
+
+
+def _fit_example():
+    """The identification example of the demo and notebooks/identification.ipynb: a 19/21
+    pair with pinion tooth 7 damaged (8 μm) and 1 μm random errors elsewhere, one
+    combination cycle of DTE at 16 samples per mesh with 0.2 μm noise; the template knows
+    nothing of the deviations and half the stiffness fluctuation."""
+    import numpy as np
+
+    import gearjax as gj
+
+    Zp, Zg = 19, 21
+    truth = gj.GearPair(Zp=Zp, Zg=Zg, Fm=2000.0, omega_m=8000.0, stiffness_harmonics=(0.25, 0.1),
+                        stiffness_phases=(0.3, -1.0), te_harmonics=(1e-6,), te_phases=(0.5,),
+                        delta_p=gj.pitch.random(Zp, 1e-6, seed=1) + gj.pitch.damaged_tooth(Zp, 7, 8e-6),
+                        delta_g=gj.pitch.random(Zg, 1e-6, seed=2))
+    m = truth.nondim()
+    full = gj.synthetic_record(truth, [float(m.Fm) + 1.0, 0.0], 60 + truth.r, 16, noise=0.2e-6,
+                               seed=3)
+    i = 60 * 16  # the record starts at mesh 60, after the start-up transient
+    record = gj.TERecord(full.t[i:] - full.t[i], full.values[i:], omega_m=full.omega_m,
+                         first_mesh=60)
+    template = truth.replace(stiffness_harmonics=(0.125, 0.0), stiffness_phases=(0.0, 0.0),
+                             delta_p=np.zeros(Zp), delta_g=np.zeros(Zg))
+    return truth, record, template
 
 
 def _bifurcation_figure(ds, path, title):
@@ -328,6 +373,8 @@ def main(argv=None) -> int:
                    help="values of Ω in the small bifurcation diagram (0: none; default 16)")
     d.add_argument("--basin-points", dest="basin_points", type=int, default=60,
                    help="grid points per axis of the basin map of preset 'bistable' (0: none; default 60)")
+    d.add_argument("--no-fit", dest="fit", action="store_false",
+                   help="skip the identification example (fit.png)")
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")
     b.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
     b.add_argument("--preset", default="seed", help="preset name (default: seed)")
@@ -377,7 +424,7 @@ def main(argv=None) -> int:
     f.add_argument("--gradient", choices=("exact", "smooth"), default="exact")
     f.add_argument("--gauge", choices=("delta_g", "delta_p"), default="delta_g")
     f.add_argument("--initial", choices=("auto", "linear", "template"), default="auto")
-    f.add_argument("--max-iterations", dest="max_iterations", default=100, type=int)
+    f.add_argument("--max-iterations", dest="max_iterations", default=200, type=int)
     f.add_argument("--truth", default=None, help="GearPair JSON of the true pair, for the figure")
     f.add_argument("--out", default="gearjax-fit", help="output folder")
     args = parser.parse_args(argv)

@@ -2,29 +2,32 @@
 
 The method
 ----------
-- **Multiple shooting.** The record is cut into segments of ``segment_meshes`` meshes. Each
-  segment is integrated by the exact engine from its own start state (x̄, x̄'), and those
-  start states are fit variables next to the pair's free parameters, initialised from the
-  data (a local quadratic fit of the samples at the segment start). Segments do not have to
-  join up: each one is a short, well-conditioned single-shooting problem, so a multi-stable
-  or chaotic record cannot make the loss a rugged function of the parameters, and the
-  parameters are shared by every segment. The defects where consecutive segments meet are
-  reported (`Fit.continuity`) as a check of the model: with the right parameters and
-  little noise they are small.
+- **Multiple shooting.** The record is cut into segments; each is integrated by the exact
+  engine from its own start state (x̄, x̄'), a fit variable next to the pair's free
+  parameters, initialised from the data (a local quadratic fit of 7 samples at the segment
+  start). Segments do not have to join up: each is a short, well-conditioned
+  single-shooting problem, so a multi-stable or chaotic record cannot make the loss a
+  rugged function of the parameters, and the parameters are shared by every segment. The
+  defects where consecutive segments meet are reported (`Fit.continuity`) as a check.
+- **Segment lengths grow** 1 → 2 → 4 → … → ``segment_meshes`` meshes (``schedule``), each
+  stage starting from the previous one's parameters and start states; a stage that fits
+  worse (loss up by 20 %) is undone and the shorter segments kept. All stages share one
+  compiled shape: the record is integrated in groups of ``segment_meshes`` meshes side by
+  side, and inside a group a segment starts wherever a reset flag (data) is set.
 - **Loss.** ½ Σ (record − model)², in units of the template's half-backlash b₀, always with
   the exact switch for what is reported.
 - **Gradients.** Forward mode (`jax.jvp`) through the exact engine, kinks included (the
   force is continuous, so no saltation). The Jacobian has P + 2 tangent directions for P
   parameters: every segment depends only on its own start state, so one tangent that moves
   every start state's x̄ (and one for x̄') gives all the state columns at once.
-- **Optimiser.** `optax.lbfgs` (zoom line search) in whitened variables: the variables are
-  transformed by the Cholesky factor of the Gauss–Newton matrix JᵀJ at the start of each
-  round, so the first L-BFGS step of a round is a Gauss–Newton step and the problem is
-  nearly isotropic. The loss is an ordinary JAX function to optax; its reverse-mode
-  gradient is supplied by a `jax.custom_vjp` as Jᵀr from the forward-mode Jacobian.
-  ``gradient="smooth"`` instead takes reverse-mode gradients through the smoothed switch
-  (widths ``smooth_widths``, reduced towards zero); its loss, residual and standard errors
-  are still evaluated with the exact switch.
+- **Optimiser.** `optax.lbfgs` in whitened variables: at the start of each round the
+  variables are transformed by the Cholesky factor of the Gauss–Newton matrix JᵀJ, so the
+  first L-BFGS step of a round is a Gauss–Newton step and the problem is nearly isotropic.
+  Gradients come from the Jacobian (exact switch) or from reverse mode through the
+  smoothed switch (``gradient="smooth"``, widths ``smooth_widths`` reduced towards zero);
+  the line search is optax's backtracking search from the full step, on loss values. With
+  the smoothed switch the reported loss, residual and standard errors are still those of
+  the exact switch.
 - **Bounds** by reparameterisation: ζ, b, k₀, m_eq and a harmonic amplitude fitted alone
   are exp(·) of a free variable; a harmonic fitted with its phase is fitted as its
   Cartesian pair (κ cos φ, κ sin φ), which keeps κ ≥ 0 and has no singularity at κ = 0.
@@ -671,7 +674,7 @@ def fit(record: TERecord, template: GearPair,
         free=("stiffness_harmonics", "stiffness_phases", "delta_p", "delta_g"), *,
         gauge: str = "delta_g", segment_meshes: int = 8, initial: str = "auto",
         gradient: str = "exact", smooth_widths=(0.1, 0.03, 0.01), smooth_steps: int | None = None,
-        schedule=None, max_iterations: int = 100, round_iterations: int = 6, tol: float = 1e-4,
+        schedule=None, max_iterations: int = 200, round_iterations: int = 6, tol: float = 1e-4,
         progress=False) -> Fit:
     """Fit the free fields of ``template`` to a transmission-error ``record``.
 
@@ -693,7 +696,8 @@ def fit(record: TERecord, template: GearPair,
       ``smooth_steps`` fixed Tsit5 steps per mesh).
     - ``max_iterations``: L-BFGS iterations in all; ``round_iterations`` per whitening round.
     - ``tol``: converged when a Gauss–Newton step would lower the loss by less than
-      ``tol`` · s² (s² the residual variance), i.e. by far less than the noise resolves.
+      ``tol`` · s² (s² the residual variance), i.e. by far less than the noise resolves, or
+      than 1e-22 per sample (units of b₀²: the engine's own accuracy, for noise-free records).
     - ``progress``: True prints one line per iteration to stderr; a callable gets
       ``(iteration, loss)``.
 
@@ -889,7 +893,7 @@ def fit(record: TERecord, template: GearPair,
     Cw = Ninv * s2
     if gradient == "exact":
         pred = 0.5 * float(np.asarray(g) @ Ninv @ np.asarray(g))
-        converged = bool(pred <= tol * s2 + 1e-28 * n_obs)
+        converged = bool(pred <= tol * s2 + 1e-22 * n_obs)
     else:
         converged = bool(done)  # the smoothed loss is flat at the last width
     th, st = _split(prob, w)
@@ -989,7 +993,7 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
     def small(val, g, N):
         _, solve = _whiten(N)
         pred = 0.5 * float(np.asarray(g) @ solve(g))
-        return pred <= tol * 2 * float(val) / dof + 1e-28 * n_obs
+        return pred <= tol * 2 * float(val) / dof + 1e-22 * n_obs
 
     if gradient == "exact":
         done = small(val, g, N)
@@ -1025,7 +1029,7 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
             for _ in range(round_iterations):
                 vs, gs = _smooth_value_and_grad(prob, smooth, w0 + M @ z)
                 gz = np.asarray(M.T @ gs)
-                if 0.5 * float(gz @ gz) <= tol * 2 * float(vs) / dof + 1e-28 * n_obs:
+                if 0.5 * float(gz @ gz) <= tol * 2 * float(vs) / dof + 1e-22 * n_obs:
                     flat = True
                     break
                 z, state = _lbfgs_step(prob, smooth, w0, M, z, state, vs, gs)

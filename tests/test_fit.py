@@ -241,3 +241,39 @@ def test_fit_refuses_bad_records_and_templates():
     t = np.arange(4) * (2 * math.pi / w / 2)  # 4 samples for 1 parameter and 2 x 2 states
     with pytest.raises(ValueError, match="use a longer record"):
         gj.fit(gj.TERecord(t, 0 * t, omega_m=w), _template(pair), free=("stiffness_harmonics",))
+
+
+def test_cli_fit_writes_pair_table_and_figure(forward, tmp_path, capsys):
+    from gearjax import _cli
+
+    pair, rec, fit = forward
+    csv = tmp_path / "run.csv"
+    csv.write_text("t,dte[um]\n" + "\n".join(f"{a:.17g},{b * 1e6:.17g}" for a, b in zip(rec.t, rec.values)))
+    tpl = tmp_path / "pair.json"
+    _template(pair).to_json(tpl)
+    pair.to_json(tmp_path / "truth.json")
+    out = tmp_path / "fit"
+    rc = _cli.main(["fit", str(csv), "--template", str(tpl), "--first-mesh", str(SKIP),
+                    "--initial", "template", "--truth", str(tmp_path / "truth.json"), "--out", str(out)])
+    assert rc == 0
+    for name in ("pair.json", "parameters.csv", "residual.npz", "summary.txt", "fit.png"):
+        assert (out / name).stat().st_size > 0
+    fitted = gj.GearPair.from_json(out / "pair.json")
+    np.testing.assert_allclose(fitted.delta_p, fit.pair.delta_p, atol=1e-3 * NOISE)
+    assert "converged: True" in (out / "summary.txt").read_text()
+    assert "iteration" in capsys.readouterr().err  # progress per iteration
+    rc = _cli.main(["fit", str(csv), "--template", str(tmp_path / "nope.json"), "--out", str(out)])
+    assert rc == 2 and "no such file" in capsys.readouterr().err
+
+
+def test_gearpair_json_round_trip_and_errors(tmp_path):
+    pair = _truth(1e-6, 2000.0)
+    again = gj.GearPair.from_json(pair.to_json())
+    for n in gj.GearPair._FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(again, n)), np.asarray(getattr(pair, n)))
+    with pytest.raises(ValueError, match=r"unknown GearPair field\(s\) \['teeth'\]"):
+        gj.GearPair.from_json('{"teeth": 3}')
+    with pytest.raises(ValueError, match="neither JSON text nor an existing file"):
+        gj.GearPair.from_json(tmp_path / "missing.json")
+    with pytest.raises(ValueError, match="Zp"):
+        gj.GearPair.from_json('{"Zp": -3}')

@@ -27,8 +27,8 @@ def test_demo_writes_report(tmp_path):
     rc = _cli.main(["demo", "--out", str(out), "--cycles", "2", "--transient-cycles", "1",
                     "--bifurcation-points", "3", "--basin-points", "10"])
     assert rc == 0
-    for name in ("demo.png", "identification.png", "bifurcation.png", "basins.png", "summary.txt",
-                 "summary.json"):
+    for name in ("demo.png", "identification.png", "bifurcation.png", "basins.png", "fit.png",
+                 "summary.txt", "summary.json"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["r"] == 546 == gj.presets.seed().r
@@ -41,6 +41,9 @@ def test_demo_writes_report(tmp_path):
     assert summary["motion"]["label"] == "N-1" and summary["motion"]["micro_period"] == 546
     assert "N-1" in (out / "summary.txt").read_text()
     assert "P-1" in (out / "summary.txt").read_text().split("basins")[1]
+    # the identification example finds the damaged tooth (pinion tooth 7)
+    assert summary["fit_damaged_tooth"]["worst_pinion_tooth"] == 7
+    assert summary["fit_damaged_tooth"]["converged"]
     labels = {k.split("#")[0] for k in summary["basins_bistable"]}
     assert {"P-1", "P-2"} <= labels
     diag = gj.load(out / "bifurcation.npz")
