@@ -1,0 +1,289 @@
+"""Pseudo-arclength continuation of periodic orbits of the section map (MODEL.md §6).
+
+A branch is a curve of solutions u = (y, p) of G(y, p) = P^n(y; p) − y = 0, with P the
+section map (the macro map of r meshes for a gear model, the period map of a
+`gj.ForcedSystem`) and p one parameter. From a point u and the unit tangent t of the
+branch (the null vector of the d × (d+1) Jacobian [G_y | G_p]), a predictor u + Δs t is
+corrected by Newton's method on [G(u); tᵀ(u − u_pred)] = 0. Jacobians are forward-mode
+(`jax.jacfwd`) through the exact engine, kinks included; a corrector that fails is
+retried with half the step. The Floquet multipliers of every point are the eigenvalues of
+the monodromy M = G_y + I.
+
+Events are sign changes of test functions between consecutive points, located by
+bisection along the arclength to ``event_tol`` in the parameter:
+
+- ``fold`` (limit point): the tangent's parameter component t_p;
+- ``period-doubling``: Π (μ_i + 1) (a multiplier through −1);
+- ``neimark-sacker``: Π_{i<j} (μ_i μ_j − 1) for a complex pair (never, for the damped 2-d
+  gear pair: det M = exp(−2ζ n T) < 1);
+- ``grazing``: a change of the impacts per period (a new contact loss or impact).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _engine
+from ._bifurcation import _MODEL_HARMONICS, _MODEL_SCALARS, _split, with_parameter
+from ._forced import ForcedSystem
+from ._gearpair import GearPair
+from ._model import Model
+from ._system import as_system
+
+__all__ = ["continue_orbit"]
+
+
+def _setter(system, name):
+    """(system with the parameter present, traceable setter (system, p) -> system, p0)."""
+    if isinstance(system, GearPair):
+        system = system.nondim()
+    if isinstance(system, Model):
+        h, n = _split(name)
+        if name in _MODEL_SCALARS:
+            return system, (lambda m, p: eqx.tree_at(lambda m: getattr(m, name), m, p)), \
+                float(getattr(system, name))
+        if n is not None and h in _MODEL_HARMONICS:
+            arr = np.asarray(getattr(system, h))
+            p0 = float(arr[n - 1]) if n <= arr.size else 0.0
+            system = with_parameter(system, name, p0)  # pads the harmonics to length n
+            return system, (lambda m, p: eqx.tree_at(
+                lambda m: getattr(m, h), m, getattr(m, h).at[n - 1].set(p))), p0
+        raise ValueError(f"param {name!r}: continuation of a gj.Model takes one of "
+                         f"{list(_MODEL_SCALARS)} or a harmonic such as 'kappa1', 'e1'")
+    if isinstance(system, ForcedSystem):
+        if not isinstance(system.args, dict) or name not in system.args:
+            keys = list(system.args) if isinstance(system.args, dict) else []
+            raise ValueError(f"param {name!r}: a ForcedSystem's parameter must be a key of its "
+                             f"args dict; got keys {keys}")
+        return system, (lambda s, p: eqx.tree_at(lambda s: s.args[name], s, p)), \
+            float(system.args[name])
+    raise TypeError(f"system must be a gj.Model, gj.GearPair or gj.ForcedSystem, got "
+                    f"{type(system).__name__}")
+
+
+@eqx.filter_jit
+def _residual_and_jacobian(base, setter, solver, steps, u):
+    d = u.shape[0] - 1
+
+    def G(u):
+        sys = as_system(setter(base, u[d]), solver)
+        y1, st = sys.block(u[:d][None], jnp.asarray(0), steps)
+        return y1[0] - u[:d], st[0]
+
+    g, st = G(u)
+    J = jax.jacfwd(lambda u: G(u)[0])(u)
+    return g, J, st
+
+
+@eqx.filter_jit
+def _stats(base, setter, solver, steps, u):
+    d = u.shape[0] - 1
+    sys = as_system(setter(base, u[d]), solver)
+    _, st, contact, impacts = sys.block_stats(u[:d][None], jnp.asarray(0), steps)
+    return contact[0], impacts[0]
+
+
+def _null(J):
+    """Unit null vector of the d × (d+1) Jacobian."""
+    _, _, Vt = np.linalg.svd(J)
+    return Vt[-1]
+
+
+def _tests(J, t):
+    d = J.shape[0]
+    mu = np.linalg.eigvals(J[:, :d] + np.eye(d))
+    pd = float(np.real(np.prod(mu + 1.0)))
+    # Neimark–Sacker: |μ|² − 1 over the complex pairs; undefined (None) without a pair, so
+    # a pair forming from two real multipliers inside the circle is not an event
+    pairs = mu[np.imag(mu) > 1e-12]
+    ns = float(np.prod(np.abs(pairs) ** 2 - 1.0)) if pairs.size else None
+    return mu, {"fold": float(t[-1]), "period-doubling": pd, "neimark-sacker": ns}
+
+
+def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
+                   ds_min: float = 1e-6, ds_max: float = 0.05, max_points: int = 500,
+                   tol: float = 1e-10, max_newton: int = 8, event_tol: float = 1e-8,
+                   substeps: int | None = None, progress: bool = False):
+    """Continue the periodic orbit ``orbit`` (a `gj.PeriodicOrbit`, or a state (d,)
+    already on the orbit) of ``system`` in ``param`` until ``stop`` (or ``max_points``
+    points, or a corrector failure at ``ds_min``).
+
+    ``param``: a nondimensional name for a `gj.Model` (``Omega``, ``zeta``, ``Fm``,
+    ``kappa1``, ``e1``, …) — a `gj.GearPair` is continued as its nondimensional model — or
+    a key of a `gj.ForcedSystem`'s args. The section map is n iterations of the macro map
+    (n = ``orbit.n``), the orbit's point at step ``orbit.start = 0``.
+
+    **Returns:** an `xarray.Dataset` along dimension ``point``: ``param``, the section state
+    ``y`` (point, dim), the multipliers ``multiplier_abs``/``multiplier_re``/``multiplier_im``
+    (point, dim), ``stable``, the tangent's parameter component, for gear models the contact
+    fractions and impacts per period; attrs ``events`` (JSON list: type, parameter, state,
+    multipliers), ``stop_reason``, the settings.
+    """
+    import xarray as xr
+
+    from ._stability import PeriodicOrbit
+
+    base, setter, p0 = _setter(system, param)
+    if isinstance(orbit, PeriodicOrbit):
+        if int(orbit.start) != 0:
+            raise ValueError(f"orbit.start must be 0 (continuation works on the section at step 0), "
+                             f"got {orbit.start}")
+        y0 = np.asarray(orbit.y, dtype=float)
+        n = int(orbit.n)
+    else:
+        y0 = np.asarray(orbit, dtype=float)
+        n = 1
+    if y0.ndim != 1:
+        raise ValueError(f"orbit must be one orbit (a state of shape (d,)), got shape {y0.shape}")
+    for name, val in (("ds", ds), ("ds_min", ds_min), ("ds_max", ds_max), ("tol", tol),
+                      ("event_tol", event_tol)):
+        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be a positive number, got {val!r}")
+    if not ds_min <= ds <= ds_max:
+        raise ValueError(f"need ds_min <= ds <= ds_max, got {ds_min}, {ds}, {ds_max}")
+    if float(stop) == p0:
+        raise ValueError(f"stop = {stop} equals the starting value of {param}")
+    gear = isinstance(base, Model)
+    solver = None
+    if gear:
+        lo = base if param != "Omega" else base.replace(Omega=min(p0, float(stop)))
+        solver = _engine.Solver(substeps=substeps or _engine.auto_substeps(lo))
+        steps = n * base.r
+    else:
+        steps = n
+    steps_j = jnp.asarray(steps)
+    d = y0.shape[0]
+    direction = 1.0 if float(stop) > p0 else -1.0
+
+    def correct(u_pred, t):
+        u = u_pred.copy()
+        for it in range(max_newton):
+            g, J, st = _residual_and_jacobian(base, setter, solver, steps_j, jnp.asarray(u))
+            g, J = np.asarray(g), np.asarray(J)
+            if int(st) != 0 or not np.all(np.isfinite(J)):
+                return None, None, it
+            if np.max(np.abs(g)) <= tol * max(1.0, np.max(np.abs(u[:d]))):
+                return u, J, it
+            A = np.vstack([J, t[None]])
+            rhs = -np.concatenate([g, [t @ (u - u_pred)]])
+            try:
+                u = u + np.linalg.solve(A, rhs)
+            except np.linalg.LinAlgError:
+                return None, None, it
+        return None, None, max_newton
+
+    # the first point: correct y at fixed p (the orbit may come from a looser shooting)
+    u = np.concatenate([y0, [p0]])
+    e_p = np.zeros(d + 1)
+    e_p[-1] = 1.0
+    u, J, _ = correct(u, e_p)
+    if u is None:
+        raise ValueError("the starting orbit does not converge at the starting parameter; "
+                         "refine it with gj.find_periodic_orbit")
+    t = _null(J)
+    if t[-1] * direction < 0:
+        t = -t
+    pts = []
+    events = []
+
+    def record(u, J, t):
+        mu, tests = _tests(J, t)
+        row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests}
+        if gear:
+            c, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
+            row["contact"], row["impacts"] = np.asarray(c), int(imp)
+        return row
+
+    pts.append(record(u, J, t))
+    h = float(ds)
+    stop_reason = "max_points"
+    while len(pts) < max_points:
+        if (u[-1] - float(stop)) * direction >= 0:
+            stop_reason = "stop reached"
+            break
+        u_new, J_new, iters = correct(u + h * t, t)
+        if u_new is None:
+            h /= 2
+            if h < ds_min:
+                stop_reason = f"corrector failed at ds_min = {ds_min}"
+                break
+            continue
+        t_new = _null(J_new)
+        if t_new @ t < 0:
+            t_new = -t_new
+        row = record(u_new, J_new, t_new)
+        prev = pts[-1]
+        for kind in ("fold", "period-doubling", "neimark-sacker"):
+            a, b = prev["tests"][kind], row["tests"][kind]
+            if a is not None and b is not None and a * b < 0:
+                events.append(_locate(kind, prev, h, correct, base, setter, solver, steps_j,
+                                      event_tol, gear))
+        if gear and row["impacts"] != prev["impacts"]:
+            events.append(_locate("grazing", prev, h, correct, base, setter, solver, steps_j,
+                                  event_tol, gear))
+        pts.append(row)
+        u, t = u_new, t_new
+        if iters <= 3:
+            h = min(h * 1.5, ds_max)
+        if progress:
+            print(f"\rcontinuation: {len(pts)} points, {param} = {u[-1]:.6g}, "
+                  f"{len(events)} events", end="", flush=True)
+    if progress:
+        print()
+    U = np.array([p["u"] for p in pts])
+    MU = np.array([p["mu"] for p in pts])
+    data = {
+        "y": (("point", "dim"), U[:, :d]),
+        "multiplier_abs": (("point", "dim"), np.abs(MU)),
+        "multiplier_re": (("point", "dim"), MU.real),
+        "multiplier_im": (("point", "dim"), MU.imag),
+        "stable": (("point",), np.max(np.abs(MU), axis=1) < 1.0),
+        "tangent_param": (("point",), np.array([p["t"][-1] for p in pts])),
+    }
+    if gear:
+        data["contact"] = (("point", "region"), np.array([p["contact"] for p in pts]))
+        data["impacts"] = (("point",), np.array([p["impacts"] for p in pts]))
+    ds_out = xr.Dataset(data, coords={"param": (("point",), U[:, -1]),
+                                      **({"region": ["forward", "lost", "back"]} if gear else {})})
+    ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
+                        events=json.dumps(events), kind="branch",
+                        system="gear" if gear else "forced")
+    return ds_out
+
+
+def _locate(kind, prev, h, correct, base, setter, solver, steps_j, event_tol, gear):
+    """Bisection along the arclength from ``prev`` for the sign change of test ``kind``."""
+    u_a, t_a = prev["u"], prev["t"]
+    ref = prev["tests"].get(kind) if kind != "grazing" else prev["impacts"]
+    lo, hi = 0.0, h
+    best = None
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        u, J, _ = correct(u_a + mid * t_a, t_a)
+        if u is None:
+            break
+        t = _null(J)
+        if t @ t_a < 0:
+            t = -t
+        mu, tests = _tests(J, t)
+        if kind == "grazing":
+            _, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
+            same = int(imp) == ref
+        else:
+            same = tests[kind] is not None and tests[kind] * ref > 0
+        best = (u, mu)
+        if same:
+            lo = mid
+        else:
+            hi = mid
+        if abs((hi - lo) * t_a[-1]) < event_tol and (kind != "fold" or hi - lo < 1e-6):
+            break
+    u, mu = best if best is not None else (u_a, prev["mu"])
+    return {"type": kind, "param": float(u[-1]), "state": [float(x) for x in u[:-1]],
+            "multipliers": [[float(m.real), float(m.imag)] for m in mu]}

@@ -1,0 +1,70 @@
+"""Pseudo-arclength continuation of periodic orbits (issue 12, first part): gj.continue_orbit
+against a closed-form branch, Liouville's formula for the multipliers, and period doublings
+confirmed by simulation. Heavy (each branch compiles the forward-mode Jacobian of the
+section map): marked slow."""
+
+import json
+
+import numpy as np
+import pytest
+
+import gearjax as gj
+
+pytestmark = pytest.mark.slow
+
+ZETA, F, E1 = 0.05, 8.0, 0.5
+
+
+def _closed_form(Om):
+    # x'' + 2ζx' + (x − e(τ) − 1) = F, e = e1 cos Ωτ (contact never lost):
+    # x = 1 + F + Re[e1 H e^{iΩτ}], H = 1/(1 − Ω² + 2iζΩ); the state at τ = 0
+    H = 1 / (1 - Om**2 + 2j * ZETA * Om)
+    return np.array([1 + F + (E1 * H).real, -Om * (E1 * H).imag])
+
+
+def test_linear_branch_is_the_closed_form_steady_state_and_obeys_liouville():
+    z = np.zeros
+    m = gj.Model(Zp=21, Zg=26, Omega=0.8, zeta=ZETA, Fm=F, kappa=(0.0,), e=(E1,), delta_p=z(21),
+                 delta_g=z(26))
+    br = gj.continue_orbit(m, _closed_form(0.8), "Omega", 1.2, ds=0.05, ds_max=0.1)
+    assert br.attrs["stop_reason"] == "stop reached" and br.sizes["point"] > 10
+    P, Y = br.param.values, br.y.values
+    assert P.min() == pytest.approx(0.8) and P.max() >= 1.2
+    for p, y in zip(P, Y):  # through the resonance at Ω = 1
+        np.testing.assert_allclose(y, _closed_form(p), atol=1e-7)
+    # det M = exp(−2ζ T) for one mesh: Liouville, a check of the monodromy
+    det = np.prod(br.multiplier_abs.values, axis=1)
+    np.testing.assert_allclose(det, np.exp(-2 * ZETA * 2 * np.pi / P), rtol=1e-10)
+    assert np.all(br.stable.values) and json.loads(br.attrs["events"]) == []
+    assert np.all(br.contact.values[:, 0] > 1 - 1e-12)  # forward contact all along
+
+
+def test_period_doublings_of_the_impacting_branch_confirmed_by_simulation():
+    m = gj.presets.perfect_p2().nondim().replace(Omega=1.2)  # r = 1, κ = 0.3
+    orb = gj.find_periodic_orbit(m, np.array([float(m.Fm) + 1.0, 0.0]), 1)
+    br = gj.continue_orbit(m, orb, "Omega", 2.6, ds=0.02, ds_max=0.05)
+    events = json.loads(br.attrs["events"])
+    pd = [e for e in events if e["type"] == "period-doubling"]
+    assert len(pd) == 2 and not [e for e in events if e["type"] == "neimark-sacker"]
+    lo, hi = sorted(e["param"] for e in pd)
+    # the located points have a multiplier at −1
+    for e in pd:
+        assert min(abs(complex(*mu) + 1) for mu in e["multipliers"]) < 1e-5
+    # Liouville along the whole (impacting) branch, kinks included
+    det = np.prod(br.multiplier_abs.values, axis=1)
+    np.testing.assert_allclose(det, np.exp(-2 * float(m.zeta) * 2 * np.pi / br.param.values),
+                               rtol=1e-10)
+    # unstable between the doublings, stable outside
+    P, stable = br.param.values, br.stable.values
+    assert not np.any(stable[(P > lo + 1e-3) & (P < hi - 1e-3)])
+    assert np.all(stable[(P < lo - 1e-3) | (P > hi + 1e-3)])
+    # independent confirmation: shooting + Floquet on either side of the first doubling,
+    # and simulation between the doublings settles on a period-2 motion
+    for dp, inside in ((-1e-4, False), (1e-4, True)):
+        mm = m.replace(Omega=lo + dp)
+        o = gj.find_periodic_orbit(mm, orb.y, 1)
+        fl = gj.floquet(mm, o)
+        assert (np.min(np.real(fl.multipliers)) < -1) == inside
+    mid = m.replace(Omega=0.5 * (lo + hi))
+    mo = gj.classify(mid, np.array([float(m.Fm) + 1.0, 0.0]), n_transient=600, lyapunov=False)
+    assert mo.label == "P-2"
