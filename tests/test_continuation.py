@@ -1,7 +1,7 @@
 """Pseudo-arclength continuation of periodic orbits (issue 12, first part): gj.continue_orbit
 against a closed-form branch, Liouville's formula for the multipliers, and period doublings
 confirmed by simulation. Heavy (each branch compiles the forward-mode Jacobian of the
-section map): marked slow."""
+section map): those are marked slow."""
 
 import json
 
@@ -9,8 +9,6 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-
-pytestmark = pytest.mark.slow
 
 ZETA, F, E1 = 0.05, 8.0, 0.5
 
@@ -22,6 +20,7 @@ def _closed_form(Om):
     return np.array([1 + F + (E1 * H).real, -Om * (E1 * H).imag])
 
 
+@pytest.mark.slow
 def test_linear_branch_is_the_closed_form_steady_state_and_obeys_liouville():
     z = np.zeros
     m = gj.Model(Zp=21, Zg=26, Omega=0.8, zeta=ZETA, Fm=F, kappa=(0.0,), e=(E1,), delta_p=z(21),
@@ -39,6 +38,7 @@ def test_linear_branch_is_the_closed_form_steady_state_and_obeys_liouville():
     assert np.all(br.contact.values[:, 0] > 1 - 1e-12)  # forward contact all along
 
 
+@pytest.mark.slow
 def test_period_doublings_of_the_impacting_branch_confirmed_by_simulation():
     m = gj.presets.perfect_p2().nondim().replace(Omega=1.2)  # r = 1, κ = 0.3
     orb = gj.find_periodic_orbit(m, np.array([float(m.Fm) + 1.0, 0.0]), 1)
@@ -68,3 +68,23 @@ def test_period_doublings_of_the_impacting_branch_confirmed_by_simulation():
     mid = m.replace(Omega=0.5 * (lo + hi))
     mo = gj.classify(mid, np.array([float(m.Fm) + 1.0, 0.0]), n_transient=600, lyapunov=False)
     assert mo.label == "P-2"
+
+
+def test_continue_orbit_refuses_bad_input():
+    m = gj.presets.perfect_p2().nondim()
+    y = np.array([1.3, 0.0])
+    with pytest.raises(ValueError, match="param 'omega': continuation of a gj.Model takes one of"):
+        gj.continue_orbit(m, y, "omega", 2.0)
+    with pytest.raises(ValueError, match="ds must be a positive number"):
+        gj.continue_orbit(m, y, "Omega", 2.5, ds=-0.1)
+    with pytest.raises(ValueError, match="need ds_min <= ds <= ds_max"):
+        gj.continue_orbit(m, y, "Omega", 2.5, ds=1.0)
+    with pytest.raises(ValueError, match="equals the starting value"):
+        gj.continue_orbit(m, y, "Omega", float(m.Omega))
+    with pytest.raises(ValueError, match="one orbit"):
+        gj.continue_orbit(m, np.zeros((2, 2)), "Omega", 2.5)
+    with pytest.raises(TypeError, match="system must be"):
+        gj.continue_orbit("gear", y, "Omega", 2.5)
+    fs = gj.ForcedSystem(lambda t, y, a: y, 1.0, {"k": 1.0})
+    with pytest.raises(ValueError, match="must be a key of its args dict"):
+        gj.continue_orbit(fs, y, "B", 2.0)
