@@ -27,6 +27,7 @@ from ._bifurcation import save as save  # noqa: E402
 from ._bifurcation import sweep as sweep  # noqa: E402
 from ._bifurcation import with_parameter as with_parameter  # noqa: E402
 from ._continuation import continue_orbit as continue_orbit  # noqa: E402
+from ._continuation import switch_branch as switch_branch  # noqa: E402
 from ._diagnostics import Spectrum as Spectrum  # noqa: E402
 from ._diagnostics import shaft_orders as shaft_orders  # noqa: E402
 from ._diagnostics import spectrum as spectrum  # noqa: E402

@@ -12,7 +12,9 @@ the monodromy M = G_y + I.
 Events are sign changes of test functions between consecutive points, located by
 bisection along the arclength to ``event_tol`` in the parameter:
 
-- ``fold`` (limit point): the tangent's parameter component t_p;
+- ``fold`` (limit point): the tangent's parameter component t_p (``branch-point`` where
+  [G_y | G_p] loses rank there: branches cross, e.g. at a period doubling seen in the
+  doubled map);
 - ``period-doubling``: Π (μ_i + 1) (a multiplier through −1);
 - ``neimark-sacker``: Π_{i<j} (μ_i μ_j − 1) for a complex pair (never, for the damped 2-d
   gear pair: det M = exp(−2ζ n T) < 1);
@@ -36,7 +38,7 @@ from ._gearpair import GearPair
 from ._model import Model
 from ._system import as_system
 
-__all__ = ["continue_orbit"]
+__all__ = ["continue_orbit", "switch_branch"]
 
 
 def _setter(system, name):
@@ -109,7 +111,7 @@ def _tests(J, t):
 def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                    ds_min: float = 1e-6, ds_max: float = 0.05, max_points: int = 500,
                    tol: float = 1e-10, max_newton: int = 8, event_tol: float = 1e-8,
-                   substeps: int | None = None, progress: bool = False):
+                   substeps: int | None = None, progress: bool = False, _start=None):
     """Continue the periodic orbit ``orbit`` (a `gj.PeriodicOrbit`, or a state (d,)
     already on the orbit) of ``system`` in ``param`` until ``stop`` (or ``max_points``
     points, or a corrector failure at ``ds_min``).
@@ -178,23 +180,30 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                 return None, None, it
         return None, None, max_newton
 
-    # the first point: correct y at fixed p (the orbit may come from a looser shooting)
-    u = np.concatenate([y0, [p0]])
-    e_p = np.zeros(d + 1)
-    e_p[-1] = 1.0
-    u, J, _ = correct(u, e_p)
-    if u is None:
-        raise ValueError("the starting orbit does not converge at the starting parameter; "
-                         "refine it with gj.find_periodic_orbit")
-    t = _null(J)
-    if t[-1] * direction < 0:
-        t = -t
+    if _start is None:
+        # the first point: correct y at fixed p (the orbit may come from a looser shooting)
+        u = np.concatenate([y0, [p0]])
+        e_p = np.zeros(d + 1)
+        e_p[-1] = 1.0
+        u, J, _ = correct(u, e_p)
+        if u is None:
+            raise ValueError("the starting orbit does not converge at the starting parameter; "
+                             "refine it with gj.find_periodic_orbit")
+        t = _null(J)
+        if t[-1] * direction < 0:
+            t = -t
+    else:  # branch switching: a point where branches cross, with the new branch's tangent
+        u, t = (np.asarray(a, dtype=float) for a in _start)
+        direction = 1.0 if float(stop) > u[-1] else -1.0
+        _, J, _ = _residual_and_jacobian(base, setter, solver, steps_j, jnp.asarray(u))
+        J = np.asarray(J)
     pts = []
     events = []
 
     def record(u, J, t):
         mu, tests = _tests(J, t)
-        row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests}
+        row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests,
+               "smin": float(np.linalg.svd(J, compute_uv=False)[-1])}
         if gear:
             c, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
             row["contact"], row["impacts"] = np.asarray(c), int(imp)
@@ -219,14 +228,21 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
             t_new = -t_new
         row = record(u_new, J_new, t_new)
         prev = pts[-1]
+        prev["scale"] = max(p["smin"] for p in pts + [row])
         for kind in ("fold", "period-doubling", "neimark-sacker"):
             a, b = prev["tests"][kind], row["tests"][kind]
+            if kind == "fold" and max(abs(a), abs(b)) < 1e-6:
+                continue  # a branch at constant parameter (e.g. the line of period-2 orbits
+                # of a linear, contact-keeping regime at its period doubling): t_p is noise
             if a is not None and b is not None and a * b < 0:
                 events.append(_locate(kind, prev, h, correct, base, setter, solver, steps_j,
                                       event_tol, gear))
         if gear and row["impacts"] != prev["impacts"]:
             events.append(_locate("grazing", prev, h, correct, base, setter, solver, steps_j,
                                   event_tol, gear))
+        while (len(events) >= 2 and events[-1]["type"] == events[-2]["type"]
+               and abs(events[-1]["param"] - events[-2]["param"]) < 10 * event_tol):
+            events.pop()  # the same event found twice in a row (a step across a crossing)
         pts.append(row)
         u, t = u_new, t_new
         if iters <= 3:
@@ -249,12 +265,65 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     if gear:
         data["contact"] = (("point", "region"), np.array([p["contact"] for p in pts]))
         data["impacts"] = (("point",), np.array([p["impacts"] for p in pts]))
+    if gear:
+        data["amplitude"] = (("point",), np.array([_amplitude(base, setter, solver, steps, p["u"])
+                                                   for p in pts]))
     ds_out = xr.Dataset(data, coords={"param": (("point",), U[:, -1]),
                                       **({"region": ["forward", "lost", "back"]} if gear else {})})
     ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
                         events=json.dumps(events), kind="branch",
                         system="gear" if gear else "forced")
     return ds_out
+
+
+def _amplitude(base, setter, solver, steps, u):
+    """Half the peak-to-peak DTE x̄ over one period of the orbit (32 samples per mesh)."""
+    m = setter(base, jnp.asarray(u[-1]))
+    spm = 32
+    sub = spm * max(1, math.ceil(solver.substeps / spm))
+    tr = _engine._simulate(_engine._engine_view(m), jnp.asarray(u[:-1]), jnp.asarray(0), int(steps),
+                           spm, _engine.Solver(substeps=sub))
+    x = np.asarray(tr.x)
+    return float(0.5 * (x.max() - x.min()))
+
+
+def switch_branch(system, branch, event: int, stop: float, *, h: float | None = None, **kw):
+    """Continue the period-doubled branch (n → 2n) born at the period-doubling event number
+    ``event`` of ``branch`` (a result of `continue_orbit` of ``system``), starting at the
+    event's point along the critical eigenvector (multiplier −1) of the period-n map.
+
+    ``stop``, ``**kw``: as for `continue_orbit`. **Returns:** the new branch (its ``n`` is
+    twice the old one's)."""
+    events = json.loads(branch.attrs["events"])
+    if not isinstance(event, (int, np.integer)) or not 0 <= event < len(events):
+        raise ValueError(f"event must index the branch's events (0..{len(events) - 1}), got {event!r}")
+    ev = events[event]
+    if ev["type"] != "period-doubling":
+        raise ValueError(f"event {event} is a {ev['type']!r}, not a period doubling")
+    param, n = branch.attrs["param"], int(branch.attrs["n"])
+    base, setter, _ = _setter(system, param)
+    gear = isinstance(base, Model)
+    y = np.asarray(ev["state"])
+    p = float(ev["param"])
+    solver = None
+    if gear:
+        lo = base if param != "Omega" else base.replace(Omega=min(p, float(stop)))
+        solver = _engine.Solver(substeps=kw.get("substeps") or _engine.auto_substeps(lo))
+    steps = n * (base.r if gear else 1)
+    u = np.concatenate([y, [p]])
+    _, J, _ = _residual_and_jacobian(base, setter, solver, jnp.asarray(steps), jnp.asarray(u))
+    d = y.shape[0]
+    mu, V = np.linalg.eig(np.asarray(J)[:, :d] + np.eye(d))
+    v = np.real(V[:, int(np.argmin(np.abs(mu + 1.0)))])
+    t = np.concatenate([v / np.linalg.norm(v), [0.0]])
+    from ._stability import PeriodicOrbit
+
+    orbit = PeriodicOrbit(y=y, n=2 * n, steps=2 * steps, start=0, residual=np.zeros(()),
+                          converged=np.ones((), bool), iterations=np.zeros((), int))
+    kw.setdefault("ds", 0.01 if h is None else h)
+    kw["ds_min"] = min(kw.get("ds_min", 1e-6), kw["ds"])
+    kw["ds_max"] = max(kw.get("ds_max", 0.05), kw["ds"])
+    return continue_orbit(system, orbit, param, stop, _start=(u, t), **kw)
 
 
 def _locate(kind, prev, h, correct, base, setter, solver, steps_j, event_tol, gear):
@@ -285,5 +354,12 @@ def _locate(kind, prev, h, correct, base, setter, solver, steps_j, event_tol, ge
         if abs((hi - lo) * t_a[-1]) < event_tol and (kind != "fold" or hi - lo < 1e-6):
             break
     u, mu = best if best is not None else (u_a, prev["mu"])
+    if kind == "fold":
+        # where two branches cross (e.g. the period-n orbit inside the 2n map at a period
+        # doubling) [G_y | G_p] loses rank and the tangent is not defined: a branch point
+        _, J, _ = _residual_and_jacobian(base, setter, solver, steps_j, jnp.asarray(u))
+        smin = np.linalg.svd(np.asarray(J), compute_uv=False)[-1]
+        if smin < 1e-3 * prev["scale"]:  # a genuine fold keeps [G_y | G_p] at full rank
+            kind = "branch-point"
     return {"type": kind, "param": float(u[-1]), "state": [float(x) for x in u[:-1]],
             "multipliers": [[float(m.real), float(m.imag)] for m in mu]}

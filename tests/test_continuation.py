@@ -88,3 +88,39 @@ def test_continue_orbit_refuses_bad_input():
     fs = gj.ForcedSystem(lambda t, y, a: y, 1.0, {"k": 1.0})
     with pytest.raises(ValueError, match="must be a key of its args dict"):
         gj.continue_orbit(fs, y, "B", 2.0)
+
+
+@pytest.mark.slow
+def test_doubled_branch_from_the_period_doubling_matches_simulation_and_sweeps():
+    m = gj.presets.perfect_p2().nondim().replace(Omega=1.2)
+    orb = gj.find_periodic_orbit(m, np.array([float(m.Fm) + 1.0, 0.0]), 1)
+    br = gj.continue_orbit(m, orb, "Omega", 2.2, ds=0.02, ds_max=0.05)
+    pd = [i for i, e in enumerate(json.loads(br.attrs["events"])) if e["type"] == "period-doubling"]
+    # from the upper doubling down: the stable period-2 branch, to its fold
+    b2 = gj.switch_branch(m, br, pd[1], 1.0, ds=0.01, ds_max=0.04, max_points=80)
+    assert b2.attrs["n"] == 2
+    P, Y, stable = b2.param.values, b2.y.values, b2.stable.values
+    # Liouville for the period-2 map along the new branch
+    np.testing.assert_allclose(np.prod(b2.multiplier_abs.values, axis=1),
+                               np.exp(-2 * float(m.zeta) * 2 * 2 * np.pi / P), rtol=1e-10)
+    # the fold of the period-2 branch (the end of its coexistence with P-1)
+    folds = [e["param"] for e in json.loads(b2.attrs["events"]) if e["type"] == "fold"]
+    fold = min(folds)
+    assert 1.1 < fold < 1.8
+    # a stable point near Ω = 2 is the attractor a simulation from elsewhere settles on
+    i = int(np.argmin(np.where(stable, np.abs(P - 2.0), np.inf)))
+    assert abs(P[i] - 2.0) < 0.05
+    mo = gj.classify(m.replace(Omega=float(P[i])), np.array([float(m.Fm) + 1.0, 0.0]),
+                     n_transient=800, lyapunov=False)
+    assert mo.label == "P-2"
+    assert np.min(np.linalg.norm(np.asarray(mo.points)[:4] - Y[i], axis=1)) < 1e-6
+    # it is a period-2, not a period-1, orbit
+    assert np.linalg.norm(np.asarray(gj.mesh_map(m.replace(Omega=float(P[i])), Y[i])) - Y[i]) > 1e-2
+    # run-up / run-down sweeps: P-1 and P-2 coexist between the fold and the doubling
+    step = 0.05
+    vals = np.arange(1.1, 2.0 + 1e-9, step)
+    sw = gj.sweep(m, "Omega", vals, "both")
+    hyst = json.loads(sw.attrs["hysteresis"])
+    lo, hi = max(hyst, key=lambda ab: ab[1] - ab[0])
+    assert lo - step <= fold <= lo + 1e-9
+    assert hi <= json.loads(br.attrs["events"])[pd[0]]["param"] <= hi + step + 1e-9
