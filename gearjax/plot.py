@@ -365,3 +365,44 @@ def fit(result, truth=None, *, meshes: int | None = 24, fig=None):
                             for j, n in enumerate(kap))
             fig.axes[-len(devs)].set_title(txt, fontsize=8, loc="left")
     return fig
+
+
+def branches(*brs, ax=None, variable: str = "x", labels=None):
+    """Branches from `gj.continue_orbit` / `gj.switch_branch` against their parameter: stable
+    parts solid, unstable dashed, events marked (fold ▲, period doubling ●, Neimark–Sacker
+    ◆, grazing ×, branch point ■). ``variable``: ``"x"`` (x̄ on the section), ``"v"`` or
+    ``"amplitude"``."""
+    import json
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    marks = {"fold": "^", "period-doubling": "o", "neimark-sacker": "D", "grazing": "x",
+             "branch-point": "s"}
+    seen = set()
+    for j, br in enumerate(brs):
+        P = np.asarray(br["param"].values)
+        if variable == "amplitude":
+            Y = np.asarray(br["amplitude"].values)
+        else:
+            Y = np.asarray(br["y"].values)[:, 0 if variable == "x" else 1]
+        st = np.asarray(br["stable"].values)
+        col = f"C{j}"
+        lab = labels[j] if labels else f"n = {br.attrs.get('n')}"
+        for k in range(len(P) - 1):
+            both = st[k] and st[k + 1]
+            ax.plot(P[k:k + 2], Y[k:k + 2], "-" if both else "--", color=col, lw=1.4 if both else 1.0,
+                    label=lab if k == 0 else None)
+        for e in json.loads(br.attrs.get("events", "[]")):
+            if variable == "amplitude":
+                yv = np.interp(e["param"], P[np.argsort(P)], Y[np.argsort(P)])
+            else:
+                yv = e["state"][0 if variable == "x" else 1]
+            ax.plot(e["param"], yv, marks.get(e["type"], "*"), color="k", ms=6, mfc="none",
+                    label=e["type"] if e["type"] not in seen else None)
+            seen.add(e["type"])
+    ax.set_xlabel(brs[0].attrs.get("param", "parameter"))
+    ax.set_ylabel({"x": "x̄ on the section", "v": "x̄' on the section",
+                   "amplitude": "DTE amplitude (units of b)"}[variable])
+    ax.legend(fontsize=7)
+    ax.set_title("branches: stable solid, unstable dashed", fontsize=9)
+    return ax
