@@ -5,6 +5,7 @@ section map): those are marked slow."""
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -124,3 +125,71 @@ def test_doubled_branch_from_the_period_doubling_matches_simulation_and_sweeps()
     lo, hi = max(hyst, key=lambda ab: ab[1] - ab[0])
     assert lo - step <= fold <= lo + 1e-9
     assert hi <= json.loads(br.attrs["events"])[pd[0]]["param"] <= hi + step + 1e-9
+
+
+DUF = dict(delta=0.1, alpha=1.0, beta=0.05, gamma=0.5)
+
+
+def _duffing_field(s, y, a):
+    # x'' + δ x' + α x + β x³ = γ cos ωt in the phase s = ωt (period 2π in s)
+    w = a["w"]
+    acc = (DUF["gamma"] * jnp.cos(s) - DUF["delta"] * w * y[1] - DUF["alpha"] * y[0]
+           - DUF["beta"] * y[0] ** 3) / w**2
+    return jnp.stack([y[1], acc])
+
+
+def _scipy_fold(y, w):
+    """The fold from scipy alone: solve {P(y; ω) − y = 0, det(M − I) = 0} for (y, ω) with
+    DOP853 (variational equations) and fsolve, from a starting guess."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import fsolve
+
+    def rhs(s, z, w):
+        x, v = z[0], z[1]
+        Phi = z[2:].reshape(2, 2)
+        acc = (DUF["gamma"] * np.cos(s) - DUF["delta"] * w * v - DUF["alpha"] * x
+               - DUF["beta"] * x**3) / w**2
+        A = np.array([[0.0, 1.0], [(-DUF["alpha"] - 3 * DUF["beta"] * x**2) / w**2, -DUF["delta"] / w]])
+        return np.concatenate([[v, acc], (A @ Phi).reshape(-1)])
+
+    def F(q):
+        y0, w = q[:2], q[2]
+        sol = solve_ivp(rhs, (0, 2 * np.pi), np.concatenate([y0, np.eye(2).reshape(-1)]),
+                        args=(w,), method="DOP853", rtol=1e-12, atol=1e-13)
+        z = sol.y[:, -1]
+        M = z[2:].reshape(2, 2)
+        return np.concatenate([z[:2] - y0, [np.linalg.det(M - np.eye(2))]])
+
+    q = fsolve(F, np.concatenate([y, [w]]), xtol=1e-13)
+    assert np.max(np.abs(F(q))) < 1e-9
+    return q
+
+
+def test_duffing_frequency_response_folds_match_scipy_and_the_middle_branch_is_unstable():
+    fs = gj.ForcedSystem(_duffing_field, 2 * np.pi, {"w": 0.8}, steps_per_period=128, name="Duffing")
+    orb = gj.find_periodic_orbit(fs, np.array([1.0, 0.0]), 1)
+    br = gj.continue_orbit(fs, orb, "w", 2.0, ds=0.05, ds_max=0.3, max_points=400)
+    assert br.attrs["stop_reason"] == "stop reached"
+    folds = [e for e in json.loads(br.attrs["events"]) if e["type"] == "fold"]
+    assert len(folds) == 2
+    for e in folds:
+        q = _scipy_fold(np.array(e["state"]), e["param"])
+        assert abs(q[2] - e["param"]) < 1e-6  # the fold's frequency, independently
+        # at a fold one multiplier is +1
+        assert min(abs(complex(*mu) - 1) for mu in e["multipliers"]) < 1e-4
+    P, stable = br.param.values, br.stable.values
+    w_hi, w_lo = folds[0]["param"], folds[1]["param"]
+    assert w_hi > w_lo  # hardening: the upper branch folds back first
+    # between the folds along the branch (the middle branch): unstable, a saddle (μ > 1)
+    mid = np.zeros(len(P), bool)
+    seen_hi = False
+    for k in range(1, len(P)):
+        if not seen_hi and P[k] < P[k - 1]:
+            seen_hi = True
+        if seen_hi and P[k] > P[k - 1]:
+            break
+        mid[k] = seen_hi and min(abs(P[k] - w_hi), abs(P[k] - w_lo)) > 1e-3
+    assert mid.sum() >= 3
+    assert not np.any(stable[mid])
+    assert np.all(br.multiplier_abs.values[mid].max(axis=1) > 1.0)
+    assert np.all(stable[(P < w_lo - 1e-3)][:3])
