@@ -330,7 +330,12 @@ def _fit_cmd(args) -> int:
     if template is None:
         raise ValueError(f"--template {args.template!r}: no such file (a GearPair JSON, "
                          "see GearPair.to_json)")
-    first = None if str(args.first_mesh).lower() == "none" else int(args.first_mesh)
+    if str(args.first_mesh).lower() == "none":
+        first = None
+    elif str(args.first_mesh).isdigit():
+        first = int(args.first_mesh)
+    else:
+        raise ValueError(f"--first-mesh must be a mesh index >= 0 or 'none', got {args.first_mesh!r}")
     omega_m = float(args.omega_m) if args.omega_m is not None else template.omega_m
     record = gj.load_record(args.record, omega_m=omega_m, quantity=args.quantity, unit=args.unit,
                             first_mesh=first)
@@ -338,14 +343,7 @@ def _fit_cmd(args) -> int:
               max_iterations=int(args.max_iterations), gauge=args.gauge, initial=args.initial)
     res = gj.fit(record, template, progress=True, **kw)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    res.pair.to_json(out / "pair.json")
-    res.table.to_csv(out / "parameters.csv")
-    import numpy as np
-
-    np.savez(out / "residual.npz", t=res.t, record=res.record, model=res.model,
-             residual=res.residual, loss_history=res.loss_history)
-    (out / "summary.txt").write_text(res.summary() + "\n")
+    res.save(out)
     import matplotlib.pyplot as plt
 
     from gearjax import plot

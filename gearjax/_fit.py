@@ -374,6 +374,22 @@ class Fit:
         idx = [n for n in self.table.index if n == field or n.startswith(field + "[")]
         return self.table.loc[idx]
 
+    def save(self, directory):
+        """Write ``pair.json`` (`GearPair.from_json` reads it), ``parameters.csv`` (the
+        table), ``residual.npz`` (t, record, model, residual, loss_history, covariance) and
+        ``summary.txt`` into ``directory``; returns the paths."""
+        from pathlib import Path
+
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        self.pair.to_json(out / "pair.json")
+        self.table.to_csv(out / "parameters.csv")
+        np.savez(out / "residual.npz", t=self.t, record=self.record, model=self.model,
+                 residual=self.residual, loss_history=self.loss_history,
+                 covariance=self.covariance, names=np.asarray(self.table.index, dtype=str))
+        (out / "summary.txt").write_text(self.summary() + "\n")
+        return [out / n for n in ("pair.json", "parameters.csv", "residual.npz", "summary.txt")]
+
     def summary(self) -> str:
         lines = [f"gearjax fit: {len(self.table)} parameters, {len(self.record)} samples, "
                  f"{self.segment_meshes}-mesh segments, gradient {self.gradient}",

@@ -264,6 +264,8 @@ def test_cli_fit_writes_pair_table_and_figure(forward, tmp_path, capsys):
     assert "iteration" in capsys.readouterr().err  # progress per iteration
     rc = _cli.main(["fit", str(csv), "--template", str(tmp_path / "nope.json"), "--out", str(out)])
     assert rc == 2 and "no such file" in capsys.readouterr().err
+    rc = _cli.main(["fit", str(csv), "--template", str(tpl), "--first-mesh", "x", "--out", str(out)])
+    assert rc == 2 and "--first-mesh must be a mesh index" in capsys.readouterr().err
 
 
 def test_gearpair_json_round_trip_and_errors(tmp_path):
