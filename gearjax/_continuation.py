@@ -69,6 +69,15 @@ def _setter(system, name):
                     f"{type(system).__name__}")
 
 
+def _solver(base, param, p0, stop, substeps):
+    """The exact-switch solver for a gear branch (None for a ForcedSystem): substeps for the
+    smallest Ω on the way when Ω is the parameter, so one compilation serves the branch."""
+    if not isinstance(base, Model):
+        return None
+    lo = base if param != "Omega" else base.replace(Omega=min(p0, float(stop)))
+    return _engine.Solver(substeps=substeps or _engine.auto_substeps(lo))
+
+
 @eqx.filter_jit
 def _residual_and_jacobian(base, setter, solver, steps, u):
     d = u.shape[0] - 1
@@ -152,13 +161,8 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     if float(stop) == p0:
         raise ValueError(f"stop = {stop} equals the starting value of {param}")
     gear = isinstance(base, Model)
-    solver = None
-    if gear:
-        lo = base if param != "Omega" else base.replace(Omega=min(p0, float(stop)))
-        solver = _engine.Solver(substeps=substeps or _engine.auto_substeps(lo))
-        steps = n * base.r
-    else:
-        steps = n
+    solver = _solver(base, param, p0, stop, substeps)
+    steps = n * base.r if gear else n
     steps_j = jnp.asarray(steps)
     d = y0.shape[0]
     direction = 1.0 if float(stop) > p0 else -1.0
@@ -305,10 +309,7 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
     gear = isinstance(base, Model)
     y = np.asarray(ev["state"])
     p = float(ev["param"])
-    solver = None
-    if gear:
-        lo = base if param != "Omega" else base.replace(Omega=min(p, float(stop)))
-        solver = _engine.Solver(substeps=kw.get("substeps") or _engine.auto_substeps(lo))
+    solver = _solver(base, param, p, stop, kw.get("substeps"))
     steps = n * (base.r if gear else 1)
     u = np.concatenate([y, [p]])
     _, J, _ = _residual_and_jacobian(base, setter, solver, jnp.asarray(steps), jnp.asarray(u))

@@ -110,10 +110,6 @@ class _Problem(eqx.Module):
     def n_params(self):
         return sum(b[3] for b in self.blocks)
 
-    @property
-    def n_segments(self):
-        return self.data.shape[0]
-
 
 def _si(prob: _Problem, theta):
     """All GearPair fields in SI from the internal parameter vector (traceable)."""
@@ -195,10 +191,14 @@ def _predict(prob: _Problem, theta, states, smooth=None):
     return out, R, bad, y_end * rb
 
 
-def _residual(prob, theta, states, smooth=None):
-    out, _, _, _ = _predict(prob, theta, states, smooth)
+def _masked(prob, out):
+    """record − model on the record's samples; a failed segment counts as model 0."""
     r = (prob.data - out) * prob.mask
-    return jnp.where(jnp.isfinite(r), r, prob.data * prob.mask)  # a failed segment: model 0
+    return jnp.where(jnp.isfinite(r), r, prob.data * prob.mask)
+
+
+def _residual(prob, theta, states, smooth=None):
+    return _masked(prob, _predict(prob, theta, states, smooth)[0])
 
 
 def _owner(prob):
@@ -290,20 +290,24 @@ def _smooth_value_and_grad(prob, smooth, w):
     return jax.value_and_grad(lambda w: _loss(prob, smooth, w))(w)
 
 
-def _whiten(N):
-    """(M, solve) for the normal matrix N: w = w0 + M z makes Mᵀ N M = I (Jacobi-scaled
-    Cholesky, a hair of ridge for safety); ``solve(g)`` is the Gauss–Newton step N⁻¹ g."""
+def _cholesky(N):
+    """Jacobi scaling d and Cholesky factor of the scaled normal matrix (a hair of ridge)."""
     N = np.asarray(N)
     d = np.sqrt(np.maximum(np.diag(N), 1e-300))
-    Nd = N / d[:, None] / d[None, :] + 1e-10 * np.eye(len(d))
-    Lc = np.linalg.cholesky(Nd)
-    M = np.linalg.solve(Lc.T, np.eye(len(d))) / d[:, None]
+    return d, np.linalg.cholesky(N / d[:, None] / d[None, :] + 1e-10 * np.eye(len(d)))
 
-    def solve(g):
-        gn = np.asarray(g) / d
-        return np.linalg.solve(Lc.T, np.linalg.solve(Lc, gn)) / d
 
-    return jnp.asarray(M), solve
+def _whiten(factor):
+    """M with w = w0 + M z making Mᵀ N M = I, from ``_cholesky(N)``."""
+    d, Lc = factor
+    return jnp.asarray(np.linalg.solve(Lc.T, np.eye(len(d))) / d[:, None])
+
+
+def _gn_decrease(factor, g):
+    """½ gᵀ N⁻¹ g: the decrease a Gauss–Newton step would bring."""
+    d, Lc = factor
+    z = np.linalg.solve(Lc, np.asarray(g) / d)
+    return 0.5 * float(z @ z)
 
 
 # ---------------------------------------------------------------------------------------
@@ -581,23 +585,23 @@ def _linear_guess(x, template, free, first, spm, gauge):
     if "delta_g" not in free:
         known -= np.asarray(m.delta_g)[ig]
 
+    from scipy.signal import lfilter, ss2tf
+
+    # x_n of y_{n+1} = Ad y_n + Bd u_n, x = y[0], zero start: a discrete transfer function
+    num, den = ss2tf(Ad, Bd[:, None], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+
     def respond(u_mesh):  # (M, c) inputs per mesh -> (M*spm, c) responses, zero start
-        u = np.repeat(u_mesh, spm, axis=0)
-        y = np.zeros((2, u.shape[1]))
-        out = np.empty_like(u)
-        for n in range(u.shape[0]):
-            out[n] = y[0]
-            y = Ad @ y + Bd[:, None] * u[n][None, :]
-        return out
+        return lfilter(num[0], den, np.repeat(u_mesh, spm, axis=0), axis=0)
 
     resp = respond(np.concatenate([Uall, known[:, None]], axis=1))
     G, g_known = resp[:, :-1], resp[:, -1]
-    # free response from the unknown state at the record start
-    y = np.eye(2)
-    free_resp = np.empty((M * spm, 2))
-    for n in range(M * spm):
-        free_resp[n] = y[0]
-        y = Ad @ y
+    # free response x_n = [Ad^n y0]_0 from the unknown start state (y0 = e_1, e_2): it obeys
+    # the recurrence of the denominator, so it is the impulse response of
+    # (x_0 + (x_1 + a_1 x_0) z⁻¹) / den(z)
+    impulse = np.zeros(M * spm)
+    impulse[0] = 1.0
+    free_resp = np.stack([lfilter([e[0], (Ad @ e)[0] + den[1] * e[0]], den, impulse)
+                          for e in np.eye(2)], axis=1)
     jj = np.tile(np.arange(spm), M)
     n_h = max(np.asarray(template.stiffness_harmonics).size, np.asarray(template.te_harmonics).size, 1)
     harm = []
@@ -806,9 +810,6 @@ def fit(record: TERecord, template: GearPair,
     states_data = np.concatenate([_segment_states(x_dte, spm, 1, n_whole, h),
                                   np.zeros((pad, 2))]).reshape(S, L_final, 2)
 
-    def data_states(L):
-        return states_data
-
     def start_values(first_mesh):
         guess, rms = _linear_guess(x_all, template, free, first_mesh + mesh0_rel, spm, gauge_used)
         si_t = {k: np.asarray(v) for k, v in _template_si(template).items()}
@@ -831,7 +832,7 @@ def fit(record: TERecord, template: GearPair,
         for p in best:
             prob_p = problem(int(p), L0)
             si_t, si_l, _ = start_values(int(p))
-            exact.append(min(_exact_loss(prob_p, _pack(prob_p, si), data_states(L0))
+            exact.append(min(_exact_loss(prob_p, _pack(prob_p, si), states_data)
                              for si in (si_t, si_l)))
         first = int(best[int(np.argmin(exact))])
         phase_scores = scores
@@ -841,7 +842,7 @@ def fit(record: TERecord, template: GearPair,
     prob = problem(first, L0)
     si_t, si_l, _ = start_values(first)
     th_t, th_l = _pack(prob, si_t), _pack(prob, si_l)
-    st0 = data_states(L0)
+    st0 = states_data
     if initial == "auto":
         lt = _exact_loss(prob, th_t, st0)
         ll = _exact_loss(prob, th_l, st0)
@@ -931,7 +932,7 @@ def fit(record: TERecord, template: GearPair,
 
     table = pd.DataFrame({"value": values, "se": se, "unit": units}, index=pd.Index(names, name="parameter"))
     si = _si(prob, th)
-    fitted = template.replace(**{f: np.asarray(si[f]) for f in _fitted_fields(free)})
+    fitted = template.replace(**{f: np.asarray(si[f]) for f in free})
     # the model on the record's own samples: data − residual
     b0 = float(prob.scales["b"])
     out_b0 = np.asarray(prob.data - r).reshape(-1)[:n_obs]
@@ -1006,15 +1007,14 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
     history, it, evals = [float(val)], 0, 1
     dof = n_obs - prob.n_params - 2 * int(np.asarray(prob.reset).sum())
 
-    def small(val, g, N):
-        _, solve = _whiten(N)
-        pred = 0.5 * float(np.asarray(g) @ solve(g))
-        return pred <= tol * 2 * float(val) / dof + 1e-22 * n_obs
+    def small(val, g, factor):
+        return _gn_decrease(factor, g) <= tol * 2 * float(val) / dof + 1e-22 * n_obs
 
     if gradient == "exact":
-        done = small(val, g, N)
+        factor = _cholesky(N)
+        done = small(val, g, factor)
         while it < budget and not done:
-            M, _ = _whiten(N)  # a new round: whiten at the current point
+            M = _whiten(factor)  # a new round: whiten at the current point
             w0, z = w, jnp.zeros(w.shape[0])
             state = _strong(_OPT.init(z))
             for _ in range(round_iterations):
@@ -1024,7 +1024,8 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
                 it, evals = it + 1, evals + 1
                 history.append(float(val))
                 report(it0 + it, history[-1])
-                done = small(val, g, N)
+                factor = _cholesky(N)
+                done = small(val, g, factor)
                 if done or it >= budget:
                     break
         return w, (r, val, g, N), history, it, evals, done
@@ -1038,7 +1039,7 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
         smooth = (wd, int(steps))
         n_it = 0
         while n_it < per_width:
-            M, _ = _whiten(N)  # whitened by the exact Gauss–Newton matrix
+            M = _whiten(_cholesky(N))  # whitened by the exact Gauss–Newton matrix
             w0, z = w, jnp.zeros(w.shape[0])
             state = _strong(_OPT.init(z))
             flat = False
@@ -1063,15 +1064,8 @@ def _optimise(prob, w, budget, it0, *, gradient, widths, smooth_steps, tol, roun
 
 def _exact_loss(prob, theta, states):
     """Σ r² with the exact switch (through the compiled `_predict`)."""
-    out, _, _, _ = _predict_jit(prob, jnp.asarray(theta), jnp.asarray(states))
-    r = (prob.data - out) * prob.mask
-    r = jnp.where(jnp.isfinite(r), r, prob.data * prob.mask)
+    r = _masked(prob, _predict_jit(prob, jnp.asarray(theta), jnp.asarray(states))[0])
     return float(jnp.sum(r * r))
-
-
-def _fitted_fields(free):
-    out = list(free)
-    return out
 
 
 def _reported(prob, theta, free):

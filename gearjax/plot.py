@@ -344,7 +344,7 @@ def fit(result, truth=None, *, meshes: int | None = 24, fig=None):
     if devs:
         shift = 0.0
         if truth is not None and r.gauge:
-            g = "delta_g" if "delta_g = 0" in r.gauge or "sum of delta_g" in r.gauge else "delta_p"
+            g = "delta_g" if r.gauge.startswith("sum of delta_g") else "delta_p"
             shift = float(np.mean(getattr(truth, g)))
         for c, f in enumerate(devs):
             ax = fig.add_subplot(gs[2, c])
