@@ -27,3 +27,20 @@ fig, ax = plt.subplots(figsize=(7, 4.4), constrained_layout=True)
 gj.plot.branches(br, b2, ax=ax, labels=["P-1 (n = 1)", "P-2 (n = 2, from the upper doubling)"])
 ax.set_title("preset perfect_p2: continuation in Ω; stable solid, unstable dashed", fontsize=9)
 fig.savefig(Path(__file__).parent / "figures" / "continuation_p2.png", dpi=130)
+
+# the dendrogram: attractors tracked over the same range from 256 random states, with the
+# branches above and the run-up/run-down sweep's jumps
+vals = np.linspace(1.0, 2.4, 71)
+tr = gj.track_attractors(m, "Omega", vals, ics=256, progress=True)
+sw = gj.sweep(m, "Omega", vals, n_transient=400)
+gj.save(tr, Path(__file__).parent / "figures" / "dendrogram_p2.npz")
+for e in json.loads(tr.attrs["events"]):
+    print(e)
+print("sweep jumps: up", sw.attrs["jumps_up"], "down", sw.attrs["jumps_down"], "hysteresis",
+      sw.attrs["hysteresis"])
+fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
+gj.plot.dendrogram(tr, branches=[br, b2], sweep=sw, ax=ax)
+ax.set_ylim(0, 3.5)
+ax.set_title("preset perfect_p2: attractors against Ω from 256 states (width ∝ basin fraction), "
+             "continuation dashed where unstable, sweep jumps as arrows", fontsize=8)
+fig.savefig(Path(__file__).parent / "figures" / "dendrogram_p2.png", dpi=130)

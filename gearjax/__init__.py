@@ -51,6 +51,7 @@ from ._record import synthetic_record as synthetic_record  # noqa: E402
 from ._stability import Floquet as Floquet  # noqa: E402
 from ._stability import Lyapunov as Lyapunov  # noqa: E402
 from ._stability import PeriodicOrbit as PeriodicOrbit  # noqa: E402
+from ._tracking import track_attractors as track_attractors  # noqa: E402
 from ._stability import find_periodic_orbit as find_periodic_orbit  # noqa: E402
 from ._stability import floquet as floquet  # noqa: E402
 from ._stability import largest_lyapunov as largest_lyapunov  # noqa: E402

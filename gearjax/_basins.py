@@ -252,6 +252,9 @@ def _merge(mo, mo2, idx):
     c[idx] = 0
     c[idx, : cs2.shape[-1]] = cs2
     out["cluster_sizes"] = c
+    orb = dict(mo.orbit_points or {})
+    orb.update({int(idx[k]): v for k, v in (mo2.orbit_points or {}).items()})
+    out["orbit_points"] = orb or None
     return dataclasses.replace(mo, **out)
 
 
@@ -443,8 +446,11 @@ class _Runner:
             if periodic and not _settled(pts[i], p, r, mo.tol):
                 continue  # a slow transient that passes a longer lag first: not yet
             if periodic:
-                # one period of micro points, with their phases of the combination cycle
-                micro = pts[i, -p:]
+                # one period of micro points, with their phases of the combination cycle;
+                # for a slow transient settled by shooting, the orbit's own points (shifted
+                # by one period: the same phases as the window's last p points)
+                orb = (mo.orbit_points or {}).get(j)
+                micro = orb[1:p + 1] if orb is not None else pts[i, -p:]
                 ph = (k0 - cfg.start + np.arange(cfg.n_keep - p, cfg.n_keep)) % r
             else:
                 micro, st2, km = more[i]
@@ -1089,6 +1095,21 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     return ds
 
 
+def _fates(sys, arr, cfg, cell, grid_from=None):
+    """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
+    ``cell``-sized cells over the bounding box of ``grid_from`` (default ``arr``), doubled:
+    (runner, fates, steps used)."""
+    box = arr if grid_from is None else grid_from
+    lo, hi = box.min(0), box.max(0)
+    span = np.maximum(hi - lo, 10 * cell)
+    lo, hi = lo - span / 2, hi + span / 2
+    n = np.ceil((hi - lo) / cell).astype(int) + 1
+    grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, cfg.section))
+    runner = _Runner(sys, grid, cfg)
+    fate, used = runner.run(arr)
+    return runner, fate, used
+
+
 def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
                     solver: Solver | None = None, batch: int | None = None,
                     max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
@@ -1116,13 +1137,7 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     _check_section(sys, section, "brute")
     cfg = _settings(sys, section, start, batch, len(arr), max_meshes, discover_meshes, stop_after,
                     n_keep, match_tol, chaos_steps, lyapunov_meshes)
-    lo, hi = arr.min(0), arr.max(0)
-    span = np.maximum(hi - lo, 10 * cell)
-    lo, hi = lo - span / 2, hi + span / 2
-    n = np.ceil((hi - lo) / cell).astype(int) + 1
-    grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, section))
-    runner = _Runner(sys, grid, cfg)
-    fate, used = runner.run(arr)
+    runner, fate, used = _fates(sys, arr, cfg, cell)
     cat = runner.cat
     A, B = len(cat), len(arr)
     frac = np.array([np.mean(fate == a) for a in range(A)])

@@ -32,41 +32,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _engine
-from ._bifurcation import _MODEL_HARMONICS, _MODEL_SCALARS, _split, with_parameter
-from ._forced import ForcedSystem
-from ._gearpair import GearPair
 from ._model import Model
 from ._system import as_system
+from ._system import parameter_setter as _setter
 
 __all__ = ["continue_orbit", "switch_branch"]
-
-
-def _setter(system, name):
-    """(system with the parameter present, traceable setter (system, p) -> system, p0)."""
-    if isinstance(system, GearPair):
-        system = system.nondim()
-    if isinstance(system, Model):
-        h, n = _split(name)
-        if name in _MODEL_SCALARS:
-            return system, (lambda m, p: eqx.tree_at(lambda m: getattr(m, name), m, p)), \
-                float(getattr(system, name))
-        if n is not None and h in _MODEL_HARMONICS:
-            arr = np.asarray(getattr(system, h))
-            p0 = float(arr[n - 1]) if n <= arr.size else 0.0
-            system = with_parameter(system, name, p0)  # pads the harmonics to length n
-            return system, (lambda m, p: eqx.tree_at(
-                lambda m: getattr(m, h), m, getattr(m, h).at[n - 1].set(p))), p0
-        raise ValueError(f"param {name!r}: continuation of a gj.Model takes one of "
-                         f"{list(_MODEL_SCALARS)} or a harmonic such as 'kappa1', 'e1'")
-    if isinstance(system, ForcedSystem):
-        if not isinstance(system.args, dict) or name not in system.args:
-            keys = list(system.args) if isinstance(system.args, dict) else []
-            raise ValueError(f"param {name!r}: a ForcedSystem's parameter must be a key of its "
-                             f"args dict; got keys {keys}")
-        return system, (lambda s, p: eqx.tree_at(lambda s: s.args[name], s, p)), \
-            float(system.args[name])
-    raise TypeError(f"system must be a gj.Model, gj.GearPair or gj.ForcedSystem, got "
-                    f"{type(system).__name__}")
 
 
 def _solver(base, param, p0, stop, substeps):

@@ -121,6 +121,9 @@ class Motion:
       ``"shooting"`` (a slow transient; the stable orbit it approaches was found by Newton
       shooting and checked), or ``""`` (no period).
     - ``tol``, ``cluster_tol``, ``n_transient``, ``first``: the settings used.
+    - ``orbit_points``: for the states settled by shooting, ``{index: points}``: the orbit's
+      own micro points over two periods from step ``first + n_keep − 1`` (index into the
+      flattened batch); ``None`` when there are none.
     """
 
     label: np.ndarray
@@ -144,6 +147,7 @@ class Motion:
     cluster_tol: float
     n_transient: int
     first: int
+    orbit_points: object = None
 
     _PER_ITEM = ("label", "micro_period", "macro_period", "n_clusters", "cluster_sizes",
                  "cluster_spread", "contact", "impacts", "residual", "scale", "lyapunov",
@@ -391,9 +395,8 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
         lyap_meshes = _check_count("lyapunov_meshes", lyapunov_meshes, 20)
         pts = np.asarray(sec.points).reshape(-1, n_keep, np.shape(sec.points)[-1])
         idx = np.nonzero(np.atleast_1d(want))[0]
-        n_all = int(np.size(want))
-        # padded: few distinct compiled sizes (the whole batch when it is small)
-        size = n_all if n_all <= 64 else 1 << int(np.ceil(np.log2(len(idx))))
+        # padded to a power of two (at least 8): few distinct compiled sizes
+        size = _padded_size(len(idx))
         sub = pts[np.concatenate([idx, np.full(size - len(idx), idx[0])]), -1]
         L = largest_lyapunov(sys, jnp.asarray(sub), lyap_meshes, transient=0,
                              start=sec.first + n_keep - 1)
@@ -429,7 +432,13 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
                   lyapunov=lyap, lyapunov_error=lyap_err, status=status, points=sec.points,
                   cluster_id=a["cluster_id"], settled_by=settled, tol=float(tol),
                   cluster_tol=float(cluster_tol),
-                  n_transient=int(n_transient), first=sec.first)
+                  n_transient=int(n_transient), first=sec.first,
+                  orbit_points=extra.get("orbit_points") or None)
+
+
+def _padded_size(n):
+    """Batch size for n states: a power of two, at least 8 (few compiled shapes)."""
+    return max(8, 1 << int(np.ceil(np.log2(max(n, 1)))))
 
 
 def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cluster_tol, solver,
@@ -453,11 +462,12 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
     ids = np.asarray(a["cluster_id"]).reshape(n_all, -1).copy()
     sizes = np.asarray(a["cluster_sizes"]).reshape(n_all, -1)
     new_sizes = {}
+    orbits = {}
     todo = np.nonzero(lab == "QP")[0]
     for nn in range(1, n_max + 1):
         if not len(todo):
             break
-        size = n_all if n_all <= 64 else 1 << int(np.ceil(np.log2(len(todo))))
+        size = _padded_size(len(todo))
         pick = np.concatenate([todo, np.full(size - len(todo), todo[0])])
         y_last = pts[pick, -1]
         orb = find_periodic_orbit(model, y_last, nn, start=k_last, max_iter=20, solver=solver)
@@ -479,8 +489,10 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
         idx = todo[ok]
         steps = nn * r
         # the orbit's own points: 2 periods from the orbit, through the period test
-        orbit_pts = poincare(model, np.asarray(orb.y)[: len(todo)][ok], 0, 2 * steps,
-                             start=k_last, solver=solver).points
+        y_ok = np.asarray(orb.y)[: len(todo)][ok]
+        y_pad = y_ok[np.minimum(np.arange(_padded_size(len(y_ok))), len(y_ok) - 1)]
+        orbit_pts = np.asarray(poincare(model, y_pad, 0, 2 * steps, start=k_last,
+                                        solver=solver).points)[: len(y_ok)]
         chk = analyse_points(orbit_pts, r, tol=tol, cluster_tol=cluster_tol, max_period=nn)
         good = np.asarray(chk["micro_period"]) == steps
         for j, i in enumerate(idx):
@@ -494,6 +506,7 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
             spread[i] = chk["cluster_spread"][j]
             ids[i] = -1
             new_sizes[i] = np.asarray(chk["cluster_sizes"][j])
+            orbits[int(i)] = np.asarray(orbit_pts[j])
         todo = np.array([i for i in todo if lab[i] == "QP"], dtype=int)
     width = max([sizes.shape[1]] + [len(v) for v in new_sizes.values()])
     sz = np.zeros((n_all, width), int)
@@ -501,7 +514,7 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
     for i, v in new_sizes.items():
         sz[i] = 0
         sz[i, : len(v)] = v
-    extra = {"micro_period": p.reshape(shape), "n_clusters": n_cl.reshape(shape),
+    extra = {"orbit_points": orbits, "micro_period": p.reshape(shape), "n_clusters": n_cl.reshape(shape),
              "cluster_spread": spread.reshape(shape), "cluster_id": ids.reshape(np.shape(a["cluster_id"])),
              "cluster_sizes": sz.reshape(shape + (width,)) if shape else sz[0]}
     return (lab.reshape(shape) if shape else lab[0]), settled, extra

@@ -18,8 +18,12 @@ micro map), one forcing period for a `ForcedSystem`. The macro map is r steps.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from . import _engine
@@ -27,7 +31,7 @@ from ._engine import OK, Solver
 from ._forced import ForcedSystem, forced_block, forced_points
 from ._model import Model
 
-__all__ = ["System", "as_system"]
+__all__ = ["System", "as_system", "parameter_setter", "with_value"]
 
 
 class System(eqx.Module):
@@ -126,6 +130,19 @@ class System(eqx.Module):
             return pts[0], st[0], contact[0], impacts[0]
         return pts, st, contact, impacts
 
+    def swing(self, y, k0, n: int, spm: int = 32):
+        """Half the peak-to-peak of the first state component over ``n`` steps from step
+        ``k0``, sampled ``spm`` times per step, for states (B, d) -> (B,): the DTE amplitude
+        (units of b) of a gear model, exact switch. A `ForcedSystem` is sampled by its own
+        period map over sub-periods of period/spm (its field is explicit in t). NaN for a
+        trajectory that fails."""
+        if self.kind == "gear":
+            return _gear_swing(self.model, y, jnp.asarray(k0), int(n), int(spm), self.solver)
+        sub = eqx.tree_at(lambda s: s.period, self.model, self.model.period / spm)
+        pts, st = forced_points(sub, y, jnp.asarray(k0) * spm, int(n) * spm)
+        x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
+        return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
 
 @eqx.filter_jit
 def _macro_points(model, y0, start, n_keep, r, solver):
@@ -141,6 +158,16 @@ def _macro_points(model, y0, start, n_keep, r, solver):
     (_, status, acc, imp), pts = lax.scan(cycle, carry0, jnp.arange(n_keep))
     pts = jnp.moveaxis(pts, 0, len(bs))
     return pts, status, acc / n_keep, imp / (n_keep * r)
+
+
+@eqx.filter_jit
+def _gear_swing(model, y, k0, n, spm, solver):
+    sub = spm * max(1, -(-solver.substeps // spm))
+    solver = dataclasses.replace(solver, substeps=sub)
+    tab = _engine._tables(model, sub)
+    ys = jax.vmap(lambda y0: _engine._dense(tab, model, y0, k0, n, spm, solver)[0])(y)
+    x = ys[..., 0].reshape(y.shape[0], -1)
+    return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
 
 
 def as_system(system, solver: Solver | None = None) -> System:
@@ -163,3 +190,52 @@ def as_system(system, solver: Solver | None = None) -> System:
         return System(model=system, solver=None, kind="forced", r=1)
     raise TypeError("system must be a gj.Model (use GearPair.nondim()) or a gj.ForcedSystem, got "
                     f"{type(system).__name__}")
+
+
+def parameter_setter(system, name):
+    """(system with the parameter present, traceable setter (system, p) -> system, p0), for
+    analyses that trace the parameter (continuation): ``name`` is a nondimensional scalar
+    or harmonic of a `gj.Model` (a `gj.GearPair` is taken as its model), or a key of a
+    `gj.ForcedSystem`'s args."""
+    from ._bifurcation import _MODEL_HARMONICS, _MODEL_SCALARS, _split, with_parameter
+    from ._gearpair import GearPair
+
+    if isinstance(system, GearPair):
+        system = system.nondim()
+    if isinstance(system, Model):
+        h, n = _split(name)
+        if name in _MODEL_SCALARS:
+            return system, (lambda m, p: eqx.tree_at(lambda m: getattr(m, name), m, p)), \
+                float(getattr(system, name))
+        if n is not None and h in _MODEL_HARMONICS:
+            arr = np.asarray(getattr(system, h))
+            p0 = float(arr[n - 1]) if n <= arr.size else 0.0
+            system = with_parameter(system, name, p0)  # pads the harmonics to length n
+            return system, (lambda m, p: eqx.tree_at(
+                lambda m: getattr(m, h), m, getattr(m, h).at[n - 1].set(p))), p0
+        raise ValueError(f"param {name!r}: continuation of a gj.Model takes one of "
+                         f"{list(_MODEL_SCALARS)} or a harmonic such as 'kappa1', 'e1'")
+    if isinstance(system, ForcedSystem):
+        if not isinstance(system.args, dict) or name not in system.args:
+            keys = list(system.args) if isinstance(system.args, dict) else []
+            raise ValueError(f"param {name!r}: a ForcedSystem's parameter must be a key of its "
+                             f"args dict; got keys {keys}")
+        return system, (lambda s, p: eqx.tree_at(lambda s: s.args[name], s, p)), \
+            float(system.args[name])
+    raise TypeError(f"system must be a gj.Model, gj.GearPair or gj.ForcedSystem, got "
+                    f"{type(system).__name__}")
+
+
+def with_value(system, name: str, value: float):
+    """``system`` with parameter ``name`` set to ``value``: the names of `gj.bifurcation` for
+    a `gj.Model` or `gj.GearPair` (the result is the nondimensional model), a key of the
+    args dict for a `gj.ForcedSystem`."""
+    from ._bifurcation import with_parameter
+
+    if isinstance(system, ForcedSystem):
+        parameter_setter(system, name)  # checks the key
+        return eqx.tree_at(lambda s: s.args[name], system, jnp.asarray(float(value)))
+    if isinstance(system, System):
+        raise TypeError("with_value needs the user's system (gj.Model, gj.GearPair or "
+                        "gj.ForcedSystem), not a prepared System")
+    return with_parameter(system, name, value)

@@ -12,7 +12,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
-           "bifurcation", "basins"]
+           "bifurcation", "basins", "fit", "branches", "dendrogram"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -406,3 +406,138 @@ def branches(*brs, ax=None, variable: str = "x", labels=None):
     ax.legend(fontsize=7)
     ax.set_title("branches: stable solid, unstable dashed", fontsize=9)
     return ax
+
+
+def _directed(a, b):
+    """max over the points of a of the distance to the nearest point of b."""
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    return float(d.min(axis=1).max())
+
+
+def dendrogram(track, *, branches=(), sweep=None, ax=None, variable: str = "amplitude",
+               max_width: float = 6.0, title=None):
+    """The attractors of `gj.track_attractors` against the parameter: one line per attractor
+    (its identity across values), coloured by its label at each value, the line width
+    growing with its basin fraction (a hairline: reached from seeds only); births ○ and
+    deaths ×. ``variable``: ``"amplitude"`` (DTE half peak-to-peak, default), ``"x_mean"``,
+    ``"x_min"`` or ``"x_max"`` (of the Σ_M points).
+
+    ``branches``: results of `gj.continue_orbit` / `gj.switch_branch`, drawn thin black,
+    solid where stable and dashed where unstable (their ``amplitude``; their section x̄ for
+    the ``x_*`` variables). ``sweep``: a `gj.sweep` result whose jumps are drawn as arrows
+    (run-up blue, run-down red) between the attractors the sweep leaves and lands on."""
+    import json
+
+    from matplotlib.collections import LineCollection
+
+    allowed = ("amplitude", "x_mean", "x_min", "x_max")
+    if variable not in allowed:
+        raise ValueError(f"variable must be one of {list(allowed)}, got {variable!r}")
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.5, 4.4), constrained_layout=True)
+    param = track.attrs["param"]
+    P = np.asarray(track[param].values, float)
+    Y = np.asarray(track[variable].values, float)
+    F = np.asarray(track["fraction"].values, float)
+    L = np.asarray(track["label"].values).astype(str)
+    pres = np.asarray(track["present"].values, bool)
+    seen = {}
+    for g in range(pres.shape[1]):
+        segs, cols, widths = [], [], []
+        for i in range(len(P) - 1):
+            if pres[i, g] and pres[i + 1, g]:
+                segs.append([(P[i], Y[i, g]), (P[i + 1], Y[i + 1, g])])
+                cols.append(_LABEL_COLOURS.get(L[i, g], "tab:brown"))
+                widths.append(0.6 + (max_width - 0.6) * 0.5 * (F[i, g] + F[i + 1, g]))
+                seen.setdefault(L[i, g], cols[-1])
+        if segs:
+            ax.add_collection(LineCollection(segs, colors=cols, linewidths=widths, capstyle="round"))
+        alone = [i for i in np.nonzero(pres[:, g])[0]
+                 if not (i > 0 and pres[i - 1, g]) and not (i + 1 < len(P) and pres[i + 1, g])]
+        for i in alone:
+            c = _LABEL_COLOURS.get(L[i, g], "tab:brown")
+            ax.plot(P[i], Y[i, g], "o", color=c, ms=2 + max_width * F[i, g])
+            seen.setdefault(L[i, g], c)
+    first_b = first_d = True
+    gi = {p: i for i, p in enumerate(P)}
+    for e in json.loads(track.attrs.get("events", "[]")):
+        if e["type"] not in ("birth", "death") or e["param"] not in gi:
+            continue
+        i, g = gi[e["param"]], e["attractor"]
+        ax.plot(P[i], Y[i, g], "o" if e["type"] == "birth" else "x", color="k", ms=6,
+                mfc="none", mew=1.0,
+                label=("birth" if first_b else None) if e["type"] == "birth" else
+                ("death" if first_d else None))
+        first_b &= e["type"] != "birth"
+        first_d &= e["type"] != "death"
+    for k, br in enumerate(branches):
+        bp = np.asarray(br["param"].values)
+        by = (np.asarray(br["amplitude"].values) if variable == "amplitude"
+              else np.asarray(br["y"].values)[:, 0])
+        st = np.asarray(br["stable"].values)
+        for j in range(len(bp) - 1):
+            both = st[j] and st[j + 1]
+            ax.plot(bp[j:j + 2], by[j:j + 2], "-" if both else "--", color="k",
+                    lw=0.6 if both else 0.9,
+                    label=("continuation: unstable" if not both and k == 0 and
+                           "unstable" not in seen else None))
+            if not both:
+                seen["unstable"] = None
+    if sweep is not None:
+        _sweep_arrows(ax, track, sweep, variable)
+    for lab, c in seen.items():
+        if lab != "unstable":
+            ax.plot([], [], "-", color=c, lw=3, label=lab)
+    ax.autoscale_view()
+    ax.set_xlabel(param)
+    ax.set_ylabel({"amplitude": "DTE amplitude (units of b)", "x_mean": "mean x̄ on Σ_M",
+                   "x_min": "min x̄ on Σ_M", "x_max": "max x̄ on Σ_M"}[variable])
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(title or "attractors: width ∝ basin fraction; ○ birth, × death", fontsize=9)
+    return ax
+
+
+def _sweep_arrows(ax, track, sweep, variable):
+    import json
+
+    param = track.attrs["param"]
+    P = np.asarray(track[param].values, float)
+    Y = np.asarray(track[variable].values, float)
+    pres = np.asarray(track["present"].values, bool)
+    tx, tv = np.asarray(track["points_x"].values), np.asarray(track["points_v"].values)
+    sv = np.asarray(sweep[sweep.attrs["param"]].values, float)
+
+    def on(val, pts):
+        """(y of the tracked attractor at the value nearest val closest to the sweep's
+        points pts (S, 2)) or None."""
+        i = int(np.argmin(np.abs(P - val)))
+        best, gbest = np.inf, None
+        for g in np.nonzero(pres[i])[0]:
+            a = np.stack([tx[i, g], tv[i, g]], 1)
+            a = a[np.isfinite(a).all(1)]
+            if len(a) and len(pts):
+                d = _directed(a, pts)
+                if d < best:
+                    best, gbest = d, g
+        return None if gbest is None else Y[i, gbest]
+
+    for d, colour in (("up", "tab:blue"), ("down", "tab:red")):
+        if "direction" not in sweep.dims or d not in list(sweep["direction"].values):
+            continue
+        sx = np.asarray(sweep["x"].sel(direction=d).values)
+        svv = np.asarray(sweep["v"].sel(direction=d).values)
+        for k, pm in enumerate(json.loads(sweep.attrs.get(f"jumps_{d}", "[]"))):
+            i = int(np.searchsorted(sv, pm)) - 1
+            if not 0 <= i < len(sv) - 1:
+                continue
+            a, b = (i, i + 1) if d == "up" else (i + 1, i)
+            pa = np.stack([sx[a], svv[a]], 1)
+            pb = np.stack([sx[b], svv[b]], 1)
+            ya = on(sv[a], pa[np.isfinite(pa).all(1)])
+            yb = on(sv[b], pb[np.isfinite(pb).all(1)])
+            if ya is None or yb is None or not np.isfinite(ya) or not np.isfinite(yb):
+                continue
+            ax.annotate("", xy=(pm, yb), xytext=(pm, ya),
+                        arrowprops=dict(arrowstyle="->", color=colour, lw=1.3))
+            if k == 0:
+                ax.plot([], [], color=colour, lw=1.3, label=f"run-{d} jump")

@@ -1,0 +1,288 @@
+"""Attractors tracked across a parameter: births, deaths, coexistence and basin fractions
+(MODEL.md §6).
+
+At every value of the parameter the attractors are found by the basins' early-stopping
+brute force (`gj.basin_fractions`: the same catalogue, classification and matching) from a
+fixed set of initial states, **plus seeds**: a few section points of every attractor alive
+at the previous value. Seeds find an attractor again when its basin has become too small
+for the fixed states to hit (they never count towards the basin fractions). The attractors
+of consecutive values are then matched one to one by the distance between their Σ_M point
+sets (the Hausdorff distance; for N-n motions all clusters together), closest pairs first,
+up to ``match_distance``: a matched attractor keeps its identity (its label may change, as at
+a supercritical period doubling), an attractor left without a partner at the new value has
+died, a new one without a partner at the old value is born. This is the
+"seed, continue, match" scheme of Attractors.jl's global continuation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+
+from ._basins import (DIVERGED_FATE, UNRESOLVED_FATE, _check_section, _fates, _hausdorff,
+                      _settings)
+from ._bifurcation import _common_solver, _describe, _ics, _Progress, _values, _version
+from ._engine import _pow2ceil
+from ._system import as_system, with_value
+
+__all__ = ["track_attractors"]
+
+
+def _grid_states(grid):
+    from ._basins import _axis
+
+    if not isinstance(grid, (tuple, list)) or len(grid) != 2:
+        raise ValueError(f"grid must be ((x_lo, x_hi, nx), (v_lo, v_hi, nv)), got {grid!r}")
+    xlo, xhi, nx = _axis("grid x", grid[0])
+    vlo, vhi, nv = _axis("grid v", grid[1])
+    X, V = np.meshgrid(np.linspace(xlo, xhi, nx), np.linspace(vlo, vhi, nv))
+    return np.stack([X.ravel(), V.ravel()], 1)
+
+
+def _initial_states(system, model0, ics, grid, rng_seed):
+    if grid is not None and ics is not None:
+        raise ValueError("give ics or grid, not both")
+    if grid is not None:
+        return _grid_states(grid)
+    if ics is None:
+        ics = 256
+    if isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
+        if model0 is None:
+            raise ValueError("ics: a ForcedSystem needs explicit initial states (an array (B, d)) "
+                             "or grid=((x_lo, x_hi, nx), (v_lo, v_hi, nv))")
+        return _ics(int(ics), model0, rng_seed)
+    arr = np.asarray(ics, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
+        raise ValueError(f"ics must be a number of random states or an array (B, 2); got shape "
+                         f"{arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("ics must be finite (no NaN or infinity)")
+    return arr
+
+
+def _distance(a, b):
+    """The Hausdorff distance between point sets a and b, relative to max(1, their extent)
+    (the largest coordinate range of the two together): a large attractor may move further
+    between two values than a small one and still be the same."""
+    both = np.concatenate([a, b])
+    return _hausdorff(a, b) / max(1.0, float(np.max(np.ptp(both, axis=0))))
+
+
+def _match(prev, items, limit):
+    """One-to-one matching of the previous value's attractors ``prev`` {gid: macro points}
+    to this value's catalogue ``items``, closest pairs first, distance <= limit:
+    {local index: gid}."""
+    pairs = []
+    for a, e in enumerate(items):
+        for g, pts in prev.items():
+            d = _distance(np.asarray(e["macro"]).reshape(-1, 2), pts)
+            if d <= limit:
+                pairs.append((d, a, g))
+    out, used = {}, set()
+    for d, a, g in sorted(pairs):
+        if a not in out and g not in used:
+            out[a] = g
+            used.add(g)
+    return out
+
+
+def _swings(sys, items, start, amplitude_meshes):
+    """DTE amplitude (half peak-to-peak of x̄, 64 samples per mesh) of each catalogue entry over a window that
+    covers at least one period (periodic entries) or ``amplitude_meshes`` meshes."""
+    out = np.full(len(items), np.nan)
+    groups = {}
+    for a, e in enumerate(items):
+        p = int(e["micro_period"]) if e["periodic"] else 0
+        W = max(int(amplitude_meshes), _pow2ceil(max(p, 1)), sys.r)
+        groups.setdefault(_pow2ceil(W), []).append(a)
+    for W, idx in groups.items():
+        y = np.stack([np.asarray(items[a]["macro"]).reshape(-1, 2)[0] for a in idx])
+        B = 8 * max(1, -(-len(idx) // 8))
+        pad = np.zeros((B, y.shape[1]))
+        pad[: len(idx)] = y
+        amp = np.asarray(sys.swing(pad, start, W, spm=64))[: len(idx)]
+        out[idx] = amp
+    return out
+
+
+def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: int = 4,
+                     match_distance: float = 0.3, section: str = "macro", start: int = 0,
+                     solver=None, amplitude_meshes: int = 64, batch: int | None = None,
+                     max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
+                     n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
+                     chaos_steps: int = 256, lyapunov_meshes: int = 512, rng_seed: int = 0,
+                     progress: bool = False):
+    """Find the attractors of ``system`` at every value of ``param`` and follow them across
+    the values: births, deaths, coexistence and basin fractions.
+
+    **Arguments:**
+    - ``system``: a `gj.Model`, a `gj.GearPair` (SI parameter names) or a `gj.ForcedSystem`
+      (``param`` a key of its args). ``param``: as for `gj.bifurcation`; ``values``: the
+      values, processed in the order given (give them descending for a run-down).
+    - ``ics``: the number of random initial states (default 256, around the static
+      deflection; gear models) or an array (B, 2) of states at the start of mesh ``start``;
+      or ``grid=((x_lo, x_hi, nx), (v_lo, v_hi, nv))`` for a grid of states. The same states
+      serve every value; the basin fractions are fractions of them.
+    - ``seeds``: section points of every attractor alive at the previous value that are
+      added as extra initial states (not counted in the fractions).
+    - ``match_distance``: the largest distance between the Σ_M point sets of two attractors
+      at consecutive values for them to be the same attractor: the Hausdorff distance
+      divided by max(1, the extent of the two sets) (state units, b for a gear model).
+    - the rest: as for `gj.basin_fractions` (the finding of attractors at one value), and
+      ``amplitude_meshes``: the window of the DTE amplitude of non-periodic attractors.
+
+    **Returns:** an ``xarray.Dataset`` with dims (param, attractor), attractor = a global
+    identity across values: ``present``, ``label`` ("" where absent), ``fraction`` and
+    ``fraction_error`` (binomial; 0 for an attractor reached only from seeds),
+    ``micro_period``, ``macro_period``, ``n_clusters``, ``lyapunov``, ``amplitude`` (DTE
+    half peak-to-peak, b), ``x_mean``/``x_min``/``x_max`` of its Σ_M points, the points
+    themselves ``points_x``/``points_v`` (param, attractor, point); per (param, ic) the
+    ``fate`` (global attractor, −1 diverged, −2 unresolved); per value
+    ``diverged_fraction``/``unresolved_fraction``. attrs ``events``: a JSON list of births,
+    deaths and label changes (type, attractor, param, the neighbouring value, labels).
+    Interrupting (Ctrl-C) returns the values finished so far with ``attrs["complete"] = 0``.
+    """
+    import xarray as xr
+
+    if not isinstance(param, str):
+        raise ValueError(f"param must be a string naming a parameter, got {param!r}")
+    vals = _values(values)
+    with_value(system, param, float(vals[0]))  # checks the name
+    models = [with_value(system, param, float(v)) for v in vals]
+    gear = as_system(models[0]).kind == "gear"
+    if gear:
+        solver = _common_solver(models, solver)
+    arr = _initial_states(system, models[0] if gear else None, ics, grid, rng_seed)
+    B = len(arr)
+    seeds = int(seeds) if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) \
+        else seeds
+    if not isinstance(seeds, int) or seeds < 0:
+        raise ValueError(f"seeds must be an integer >= 0 (points per attractor), got {seeds!r}")
+    for name, val in (("match_distance", match_distance), ("cell", cell)):
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
+                or val <= 0:
+            raise ValueError(f"{name} must be a positive number (state units), got {val!r}")
+    sys0 = as_system(models[0], solver if gear else None)
+    _check_section(sys0, section, "brute")
+    cfg = _settings(sys0, section, start, batch, B + 8 * seeds, max_meshes, discover_meshes,
+                    stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
+
+    rows = []  # per value: {gid: entry}, fates (B,) in gids, diverged, unresolved
+    events = []
+    prev = {}  # gid -> macro points at the previous value
+    prev_label = {}
+    next_gid = 0
+    bar = _Progress(len(vals), f"track {param}", progress)
+    complete = True
+    try:
+        for i, m in enumerate(models):
+            sys = as_system(m, solver if gear else None)
+            seed_pts = []
+            for g, pts in prev.items():
+                take = np.unique(np.linspace(0, len(pts) - 1, min(seeds, len(pts))).astype(int))
+                seed_pts.extend(pts[take])
+            states = np.concatenate([arr, np.asarray(seed_pts).reshape(-1, 2)]) if seed_pts else arr
+            runner, fate, _ = _fates(sys, states, cfg, cell, grid_from=arr)
+            items = runner.cat.items
+            ids = _match(prev, items, match_distance) if i else {}
+            for a in range(len(items)):
+                if a not in ids:
+                    ids[a] = next_gid
+                    next_gid += 1
+                    if i:
+                        events.append({"type": "birth", "attractor": ids[a],
+                                       "param": float(vals[i]), "previous": float(vals[i - 1]),
+                                       "label": items[a]["label"]})
+            alive = set(ids.values())
+            for g in prev:
+                if g not in alive:
+                    events.append({"type": "death", "attractor": g, "param": float(vals[i - 1]),
+                                   "next": float(vals[i]), "label": prev_label[g]})
+            amp = _swings(sys, items, cfg.start, amplitude_meshes) if items else []
+            row = {}
+            for a, e in enumerate(items):
+                g = ids[a]
+                if g in prev_label and prev_label[g] != e["label"]:
+                    events.append({"type": "change", "attractor": g, "param": float(vals[i]),
+                                   "previous": float(vals[i - 1]), "from": prev_label[g],
+                                   "to": e["label"]})
+                pts = np.asarray(e["macro"], float).reshape(-1, 2)
+                n_hit = int(np.sum(fate[:B] == a))
+                row[g] = {"label": e["label"], "fraction": n_hit / B,
+                          "micro_period": int(e["micro_period"]), "macro_period": int(e["macro_period"]),
+                          "n_clusters": int(e["n_clusters"]), "lyapunov": float(e["lyapunov"]),
+                          "amplitude": float(amp[a]), "points": pts}
+            lut = np.array([ids[a] for a in range(len(items))] + [-2], int)
+            gfate = np.where(fate[:B] >= 0, lut[np.clip(fate[:B], 0, len(items))], fate[:B])
+            rows.append((row, gfate, float(np.mean(fate[:B] == DIVERGED_FATE)),
+                         float(np.mean(fate[:B] == UNRESOLVED_FATE))))
+            prev = {g: r["points"] for g, r in row.items()}
+            prev_label = {g: r["label"] for g, r in row.items()}
+            bar.step()
+    except KeyboardInterrupt:
+        complete = False
+        warnings.warn(f"track_attractors interrupted: returning the {len(rows)} finished values",
+                      stacklevel=2)
+        if not rows:
+            raise
+    return _dataset(xr, system, param, vals[: len(rows)], arr, rows, events, next_gid, cfg,
+                    dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
+                         amplitude_meshes=int(amplitude_meshes)), complete)
+
+
+def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, complete):
+    import dataclasses
+
+    P, A = len(vals), n_att
+    S = max([len(e["points"]) for row, *_ in rows for e in row.values()] + [1])
+    present = np.zeros((P, A), bool)
+    label = np.full((P, A), "", dtype=object)
+    f = {k: np.full((P, A), np.nan) for k in ("fraction", "fraction_error", "lyapunov", "amplitude",
+                                               "x_mean", "x_min", "x_max")}
+    ints = {k: np.full((P, A), -1, int) for k in ("micro_period", "macro_period", "n_clusters",
+                                                    "n_points")}
+    px = np.full((P, A, S), np.nan)
+    pv = np.full((P, A, S), np.nan)
+    B = len(arr)
+    for i, (row, _, _, _) in enumerate(rows):
+        for g, e in row.items():
+            present[i, g] = True
+            label[i, g] = e["label"]
+            fr = e["fraction"]
+            f["fraction"][i, g] = fr
+            f["fraction_error"][i, g] = math.sqrt(fr * (1 - fr) / B)
+            f["lyapunov"][i, g] = e["lyapunov"]
+            f["amplitude"][i, g] = e["amplitude"]
+            x = e["points"][:, 0]
+            f["x_mean"][i, g], f["x_min"][i, g], f["x_max"][i, g] = x.mean(), x.min(), x.max()
+            for k in ("micro_period", "macro_period", "n_clusters"):
+                ints[k][i, g] = e[k]
+            n = len(e["points"])
+            ints["n_points"][i, g] = n
+            px[i, g, :n] = e["points"][:, 0]
+            pv[i, g, :n] = e["points"][:, 1]
+    dims = (param, "attractor")
+    data = {"present": (dims, present), "label": (dims, label.astype(str)),
+            **{k: (dims, v) for k, v in f.items()}, **{k: (dims, v) for k, v in ints.items()},
+            "points_x": (dims + ("point",), px), "points_v": (dims + ("point",), pv),
+            "fate": ((param, "ic"), np.stack([r[1] for r in rows]).astype(np.int32)),
+            "diverged_fraction": ((param,), np.array([r[2] for r in rows])),
+            "unresolved_fraction": ((param,), np.array([r[3] for r in rows]))}
+    ds = xr.Dataset(data, coords={param: vals, "attractor": np.arange(A), "point": np.arange(S),
+                                  "ic": np.arange(B), "x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1])})
+    ds.attrs.update(kind="tracking", param=param, events=json.dumps(events), complete=int(complete),
+                    n_ics=int(B), settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
+                    system=_describe_any(system), gearjax=_version(),
+                    units="x, v and amplitude nondimensional (units of b) for a gear model")
+    return ds
+
+
+def _describe_any(system):
+    from ._forced import ForcedSystem
+
+    if isinstance(system, ForcedSystem):
+        return json.dumps({"type": "ForcedSystem", "name": system.name})
+    return _describe(system)

@@ -1,0 +1,136 @@
+"""Attractors tracked across a parameter (issue 12): gj.track_attractors against brute-force
+bifurcation diagrams from other initial states, the dendrogram figure, save/load, bad input.
+
+Preset perfect_p2 (r = 1) has a stable P-1 up to its period doubling at Ω = 1.8831 and a
+P-2 born at a fold at Ω = 1.2255 (docs/continuation.md); the tracker must report the P-2's
+birth between the values around the fold and the P-1's death between the values around the
+doubling, and the diagrams must agree."""
+
+import json
+
+import numpy as np
+import pytest
+
+import gearjax as gj
+
+M = gj.presets.perfect_p2().nondim()
+
+
+@pytest.fixture(scope="module")
+def birth():
+    return gj.track_attractors(M, "Omega", [1.16, 1.2, 1.24], ics=64)
+
+
+@pytest.fixture(scope="module")
+def death():
+    return gj.track_attractors(M, "Omega", [1.8, 1.84, 1.92], ics=64)
+
+
+def _labels_by_brute_force(value, seed):
+    """Labels reached from 96 random states of another seed, long transient: the reference."""
+    rng = np.random.default_rng(seed)
+    x0 = float(M.Fm) + 1.0
+    ics = np.stack([rng.uniform(x0 - 3, x0 + 3, 96), rng.uniform(-2, 2, 96)], 1)
+    ds = gj.bifurcation(M, "Omega", [value], ics=ics, n_transient=600, n_keep=16)
+    return set(ds["label"].values[0].tolist())
+
+
+def _events(tr, kind):
+    return [e for e in json.loads(tr.attrs["events"]) if e["type"] == kind]
+
+
+def test_birth_of_the_p2_between_the_values_around_its_fold(birth):
+    born = _events(birth, "birth")
+    assert len(born) == 1 and born[0]["label"] == "P-2"
+    assert (born[0]["previous"], born[0]["param"]) == (1.2, 1.24)
+    g = born[0]["attractor"]
+    assert not birth["present"].values[:2, g].any() and birth["present"].values[2, g]
+    assert birth["fraction"].values[2, g] > 0
+    # the P-1 keeps its identity at all three values
+    p1 = [a for a in range(birth.sizes["attractor"]) if birth["label"].values[0, a] == "P-1"]
+    assert len(p1) == 1 and birth["present"].values[:, p1[0]].all()
+    # brute force from other states confirms: no P-2 at 1.2, a P-2 at 1.24
+    assert "P-2" not in _labels_by_brute_force(1.2, 7)
+    assert "P-2" in _labels_by_brute_force(1.24, 7)
+    # fractions of the fixed states: attractors + diverged + unresolved = 1 at every value
+    tot = np.nansum(birth["fraction"].values, axis=1) + birth["diverged_fraction"].values \
+        + birth["unresolved_fraction"].values
+    np.testing.assert_allclose(tot, 1.0, atol=1e-12)
+
+
+def test_death_of_the_p1_between_the_values_around_its_period_doubling(death):
+    died = [e for e in _events(death, "death") if e["label"] == "P-1"]
+    assert len(died) == 1 and (died[0]["param"], died[0]["next"]) == (1.84, 1.92)
+    g = died[0]["attractor"]
+    assert death["present"].values[:2, g].all() and not death["present"].values[2, g]
+    # the P-2 lives on across all three values, with the whole basin after the death
+    p2 = [a for a in range(death.sizes["attractor"])
+          if death["present"].values[:, a].all() and death["label"].values[0, a] == "P-2"]
+    assert len(p2) == 1 and death["fraction"].values[2, p2[0]] > 0.9
+    assert "P-1" in _labels_by_brute_force(1.84, 11)
+    assert "P-1" not in _labels_by_brute_force(1.92, 11)
+    # fates: every fixed state is on a present attractor, diverged or unresolved
+    fate = death["fate"].values
+    for i in range(3):
+        ok = fate[i] < 0
+        ok |= np.isin(fate[i], np.nonzero(death["present"].values[i])[0])
+        assert ok.all()
+
+
+def test_dendrogram_figure_and_round_trip(birth, death, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for variable in ("amplitude", "x_mean"):
+        ax = gj.plot.dendrogram(death, variable=variable)
+        assert len(ax.collections) >= 2  # one line per attractor alive at two values
+        plt.close(ax.figure)
+    with pytest.raises(ValueError, match="variable must be one of"):
+        gj.plot.dendrogram(birth, variable="lyapunov")
+    path = gj.save(death, tmp_path / "track.npz")
+    back = gj.load(path)
+    for name in ("present", "label", "fraction", "amplitude", "fate", "points_x"):
+        np.testing.assert_array_equal(back[name].values, death[name].values)
+    assert json.loads(back.attrs["events"]) == json.loads(death.attrs["events"])
+
+
+def test_amplitude_is_the_dte_half_range_of_the_attractor(birth):
+    # the P-1 at Ω = 1.16: half the peak-to-peak x̄ of one period, from gj.simulate
+    a = [a for a in range(birth.sizes["attractor"]) if birth["label"].values[0, a] == "P-1"][0]
+    y = np.array([birth["points_x"].values[0, a, 0], birth["points_v"].values[0, a, 0]])
+    tr = gj.simulate(M.replace(Omega=1.16), y, 1, samples_per_mesh=512)
+    x = np.asarray(tr.x)
+    want = 0.5 * (x.max() - x.min())
+    assert birth["amplitude"].values[0, a] == pytest.approx(want, rel=1e-3)  # 64 samples per mesh
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(param="nope"), "unknown param 'nope'"),
+    (dict(values=[]), "values is empty"),
+    (dict(ics=8, grid=((0, 1, 4), (0, 1, 4))), "ics or grid, not both"),
+    (dict(seeds=-1), "seeds must be an integer >= 0"),
+    (dict(match_distance=0.0), "match_distance must be a positive number"),
+    (dict(grid=((0, 1, 4),)), r"grid must be \(\(x_lo"),
+    (dict(ics=np.zeros((4, 3))), r"ics must be a number of random states or an array \(B, 2\)"),
+    (dict(section="both"), "section must be one of"),
+])
+def test_bad_input_is_refused_with_a_named_error(kw, match):
+    args = dict(param="Omega", values=[1.2])
+    args.update(kw)
+    param, values = args.pop("param"), args.pop("values")
+    with pytest.raises(ValueError, match=match):
+        gj.track_attractors(M, param, values, **args)
+
+
+def test_forced_system_needs_explicit_states():
+    import jax.numpy as jnp
+
+    duff = gj.ForcedSystem(lambda t, y, a: jnp.array([y[1], -0.1 * y[1] - y[0] - y[0] ** 3
+                                                      + a["F"] * jnp.cos(a["w"] * t)]),
+                           2 * np.pi / 1.2, {"F": 0.3, "w": 1.2}, steps_per_period=64)
+    with pytest.raises(ValueError, match="a ForcedSystem needs explicit initial states"):
+        gj.track_attractors(duff, "F", [0.3], ics=16)
+    with pytest.raises(ValueError, match="key of its args"):
+        gj.track_attractors(duff, "zeta", [0.3], ics=np.zeros((4, 2)))
