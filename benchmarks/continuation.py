@@ -7,10 +7,17 @@ points, 2-core CPU, float64, including compilation. Target: ≤ 60 s; the ratio 
 Fold precision: the fold located on two branches computed with different step sizes
 (ds_max 0.04 and 0.013) must agree to 1e-8 in Ω.
 
-    python benchmarks/continuation.py
+Dendrogram: `gj.track_attractors` of the same preset over 100 values of Ω in [1.0, 2.4] from
+256 random states (plus seeds), including compilation. Target: ≤ 120 s. Baseline in the
+same run: `gj.basin_fractions` called value by value with the same states and no seeds
+or matching (what a user would write without the tracker).
+
+    python benchmarks/continuation.py            # branch, fold precision and dendrogram
+    python benchmarks/continuation.py --dendrogram   # the dendrogram only
 """
 
 import json
+import sys
 import time
 
 import numpy as np
@@ -18,7 +25,31 @@ import numpy as np
 import gearjax as gj
 
 
+def dendrogram():
+    m = gj.presets.perfect_p2().nondim()
+    vals = np.linspace(1.0, 2.4, 100)
+    t0 = time.perf_counter()
+    tr = gj.track_attractors(m, "Omega", vals, ics=256)
+    wall = time.perf_counter() - t0
+    ev = json.loads(tr.attrs["events"])
+    from gearjax._bifurcation import _common_solver, _ics
+
+    ics = _ics(256, m)
+    solver = _common_solver([m.replace(Omega=v) for v in vals], None)
+    t0 = time.perf_counter()
+    for v in vals:
+        gj.basin_fractions(m.replace(Omega=float(v)), ics, solver=solver)
+    base = time.perf_counter() - t0
+    print(f"dendrogram: 100 values x 256 states in {wall:.1f} s incl. compile ({wall / 120:.2f} of the "
+          f"120 s target); baseline (basin_fractions value by value, compiled already) {base:.1f} s, "
+          f"ratio {wall / base:.2f}; {tr.sizes['attractor']} attractors, "
+          + ", ".join(f"{e['type']} {e.get('label', e.get('to'))} at {e['param']:.4f}" for e in ev))
+
+
 def main():
+    if "--dendrogram" in sys.argv:
+        dendrogram()
+        return
     m = gj.presets.perfect_p2().nondim().replace(Omega=1.2)
     t0 = time.perf_counter()
     orb = gj.find_periodic_orbit(m, np.array([float(m.Fm) + 1.0, 0.0]), 1)
@@ -38,6 +69,7 @@ def main():
               f"({wall / 60:.2f} of the 60 s target; {b2.sizes['point'] / wall:.1f} points/s), "
               f"stop: {b2.attrs['stop_reason']}; lowest fold at Omega = {min(f):.12f}")
     print(f"fold located on both: difference {abs(folds[0] - folds[1]):.2e} (target <= 1e-8)")
+    dendrogram()
 
 
 if __name__ == "__main__":

@@ -385,13 +385,14 @@ class _Runner:
             around.append((jj * nx + ii)[inside])
         self.claim_interior(np.concatenate(around))
 
-    def confirm(self, pts, st, contact, imp, k_first, old):
+    def confirm(self, pts, st, contact, imp, k_first, old, ripe=None):
         """Classify candidates from their own micro-section points ``pts`` (C, n_keep, d)
         (consecutive, the first at mesh ``k_first[i]`` ≡ start + phase mod r), match each
         verdict to the catalogue or add it. Returns the fate of each (attractor index, −1
         diverged, −2 no verdict yet). λ_max (chaos or QP against a slow transient) is
         computed only for the ``old`` ones without a period: the others get another
-        chance later."""
+        chance later. A QP verdict is accepted only for the ``ripe`` ones (half of
+        max_meshes run, or out of meshes)."""
         cfg, r = self.cfg, self.r
         fates = np.full(len(pts), UNRESOLVED_FATE)
         # classify_section takes one mesh phase per call: group by phase
@@ -440,6 +441,11 @@ class _Runner:
                 fates[i] = DIVERGED_FATE
                 continue
             if lab == "aperiodic":
+                continue
+            if lab == "QP" and ripe is not None and not ripe[i]:
+                # λ_max ≈ 0 is also the slow escape from (or approach to) an orbit with a
+                # multiplier near the unit circle, as next to a period doubling: a QP
+                # verdict waits for half of max_meshes before it enters the catalogue
                 continue
             periodic = lab.startswith(("P-", "N-"))
             p = int(np.atleast_1d(mo.micro_period)[j])
@@ -591,7 +597,8 @@ class _Runner:
             stp = np.zeros(len(pick), int)
             k_first = np.full(len(pick), cfg.start + (calls - H + 1) % r)
             old = (meshes[pick] >= 3 * disc) | over[pick]
-            f = self.confirm(pts, stp, cs, im, k_first, old)
+            ripe = (meshes[pick] >= max_m // 2) | over[pick]
+            f = self.confirm(pts, stp, cs, im, k_first, old, ripe)
             ok = f != UNRESOLVED_FATE
             lost = over[pick] & ~ok
             if np.any(ok):

@@ -1,4 +1,4 @@
-"""Command line: ``gearjax demo``, ``gearjax bifurcation``, ``gearjax basins``."""
+"""Command line: ``gearjax demo``, ``bifurcation``, ``basins``, ``fit``, ``continue``, ``dendrogram``."""
 
 from __future__ import annotations
 
@@ -171,6 +171,26 @@ def _fit_example():
     return truth, record, template
 
 
+def _apply_config(args, allowed):
+    """Options from the JSON file ``args.config`` (keys spelt with _), checked against
+    ``allowed``."""
+    if not args.config:
+        return
+    try:
+        cfg = json.loads(Path(args.config).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--config {args.config!r}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--config {args.config!r}: not valid JSON ({exc})") from None
+    if not isinstance(cfg, dict):
+        raise ValueError(f"--config {args.config!r}: must hold a JSON object, got {type(cfg).__name__}")
+    unknown = set(cfg) - set(allowed)
+    if unknown:
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: {sorted(allowed)}")
+    for k, v in cfg.items():
+        setattr(args, k, v)
+
+
 def _bifurcation_figure(ds, path, title):
     import matplotlib.pyplot as plt
 
@@ -191,15 +211,8 @@ def _bifurcation_cmd(args) -> int:
 
     import gearjax as gj
 
-    if args.config:
-        cfg = json.loads(Path(args.config).read_text())
-        allowed = {"preset", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
-                   "scale", "lyapunov", "chunk", "out"}
-        unknown = set(cfg) - allowed
-        if unknown:
-            raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: {sorted(allowed)}")
-        for k, v in cfg.items():
-            setattr(args, k, v)
+    _apply_config(args, {"preset", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
+                         "scale", "lyapunov", "chunk", "out"})
     for name in ("param", "start", "stop"):
         if getattr(args, name) is None:
             raise ValueError(f"--{name} is required (or give it in --config)")
@@ -256,15 +269,8 @@ def _basins_cmd(args) -> int:
 
     import gearjax as gj
 
-    if args.config:
-        cfg = json.loads(Path(args.config).read_text())
-        allowed = {"preset", "param", "x", "v", "method", "section", "start", "chunk", "out",
-                   "max_meshes", "batch"}
-        unknown = set(cfg) - allowed
-        if unknown:
-            raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: {sorted(allowed)}")
-        for k, v in cfg.items():
-            setattr(args, k, v)
+    _apply_config(args, {"preset", "param", "x", "v", "method", "section", "start", "chunk", "out",
+                         "max_meshes", "batch"})
     pair = gj.presets.get(args.preset)
     system = pair.nondim()
     for item in args.param or []:
@@ -358,6 +364,143 @@ def _fit_cmd(args) -> int:
     return 0 if res.converged else 3
 
 
+def _continue_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    import gearjax as gj
+    from gearjax import plot
+
+    _apply_config(args, {"preset", "param", "start", "stop", "period", "ds", "ds_max",
+                         "max_points", "doublings", "out"})
+    if args.stop is None:
+        raise ValueError("--stop is required (or give it in --config)")
+    pair = gj.presets.get(args.preset)
+    model = pair.nondim()
+    if args.start is not None:
+        model = gj.with_parameter(model, args.param, float(args.start))
+    base, _, p0 = gj._system.parameter_setter(model, args.param)
+    n = int(args.period)
+    if n < 1:
+        raise ValueError(f"--period must be >= 1 (combination cycles), got {n}")
+    y0 = gj.presets.initial_state(pair)
+    y_settled = gj.poincare(base, y0, 400 * base.r, 1).points[-1]  # after a transient
+    orbit = gj.find_periodic_orbit(base, y_settled, n, start=0)
+    if not bool(orbit.converged):
+        raise ValueError(f"no period-{n} orbit found at {args.param} = {p0} from the preset's "
+                         "initial state (try --period, --start)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    kw = dict(ds=float(args.ds), ds_max=float(args.ds_max), max_points=int(args.max_points),
+              progress=True)
+    kw["ds_min"] = min(1e-6, kw["ds"])
+    br = gj.continue_orbit(base, orbit, args.param, float(args.stop), **kw)
+    branches = [br]
+    if args.doublings:
+        for i, e in enumerate(json.loads(br.attrs["events"])):
+            if e["type"] == "period-doubling":
+                branches.append(gj.switch_branch(base, br, i, p0, **kw))
+    for j, b in enumerate(branches):
+        gj.save(b, out / f"branch_{j}.npz")
+    events = [{"branch": j, **e} for j, b in enumerate(branches) for e in json.loads(b.attrs["events"])]
+    (out / "events.json").write_text(json.dumps(events, indent=1))
+    fig, ax = plt.subplots(figsize=(7, 4.4), constrained_layout=True)
+    plot.branches(*branches, ax=ax, variable="amplitude",
+                  labels=[f"branch {j}: n = {b.attrs['n']}" for j, b in enumerate(branches)])
+    ax.set_title(f"preset '{args.preset}': continuation in {args.param}", fontsize=9)
+    fig.savefig(out / "branches.png", dpi=130)
+    plt.close(fig)
+    for j, b in enumerate(branches):
+        print(f"branch {j}: n = {b.attrs['n']}, {b.sizes['point']} points, {args.param} from "
+              f"{float(np.min(b['param'])):.6g} to {float(np.max(b['param'])):.6g}, stop: "
+              f"{b.attrs['stop_reason']}")
+    for e in events:
+        print(f"  branch {e['branch']}: {e['type']} at {args.param} = {e['param']:.10g}")
+    print(f"wrote {out}/branch_*.npz, events.json, branches.png")
+    return 0
+
+
+def _dendrogram_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    import gearjax as gj
+    from gearjax import plot
+
+    _apply_config(args, {"preset", "param", "start", "stop", "num", "ics", "seeds", "sweep",
+                         "branches", "out"})
+    for name in ("start", "stop"):
+        if getattr(args, name) is None:
+            raise ValueError(f"--{name} is required (or give it in --config)")
+    if int(args.num) < 2:
+        raise ValueError(f"--num must be >= 2 values, got {args.num}")
+    pair = gj.presets.get(args.preset)
+    system = pair if args.param in ("omega_m", "backlash", "k0", "m_eq") else pair.nondim()
+    values = np.linspace(float(args.start), float(args.stop), int(args.num))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tr = gj.track_attractors(system, args.param, values, ics=int(args.ics), seeds=int(args.seeds),
+                             progress=True)
+    gj.save(tr, out / "tracking.npz")
+    sw = None
+    if args.sweep and tr.attrs["complete"]:
+        sw = gj.sweep(system, args.param, values, progress=True)
+        gj.save(sw, out / "sweep.npz")
+    brs = []
+    if args.branches and tr.attrs["complete"]:
+        model = system if isinstance(system, gj.Model) else system.nondim()
+        if args.param in ("omega_m", "backlash", "k0", "m_eq"):
+            raise ValueError("--branches continues in nondimensional names (Omega, Fm, zeta, "
+                             f"kappa1, …); got {args.param!r}")
+        m0 = gj.with_parameter(model, args.param, float(values[0]))
+        y0 = gj.poincare(m0, gj.presets.initial_state(pair), 400 * m0.r, 1).points[-1]
+        orbit = gj.find_periodic_orbit(m0, y0, 1)
+        if bool(orbit.converged):
+            br = gj.continue_orbit(m0, orbit, args.param, float(values[-1]), ds=0.02, ds_max=0.05)
+            brs.append(br)
+            for i, e in enumerate(json.loads(br.attrs["events"])):
+                if e["type"] == "period-doubling":
+                    brs.append(gj.switch_branch(m0, br, i, float(values[0]), ds=0.01, ds_max=0.04,
+                                                max_points=300))
+        for j, b in enumerate(brs):
+            gj.save(b, out / f"branch_{j}.npz")
+    events = json.loads(tr.attrs["events"])
+    (out / "events.json").write_text(json.dumps(events, indent=1))
+    fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
+    plot.dendrogram(tr, branches=brs, sweep=sw, ax=ax,
+                    title=f"preset '{args.preset}': attractors against {args.param}, "
+                    f"{int(args.ics)} states per value")
+    lo, hi = float(np.min(values)), float(np.max(values))
+    ax.set_xlim(lo - 0.02 * (hi - lo), hi + 0.02 * (hi - lo))
+    fig.savefig(out / "dendrogram.png", dpi=130)
+    plt.close(fig)
+    lines = [f"gearjax dendrogram — preset '{args.preset}', {args.param} from {lo:g} to {hi:g} "
+             f"({len(tr[args.param])} of {len(values)} values), {int(args.ics)} states per value",
+             f"attractors: {tr.sizes['attractor']}"]
+    for e in events:
+        if e["type"] == "change":
+            lines.append(f"  attractor {e['attractor']}: {e['from']} -> {e['to']} between "
+                         f"{e['previous']:.6g} and {e['param']:.6g}")
+        else:
+            other = e.get("previous", e.get("next"))
+            lines.append(f"  attractor {e['attractor']} ({e['label']}): {e['type']} between "
+                         f"{min(other, e['param']):.6g} and {max(other, e['param']):.6g}")
+    if sw is not None:
+        lines.append(f"sweep: jumps up {sw.attrs['jumps_up']}, down {sw.attrs['jumps_down']}, "
+                     f"hysteresis {sw.attrs['hysteresis']}")
+    (out / "summary.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {out}/tracking.npz, events.json, dendrogram.png, summary.txt"
+          + (", sweep.npz" if sw is not None else "") + (", branch_*.npz" if brs else ""))
+    return 0 if tr.attrs["complete"] else 130
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -425,8 +568,43 @@ def main(argv=None) -> int:
     f.add_argument("--max-iterations", dest="max_iterations", default=200, type=int)
     f.add_argument("--truth", default=None, help="GearPair JSON of the true pair, for the figure")
     f.add_argument("--out", default="gearjax-fit", help="output folder")
+    k = sub.add_parser("continue", help="continue a periodic orbit in a parameter: branches "
+                       "(.npz), events (.json) and a figure")
+    k.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    k.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
+    k.add_argument("--param", default="Omega", help="nondimensional parameter: Omega, zeta, Fm, "
+                   "kappa1, e1, … (default Omega)")
+    k.add_argument("--start", type=float, default=None,
+                   help="starting value (default: the preset's)")
+    k.add_argument("--stop", type=float, help="the value to continue to")
+    k.add_argument("--period", type=int, default=1, help="period n of the orbit on Σ_M (default 1)")
+    k.add_argument("--ds", type=float, default=0.02)
+    k.add_argument("--ds-max", dest="ds_max", type=float, default=0.05)
+    k.add_argument("--max-points", dest="max_points", type=int, default=500)
+    k.add_argument("--doublings", action="store_true",
+                   help="also continue the doubled branch from every period doubling, back to --start")
+    k.add_argument("--out", default="gearjax-continue", help="output folder")
+    g = sub.add_parser("dendrogram", help="attractors tracked across a parameter: data (.npz), "
+                       "events, summary and the dendrogram figure")
+    g.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    g.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
+    g.add_argument("--param", default="Omega", help="parameter, as for bifurcation (default Omega)")
+    g.add_argument("--start", type=float)
+    g.add_argument("--stop", type=float)
+    g.add_argument("--num", type=int, default=50)
+    g.add_argument("--ics", type=int, default=256, help="random initial states per value")
+    g.add_argument("--seeds", type=int, default=4, help="seeds per attractor from the previous value")
+    g.add_argument("--no-sweep", dest="sweep", action="store_false",
+                   help="skip the run-up/run-down sweep (its jumps are drawn as arrows)")
+    g.add_argument("--branches", action="store_true",
+                   help="also continue the P-1 branch and its doubled branches (dashed where unstable)")
+    g.add_argument("--out", default="gearjax-dendrogram", help="output folder")
     args = parser.parse_args(argv)
     try:
+        if args.command == "continue":
+            return _continue_cmd(args)
+        if args.command == "dendrogram":
+            return _dendrogram_cmd(args)
         if args.command == "fit":
             return _fit_cmd(args)
         if args.command == "basins":

@@ -95,8 +95,10 @@ def _swings(sys, items, start, amplitude_meshes):
     out = np.full(len(items), np.nan)
     groups = {}
     for a, e in enumerate(items):
+        # a window of at least one period covers the whole periodic orbit; at least
+        # amplitude_meshes and powers of two keep the compiled shapes few
         p = int(e["micro_period"]) if e["periodic"] else 0
-        W = max(int(amplitude_meshes), _pow2ceil(max(p, 1)), sys.r)
+        W = max(int(amplitude_meshes), p, sys.r)
         groups.setdefault(_pow2ceil(W), []).append(a)
     for W, idx in groups.items():
         y = np.stack([np.asarray(items[a]["macro"]).reshape(-1, 2)[0] for a in idx])
