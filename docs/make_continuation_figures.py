@@ -1,5 +1,6 @@
-"""Figure of docs/continuation.md: the P-1 branch of preset perfect_p2 against Ω with its two
-period doublings, and the period-2 branch switched on at the upper one down to its fold.
+"""Figures of docs/continuation.md: the P-1 branch of preset perfect_p2 against Ω with its two
+period doublings, and the period-2 branch switched on at the upper one down to its fold; the
+dendrogram of the same range with those branches and a run-up/run-down sweep.
 
     python docs/make_continuation_figures.py
 """
@@ -41,6 +42,7 @@ print("sweep jumps: up", sw.attrs["jumps_up"], "down", sw.attrs["jumps_down"], "
 fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
 gj.plot.dendrogram(tr, branches=[br, b2], sweep=sw, ax=ax)
 ax.set_ylim(0, 3.5)
-ax.set_title("preset perfect_p2: attractors against Ω from 256 states (width ∝ basin fraction), "
-             "continuation dashed where unstable, sweep jumps as arrows", fontsize=8)
+ax.set_xlim(0.97, 2.43)
+ax.set_title("preset perfect_p2: attractors against Ω from 256 states (width ∝ basin fraction),\n"
+             "continuation dashed where unstable, sweep jumps as arrows", fontsize=9)
 fig.savefig(Path(__file__).parent / "figures" / "dendrogram_p2.png", dpi=130)

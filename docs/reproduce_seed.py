@@ -1,11 +1,13 @@
-"""Reproduce the seed method's Section 4.1–4.2 claims with gearjax (run by hand).
+"""Reproduce the seed method's Section 4 claims with gearjax (run by hand).
 
     python docs/reproduce_seed.py          # writes docs/figures/seed_*.png and seed_results.json
 
 (i)   bifurcation diagram against Δk/k0 (κ1) on Σ_μ and Σ_M, perfect pair vs pitch deviation;
 (ii)  the torque table: motion, contact loss and back-side impacts at low, medium, high load;
 (iii) a frequency sweep, run-up against run-down: jumps and a hysteresis interval;
-(iv)  the combination period r against ω_m.
+(iv)  the combination period r against ω_m;
+(v)   §4.3: a desirable and an undesirable attractor coexisting, with their basins;
+(vi)  §4.4: the dendrogram of attractors against ω_m, with the sweeps' hysteresis.
 Everything printed or plotted comes from the tool's own classification and statistics.
 docs/report_seed.md discusses the output.
 """
@@ -110,6 +112,69 @@ def claim_iv(res):
     res["iv"] = rows
 
 
+def claim_v(res):
+    """Coexisting attractors of neighboring_p2 at ω_m = 17 krad/s and their basins."""
+    pair = gj.presets.neighboring_p2().replace(omega_m=1.7e4)
+    m = pair.nondim()
+    bds = gj.basins(m, x=(-2.0, 4.0, 90), v=(-2.0, 2.0, 90))
+    gj.save(bds, OUT / "seed_v_basins.npz")
+    fig, axs = plt.subplots(1, 2, figsize=(12.5, 4.6), constrained_layout=True,
+                            gridspec_kw={"width_ratios": [1, 1.25]})
+    plot.basins(bds, ax=axs[0], title="basins on Σ_M (states at mesh 0)")
+    rows = []
+    for a in range(bds.sizes["attractor"]):
+        y = np.array([bds["points_x"].values[a, 0], bds["points_v"].values[a, 0]])
+        mo = gj.classify(m, jnp.asarray(y), n_transient=0, n_keep=4 * m.r)
+        tr = gj.simulate(m, y, 2 * m.r, samples_per_mesh=32)
+        x = np.asarray(tr.x)
+        c = np.asarray(mo.contact)
+        rows.append({"label": str(bds["label"].values[a]), "fraction": float(bds["fraction"][a]),
+                     "dte_amplitude_b": float(0.5 * (x.max() - x.min())),
+                     "dte_range_um": [float(x.min() * pair.backlash / 2 * 1e6),
+                                      float(x.max() * pair.backlash / 2 * 1e6)],
+                     "contact_forward": float(c[0]), "contact_lost": float(c[1]),
+                     "contact_back": float(c[2]), "impacts_per_mesh": float(mo.impacts)})
+        if bds["fraction"].values[a] > 0.01:
+            n = 3 * m.r
+            axs[1].plot(np.asarray(tr.tau)[: 32 * n] / float(m.T), x[: 32 * n], lw=0.8,
+                        label=f"{rows[-1]['label']} ({100 * rows[-1]['fraction']:.0f} % of the grid): "
+                        f"lost contact {100 * c[1]:.0f} %, back side {100 * c[2]:.1f} %")
+    axs[1].axhline(1, color="0.6", lw=0.5)
+    axs[1].axhline(-1, color="0.6", lw=0.5)
+    axs[1].set_xlabel("mesh")
+    axs[1].set_ylabel("x̄ = x/b")
+    axs[1].legend(fontsize=7)
+    axs[1].set_title("the coexisting motions over 3 combination cycles (|x̄| < 1: no contact)",
+                     fontsize=9)
+    fig.suptitle("Claim (v), §4.3: neighboring_p2 at ω_m = 17 krad/s (Ω = 1.7, r = 21)")
+    fig.savefig(OUT / "seed_v_coexist.png", dpi=110)
+    plt.close(fig)
+    res["v"] = {"attractors": rows, "shared_cells": int(bds.attrs["shared_cells"]),
+                "basin_entropy": float(bds.attrs["basin_entropy"]),
+                "boundary_basin_entropy": float(bds.attrs["boundary_basin_entropy"])}
+
+
+def claim_vi(res):
+    """The dendrogram of neighboring_p2 against ω_m (SI) with the run-up/run-down sweep."""
+    pair = gj.presets.neighboring_p2()
+    wm = np.linspace(1.0e4, 2.4e4, 57)
+    tr = gj.track_attractors(pair, "omega_m", wm, ics=128, progress=True)
+    sw = gj.sweep(pair, "omega_m", wm, "both", n_keep=2 * 21)
+    gj.save(tr, OUT / "seed_vi_tracking.npz")
+    fig, ax = plt.subplots(figsize=(8, 4.6), constrained_layout=True)
+    plot.dendrogram(tr, sweep=sw, ax=ax, title="Claim (vi), §4.4: neighboring_p2 (r = 21), "
+                    "attractors against ω_m from 128 states; sweep jumps as arrows")
+    ax.set_ylim(0, 3.5)
+    fig.savefig(OUT / "seed_vi_dendrogram.png", dpi=110)
+    plt.close(fig)
+    res["vi"] = {"events": json.loads(tr.attrs["events"]),
+                 "hysteresis": json.loads(sw.attrs["hysteresis"]),
+                 "jumps_up": json.loads(sw.attrs["jumps_up"]),
+                 "jumps_down": json.loads(sw.attrs["jumps_down"]),
+                 "coexisting": {f"{w:.0f}": [str(s) for s in tr["label"].values[i] if s]
+                                for i, w in enumerate(wm)}}
+
+
 def main():
     OUT.mkdir(exist_ok=True)
     res = {}
@@ -119,7 +184,7 @@ def main():
     only = set(sys.argv[1:])  # e.g. "claim_ii" to rerun one part (keeps the others' results)
     if only and (OUT / "seed_results.json").exists():
         res = json.loads((OUT / "seed_results.json").read_text())
-    for f in (claim_iv, claim_i, claim_iii, claim_ii):
+    for f in (claim_iv, claim_i, claim_iii, claim_ii, claim_v, claim_vi):
         if only and f.__name__ not in only:
             continue
         t = time.perf_counter()

@@ -134,3 +134,38 @@ def test_forced_system_needs_explicit_states():
         gj.track_attractors(duff, "F", [0.3], ics=16)
     with pytest.raises(ValueError, match="key of its args"):
         gj.track_attractors(duff, "zeta", [0.3], ics=np.zeros((4, 2)))
+
+
+def test_cli_dendrogram_writes_data_figure_and_summary(tmp_path, capsys):
+    from gearjax import _cli
+
+    out = tmp_path / "d"
+    rc = _cli.main(["dendrogram", "--preset", "perfect_p2", "--start", "1.16", "--stop", "1.24",
+                    "--num", "3", "--ics", "64", "--no-sweep", "--out", str(out)])
+    assert rc == 0
+    for name in ("tracking.npz", "events.json", "dendrogram.png", "summary.txt"):
+        assert (out / name).stat().st_size > 0
+    tr = gj.load(out / "tracking.npz")
+    assert [e["type"] for e in json.loads((out / "events.json").read_text())] == ["birth"]
+    assert "P-2): birth between 1.2 and 1.24" in (out / "summary.txt").read_text()
+    assert tr.attrs["kind"] == "tracking"
+    # bad input: a named error and exit status 2
+    capsys.readouterr()
+    assert _cli.main(["dendrogram", "--start", "1.0", "--stop", "1.2", "--num", "1",
+                      "--out", str(tmp_path / "x")]) == 2
+    assert "--num must be >= 2 values, got 1" in capsys.readouterr().err
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"start": 1.0, "stop": 1.2, "colour": "red"}))
+    assert _cli.main(["dendrogram", "--config", str(cfg), "--out", str(tmp_path / "y")]) == 2
+    assert "unknown key(s) ['colour']" in capsys.readouterr().err
+
+
+def test_cli_continue_refuses_bad_input(tmp_path, capsys):
+    from gearjax import _cli
+
+    assert _cli.main(["continue", "--out", str(tmp_path)]) == 2
+    assert "--stop is required" in capsys.readouterr().err
+    assert _cli.main(["continue", "--stop", "2", "--period", "0", "--out", str(tmp_path)]) == 2
+    assert "--period must be >= 1" in capsys.readouterr().err
+    assert _cli.main(["continue", "--stop", "2", "--param", "omega_m", "--out", str(tmp_path)]) == 2
+    assert "param 'omega_m'" in capsys.readouterr().err
