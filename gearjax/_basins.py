@@ -487,12 +487,14 @@ class _Runner:
         return fates
 
     # -- the stream -----------------------------------------------------------------------
-    def run(self, ics, progress=None, gidx=None):
+    def run(self, ics, progress=None, gidx=None, quick=None):
         """Fates (N,) and meshes (steps) integrated (N,) of initial states ics (N, d) at
         the start of mesh ``start``. Every call advances the working set by one step (one
         mesh, or one period); section lookups every ``step`` calls, at the phase of the
         combination cycle; new trajectories enter at phase 0 only, so the whole working
-        set stays in phase and one call serves it."""
+        set stays in phase and one call serves it. ``quick`` (N,) marks states expected on
+        or near an attractor (seeds from a neighbouring parameter value): they become
+        candidates after one window of ``n_keep`` meshes instead of ``discover_meshes``."""
         cfg, g, P, r = self.cfg, self.grid, self.P, self.r
         step = self.step
         n_att, n_bas = cfg.stop_after
@@ -505,6 +507,7 @@ class _Runner:
         y = np.zeros((W, d))
         meshes = np.zeros(W, int)
         last_try = np.zeros(W, int)
+        first_try = np.zeros(W, int)
         run_f = np.full(W, -9)
         run_n = np.zeros(W, int)
         hist = np.zeros((W, H, d))
@@ -538,6 +541,8 @@ class _Runner:
                     last_try[fs] = 0
                     run_f[fs] = -9
                     run_n[fs] = 0
+                    first_try[fs] = max(H, disc) if quick is None else np.where(
+                        quick[slot[fs]], H, max(H, disc))
             act = slot >= 0
             if not np.any(act):
                 break
@@ -580,7 +585,8 @@ class _Runner:
             # last try (a quarter of that once no new states are left), or out of meshes
             wait = disc if nxt < N else max(H, disc // 4)
             over = act & (meshes >= max_m)
-            cand = (act & (meshes >= max(H, disc)) & (meshes - last_try >= wait)) | over
+            cand = (act & (meshes >= first_try) & ((last_try == 0) | (meshes - last_try >= wait))) \
+                | over
             if not np.any(cand):
                 continue
             sl = np.nonzero(cand)[0]
@@ -1102,7 +1108,7 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     return ds
 
 
-def _fates(sys, arr, cfg, cell, grid_from=None):
+def _fates(sys, arr, cfg, cell, grid_from=None, quick=None):
     """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
     ``cell``-sized cells over the bounding box of ``grid_from`` (default ``arr``), doubled:
     (runner, fates, steps used)."""
@@ -1113,7 +1119,7 @@ def _fates(sys, arr, cfg, cell, grid_from=None):
     n = np.ceil((hi - lo) / cell).astype(int) + 1
     grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, cfg.section))
     runner = _Runner(sys, grid, cfg)
-    fate, used = runner.run(arr)
+    fate, used = runner.run(arr, quick=quick)
     return runner, fate, used
 
 

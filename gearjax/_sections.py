@@ -395,7 +395,7 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
         lyap_meshes = _check_count("lyapunov_meshes", lyapunov_meshes, 20)
         pts = np.asarray(sec.points).reshape(-1, n_keep, np.shape(sec.points)[-1])
         idx = np.nonzero(np.atleast_1d(want))[0]
-        # padded to a power of two (at least 8): few distinct compiled sizes
+        # padded to a power of 8: few distinct compiled sizes
         size = _padded_size(len(idx))
         sub = pts[np.concatenate([idx, np.full(size - len(idx), idx[0])]), -1]
         L = largest_lyapunov(sys, jnp.asarray(sub), lyap_meshes, transient=0,
@@ -437,8 +437,9 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
 
 
 def _padded_size(n):
-    """Batch size for n states: a power of two, at least 8 (few compiled shapes)."""
-    return max(8, 1 << int(np.ceil(np.log2(max(n, 1)))))
+    """Batch size for n states: a power of 8 (8, 64, 512, …): few compiled shapes, at most
+    8 times the work."""
+    return 8 ** max(1, int(np.ceil(np.log(max(n, 1)) / np.log(8) - 1e-12)))
 
 
 def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cluster_tol, solver,

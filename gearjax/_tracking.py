@@ -186,8 +186,13 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
             for g, pts in prev.items():
                 take = np.unique(np.linspace(0, len(pts) - 1, min(seeds, len(pts))).astype(int))
                 seed_pts.extend(pts[take])
-            states = np.concatenate([arr, np.asarray(seed_pts).reshape(-1, 2)]) if seed_pts else arr
-            runner, fate, _ = _fates(sys, states, cfg, cell, grid_from=arr)
+            # seeds first: they enter the first wave and are classified after one window
+            # (they start on or near an attractor), so the fixed states can stop on it early
+            S = len(seed_pts)
+            states = np.concatenate([np.asarray(seed_pts).reshape(-1, 2), arr]) if S else arr
+            quick = np.arange(len(states)) < S
+            runner, fate, _ = _fates(sys, states, cfg, cell, grid_from=arr, quick=quick)
+            fate = fate[S:]  # the fixed states' fates
             items = runner.cat.items
             ids = _match(prev, items, match_distance) if i else {}
             for a in range(len(items)):
@@ -212,15 +217,15 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
                                    "previous": float(vals[i - 1]), "from": prev_label[g],
                                    "to": e["label"]})
                 pts = np.asarray(e["macro"], float).reshape(-1, 2)
-                n_hit = int(np.sum(fate[:B] == a))
+                n_hit = int(np.sum(fate == a))
                 row[g] = {"label": e["label"], "fraction": n_hit / B,
                           "micro_period": int(e["micro_period"]), "macro_period": int(e["macro_period"]),
                           "n_clusters": int(e["n_clusters"]), "lyapunov": float(e["lyapunov"]),
                           "amplitude": float(amp[a]), "points": pts}
             lut = np.array([ids[a] for a in range(len(items))] + [-2], int)
-            gfate = np.where(fate[:B] >= 0, lut[np.clip(fate[:B], 0, len(items))], fate[:B])
-            rows.append((row, gfate, float(np.mean(fate[:B] == DIVERGED_FATE)),
-                         float(np.mean(fate[:B] == UNRESOLVED_FATE))))
+            gfate = np.where(fate >= 0, lut[np.clip(fate, 0, len(items))], fate)
+            rows.append((row, gfate, float(np.mean(fate == DIVERGED_FATE)),
+                         float(np.mean(fate == UNRESOLVED_FATE))))
             prev = {g: r["points"] for g, r in row.items()}
             prev_label = {g: r["label"] for g, r in row.items()}
             bar.step()
