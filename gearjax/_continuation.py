@@ -49,25 +49,29 @@ def _solver(base, param, p0, stop, substeps):
 
 
 @eqx.filter_jit
-def _residual_and_jacobian(base, setter, solver, steps, u):
+def _evaluate(base, setter, solver, steps, u):
+    """G(u), [G_y | G_p], status, and the contact fractions and impacts over the period: one
+    compilation serves the corrector and the statistics."""
     d = u.shape[0] - 1
 
     def G(u):
         sys = as_system(setter(base, u[d]), solver)
-        y1, st = sys.block(u[:d][None], jnp.asarray(0), steps)
-        return y1[0] - u[:d], st[0]
+        y1, st, contact, impacts = sys.block_stats(u[:d][None], jnp.asarray(0), steps)
+        g = y1[0] - u[:d]
+        return g, (g, st[0], contact[0], impacts[0])
 
-    g, st = G(u)
-    J = jax.jacfwd(lambda u: G(u)[0])(u)
+    J, (g, st, contact, impacts) = jax.jacfwd(G, has_aux=True)(u)
+    return g, J, st, contact, impacts
+
+
+def _residual_and_jacobian(base, setter, solver, steps, u):
+    g, J, st, _, _ = _evaluate(base, setter, solver, steps, u)
     return g, J, st
 
 
-@eqx.filter_jit
 def _stats(base, setter, solver, steps, u):
-    d = u.shape[0] - 1
-    sys = as_system(setter(base, u[d]), solver)
-    _, st, contact, impacts = sys.block_stats(u[:d][None], jnp.asarray(0), steps)
-    return contact[0], impacts[0]
+    _, _, _, contact, impacts = _evaluate(base, setter, solver, steps, u)
+    return contact, impacts
 
 
 def _null(J):
@@ -128,7 +132,7 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
             raise ValueError(f"{name} must be a positive number, got {val!r}")
     if not ds_min <= ds <= ds_max:
         raise ValueError(f"need ds_min <= ds <= ds_max, got {ds_min}, {ds}, {ds_max}")
-    if float(stop) == p0:
+    if _start is None and float(stop) == p0:
         raise ValueError(f"stop = {stop} equals the starting value of {param}")
     gear = isinstance(base, Model)
     solver = _solver(base, param, p0, stop, substeps)

@@ -192,6 +192,25 @@ def as_system(system, solver: Solver | None = None) -> System:
                     f"{type(system).__name__}")
 
 
+@dataclasses.dataclass(frozen=True)
+class _Setter:
+    """Sets one parameter inside a traced computation: ``setter(system, p)``. A value
+    object (equal setters hash equal), so jitted functions that take it as a static argument
+    compile once per parameter, not once per call."""
+
+    kind: str  # "scalar", "harmonic" (field[index]) or "args" (a ForcedSystem's args key)
+    field: str
+    index: int = -1
+
+    def __call__(self, m, p):
+        if self.kind == "scalar":
+            return eqx.tree_at(lambda m: getattr(m, self.field), m, p)
+        if self.kind == "harmonic":
+            return eqx.tree_at(lambda m: getattr(m, self.field), m,
+                               getattr(m, self.field).at[self.index].set(p))
+        return eqx.tree_at(lambda s: s.args[self.field], m, p)
+
+
 def parameter_setter(system, name):
     """(system with the parameter present, traceable setter (system, p) -> system, p0), for
     analyses that trace the parameter (continuation): ``name`` is a nondimensional scalar
@@ -205,14 +224,12 @@ def parameter_setter(system, name):
     if isinstance(system, Model):
         h, n = _split(name)
         if name in _MODEL_SCALARS:
-            return system, (lambda m, p: eqx.tree_at(lambda m: getattr(m, name), m, p)), \
-                float(getattr(system, name))
+            return system, _Setter("scalar", name), float(getattr(system, name))
         if n is not None and h in _MODEL_HARMONICS:
             arr = np.asarray(getattr(system, h))
             p0 = float(arr[n - 1]) if n <= arr.size else 0.0
             system = with_parameter(system, name, p0)  # pads the harmonics to length n
-            return system, (lambda m, p: eqx.tree_at(
-                lambda m: getattr(m, h), m, getattr(m, h).at[n - 1].set(p))), p0
+            return system, _Setter("harmonic", h, n - 1), p0
         raise ValueError(f"param {name!r}: continuation of a gj.Model takes one of "
                          f"{list(_MODEL_SCALARS)} or a harmonic such as 'kappa1', 'e1'")
     if isinstance(system, ForcedSystem):
@@ -220,8 +237,7 @@ def parameter_setter(system, name):
             keys = list(system.args) if isinstance(system.args, dict) else []
             raise ValueError(f"param {name!r}: a ForcedSystem's parameter must be a key of its "
                              f"args dict; got keys {keys}")
-        return system, (lambda s, p: eqx.tree_at(lambda s: s.args[name], s, p)), \
-            float(system.args[name])
+        return system, _Setter("args", name), float(system.args[name])
     raise TypeError(f"system must be a gj.Model, gj.GearPair or gj.ForcedSystem, got "
                     f"{type(system).__name__}")
 

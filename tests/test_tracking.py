@@ -169,3 +169,19 @@ def test_cli_continue_refuses_bad_input(tmp_path, capsys):
     assert "--period must be >= 1" in capsys.readouterr().err
     assert _cli.main(["continue", "--stop", "2", "--param", "omega_m", "--out", str(tmp_path)]) == 2
     assert "param 'omega_m'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_continue_writes_branches_with_both_doublings(tmp_path):
+    from gearjax import _cli
+
+    out = tmp_path / "c"
+    assert _cli.main(["continue", "--start", "1.2", "--stop", "2.3", "--ds-max", "0.1",
+                      "--doublings", "--max-points", "120", "--out", str(out)]) == 0
+    events = json.loads((out / "events.json").read_text())
+    pd = sorted(e["param"] for e in events if e["branch"] == 0 and e["type"] == "period-doubling")
+    assert len(pd) == 2 and abs(pd[0] - 1.88314402) < 1e-6 and abs(pd[1] - 2.10639238) < 1e-6
+    b1 = gj.load(out / "branch_1.npz")
+    assert b1.attrs["n"] == 2 and (out / "branches.png").stat().st_size > 0
+    folds = [e["param"] for e in events if e["branch"] in (1, 2) and e["type"] == "fold"]
+    assert min(abs(f - 1.2255031) for f in folds) < 1e-6
