@@ -606,6 +606,10 @@ class _Runner:
             ripe = (meshes[pick] >= max_m // 2) | over[pick]
             f = self.confirm(pts, stp, cs, im, k_first, old, ripe)
             ok = f != UNRESOLVED_FATE
+            # an old candidate without a verdict had λ_max computed over lyapunov_meshes:
+            # its next try waits that long (retrying every `wait` meshes only repeats it)
+            again = pick[old & ~ok]
+            last_try[again] += max(0, cfg.lyapunov_meshes - wait)
             lost = over[pick] & ~ok
             if np.any(ok):
                 finish(pick[ok], f[ok])
