@@ -141,14 +141,17 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     d = y0.shape[0]
     direction = 1.0 if float(stop) > p0 else -1.0
 
+    point_stats = {}  # contact fractions and impacts of corrected points, from the corrector
+
     def correct(u_pred, t):
         u = u_pred.copy()
         for it in range(max_newton):
-            g, J, st = _residual_and_jacobian(base, setter, solver, steps_j, jnp.asarray(u))
+            g, J, st, contact, impacts = _evaluate(base, setter, solver, steps_j, jnp.asarray(u))
             g, J = np.asarray(g), np.asarray(J)
             if int(st) != 0 or not np.all(np.isfinite(J)):
                 return None, None, it
             if np.max(np.abs(g)) <= tol * max(1.0, np.max(np.abs(u[:d]))):
+                point_stats[u.tobytes()] = (np.asarray(contact), int(impacts))
                 return u, J, it
             A = np.vstack([J, t[None]])
             rhs = -np.concatenate([g, [t @ (u - u_pred)]])
@@ -178,13 +181,19 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     pts = []
     events = []
 
+    def stats(u):
+        got = point_stats.get(np.asarray(u).tobytes())
+        if got is None:  # a point the corrector did not produce (a switched branch's start)
+            c, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
+            got = (np.asarray(c), int(imp))
+        return got
+
     def record(u, J, t):
         mu, tests = _tests(J, t)
         row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests,
                "smin": float(np.linalg.svd(J, compute_uv=False)[-1])}
         if gear:
-            c, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
-            row["contact"], row["impacts"] = np.asarray(c), int(imp)
+            row["contact"], row["impacts"] = stats(u)
         return row
 
     pts.append(record(u, J, t))
@@ -213,10 +222,10 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                 continue  # a branch at constant parameter (e.g. the line of period-2 orbits
                 # of a linear, contact-keeping regime at its period doubling): t_p is noise
             if a is not None and b is not None and a * b < 0:
-                events.append(_locate(kind, prev, h, correct, base, setter, solver, steps_j,
+                events.append(_locate(kind, prev, h, correct, stats, base, setter, solver, steps_j,
                                       event_tol, gear))
         if gear and row["impacts"] != prev["impacts"]:
-            events.append(_locate("grazing", prev, h, correct, base, setter, solver, steps_j,
+            events.append(_locate("grazing", prev, h, correct, stats, base, setter, solver, steps_j,
                                   event_tol, gear))
         while (len(events) >= 2 and events[-1]["type"] == events[-2]["type"]
                and abs(events[-1]["param"] - events[-2]["param"]) < 10 * event_tol):
@@ -256,13 +265,8 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
 
 def _amplitude(base, setter, solver, steps, u):
     """Half the peak-to-peak DTE x̄ over one period of the orbit (32 samples per mesh)."""
-    m = setter(base, jnp.asarray(u[-1]))
-    spm = 32
-    sub = spm * max(1, math.ceil(solver.substeps / spm))
-    tr = _engine._simulate(_engine._engine_view(m), jnp.asarray(u[:-1]), jnp.asarray(0), int(steps),
-                           spm, _engine.Solver(substeps=sub))
-    x = np.asarray(tr.x)
-    return float(0.5 * (x.max() - x.min()))
+    sys = as_system(setter(base, jnp.asarray(u[-1])), solver)
+    return float(sys.swing(jnp.asarray(u[:-1])[None], 0, int(steps))[0])
 
 
 def switch_branch(system, branch, event: int, stop: float, *, h: float | None = None, **kw):
@@ -301,7 +305,7 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
     return continue_orbit(system, orbit, param, stop, _start=(u, t), **kw)
 
 
-def _locate(kind, prev, h, correct, base, setter, solver, steps_j, event_tol, gear):
+def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_tol, gear):
     """Bisection along the arclength from ``prev`` for the sign change of test ``kind``."""
     u_a, t_a = prev["u"], prev["t"]
     ref = prev["tests"].get(kind) if kind != "grazing" else prev["impacts"]
@@ -317,8 +321,7 @@ def _locate(kind, prev, h, correct, base, setter, solver, steps_j, event_tol, ge
             t = -t
         mu, tests = _tests(J, t)
         if kind == "grazing":
-            _, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
-            same = int(imp) == ref
+            same = stats(u)[1] == ref
         else:
             same = tests[kind] is not None and tests[kind] * ref > 0
         best = (u, mu)

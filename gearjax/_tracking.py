@@ -282,14 +282,7 @@ def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, comp
                                   "ic": np.arange(B), "x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1])})
     ds.attrs.update(kind="tracking", param=param, events=json.dumps(events), complete=int(complete),
                     n_ics=int(B), settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
-                    system=_describe_any(system), gearjax=_version(),
+                    system=_describe(system), gearjax=_version(),
                     units="x, v and amplitude nondimensional (units of b) for a gear model")
     return ds
 
-
-def _describe_any(system):
-    from ._forced import ForcedSystem
-
-    if isinstance(system, ForcedSystem):
-        return json.dumps({"type": "ForcedSystem", "name": system.name})
-    return _describe(system)
