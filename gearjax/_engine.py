@@ -19,7 +19,9 @@ few points, refining any interior extremum, and a bracketed Newton iteration to 
 precision. For a batch of states, a cheap exact test runs first on every trajectory: the
 Bernstein coefficients of u on the interval (linear in the state, tabulated) bound u, and
 when they all lie inside the current region the interval holds no kink; only the others go
-through the kink search, compacted into a sub-batch. At a kink the state is continuous (the force is), so the new region's c
+through the kink search, compacted into a sub-batch. After a kink the same hull, subdivided at
+the kink time (de Casteljau), proves the rest of the interval kink-free in most cases, so a
+trajectory needs one search pass per kink rather than one more to find nothing. At a kink the state is continuous (the force is), so the new region's c
 follows from the state there; no step ever crosses a kink or a mesh boundary. The
 per-trajectory work is a few short polynomial evaluations per interval, shared
 coefficient tables serve the whole batch, and the result is exact to the collocation
@@ -302,6 +304,35 @@ def _hz_dd(c, t):
     return y, dy, ddy
 
 
+def _rest_is_clear(bern_j, ebern_j, delta, c0, c1, R, t0, tol=1e-10):
+    """Exact test that u stays inside region R on (t0, 1] of a substep, for a trajectory
+    that has just entered R at t0 (so u(t0) sits on a boundary, within ``tol``).
+
+    The Bernstein coefficients of u on [−1, 1] (linear in c, tabulated) are subdivided at
+    t0 by de Casteljau's algorithm; those of [t0, 1] bound u there (convex hull). The first
+    of them is u(t0) itself, allowed on the boundary; all others must lie strictly inside.
+    """
+    isL = R == LOST
+    sig = delta + R
+    bl = lambda r, i: jnp.where(isL, bern_j[0, r, i], bern_j[1, r, i])  # noqa: E731
+    b = [bl(0, i) * c0 + bl(1, i) * c1 + bl(2, i) + sig * bl(3, i) - ebern_j[i] - delta
+         for i in range(_D)]
+    lam = (t0 + 1.0) / 2.0
+    right = [b[-1]]
+    while len(b) > 1:
+        b = [bi + lam * (bj - bi) for bi, bj in zip(b[:-1], b[1:])]
+        right.append(b[-1])
+    right = right[::-1]  # right[0] = u(t0), right[-1] = u(1)
+    lo, hi = right[1], right[1]
+    for r in right[2:]:
+        lo, hi = jnp.minimum(lo, r), jnp.maximum(hi, r)
+    u0 = right[0]
+    fwd = (lo > 1.0) & (u0 > 1.0 - tol)
+    back = (hi < -1.0) & (u0 < -1.0 + tol)
+    lost = (lo > -1.0) & (hi < 1.0) & (u0 > -1.0 - tol) & (u0 < 1.0 + tol)
+    return jnp.where(R == FORWARD, fwd, jnp.where(R == BACK, back, lost))
+
+
 def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks, batched=False):
     """Advance one trajectory over one substep; returns (y_end, R_end, time[3], impacts, overflow).
 
@@ -413,8 +444,15 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
         dt = (t_end - tc) * h / 2.0
         acc = acc + dt * jnp.stack([R == FORWARD, R == LOST, R == BACK]).astype(dtype)
         imp = imp + (has & (R == LOST)).astype(imp.dtype)
+        # Is the rest of the interval, [t*, 1] in the new region, provably free of kinks?
+        # Then this trajectory is done now instead of after one more search pass that would
+        # find nothing (same state, same time fractions, bit for bit).
+        clear = has & _rest_is_clear(bern_j, ebern_j, delta, lax.stop_gradient(n0),
+                                     lax.stop_gradient(n1), R_new, t_star)
+        acc = acc + jnp.where(clear, (1.0 - t_star) * h / 2.0, 0.0) * jnp.stack(
+            [R_new == FORWARD, R_new == LOST, R_new == BACK]).astype(dtype)
         return (jnp.where(has, t_star, tc), jnp.where(has, n0, c0), jnp.where(has, n1, c1),
-                jnp.where(has, R_new, R), ~has, n + has.astype(n.dtype), acc, imp)
+                jnp.where(has, R_new, R), ~has | clear, n + has.astype(n.dtype), acc, imp)
 
     if not batched:
         st0 = (jnp.asarray(-1.0, dtype), y[0], y[1], R, jnp.asarray(False), jnp.asarray(0),
