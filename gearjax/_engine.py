@@ -677,8 +677,42 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
         raise ValueError(f"n (number of meshes) must be a positive integer, got {n!r}")
     model, solver = _resolve(model, solver)
     y0 = _check_state(y0)
-    return _iterate(model, y0, jnp.asarray(start), _n_arg(n, last_only, solver), bool(last_only),
-                    solver)
+    args = (model, y0, jnp.asarray(start), _n_arg(n, last_only, solver), bool(last_only), solver)
+    if y0.ndim == 1 and solver.switch == "exact":
+        return _iterate_one(*args)
+    return _iterate(*args)
+
+
+def _iterate_one(model, y0, start, n, last_only, solver):
+    """`_iterate` for one state, with a batching rule: ``jax.vmap`` over the state alone
+    (model, start and n shared) runs the batch path, which shares the coefficient tables and
+    compacts the kink search, with the same results bit for bit; any other batching falls
+    back to plain ``vmap``. Exact switch only (``custom_vmap`` has no reverse mode, which
+    the smoothed switch is for; forward mode passes through)."""
+    dyn, static = eqx.partition(model, eqx.is_array)
+    n_static = None if isinstance(n, jax.Array) else int(n)  # a Python int shapes the output
+
+    def one(dyn, y0, start, n):
+        return _iterate(eqx.combine(dyn, static), y0, start, n if n_static is None else n_static,
+                        last_only, solver)
+
+    f = jax.custom_batching.custom_vmap(one)
+
+    @f.def_vmap
+    def rule(axis_size, in_batched, dyn, y0, start, n):
+        b_dyn, b_y, b_start, b_n = in_batched
+        others = any(jax.tree_util.tree_leaves((b_dyn, b_start, b_n)))
+        if b_y and not others:
+            out = one(dyn, y0, start, n)
+        elif not (b_y or others):
+            out = one(dyn, y0, start, n)
+            return out, jax.tree_util.tree_map(lambda _: False, out)
+        else:
+            axes = jax.tree_util.tree_map(lambda b: 0 if b else None, tuple(in_batched))
+            out = jax.vmap(one, in_axes=axes)(dyn, y0, start, n)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return f(dyn, y0, start, jnp.asarray(0) if n_static is not None else n)
 
 
 def _n_arg(n, last_only, solver):
