@@ -4,14 +4,77 @@ stiffness and pitch deviation, in JAX.
 Float64 is switched on when gearjax is imported (``jax_enable_x64``), because the
 engine's accuracy target (1e-8) is beyond float32. To opt out, set the environment
 variable ``GEARJAX_X64=0`` before importing.
+
+The CPU's cores are exposed as JAX devices when gearjax is imported before JAX has started
+(``GEARJAX_CPU_DEVICES=N`` sets how many, 1 turns it off), and batches are spread over the
+devices (docs/scaling.md).
+
+Compiled programs are kept on disk (JAX's persistent compilation cache) so that a second
+run, another process or a notebook kernel does not compile the engine again (each analysis
+embeds it; compiling it takes seconds on a CPU). The cache lives in
+``$GEARJAX_CACHE_DIR`` or ``~/.cache/gearjax/jax-<jax version>-<host>`` (split by machine:
+a cluster's nodes may differ in CPU features); set ``GEARJAX_COMPILATION_CACHE=0`` to turn
+it off. A cache directory you set for JAX yourself (``JAX_COMPILATION_CACHE_DIR``) is left
+as it is.
 """
 
 import os as _os
 
-import jax as _jax
+
+def _cpu_devices():
+    """Expose the CPU cores as JAX devices (before JAX starts its backends), so a batch is
+    spread over all of them: XLA runs one program on about one core, and the engine's
+    batches split cleanly (`gearjax._engine.sharded`). ``GEARJAX_CPU_DEVICES=N`` sets the
+    count (1: off); a count already in ``XLA_FLAGS`` is left as it is. No effect on GPUs."""
+    flags = _os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return None
+    import sys
+
+    if "jax" in sys.modules:
+        from jax._src import xla_bridge
+
+        if xla_bridge.backends_are_initialized():
+            return None
+    want = _os.environ.get("GEARJAX_CPU_DEVICES")
+    try:
+        n = int(want) if want else len(_os.sched_getaffinity(0))
+    except (ValueError, AttributeError):
+        n = _os.cpu_count() or 1
+    if n > 1:
+        _os.environ["XLA_FLAGS"] = (flags + f" --xla_force_host_platform_device_count={n}").strip()
+    return n
+
+
+_cpu_devices()
+
+import jax as _jax  # noqa: E402
 
 if _os.environ.get("GEARJAX_X64", "1") != "0":
     _jax.config.update("jax_enable_x64", True)
+
+
+def _compilation_cache():
+    if _os.environ.get("GEARJAX_COMPILATION_CACHE", "1") == "0" or _jax.config.jax_compilation_cache_dir:
+        return None
+    import platform
+    import re
+
+    path = _os.environ.get("GEARJAX_CACHE_DIR")
+    if not path:
+        base = _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache")
+        host = re.sub(r"[^A-Za-z0-9_.-]", "_", platform.node() or "host")
+        path = _os.path.join(base, "gearjax", f"jax-{_jax.__version__}-{host}-{platform.machine()}")
+    try:
+        _os.makedirs(path, exist_ok=True)
+    except OSError:  # a read-only home: run without the cache
+        return None
+    _jax.config.update("jax_compilation_cache_dir", path)
+    _jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return path
+
+
+_cache_dir = _compilation_cache()
 
 from . import _pitch as pitch  # noqa: E402
 from . import _system  # noqa: E402,F401  (the one system interface of the analyses)

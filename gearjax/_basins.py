@@ -858,7 +858,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
            margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
            entropy_box: int = 5, cell_steps: int | None = None, attractor_cell: float = 0.01,
            directory=None,
-           chunk: int | None = None, progress: bool = False):
+           chunk: int | None = None, progress: bool = False, client=None):
     """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``.
 
     **Arguments:**
@@ -889,7 +889,11 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     - ``cell_steps``: section steps per cell-mapping step (default: at least 8 meshes), so
       that the map contracts more than a cell across a step.
     - ``directory``: write each chunk of ``chunk`` grid points there as it finishes and
-      resume from it (a directory written with other settings is refused).
+      resume from it (a directory written with other settings is refused). The first chunk
+      runs alone; the others start from its state and are independent of each other.
+    - ``client``: a ``dask.distributed.Client`` (brute force only): the chunks after the
+      first run on the cluster's workers, with the same results as here (see
+      docs/scaling.md).
 
     **Returns:** an ``xarray.Dataset``: ``basin`` (v, x), the attractor index of each grid
     point (−1 diverged, −2 unresolved); ``steps`` (v, x), section steps integrated; per
@@ -922,6 +926,13 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
         cell_steps = max(1, -(-8 // step))
     cell_steps = _validate.count("cell_steps", cell_steps, 1)
     X, V = np.meshgrid(xs, vs)
+    if client is not None:
+        if method != "brute":
+            raise ValueError(f"client runs the brute force's chunks; got method={method!r} "
+                             "(allowed with a client: 'brute')")
+        from ._distributed import check_client
+
+        check_client(client)
     ics = np.stack([X.ravel(), V.ravel()], 1)
     shape = (len(vs), len(xs))
     settings = {"method": method, "section": section, "x": list(x), "v": list(v),
@@ -935,7 +946,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     complete = True
     if method == "brute":
         fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk, settings,
-                                                     bar, shape)
+                                                     bar, shape, client=client)
     else:
         gfate = np.full(N, UNRESOLVED_FATE)
         runner = _Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
@@ -991,9 +1002,15 @@ def _describe(system):
         return json.dumps({"type": type(system).__name__})
 
 
-def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape):
+def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape, client=None):
     """Brute force over the grid in chunks; with a directory each chunk is written as it
-    finishes, and finished chunks are read back instead of recomputed."""
+    finishes, and finished chunks are read back instead of recomputed.
+
+    Chunks run in two waves: the first chunk alone (it finds the attractors and claims
+    their basin cells), then every other chunk from the state after the first — so they are
+    independent of each other and can run anywhere (on the workers of a Dask ``client``, or
+    here one after another) with the same results. Their catalogues are then merged in
+    chunk order (a new attractor matching an earlier one is the same attractor)."""
     N = len(ics)
     chunk = N if chunk is None and directory is None else (chunk or 16384)
     chunk = _validate.count("chunk", chunk, 1)
@@ -1003,7 +1020,6 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape):
     pieces = [order[a:a + chunk] for a in range(0, N, chunk)]
     fate = np.full(N, UNRESOLVED_FATE)
     used = np.zeros(N, int)
-    cat = _Catalogue()
     d = None
     if directory is not None:
         d = Path(directory)
@@ -1018,33 +1034,93 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape):
                                  "settings; allowed: the same settings, or a new directory")
         else:
             sfile.write_text(key)
+
+    def path(c):
+        return d / f"chunk_{c:04d}.npz" if d is not None else None
+
+    def saved(c):
+        p = path(c)
+        if p is None or not p.exists():
+            return None
+        with np.load(p, allow_pickle=False) as z:
+            return z["fate"], z["used"], str(z["catalogue"])
+
+    def write(c, res):
+        p = path(c)
+        if p is not None:
+            tmp = p.with_name(p.stem + ".tmp.npz")
+            np.savez(tmp, fate=res[0], used=res[1], catalogue=np.asarray(res[2]))
+            tmp.replace(p)
+
     complete = True
+    results = {}
     try:
-        for c, idx in enumerate(pieces):
-            path = d / f"chunk_{c:04d}.npz" if d is not None else None
-            if path is not None and path.exists():
-                with np.load(path, allow_pickle=False) as z:
-                    fate[idx] = z["fate"]
-                    used[idx] = z["used"]
-                    cat = _Catalogue.from_json(str(z["catalogue"]))
-                bar.step(len(idx))
-                continue
-            # the state every chunk starts from: the catalogue and the finished points
-            runner = _restored(sys, grid, cfg, cat, fate, ics, shape)
-            f, u = runner.run(ics[idx], progress=bar, gidx=idx)
-            fate[idx], used[idx] = f, u
-            cat = runner.cat
-            if path is not None:
-                tmp = path.with_name(path.stem + ".tmp.npz")
-                np.savez(tmp, fate=f, used=u, catalogue=np.asarray(cat.to_json()))
-                tmp.replace(path)
+        res0 = saved(0)
+        if res0 is None:
+            res0 = _basin_chunk(sys, grid, cfg, _Catalogue().to_json(), fate, ics, shape, pieces[0], bar)
+            write(0, res0)
+        else:
+            bar.step(len(pieces[0]))
+        results[0] = res0
+        fate0 = fate.copy()
+        fate0[pieces[0]] = res0[0]
+        todo = []
+        for c in range(1, len(pieces)):
+            res = saved(c)
+            if res is None:
+                todo.append(c)
+            else:
+                results[c] = res
+                bar.step(len(pieces[c]))
+        items = [(sys, grid, cfg, res0[2], fate0, ics, shape, pieces[c]) for c in todo]
+        if client is None:
+            gen = ((c, _basin_chunk(*item, bar)) for c, item in zip(todo, items))
+        else:
+            from ._distributed import as_completed_chunks
+
+            gen = as_completed_chunks(client, _basin_chunk, items, (), keys=todo)
+        for c, res in gen:
+            write(c, res)
+            results[c] = res
+            if client is not None:
+                bar.step(len(pieces[c]))
     except KeyboardInterrupt:
         complete = False
         warnings.warn("basins interrupted: the finished chunks are kept; unfinished points are "
                       "labelled −2", stacklevel=3)
+    # merge in chunk order: the first chunk's catalogue, then each chunk's new attractors
+    cat = _Catalogue.from_json(results[0][2]) if 0 in results else _Catalogue()
+    n0 = len(cat)
+    for c in sorted(results):
+        f, u, cj = results[c]
+        mapping = np.arange(max(n0, 1))
+        if c:
+            items_c = _Catalogue.from_json(cj).items
+            mapping = np.zeros(len(items_c), int)
+            for a, e in enumerate(items_c):
+                if a < n0:
+                    mapping[a] = a
+                    continue
+                j = cat.match(e, grid, cfg.match_tol)
+                if j < 0:
+                    cat.items.append(e)
+                    j = len(cat) - 1
+                mapping[a] = j
+        f = np.asarray(f)
+        fate[pieces[c]] = np.where(f >= 0, mapping[np.clip(f, 0, len(mapping) - 1)], f)
+        used[pieces[c]] = u
     # the shared cells of the final state (the same whichever chunks were resumed)
     shared = _restored(sys, grid, cfg, cat, fate, ics, shape).shared
     return fate, used, cat, shared, complete
+
+
+def _basin_chunk(sys, grid, cfg, cat_json, fate, ics, shape, idx, bar=None):
+    """One chunk of the brute force: the runner restored from (catalogue, finished fates),
+    run on the grid points ``idx``. Returns (fates, meshes used, catalogue JSON). A pure
+    function of its arguments: the same here or on a Dask worker."""
+    runner = _restored(sys, grid, cfg, _Catalogue.from_json(cat_json), fate, ics, shape)
+    f, u = runner.run(ics[idx], progress=bar, gidx=idx)
+    return np.asarray(f), np.asarray(u), runner.cat.to_json()
 
 
 def _restored(sys, grid, cfg, cat, fate, ics, shape):

@@ -169,7 +169,7 @@ def _describe(system):
 
 def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n_keep: int = 64,
                 scale: str = "micro", lyapunov: bool | str = "aperiodic", solver: Solver | None = None,
-                progress: bool = False):
+                progress: bool = False, client=None):
     """Brute-force bifurcation diagram: section points against a parameter, from many
     initial conditions, each point labelled by `gj.classify`.
 
@@ -183,7 +183,15 @@ def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n
       analysed either way).
     - ``lyapunov``: as in `gj.classify` (``True`` computes λ_max for every point, for
       colouring by λ).
+    - ``solver``: a `gj.Solver`; by default each value gets its own substeps per mesh
+      (`gj.auto_substeps`), and values are grouped by substep count.
     - ``progress``: a progress bar with time remaining on stderr.
+    - ``client``: a ``dask.distributed.Client``: the engine calls (chunks of values) run on
+      the cluster's workers, with the same results (needs ``pip install gearjax[distributed]``
+      here and on the workers; see docs/scaling.md).
+
+    Many values go into one engine call (about ``BATCH_TRAJECTORIES`` = 2048 trajectories,
+    values × states), spread over all devices when there are several.
 
     **Returns:** an ``xarray.Dataset`` with dims (param, ic, sample): section points ``x``,
     ``v``; per (param, ic): ``label``, ``micro_period``, ``macro_period``, ``n_clusters``,
@@ -196,24 +204,117 @@ def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n
     vals = _values(values)
     if scale not in ("micro", "macro"):
         raise ValueError(f"scale must be 'micro' or 'macro', got {scale!r}")
+    if lyapunov not in (True, False, "aperiodic"):
+        raise ValueError(f"lyapunov must be True, False or 'aperiodic', got {lyapunov!r}")
+    if client is not None:
+        from ._distributed import check_client
+
+        check_client(client)
     models = [with_parameter(system, param, v) for v in vals]
-    solver = _common_solver(models, solver)
     ic = _ics(ics, models[0])
-    ys = jnp.asarray(ic)
     bar = _Progress(len(vals), f"bifurcation {param}", progress)
-    rows = []
-    complete = True
-    try:
-        for m in models:
-            rows.append(_classified(m, ys, n_transient, n_keep, scale, lyapunov, solver, 0))
-            bar.step()
-    except KeyboardInterrupt:
-        complete = False
+    rows, complete = _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, bar,
+                                      client=client)
+    if not complete:
         warnings.warn(f"bifurcation interrupted: returning the {len(rows)} finished values", stacklevel=2)
         if not rows:
-            raise
+            raise KeyboardInterrupt
     return _dataset(xr, param, vals[: len(rows)], ic, rows, scale, n_transient, n_keep, system,
                     complete, kind="bifurcation")
+
+
+#: trajectories per engine call when several values share one (values × initial conditions)
+BATCH_TRAJECTORIES = 2048
+
+
+def _value_solvers(models, solver):
+    """The solver of each value: the given one, or (substeps None) each value's own
+    substeps (`gj.auto_substeps`), so a wide range is not run at its smallest Ω's cost."""
+    solver = Solver() if solver is None else solver
+    if solver.switch != "exact" or solver.substeps is not None:
+        return [solver] * len(models)
+    return [dataclasses.replace(solver, substeps=_engine.auto_substeps(m)) for m in models]
+
+
+def _plan(models, ic, solver):
+    """The engine calls of a multi-value run: values grouped by their solver (substeps),
+    each group cut into chunks of about BATCH_TRAJECTORIES trajectories (values × states).
+    Returns (prepared systems, [chunk = indices of its values], padded chunk size per
+    chunk), chunks in order of their first value."""
+    from ._system import as_system, stack_systems
+
+    solvers = _value_solvers(models, solver)
+    systems = [as_system(m, s) for m, s in zip(models, solvers)]
+    per_call = max(1, BATCH_TRAJECTORIES // len(ic))
+    chunks = []
+    for idx, _ in stack_systems(systems):
+        n_chunks = -(-len(idx) // per_call)
+        size = -(-len(idx) // n_chunks)
+        for c in range(n_chunks):
+            chunks.append((idx[c * size:(c + 1) * size], size))
+    chunks.sort(key=lambda ch: ch[0][0])
+    return systems, chunks
+
+
+def _run_chunk(systems, size, ic, n_transient, n_keep, scale, lyapunov):
+    """One engine call for the values of one chunk (their prepared systems, padded to
+    ``size`` by repeating the last so every chunk of a group has one compiled shape), then
+    each value labelled from its own points by `classify_section`. Returns the rows. A pure
+    function of its arguments: it runs the same wherever it runs (here or on a Dask worker)."""
+    from ._sections import Section, classify_section
+    from ._system import sections_stacked, stack_systems
+
+    r = systems[0].r
+    keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
+    padded = list(systems) + [systems[-1]] * (size - len(systems))
+    [(_, stacked)] = stack_systems(padded)
+    pts, st, contact, impacts = sections_stacked(stacked, ic, n_transient, keep)
+    rows = []
+    for j, sys_j in enumerate(systems):
+        sec = Section(points=pts[j], scale="micro", r=r, first=int(n_transient), status=st[j],
+                      contact=contact[j], impacts=impacts[j])
+        mo = classify_section(sys_j, sec, n_transient=n_transient, lyapunov=lyapunov)
+        p = mo.points if scale == "micro" else mo.macro_points()
+        rows.append((mo, np.asarray(p)[:, :n_keep], r))
+    return rows
+
+
+def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, bar, client=None):
+    """`_classified` for every model, several values per engine call (`_plan`,
+    `_run_chunk`); with a Dask ``client`` the chunks run on the cluster's workers (the same
+    chunks, so the same results). Returns (rows in value order, complete); on Ctrl-C the
+    rows of the values finished before the first unfinished one."""
+    systems, chunks = _plan(models, ic, solver)
+    args = (ic, n_transient, n_keep, scale, lyapunov)
+    rows = {}
+    complete = True
+    try:
+        for sel, res in _map_chunks(client, [([systems[i] for i in sel], size)
+                                             for sel, size in chunks], args,
+                                    keys=[sel for sel, _ in chunks]):
+            rows.update(zip(sel, res))
+            bar.step(len(sel))
+    except KeyboardInterrupt:
+        complete = False
+    out = []
+    for i in range(len(models)):
+        if i not in rows:
+            break
+        out.append(rows[i])
+    return out, complete and len(out) == len(models)
+
+
+def _map_chunks(client, items, args, keys):
+    """Yield (key, `_run_chunk`(*item, *args)) for every chunk: here, one after another, or
+    on a Dask cluster (``client``), as they finish. A worker that dies is replaced by Dask,
+    which reruns its unfinished chunks elsewhere; finished ones are not lost."""
+    if client is None:
+        for key, item in zip(keys, items):
+            yield key, _run_chunk(*item, *args)
+        return
+    from ._distributed import as_completed_chunks
+
+    yield from as_completed_chunks(client, _run_chunk, items, args, keys)
 
 
 def _classified(model, ys, n_transient, n_keep, scale, lyapunov, solver, start):

@@ -212,7 +212,7 @@ def _bifurcation_cmd(args) -> int:
     import gearjax as gj
 
     _apply_config(args, {"preset", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
-                         "scale", "lyapunov", "chunk", "out"})
+                         "scale", "lyapunov", "chunk", "out", "scheduler"})
     for name in ("param", "start", "stop"):
         if getattr(args, name) is None:
             raise ValueError(f"--{name} is required (or give it in --config)")
@@ -231,27 +231,43 @@ def _bifurcation_cmd(args) -> int:
     chunk = max(1, int(args.chunk))
     pieces = [values[i:i + chunk] for i in range(0, len(values), chunk)]
     bar = gj._bifurcation._Progress(len(values), f"gearjax bifurcation {args.param}", True)
-    done, interrupted = [], False
+    done, interrupted = {}, False
     ics = int(args.ics)
-    try:
-        for j, vals in enumerate(pieces):
-            path = chunks_dir / f"chunk_{j:04d}.npz"
-            if path.exists():  # finished in an earlier run: keep it
-                done.append(gj.load(path))
-                bar.step(len(vals))
-                continue
-            ds = gj.bifurcation(system, args.param, vals, ics=ics, n_transient=int(args.n_transient),
-                                n_keep=int(args.n_keep), scale=args.scale,
-                                lyapunov=True if args.lyapunov else "aperiodic")
-            gj.save(ds, path)
-            done.append(ds)
+    kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
+              lyapunov=True if args.lyapunov else "aperiodic")
+    todo = []
+    for j, vals in enumerate(pieces):
+        path = chunks_dir / f"chunk_{j:04d}.npz"
+        if path.exists():  # finished in an earlier run: keep it
+            done[j] = gj.load(path)
             bar.step(len(vals))
+        else:
+            todo.append(j)
+    client = None
+    if getattr(args, "scheduler", None):
+        from gearjax._distributed import as_completed_chunks, client_from
+
+        client = client_from(args.scheduler)
+        print(f"running {len(todo)} chunk(s) on the Dask cluster at {client.scheduler.address} "
+              f"({len(client.scheduler_info()['workers'])} workers)", file=sys.stderr)
+        results = as_completed_chunks(client, _bifurcation_piece,
+                                      [(system, args.param, pieces[j]) for j in todo], (kw,), keys=todo)
+    else:
+        results = ((j, _bifurcation_piece(system, args.param, pieces[j], kw)) for j in todo)
+    try:
+        for j, ds in results:  # each chunk is written as it finishes
+            gj.save(ds, chunks_dir / f"chunk_{j:04d}.npz")
+            done[j] = ds
+            bar.step(len(pieces[j]))
     except KeyboardInterrupt:
         interrupted = True
         print(f"\ninterrupted: keeping {len(done)} finished chunk(s) of {len(pieces)}", file=sys.stderr)
+    finally:
+        if client is not None:
+            client.close()
     if not done:
         return 130
-    ds = xr.concat(done, dim=args.param, combine_attrs="override")
+    ds = xr.concat([done[j] for j in sorted(done)], dim=args.param, combine_attrs="override")
     ds.attrs["complete"] = int(not interrupted and len(done) == len(pieces))
     gj.save(ds, out / "bifurcation.npz")
     _bifurcation_figure(ds, out / "bifurcation.png", f"preset '{args.preset}': {args.param} from "
@@ -260,6 +276,13 @@ def _bifurcation_cmd(args) -> int:
     print("labels:", dict(zip(labels.tolist(), counts.tolist())))
     print(f"wrote {out / 'bifurcation.npz'} and {out / 'bifurcation.png'}")
     return 130 if interrupted else 0
+
+
+def _bifurcation_piece(system, param, values, kw):
+    """One chunk of `gearjax bifurcation` (here or on a Dask worker)."""
+    import gearjax as gj
+
+    return gj.bifurcation(system, param, values, **kw)
 
 
 def _basins_cmd(args) -> int:
@@ -530,6 +553,8 @@ def main(argv=None) -> int:
     b.add_argument("--scale", choices=("micro", "macro"), default="micro")
     b.add_argument("--lyapunov", action="store_true", help="λ_max for every point")
     b.add_argument("--chunk", type=int, default=20, help="values per saved chunk (default 20)")
+    b.add_argument("--scheduler", help="run the chunks on a Dask cluster: the scheduler's address "
+                   "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
     b.add_argument("--out", default="gearjax-bifurcation", help="output folder")
     c = sub.add_parser("basins", help="a basin map: data (.npz) and figure (.png)")
     c.add_argument("--config", help="a JSON file with any of the options below (keys with _)")

@@ -608,8 +608,51 @@ def _update_status(status, y1, ovf, bound):
     return jnp.where(status == OK, new, status)
 
 
+def devices():
+    """The devices a batch is spread over: all of JAX's default backend (several GPUs, or
+    CPU devices made with ``XLA_FLAGS=--xla_force_host_platform_device_count=N``)."""
+    return jax.devices()
+
+
+def sharded(fn, batched, shared, n_out_batched=None):
+    """``fn(*batched, *shared)`` with the leading (batch) axis of every array in ``batched``
+    split across `devices` (``jax.shard_map``), ``shared`` replicated; the batch is padded
+    by repeating its last element to a multiple of the device count and cut back after.
+    Every output leaf carries the batch axis first. With one device, or a batch smaller than
+    the device count, it is just ``fn``. The per-device programs are the one-device program
+    on a slice, so results equal the one-device run."""
+    devs = devices()
+    D = len(devs)
+    B = jax.tree_util.tree_leaves(batched)[0].shape[0]
+    if D == 1 or B < D:
+        return fn(*batched, *shared)
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
+
+    pad = -B % D
+    if pad:
+        batched = jax.tree_util.tree_map(
+            lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), batched)
+    mesh = Mesh(np.array(devs), ("batch",))
+    f = jax.shard_map(lambda b, s: fn(*b, *s), mesh=mesh,
+                      in_specs=(P("batch"), P()), out_specs=P("batch"), check_vma=False)
+    out = f(tuple(batched), tuple(shared))
+    return jax.tree_util.tree_map(lambda a: a[:B], out) if pad else out
+
+
 @eqx.filter_jit
 def _iterate(model, y0, start, n, last_only, solver):
+    if y0.ndim == 2 and len(devices()) > 1:
+        n_static = None if isinstance(n, jax.Array) else int(n)
+        if n_static is None:
+            return sharded(lambda y, m, s, nn: _iterate_impl(m, y, s, nn, last_only, solver),
+                           (y0,), (model, start, n))
+        return sharded(lambda y, m, s: _iterate_impl(m, y, s, n_static, last_only, solver),
+                       (y0,), (model, start))
+    return _iterate_impl(model, y0, start, n, last_only, solver)
+
+
+def _iterate_impl(model, y0, start, n, last_only, solver):
     _TRACES["iterate"] += 1
     dtype = y0.dtype
     bs = y0.shape[:-1]  # () for one state, (B,) for a batch sharing the model
@@ -713,6 +756,49 @@ def _iterate_one(model, y0, start, n, last_only, solver):
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return f(dyn, y0, start, jnp.asarray(0) if n_static is not None else n)
+
+
+def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None):
+    """``n_skip`` meshes (may be traced) and then ``n_keep`` recorded ones, for a batch of
+    states (B, 2), exact switch, in *one* loop (one copy of the mesh step to compile, where
+    a transient `_iterate` and a recording one compile two). Returns (states at the start of
+    meshes start + n_skip … start + n_skip + n_keep − 1 (B, n_keep, 2), status (B,), contact
+    fractions per kept mesh (B, n_keep, 3), impacts per kept mesh (B, n_keep)), the numbers
+    of `gj.poincare` (transient, then a fresh recording run) bit for bit."""
+    bs = y0.shape[:-1]
+    tab = _tables(model, solver.substeps) if tab is None else tab
+    dtype = y0.dtype
+
+    def body(i, carry):
+        y, R_prev, status, buf, cbuf, ibuf = carry
+        rec = i >= n_skip
+        j = jnp.clip(i - n_skip, 0, n_keep - 1)
+        # the recording run starts afresh: all ok, previous region forward
+        status = jnp.where(i == n_skip, OK, status)
+        R_prev = jnp.where(i == n_skip, FORWARD, R_prev)
+        safe = status == OK
+        y_in = jnp.where(safe[..., None], y, jnp.zeros_like(y))
+        y1, R1, acc, imp, ovf = _mesh_exact(tab, model, y_in, start + i, R_prev, solver.max_kinks)
+        st1 = _update_status(status, y1, ovf, solver.bound)
+        ok = (st1 == OK)[..., None]
+        buf = buf.at[:, j].set(jnp.where(rec, y, buf[:, j]))
+        cbuf = cbuf.at[:, j].set(jnp.where(rec, acc / model.T, cbuf[:, j]))
+        ibuf = ibuf.at[:, j].set(jnp.where(rec, imp, ibuf[:, j]))
+        return (jnp.where(ok, y1, jnp.zeros_like(y1)), R1, st1, buf, cbuf, ibuf)
+
+    carry0 = (y0, jnp.full(bs, FORWARD), jnp.full(bs, OK), jnp.zeros(bs + (n_keep, 2), dtype),
+              jnp.zeros(bs + (n_keep, 3), dtype), jnp.zeros(bs + (n_keep,), int))
+
+    # the status of the transient, kept aside when the recording run resets it
+    def full(i, st):
+        carry, st_T = st
+        st_T = jnp.where(i == n_skip, carry[2], st_T)
+        return body(i, carry), st_T
+
+    (y, _, status, buf, cbuf, ibuf), st_T = lax.fori_loop(0, n_skip + n_keep, full,
+                                                         (carry0, jnp.full(bs, OK)))
+    status = jnp.where(st_T == OK, status, st_T)
+    return buf, status, cbuf, ibuf
 
 
 def _n_arg(n, last_only, solver):

@@ -395,15 +395,13 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
         lyap_meshes = _check_count("lyapunov_meshes", lyapunov_meshes, 20)
         pts = np.asarray(sec.points).reshape(-1, n_keep, np.shape(sec.points)[-1])
         idx = np.nonzero(np.atleast_1d(want))[0]
-        # padded to a power of 8: few distinct compiled sizes
-        size = _padded_size(len(idx))
-        sub = pts[np.concatenate([idx, np.full(size - len(idx), idx[0])]), -1]
-        L = largest_lyapunov(sys, jnp.asarray(sub), lyap_meshes, transient=0,
-                             start=sec.first + n_keep - 1)
+        # in batches of a power of 8: few distinct compiled sizes
+        out = _in_batches(lambda sub: largest_lyapunov(
+            sys, jnp.asarray(pts[sub, -1]), lyap_meshes, transient=0,
+            start=sec.first + n_keep - 1), idx, lambda L: (L.exponents[:, 0], L.error[:, 0]))
         lam = np.atleast_1d(lyap).copy()
         lam_e = np.atleast_1d(lyap_err).copy()
-        lam[idx] = L.exponents[: len(idx), 0]
-        lam_e[idx] = L.error[: len(idx), 0]
+        lam[idx], lam_e[idx] = out
         lyap, lyap_err = lam.reshape(np.shape(p)), lam_e.reshape(np.shape(p))
         thr = np.maximum(5 * lyap_err, qp_tol)
         lab = np.atleast_1d(label).astype(object)
@@ -436,10 +434,33 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
                   orbit_points=extra.get("orbit_points") or None)
 
 
+def _in_batches(fn, idx, unpack):
+    """``unpack(fn(sub))`` over the indices ``idx`` in batches of `_batch_size` (the last one
+    padded by repeating its first index), results concatenated and cut to len(idx)."""
+    size = _batch_size(len(idx))
+    parts = []
+    for a in range(0, len(idx), size):
+        sub = idx[a:a + size]
+        sub = np.concatenate([sub, np.full(size - len(sub), sub[0])])
+        parts.append(tuple(np.asarray(o) for o in unpack(fn(sub))))
+    return tuple(np.concatenate(col)[: len(idx)] for col in zip(*parts))
+
+
+def _batch_size(n):
+    """Batch size for n states: a power of 8 (8, 64, 512, …) at most 8 batches: few
+    compiled shapes (8 serves everything up to 64 states), little padding."""
+    return max(8, _padded_size(n) // 8)
+
+
 def _padded_size(n):
     """Batch size for n states: a power of 8 (8, 64, 512, …): few compiled shapes, at most
     8 times the work."""
     return 8 ** max(1, int(np.ceil(np.log(max(n, 1)) / np.log(8) - 1e-12)))
+
+
+class _Cat(dict):
+    """Attribute access to concatenated batch results."""
+    __getattr__ = dict.__getitem__
 
 
 def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cluster_tol, solver,
@@ -468,11 +489,16 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
     for nn in range(1, n_max + 1):
         if not len(todo):
             break
-        size = _padded_size(len(todo))
-        pick = np.concatenate([todo, np.full(size - len(todo), todo[0])])
+        size = _batch_size(len(todo))
+        pick = np.concatenate([todo, np.full(-len(todo) % size, todo[0])])
         y_last = pts[pick, -1]
-        orb = find_periodic_orbit(model, y_last, nn, start=k_last, max_iter=20, solver=solver)
-        fl = floquet(model, orb, solver=solver)
+        orbs = [find_periodic_orbit(model, y_last[a:a + size], nn, start=k_last, max_iter=20,
+                                    solver=solver) for a in range(0, len(pick), size)]
+        fls = [floquet(model, o, solver=solver) for o in orbs]
+        orb = _Cat(y=np.concatenate([np.asarray(o.y) for o in orbs]),
+                   converged=np.concatenate([np.asarray(o.converged) for o in orbs]))
+        fl = _Cat(multipliers=np.concatenate([np.asarray(f.multipliers) for f in fls]),
+                  stable=np.concatenate([np.asarray(f.stable) for f in fls]))
         # the trajectory is near the orbit, or measurably approaching it over the window
         steps_n = nn * r
         j0 = (n_keep - 1) % steps_n  # the earliest kept point in phase with the last one
@@ -491,9 +517,9 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
         steps = nn * r
         # the orbit's own points: 2 periods from the orbit, through the period test
         y_ok = np.asarray(orb.y)[: len(todo)][ok]
-        y_pad = y_ok[np.minimum(np.arange(_padded_size(len(y_ok))), len(y_ok) - 1)]
-        orbit_pts = np.asarray(poincare(model, y_pad, 0, 2 * steps, start=k_last,
-                                        solver=solver).points)[: len(y_ok)]
+        (orbit_pts,) = _in_batches(lambda sub: poincare(model, y_ok[sub], 0, 2 * steps, start=k_last,
+                                                        solver=solver), np.arange(len(y_ok)),
+                                   lambda sec: (sec.points,))
         chk = analyse_points(orbit_pts, r, tol=tol, cluster_tol=cluster_tol, max_period=nn)
         good = np.asarray(chk["micro_period"]) == steps
         for j, i in enumerate(idx):

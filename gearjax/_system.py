@@ -255,3 +255,70 @@ def with_value(system, name: str, value: float):
         raise TypeError("with_value needs the user's system (gj.Model, gj.GearPair or "
                         "gj.ForcedSystem), not a prepared System")
     return with_parameter(system, name, value)
+
+
+# ---------------------------------------------------------------------------------------
+# Several parameter values in one engine call
+# ---------------------------------------------------------------------------------------
+def stack_systems(systems):
+    """Group prepared gear systems (one per parameter value) that can share one engine call:
+    the same structure (Zp, Zg, harmonic lengths) and the same solver (so the same substeps
+    per mesh). Returns ``[(indices, stacked System), …]`` in order of first appearance; the
+    stacked System's model leaves carry a leading axis over its values."""
+    groups = {}
+    for i, s in enumerate(systems):
+        if s.kind != "gear":
+            raise TypeError("stack_systems takes gear systems (gj.Model); got a ForcedSystem")
+        dyn, static = eqx.partition(s.model, eqx.is_array)
+        key = (jax.tree_util.tree_structure(dyn), static, s.solver,
+               tuple(np.shape(x) for x in jax.tree_util.tree_leaves(dyn)))
+        groups.setdefault(key, []).append(i)
+    out = []
+    for idx in groups.values():
+        models = [systems[i].model for i in idx]
+        # numpy, not jnp.stack: one stack of hundreds of arrays is a compilation of its own
+        stacked = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])),
+                                         *models)
+        out.append((idx, System(model=stacked, solver=systems[idx[0]].solver, kind="gear",
+                                r=systems[idx[0]].r)))
+    return out
+
+
+def take(stacked: System, sel) -> System:
+    """The stacked System restricted (or padded, by repeating) to the values ``sel``."""
+    sel = np.asarray(sel, dtype=int)
+    return System(model=jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[sel]), stacked.model),
+                  solver=stacked.solver, kind=stacked.kind, r=stacked.r)
+
+
+def sections_stacked(stacked: System, y0, n_transient: int, n_keep: int, start: int = 0):
+    """Σ_μ points for every value of a stacked gear System (see `stack_systems`) from the
+    same states y0 (B, 2): one engine call for all values × states (the batch path under a
+    vmap over the values). The same numbers as `gj.poincare` value by value with that
+    solver, bit for bit. Returns numpy arrays (points (P, B, n_keep, 2), NaN after a
+    failure; status (P, B); contact (P, B, 3); impacts (P, B))."""
+    out = _stacked_sections(stacked.model, jnp.asarray(y0), jnp.asarray(start),
+                            jnp.asarray(int(n_transient)), int(n_keep), stacked.solver)
+    pts, st, contact, impacts = (np.asarray(a) for a in out)
+    failed = st != OK
+    if np.any(failed):
+        pts = np.where(failed[..., None, None], np.nan, pts)
+    return pts, st, contact, impacts
+
+
+@eqx.filter_jit
+def _stacked_sections(models, y0, start, n_transient, n_keep, solver):
+    def run(models, y0, start, n_transient):
+        # the coefficient tables value by value (lax.map, not vmap): the same numbers however
+        # many values share the call (a batched matrix product rounds by its batch size)
+        tabs = lax.map(lambda m: _engine._tables(m, solver.substeps), models)
+
+        def one(model, tab):
+            pts, st, contact, impacts = _engine._window(model, y0, start, n_transient, n_keep,
+                                                        solver, tab)
+            return pts, st, jnp.mean(contact, axis=-2), jnp.mean(impacts, axis=-1)
+
+        return jax.vmap(one)(models, tabs)
+
+    # several devices: the values are spread over them
+    return _engine.sharded(run, (models,), (y0, start, n_transient))

@@ -25,17 +25,38 @@ def diagram(p2):
 
 
 def test_labels_match_classify_point_by_point(p2, diagram):
+    # several values share one engine call, each with its own substeps: the same labels and
+    # (to rounding: one vmapped program instead of one per value) the same points as
+    # gj.classify value by value with that value's solver
     assert diagram["x"].shape == (3, 4, 64) and diagram.attrs["param"] == "Omega"
-    solver = gj.Solver(substeps=max(gj.auto_substeps(gj.with_parameter(p2, "Omega", v))
-                                    for v in (1.7, 2.0, 2.2)))
     for i, Om in enumerate([1.7, 2.0, 2.2]):
-        mo = gj.classify(p2.replace(Omega=Om), jnp.asarray(ICS), solver=solver)
+        m = p2.replace(Omega=Om)
+        mo = gj.classify(m, jnp.asarray(ICS), solver=gj.Solver(substeps=gj.auto_substeps(m)))
         assert list(diagram["label"].values[i]) == list(mo.label)
-        np.testing.assert_array_equal(diagram["x"].values[i], mo.points[..., 0])
-        np.testing.assert_array_equal(diagram["contact_lost"].values[i], mo.contact[:, 1])
+        np.testing.assert_allclose(diagram["x"].values[i], mo.points[..., 0], rtol=0, atol=1e-11)
+        np.testing.assert_allclose(diagram["contact_lost"].values[i], mo.contact[:, 1], rtol=0,
+                                   atol=1e-12)
     # the diagram sees the coexistence at 1.7 (P-1 and P-2), P-2 alone at 2.0, P-1 at 2.2
     assert set(diagram["label"].values[0]) == {"P-1", "P-2"}
     assert set(diagram["label"].values[1]) == {"P-2"} and set(diagram["label"].values[2]) == {"P-1"}
+
+
+def test_wide_range_groups_values_by_substeps(p2):
+    # Ω = 0.6 and 1.2 need different substeps per mesh: two groups, two engine calls, and
+    # each value's points are those of its own solver (not the smallest Ω's)
+    vals = [0.6, 0.65, 1.2]
+    subs = [gj.auto_substeps(p2.replace(Omega=v)) for v in vals]
+    assert subs[0] == subs[1] != subs[2]
+    ds = gj.bifurcation(p2, "Omega", vals, ics=ICS[:2], n_transient=40, n_keep=16, lyapunov=False)
+    for i, v in enumerate(vals):
+        m = p2.replace(Omega=v)
+        sec = gj.poincare(m, ICS[:2], 40, 16, solver=gj.Solver(substeps=subs[i]))
+        np.testing.assert_allclose(ds["x"].values[i], sec.points[..., 0], rtol=0, atol=1e-11)
+    # an explicit solver is used for every value
+    fixed = gj.bifurcation(p2, "Omega", vals, ics=ICS[:2], n_transient=40, n_keep=16,
+                           lyapunov=False, solver=gj.Solver(substeps=64))
+    sec = gj.poincare(p2.replace(Omega=1.2), ICS[:2], 40, 16, solver=gj.Solver(substeps=64))
+    np.testing.assert_allclose(fixed["x"].values[2], sec.points[..., 0], rtol=0, atol=1e-11)
 
 
 def test_si_parameter_equals_nondimensional(p2, diagram):

@@ -1,0 +1,131 @@
+"""Scale-out (issue 13): several devices give the results of one; a Dask cluster gives the
+results of a local run and survives a worker killed mid-run."""
+
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import gearjax as gj
+
+SCRIPT = Path(__file__).parent / "scripts" / "devices_run.py"
+ICS = np.array([[1.5, 0.0], [3.0, 0.0], [0.0, 0.5], [-1.0, 1.0]])
+VALS = [1.5, 1.7, 1.9, 2.0, 2.2, 2.4]
+
+
+def test_two_devices_give_the_one_device_results(tmp_path):
+    # the same script with one CPU device and with two forced host devices, side by side
+    procs = {}
+    for n in (1, 2):
+        env = dict(os.environ)
+        flags = re.sub(r"--xla_force_host_platform_device_count=\S+", "", env.get("XLA_FLAGS", ""))
+        env["XLA_FLAGS"] = (flags + f" --xla_force_host_platform_device_count={n}").strip()
+        env["JAX_PLATFORMS"] = "cpu"
+        procs[n] = subprocess.Popen([sys.executable, str(SCRIPT), str(tmp_path / f"d{n}.npz")],
+                                    env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for n, p in procs.items():
+        out, err = p.communicate(timeout=900)
+        assert p.returncode == 0, err[-3000:]
+    one, two = np.load(tmp_path / "d1.npz"), np.load(tmp_path / "d2.npz")
+    assert int(one["devices"]) == 1 and int(two["devices"]) == 2
+    for key in one.files:
+        if key == "devices":
+            continue
+        a, b = one[key], two[key]
+        if key == "classify_lyapunov":
+            # the exponent's reductions are vectorised by XLA for the slice's shape: rounding
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=0, err_msg=key)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=key)  # bit for bit (NaN where failed)
+    # and the run did something: both kinds of motion at Ω = 1.8, several attractors
+    assert set(one["classify_label"]) >= {"P-1", "P-2"}
+    assert len(set(one["basin_label"])) >= 2
+
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as lc, Client(lc) as client:
+        yield lc, client
+
+
+def _kill_a_busy_worker(client, done):
+    """Kill the process of a worker that is running a chunk (the nanny starts a new one)."""
+    while not done.is_set():
+        busy = [w for w, tasks in client.processing().items() if tasks]
+        if busy:
+            try:
+                client.run(os._exit, 1, workers=[busy[0]], wait=False)
+            except Exception:  # noqa: BLE001  (the worker may be gone already)
+                pass
+            return busy[0]
+        time.sleep(0.05)
+    return None
+
+
+def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, monkeypatch):
+    lc, client = cluster
+    m = gj.presets.perfect_p2().nondim()
+    monkeypatch.setattr(gj._bifurcation, "BATCH_TRAJECTORIES", 8)  # 2 values per chunk: 3 chunks
+    kw = dict(ics=ICS, n_transient=40, n_keep=16, lyapunov=False)
+    local = gj.bifurcation(m, "Omega", VALS, **kw)
+    remote = gj.bifurcation(m, "Omega", VALS, client=client, **kw)
+    for name in ("x", "v", "label", "contact_lost", "status"):
+        np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
+    # a worker killed while it runs a chunk: Dask reruns its chunk elsewhere, same results
+    done, killed = threading.Event(), []
+    killer = threading.Thread(target=lambda: killed.append(_kill_a_busy_worker(client, done)))
+    killer.start()
+    again = gj.bifurcation(m, "Omega", VALS, client=client, **kw)
+    done.set()
+    killer.join()
+    assert killed and killed[0] is not None  # a worker was killed while it ran a chunk
+    assert again.attrs["complete"] == 1
+    np.testing.assert_array_equal(local["x"].values, again["x"].values)
+    np.testing.assert_array_equal(local["label"].values, again["label"].values)
+
+
+def test_bifurcation_client_must_be_a_client():
+    m = gj.presets.perfect_p2().nondim()
+    with pytest.raises(TypeError, match="client must be a dask.distributed.Client"):
+        gj.bifurcation(m, "Omega", [1.5], ics=ICS[:1], n_transient=2, n_keep=4, lyapunov=False,
+                       client="tcp://nowhere:8786")
+
+
+BASIN_KW = dict(x=(-1.0, 3.0, 8), v=(-1.0, 1.0, 6), section="micro", max_meshes=400,
+                lyapunov_meshes=64, chaos_steps=64, chunk=12)
+
+
+def test_basins_on_a_cluster_equal_local_and_survive_a_killed_worker(cluster, tmp_path):
+    lc, client = cluster
+    m = gj.presets.perfect_p2().nondim().replace(Omega=1.8)
+    local = gj.basins(m, directory=tmp_path / "local", **BASIN_KW)
+    assert len(list((tmp_path / "local").glob("chunk_*.npz"))) == 4  # 48 points, 12 per chunk
+    done, killed = threading.Event(), []
+    killer = threading.Thread(target=lambda: killed.append(_kill_a_busy_worker(client, done)))
+    killer.start()
+    remote = gj.basins(m, directory=tmp_path / "remote", client=client, **BASIN_KW)
+    done.set()
+    killer.join()
+    assert killed and killed[0] is not None  # a worker was killed while it ran a chunk
+    assert remote.attrs["complete"] == 1
+    np.testing.assert_array_equal(local["basin"].values, remote["basin"].values)
+    np.testing.assert_array_equal(local["label"].values, remote["label"].values)
+    np.testing.assert_array_equal(local["steps"].values, remote["steps"].values)
+    assert set(local["label"].values) >= {"P-1", "P-2"}
+    # the chunk files are those of the local run: a resumed run reads them back
+    resumed = gj.basins(m, directory=tmp_path / "remote", **BASIN_KW)
+    np.testing.assert_array_equal(resumed["basin"].values, local["basin"].values)
+    with pytest.raises(ValueError, match="allowed with a client: 'brute'"):
+        gj.basins(m, method="cell", client=client, **BASIN_KW)
