@@ -2,11 +2,13 @@
 
     python benchmarks/engine.py            # CPU, the issue's configuration
     python benchmarks/engine.py --quick    # smaller sizes, for a smoke run
-    python benchmarks/engine.py --gpu      # gearjax rows on the GPU when one is present
+    python benchmarks/engine.py --gpu      # see benchmarks/gpu.py (float64 and float32 on a GPU)
 
 Measures, in one run and on the seed case nondimensionalised (Ω = 1):
-  * gearjax default (exact switch): trajectory-meshes per second over a batch, compile time,
-    and cost scaling in batch size and meshes;
+  * gearjax default (exact switch): trajectory-meshes per second over a batch (median of 3
+    timed runs), on every device gearjax sets up (the CPU's cores; docs/scaling.md) and, in
+    a subprocess, on one device (``GEARJAX_CPU_DEVICES=1``); ``jax.vmap`` of the single-state
+    call against the batch call; compile time; cost scaling in batch size and meshes;
   * scipy solve_ivp DOP853 with event location at rtol 1e-10, one trajectory at a time
     (timed on a subset, reported per trajectory-mesh);
   * diffrax diffeqsolve under vmap with Tsit5, a PID controller at rtol 1e-10 and jump_ts at
@@ -29,12 +31,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 
 def _timeit(fn, repeats=3):
-    best = np.inf
+    """Median wall time of ``repeats`` runs (machine noise is about ±10 %)."""
+    ts = []
     for _ in range(repeats):
         t = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t)
-    return best
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _gearjax_rates(B, N):
+    """(batch rate, vmap rate, compile s, batch result, max |vmap − batch|, devices)."""
+    import jax
+    import jax.numpy as jnp
+
+    import gearjax as gj
+
+    m = gj.presets.seed().nondim()
+    rng = np.random.default_rng(0)
+    ys = jnp.asarray(np.stack([rng.uniform(-1, 3, B), rng.uniform(-1, 1, B)], 1))
+    run = jax.jit(lambda y: gj.iterate(m, y, N, last_only=True).y)  # a batch of states
+    run_vmap = jax.jit(jax.vmap(lambda y: gj.iterate(m, y, N, last_only=True).y))
+    t = time.perf_counter()
+    run(ys).block_until_ready()
+    compile_s = time.perf_counter() - t
+    t_b = _timeit(lambda: run(ys).block_until_ready())
+    y = np.asarray(run(ys))
+    run_vmap(ys).block_until_ready()
+    t_v = _timeit(lambda: run_vmap(ys).block_until_ready())
+    diff = float(np.nanmax(np.abs(np.asarray(run_vmap(ys)) - y)))
+    same = bool(np.array_equal(np.asarray(run_vmap(ys)), y, equal_nan=True))
+    return B * N / t_b, B * N / t_v, compile_s, y, diff if not same else 0.0, len(jax.devices()), same
 
 
 def main():
@@ -46,7 +73,27 @@ def main():
     ap.add_argument("--diffrax-batch", type=int, default=1024)
     ap.add_argument("--scipy-trajectories", type=int, default=8)
     ap.add_argument("--accuracy-cases", type=int, default=200)
+    ap.add_argument("--rates-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--warm-cache", action="store_true",
+                    help="keep gearjax's compilation cache as found (default: a fresh one)")
     args = ap.parse_args()
+    if args.gpu:
+        import runpy
+
+        sys.argv = [str(Path(__file__).with_name("gpu.py"))] + (["--quick"] if args.quick else [])
+        runpy.run_path(sys.argv[0], run_name="__main__")
+        return
+    if args.rates_only:  # the one-device figures, in a process of their own
+        import json
+
+        r = _gearjax_rates(args.batch if not args.quick else 512, args.meshes if not args.quick else 20)
+        print(json.dumps({"batch": r[0], "vmap": r[1], "compile": r[2], "devices": r[5]}))
+        return
+    if not args.warm_cache:  # "compile" means a first run on a new machine
+        import os
+        import tempfile
+
+        os.environ["GEARJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="gearjax-bench-cache-")
     if args.quick:
         args.batch, args.meshes, args.diffrax_batch = 512, 20, 64
         args.scipy_trajectories, args.accuracy_cases = 2, 20
@@ -71,19 +118,22 @@ def main():
     T = 2 * np.pi / P["Om"]
 
     # ---------------- gearjax -----------------
-    run = jax.jit(lambda y: gj.iterate(m, y, N, last_only=True).y)  # a batch of states
-    run_vmap = jax.jit(jax.vmap(lambda y: gj.iterate(m, y, N, last_only=True).y))
+    rate_gj, rate_gv, compile_s, y_gj, err_gv, n_dev, vmap_same = _gearjax_rates(B, N)
+    import json
+    import os
+    import subprocess
+
+    import re
+
+    env = dict(os.environ, GEARJAX_CPU_DEVICES="1")
+    env["XLA_FLAGS"] = re.sub(r"--xla_force_host_platform_device_count=\S+", "", env.get("XLA_FLAGS", ""))
+    one = json.loads(subprocess.run(
+        [sys.executable, __file__, "--rates-only"] + (["--quick"] if args.quick else []),
+        env=env, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
+    run = jax.jit(lambda y: gj.iterate(m, y, N, last_only=True).y)
     ys_j = jnp.asarray(ys)
-    t = time.perf_counter()
     run(ys_j).block_until_ready()
-    compile_s = time.perf_counter() - t
     t_gj = _timeit(lambda: run(ys_j).block_until_ready())
-    y_gj = np.asarray(run(ys_j))
-    rate_gj = B * N / t_gj
-    run_vmap(ys_j).block_until_ready()
-    t_gv = _timeit(lambda: run_vmap(ys_j).block_until_ready())
-    rate_gv = B * N / t_gv
-    err_gv = float(np.max(np.abs(np.asarray(run_vmap(ys_j)) - y_gj)))
 
     # scaling: half batch, half meshes
     run_half = jax.jit(lambda y: gj.iterate(m, y, N // 2, last_only=True).y)
@@ -162,15 +212,19 @@ def main():
     print(f"seed case, Omega = 1, batch {B} x {N} meshes (diffrax batch {Bd}, scipy {n_ref} "
           "trajectories; rates are per trajectory-mesh)")
     print(f"{'method':54s} {'traj-meshes/s':>14s} {'max |err|':>11s}")
-    print(f"{'gearjax default (exact switch, batch of states)':54s} {rate_gj:14.4g} {err_gj:11.2e}")
-    print(f"{'gearjax under jax.vmap (same results, diff ' + format(err_gv, '.0e') + ')':54s} "
-          f"{rate_gv:14.4g}")
+    print(f"{'gearjax default (exact switch, batch, ' + str(n_dev) + ' devices)':54s} {rate_gj:14.4g} {err_gj:11.2e}")
+    same = "same bits" if vmap_same else f"max diff {err_gv:.1e}"
+    print(f"{'gearjax under jax.vmap (' + same + ')':54s} {rate_gv:14.4g}")
+    print(f"{'gearjax batch, one device (GEARJAX_CPU_DEVICES=1)':54s} {one['batch']:14.4g}")
+    print(f"{'gearjax under jax.vmap, one device':54s} {one['vmap']:14.4g}")
     print(f"{'scipy solve_ivp DOP853 + events, rtol 1e-10 (per traj)':54s} {rate_sc:14.4g} {err_sc:11.2e}")
     print(f"{'diffrax Tsit5 + PID rtol 1e-10 + jump_ts (vmap)':54s} {rate_d:14.4g} {err_d:11.2e}")
     print()
     print(f"ratio gearjax / scipy DOP853   : {rate_gj / rate_sc:10.1f}x   (target >= 1000x)")
     print(f"ratio gearjax / diffrax vmap   : {rate_gj / rate_d:10.1f}x   (target >= 30x)")
-    print(f"gearjax rate                   : {rate_gj:10.4g}    (target >= 400,000 /s)")
+    print(f"gearjax rate (default)         : {rate_gj:10.4g}    (target >= 800,000 /s; median of 3)")
+    print(f"gearjax rate (one device)      : {one['batch']:10.4g}")
+    print(f"vmap / batch                   : {rate_gv / rate_gj:10.3f}     (target within 10 %)")
     print(f"gearjax compile + first run    : {compile_s:10.2f} s  (target <= 10 s)")
     print(f"scaling: time(N/2)/time(N) = {t_halfN / t_gj:.3f}, time(B/2)/time(B) = {t_halfB / t_gj:.3f} "
           "(linear: 0.5)")

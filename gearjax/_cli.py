@@ -293,7 +293,7 @@ def _basins_cmd(args) -> int:
     import gearjax as gj
 
     _apply_config(args, {"preset", "param", "x", "v", "method", "section", "start", "chunk", "out",
-                         "max_meshes", "batch"})
+                         "max_meshes", "batch", "scheduler"})
     pair = gj.presets.get(args.preset)
     system = pair.nondim()
     for item in args.param or []:
@@ -324,9 +324,19 @@ def _basins_cmd(args) -> int:
         kw["max_meshes"] = int(args.max_meshes)
     if args.batch is not None:
         kw["batch"] = int(args.batch)
-    ds = gj.basins(system, x=x, v=v, method=args.method, section=args.section,
-                   start=int(args.start), directory=directory, chunk=int(args.chunk),
-                   progress=True, **kw)
+    client = None
+    if getattr(args, "scheduler", None):
+        from gearjax._distributed import client_from
+
+        client = client_from(args.scheduler)
+        kw["client"] = client
+    try:
+        ds = gj.basins(system, x=x, v=v, method=args.method, section=args.section,
+                       start=int(args.start), directory=directory, chunk=int(args.chunk),
+                       progress=True, **kw)
+    finally:
+        if client is not None:
+            client.close()
     gj.save(ds, out / "basins.npz")
     import matplotlib.pyplot as plt
 
@@ -570,6 +580,8 @@ def main(argv=None) -> int:
     c.add_argument("--section", choices=("macro", "micro"), default="macro")
     c.add_argument("--start", type=int, default=0, help="mesh index of the grid states")
     c.add_argument("--chunk", type=int, default=16384, help="grid points per saved chunk")
+    c.add_argument("--scheduler", help="run the chunks after the first on a Dask cluster: the "
+                   "scheduler's address (tcp://host:8786) or its scheduler file (.json)")
     c.add_argument("--max-meshes", dest="max_meshes", type=int, default=None)
     c.add_argument("--batch", type=int, default=None, help="trajectories advanced together")
     c.add_argument("--out", default="gearjax-basins", help="output folder")

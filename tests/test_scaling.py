@@ -129,3 +129,24 @@ def test_basins_on_a_cluster_equal_local_and_survive_a_killed_worker(cluster, tm
     np.testing.assert_array_equal(resumed["basin"].values, local["basin"].values)
     with pytest.raises(ValueError, match="allowed with a client: 'brute'"):
         gj.basins(m, method="cell", client=client, **BASIN_KW)
+
+
+def test_cli_scheduler_runs_the_chunks_on_the_cluster(cluster, tmp_path, capsys):
+    from gearjax import _cli
+
+    lc, _ = cluster
+    args = ["bifurcation", "--preset", "perfect_p2", "--param", "Omega", "--start", "1.9",
+            "--stop", "2.1", "--num", "4", "--ics", "4", "--n-transient", "60", "--chunk", "2"]
+    assert _cli.main(args + ["--out", str(tmp_path / "local")]) == 0
+    assert _cli.main(args + ["--out", str(tmp_path / "remote"), "--scheduler",
+                             lc.scheduler_address]) == 0
+    assert "on the Dask cluster" in capsys.readouterr().err
+    a, b = gj.load(tmp_path / "local" / "bifurcation.npz"), gj.load(tmp_path / "remote" / "bifurcation.npz")
+    np.testing.assert_array_equal(a["x"].values, b["x"].values)
+    np.testing.assert_array_equal(a["label"].values, b["label"].values)
+    assert sorted(p.name for p in (tmp_path / "remote" / "chunks").glob("*.npz")) == \
+        ["chunk_0000.npz", "chunk_0001.npz"]
+    from gearjax._distributed import client_from
+
+    with pytest.raises(ValueError, match="scheduler must be an address"):
+        client_from("")
