@@ -614,7 +614,16 @@ def devices():
     return jax.devices()
 
 
-def sharded(fn, batched, shared, n_out_batched=None):
+def _inside_manual_mesh():
+    """Whether we are inside a shard_map already (the caller's own, or ours): then the
+    batch is a device's slice and is not split again."""
+    try:
+        return bool(jax.sharding.get_abstract_mesh().manual_axes)
+    except AttributeError:  # an older jax without abstract meshes
+        return False
+
+
+def sharded(fn, batched, shared):
     """``fn(*batched, *shared)`` with the leading (batch) axis of every array in ``batched``
     split across `devices` (``jax.shard_map``), ``shared`` replicated; the batch is padded
     by repeating its last element to a multiple of the device count and cut back after.
@@ -624,7 +633,7 @@ def sharded(fn, batched, shared, n_out_batched=None):
     devs = devices()
     D = len(devs)
     B = jax.tree_util.tree_leaves(batched)[0].shape[0]
-    if D == 1 or B < D:
+    if D == 1 or B < D or _inside_manual_mesh():
         return fn(*batched, *shared)
     from jax.sharding import Mesh
     from jax.sharding import PartitionSpec as P

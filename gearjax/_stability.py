@@ -230,10 +230,9 @@ def _G_and_J(system, y, start, steps):
     return jax.vmap(col, in_axes=0, out_axes=(None, 2, None))(jnp.eye(d, dtype=y.dtype))
 
 
-@eqx.filter_jit
-def _G_only(system, y, start, steps):
-    y1, st = system.block(y, start, steps)
-    return y1 - y, st
+def _expand(mask, like):
+    """A per-state mask shaped to broadcast against ``like`` (B, …)."""
+    return mask.reshape(mask.shape + (1,) * (np.ndim(like) - 1))
 
 
 def _solve_small(J, g):
@@ -275,25 +274,44 @@ def find_periodic_orbit(system, y_guess, n: int = 1, *, start: int = 0, tol: flo
     res = np.full(len(y), np.inf)
     iters = np.zeros(len(y), int)
     active = np.ones(len(y), bool)
+
+    def evaluate(yy):
+        G, J, s = (np.asarray(a) for a in _G_and_J(system, jnp.asarray(yy), k0, ns))
+        return G, J, s, np.where(s == OK, np.max(np.abs(G), axis=1), np.inf)
+
+    Gv, J, st, res = evaluate(y)
     for it in range(max_iter + 1):
-        Gv, J, st = _G_and_J(system, jnp.asarray(y), k0, ns)
-        Gv, J, st = np.asarray(Gv), np.asarray(J), np.asarray(st)
-        res = np.where(st == OK, np.max(np.abs(Gv), axis=1), np.inf)
         active = ~(res <= tol * np.maximum(1.0, np.max(np.abs(y), axis=1))) & np.isfinite(res)
         if it == max_iter or not np.any(active):
             break
         iters = iters + active
         dy = -_solve_small(J, Gv)
-        # backtracking for every guess at once: all trial points in one batch
-        trial = y[:, None, :] + alphas[None, :, None] * dy[:, None, :]
-        trial = np.where(np.isfinite(trial), trial, y[:, None, :])
-        Gt, stt = _G_only(system, jnp.asarray(trial.reshape(-1, d)), k0, ns)
-        rt = np.where(np.asarray(stt) == OK, np.max(np.abs(np.asarray(Gt)), axis=1), np.inf)
-        rt = rt.reshape(len(y), len(alphas))
-        better = rt < res[:, None]
-        pick = np.where(better.any(axis=1), better.argmax(axis=1), rt.argmin(axis=1))
-        y_new = trial[np.arange(len(y)), pick]
-        y = np.where(active[:, None], y_new, y)
+        # backtracking, every guess at once: halve the step until the residual decreases
+        # (the first such α), else take the trial with the least residual. Each round is one
+        # call of the same compiled G-and-Jacobian program, and the accepted trial's G and
+        # J serve the next Newton step.
+        cand = [y.copy(), Gv, J, st, res]
+        least = None
+        todo = active.copy()
+        for a in alphas:
+            if not np.any(todo):
+                break
+            trial = y + a * dy
+            trial = np.where(np.isfinite(trial), trial, y)
+            trial = np.where(todo[:, None], trial, cand[0])
+            ev = [trial, *evaluate(trial)]
+            if least is None:
+                least = [e.copy() for e in ev]
+            else:
+                lower = todo & (ev[4] < least[4])
+                least = [np.where(_expand(lower, e), e, lo) for e, lo in zip(ev, least)]
+            better = todo & (ev[4] < res)
+            cand = [np.where(_expand(better, e), e, c) for e, c in zip(ev, cand)]
+            todo &= ~better
+        cand = [np.where(_expand(todo, lo), lo, c) for lo, c in zip(least, cand)]
+        keep = ~active
+        y, Gv, J, st, res = (np.where(_expand(keep, old), old, new)
+                             for old, new in zip((y, Gv, J, st, res), cand))
     converged = res <= tol * np.maximum(1.0, np.max(np.abs(y), axis=1))
     if single:
         return PeriodicOrbit(y=y[0], n=n, steps=steps, start=start, residual=res[0],

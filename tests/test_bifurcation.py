@@ -41,22 +41,28 @@ def test_labels_match_classify_point_by_point(p2, diagram):
     assert set(diagram["label"].values[1]) == {"P-2"} and set(diagram["label"].values[2]) == {"P-1"}
 
 
-def test_wide_range_groups_values_by_substeps(p2):
-    # Ω = 0.6 and 1.2 need different substeps per mesh: two groups, two engine calls, and
-    # each value's points are those of its own solver (not the smallest Ω's)
-    vals = [0.6, 0.65, 1.2]
+def test_wide_range_groups_values_by_substeps(p2, diagram):
+    # Ω = 0.6 and 0.65 need 16 substeps per mesh, 1.5–2.2 need 8: two groups, two engine
+    # calls, and each value's points are those of its own solver (not the smallest Ω's).
+    # (The 8-substep group has the fixture's shape, so it reuses its compiled program.)
+    vals = [0.6, 0.65, 1.5, 2.0, 2.2]
     subs = [gj.auto_substeps(p2.replace(Omega=v)) for v in vals]
-    assert subs[0] == subs[1] != subs[2]
-    ds = gj.bifurcation(p2, "Omega", vals, ics=ICS[:2], n_transient=40, n_keep=16, lyapunov=False)
-    for i, v in enumerate(vals):
-        m = p2.replace(Omega=v)
-        sec = gj.poincare(m, ICS[:2], 40, 16, solver=gj.Solver(substeps=subs[i]))
+    assert subs == [16, 16, 8, 8, 8]
+    ds = gj.bifurcation(p2, "Omega", vals, ics=ICS, n_transient=300, n_keep=64, lyapunov=False)
+    for i in (0, 2):
+        m = p2.replace(Omega=vals[i])
+        sec = gj.poincare(m, ICS, 300, 64, solver=gj.Solver(substeps=subs[i]))
         np.testing.assert_allclose(ds["x"].values[i], sec.points[..., 0], rtol=0, atol=1e-11)
-    # an explicit solver is used for every value
-    fixed = gj.bifurcation(p2, "Omega", vals, ics=ICS[:2], n_transient=40, n_keep=16,
-                           lyapunov=False, solver=gj.Solver(substeps=64))
-    sec = gj.poincare(p2.replace(Omega=1.2), ICS[:2], 40, 16, solver=gj.Solver(substeps=64))
-    np.testing.assert_allclose(fixed["x"].values[2], sec.points[..., 0], rtol=0, atol=1e-11)
+    # the values the fixture shares come out the same in either call
+    np.testing.assert_array_equal(ds["x"].values[3:], diagram["x"].values[1:])
+    # an explicit solver is used for every value (and then all values share one group)
+    fixed = gj.Solver(substeps=64)
+    models = [p2.replace(Omega=v) for v in vals]
+    assert gj._bifurcation._value_solvers(models, fixed) == [fixed] * 5
+    systems, chunks = gj._bifurcation._plan(models, ICS, fixed)
+    assert [c for c, _ in chunks] == [[0, 1, 2, 3, 4]]
+    systems, chunks = gj._bifurcation._plan(models, ICS, None)
+    assert [c for c, _ in chunks] == [[0, 1], [2, 3, 4]]
 
 
 def test_si_parameter_equals_nondimensional(p2, diagram):

@@ -150,3 +150,17 @@ def test_cli_scheduler_runs_the_chunks_on_the_cluster(cluster, tmp_path, capsys)
 
     with pytest.raises(ValueError, match="scheduler must be an address"):
         client_from("")
+
+
+def test_inside_a_users_shard_map_the_batch_is_not_split_again():
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
+
+    m = gj.presets.seed().nondim()
+    ys = jnp.asarray(np.random.default_rng(0).uniform(-1, 3, (8, 2)))
+    mesh = Mesh(np.array(jax.devices()), ("u",))
+    f = jax.shard_map(lambda y: gj.iterate(m, y, 5, last_only=True).y, mesh=mesh,
+                      in_specs=P("u"), out_specs=P("u"), check_vma=False)
+    np.testing.assert_array_equal(np.asarray(f(ys)), np.asarray(gj.iterate(m, ys, 5, last_only=True).y))
