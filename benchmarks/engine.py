@@ -132,8 +132,8 @@ def main():
         env=env, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
     run = jax.jit(lambda y: gj.iterate(m, y, N, last_only=True).y)
     ys_j = jnp.asarray(ys)
-    run(ys_j).block_until_ready()
-    t_gj = _timeit(lambda: run(ys_j).block_until_ready())
+    run(ys_j).block_until_ready()  # for the scaling rows below
+    t_gj = B * N / rate_gj
 
     # scaling: half batch, half meshes
     run_half = jax.jit(lambda y: gj.iterate(m, y, N // 2, last_only=True).y)

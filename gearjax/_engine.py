@@ -652,12 +652,10 @@ def sharded(fn, batched, shared):
 @eqx.filter_jit
 def _iterate(model, y0, start, n, last_only, solver):
     if y0.ndim == 2 and len(devices()) > 1:
-        n_static = None if isinstance(n, jax.Array) else int(n)
-        if n_static is None:
-            return sharded(lambda y, m, s, nn: _iterate_impl(m, y, s, nn, last_only, solver),
-                           (y0,), (model, start, n))
-        return sharded(lambda y, m, s: _iterate_impl(m, y, s, n_static, last_only, solver),
-                       (y0,), (model, start))
+        # a Python-int n shapes the output and stays closed over; a traced one is shared
+        traced_n = (n,) if isinstance(n, jax.Array) else ()
+        return sharded(lambda y, m, s, *nn: _iterate_impl(m, y, s, *(nn or (n,)), last_only, solver),
+                       (y0,), (model, start, *traced_n))
     return _iterate_impl(model, y0, start, n, last_only, solver)
 
 

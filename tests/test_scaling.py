@@ -74,6 +74,19 @@ def _kill_a_busy_worker(client, done):
     return None
 
 
+def _with_a_worker_killed(client, run):
+    """``run()`` while a worker is killed as soon as one runs a chunk; asserts the kill."""
+    done, killed = threading.Event(), []
+    killer = threading.Thread(target=lambda: killed.append(_kill_a_busy_worker(client, done)))
+    killer.start()
+    try:
+        return run()
+    finally:
+        done.set()
+        killer.join()
+        assert killed and killed[0] is not None  # a worker was killed while it ran a chunk
+
+
 def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, monkeypatch):
     lc, client = cluster
     m = gj.presets.perfect_p2().nondim()
@@ -84,13 +97,7 @@ def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(clus
     for name in ("x", "v", "label", "contact_lost", "status"):
         np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
     # a worker killed while it runs a chunk: Dask reruns its chunk elsewhere, same results
-    done, killed = threading.Event(), []
-    killer = threading.Thread(target=lambda: killed.append(_kill_a_busy_worker(client, done)))
-    killer.start()
-    again = gj.bifurcation(m, "Omega", VALS, client=client, **kw)
-    done.set()
-    killer.join()
-    assert killed and killed[0] is not None  # a worker was killed while it ran a chunk
+    again = _with_a_worker_killed(client, lambda: gj.bifurcation(m, "Omega", VALS, client=client, **kw))
     assert again.attrs["complete"] == 1
     np.testing.assert_array_equal(local["x"].values, again["x"].values)
     np.testing.assert_array_equal(local["label"].values, again["label"].values)
@@ -112,13 +119,8 @@ def test_basins_on_a_cluster_equal_local_and_survive_a_killed_worker(cluster, tm
     m = gj.presets.perfect_p2().nondim().replace(Omega=1.8)
     local = gj.basins(m, directory=tmp_path / "local", **BASIN_KW)
     assert len(list((tmp_path / "local").glob("chunk_*.npz"))) == 4  # 48 points, 12 per chunk
-    done, killed = threading.Event(), []
-    killer = threading.Thread(target=lambda: killed.append(_kill_a_busy_worker(client, done)))
-    killer.start()
-    remote = gj.basins(m, directory=tmp_path / "remote", client=client, **BASIN_KW)
-    done.set()
-    killer.join()
-    assert killed and killed[0] is not None  # a worker was killed while it ran a chunk
+    remote = _with_a_worker_killed(
+        client, lambda: gj.basins(m, directory=tmp_path / "remote", client=client, **BASIN_KW))
     assert remote.attrs["complete"] == 1
     np.testing.assert_array_equal(local["basin"].values, remote["basin"].values)
     np.testing.assert_array_equal(local["label"].values, remote["label"].values)
