@@ -238,25 +238,32 @@ def _value_solvers(models, solver):
 
 def _plan(models, ic, solver):
     """The engine calls of a multi-value run: values grouped by their solver (substeps),
-    each group cut into chunks of about BATCH_TRAJECTORIES trajectories (values × states).
-    Returns (prepared systems, [chunk = indices of its values], padded chunk size per
-    chunk), chunks in order of their first value."""
+    each group cut into chunks of about BATCH_TRAJECTORIES trajectories (values × states),
+    all chunks of one size. Returns (prepared systems, [(indices of a chunk's values, padded
+    chunk size)] in order of their first value, the largest substep count (None for the
+    smoothed switch)): every chunk then runs in the same compiled program."""
     from ._system import as_system, stack_systems
 
     solvers = _value_solvers(models, solver)
     systems = [as_system(m, s) for m, s in zip(models, solvers)]
     per_call = max(1, BATCH_TRAJECTORIES // len(ic))
+    groups = [idx for idx, _ in stack_systems(systems)]
+    # one chunk size for every group (the largest group's, balanced), so the groups share
+    # one compiled shape; a smaller group's last chunk is padded
+    longest = max(len(idx) for idx in groups)
+    size = -(-longest // -(-longest // per_call))
     chunks = []
-    for idx, _ in stack_systems(systems):
-        n_chunks = -(-len(idx) // per_call)
-        size = -(-len(idx) // n_chunks)
-        for c in range(n_chunks):
+    for idx in groups:
+        for c in range(-(-len(idx) // size)):
             chunks.append((idx[c * size:(c + 1) * size], size))
     chunks.sort(key=lambda ch: ch[0][0])
-    return systems, chunks
+    # the tables of every chunk are padded to the range's largest substep count, so all
+    # groups share one compiled sections program (see `sections_stacked`)
+    exact = [s.solver.substeps for s in systems if s.solver.switch == "exact"]
+    return systems, chunks, (max(exact) if exact else None)
 
 
-def _run_chunk(systems, size, ic, n_transient, n_keep, scale, lyapunov):
+def _run_chunk(systems, size, max_substeps, ic, n_transient, n_keep, scale, lyapunov):
     """One engine call for the values of one chunk (their prepared systems, padded to
     ``size`` by repeating the last so every chunk of a group has one compiled shape), then
     each value labelled from its own points by `classify_section`. Returns the rows. A pure
@@ -266,13 +273,19 @@ def _run_chunk(systems, size, ic, n_transient, n_keep, scale, lyapunov):
 
     r = systems[0].r
     keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
-    padded = list(systems) + [systems[-1]] * (size - len(systems))
-    [(_, stacked)] = stack_systems(padded)
-    pts, st, contact, impacts = sections_stacked(stacked, ic, n_transient, keep)
+    if systems[0].solver.switch == "exact":
+        padded = list(systems) + [systems[-1]] * (size - len(systems))
+        [(_, stacked)] = stack_systems(padded)
+        pts, st, contact, impacts = sections_stacked(stacked, ic, n_transient, keep,
+                                                     max_substeps=max_substeps)
+        secs = [Section(points=pts[j], scale="micro", r=r, first=int(n_transient), status=st[j],
+                        contact=contact[j], impacts=impacts[j]) for j in range(len(systems))]
+    else:  # the smoothed switch: value by value through gj.poincare
+        from ._sections import poincare
+
+        secs = [poincare(s_j, jnp.asarray(ic), n_transient, keep, "micro") for s_j in systems]
     rows = []
-    for j, sys_j in enumerate(systems):
-        sec = Section(points=pts[j], scale="micro", r=r, first=int(n_transient), status=st[j],
-                      contact=contact[j], impacts=impacts[j])
+    for sys_j, sec in zip(systems, secs):
         mo = classify_section(sys_j, sec, n_transient=n_transient, lyapunov=lyapunov)
         p = mo.points if scale == "micro" else mo.macro_points()
         rows.append((mo, np.asarray(p)[:, :n_keep], r))
@@ -284,12 +297,19 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
     `_run_chunk`); with a Dask ``client`` the chunks run on the cluster's workers (the same
     chunks, so the same results). Returns (rows in value order, complete); on Ctrl-C the
     rows of the values finished before the first unfinished one."""
-    systems, chunks = _plan(models, ic, solver)
+    systems, chunks, n_max = _plan(models, ic, solver)
     args = (ic, n_transient, n_keep, scale, lyapunov)
+    if client is None and lyapunov is not False and len(models) > 8:
+        # the λ / shooting checks of the labels run in one tangent program per solver:
+        # compile the largest group's while the first sections compile and run
+        from ._stability import prewarm_tangents
+
+        subs = [s.solver.substeps for s in systems]
+        prewarm_tangents(systems[subs.index(max(set(subs), key=subs.count))])
     rows = {}
     complete = True
     try:
-        for sel, res in _map_chunks(client, [([systems[i] for i in sel], size)
+        for sel, res in _map_chunks(client, [([systems[i] for i in sel], size, n_max)
                                              for sel, size in chunks], args,
                                     keys=[sel for sel, _ in chunks]):
             rows.update(zip(sel, res))

@@ -175,7 +175,9 @@ def _resolve(model: Model, solver: Solver | None) -> tuple[Model, Solver]:
         raise TypeError(f"model must be a gj.Model (use GearPair.nondim()), got {type(model).__name__}")
     if not _validate.is_traced(model):
         # strip weak types (a leaf set from a Python float) so new values never retrace
-        model = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), model)
+        model = jax.tree_util.tree_map(
+            lambda x: x if isinstance(x, jax.Array) and not x.weak_type
+            else jnp.asarray(x, dtype=jnp.result_type(x)), model)
     if solver.switch == "exact" and solver.substeps is None:
         solver = dataclasses.replace(solver, substeps=auto_substeps(model))
     return _engine_view(model), solver
@@ -505,8 +507,12 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
     return y_end, R, acc, imp, ~done
 
 
-def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=False):
-    """One mesh of the exact engine: returns (y_next, R_end, time[3], impacts, overflow[, rec])."""
+def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=False, n_sub=None):
+    """One mesh of the exact engine: returns (y_next, R_end, time[3], impacts, overflow[, rec]).
+
+    ``n_sub`` (traced, optional): the substeps to run, the first ``n_sub`` rows of tables
+    that may be padded beyond them (one compiled program for every substep count; the same
+    arithmetic as the scan over exact-size tables)."""
     delta = model.mesh_error(k)
     R0 = _region(y[..., 0] - tab.e0 - delta)
     imp0 = ((R_prev == LOST) & (R0 != LOST)).astype(int)
@@ -521,7 +527,13 @@ def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=Fals
         return (y1, R1, acc + a1, imp + i1, ovf | o1), out
 
     carry0 = (y, R0, jnp.zeros(y.shape[:-1] + (3,), y.dtype), imp0, jnp.zeros(y.shape[:-1], bool))
-    (y1, R1, acc, imp, ovf), rec = lax.scan(sub, carry0, (tab.rows, tab.end, tab.ecoef, tab.bern, tab.ebern))
+    xs = (tab.rows, tab.end, tab.ecoef, tab.bern, tab.ebern)
+    if n_sub is not None and not record:
+        y1, R1, acc, imp, ovf = lax.fori_loop(
+            0, n_sub, lambda j, c: sub(c, tuple(lax.dynamic_index_in_dim(a, j, keepdims=False)
+                                                for a in xs))[0], carry0)
+        return y1, R1, acc, imp, ovf
+    (y1, R1, acc, imp, ovf), rec = lax.scan(sub, carry0, xs)
     if record:
         return y1, R1, acc, imp, ovf, rec
     return y1, R1, acc, imp, ovf
@@ -765,13 +777,14 @@ def _iterate_one(model, y0, start, n, last_only, solver):
     return f(dyn, y0, start, jnp.asarray(0) if n_static is not None else n)
 
 
-def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None):
+def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None, n_sub=None):
     """``n_skip`` meshes (may be traced) and then ``n_keep`` recorded ones, for a batch of
     states (B, 2), exact switch, in *one* loop (one copy of the mesh step to compile, where
     a transient `_iterate` and a recording one compile two). Returns (states at the start of
     meshes start + n_skip … start + n_skip + n_keep − 1 (B, n_keep, 2), status (B,), contact
     fractions per kept mesh (B, n_keep, 3), impacts per kept mesh (B, n_keep)), the numbers
-    of `gj.poincare` (transient, then a fresh recording run) bit for bit."""
+    of `gj.poincare` (transient, then a fresh recording run). ``tab``, ``n_sub``: tables
+    made elsewhere, padded beyond ``n_sub`` substeps (traced; see `_mesh_exact`)."""
     bs = y0.shape[:-1]
     tab = _tables(model, solver.substeps) if tab is None else tab
     dtype = y0.dtype
@@ -785,7 +798,8 @@ def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None):
         R_prev = jnp.where(i == n_skip, FORWARD, R_prev)
         safe = status == OK
         y_in = jnp.where(safe[..., None], y, jnp.zeros_like(y))
-        y1, R1, acc, imp, ovf = _mesh_exact(tab, model, y_in, start + i, R_prev, solver.max_kinks)
+        y1, R1, acc, imp, ovf = _mesh_exact(tab, model, y_in, start + i, R_prev, solver.max_kinks,
+                                            n_sub=n_sub)
         st1 = _update_status(status, y1, ovf, solver.bound)
         ok = (st1 == OK)[..., None]
         buf = buf.at[:, j].set(jnp.where(rec, y, buf[:, j]))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 from typing import NamedTuple
 
 import equinox as eqx
@@ -203,6 +205,17 @@ class Model(eqx.Module):
         unknown = set(fields) - set(names)
         if unknown:
             raise ValueError(f"unknown Model field(s) {sorted(unknown)}; allowed: {names}")
+        scalars = {"Omega": v.positive, "zeta": v.nonnegative}
+        if fields and set(fields) <= {"Omega", "zeta", "Fm"} and not v.is_traced(tuple(fields.values())) \
+                and not v.is_traced(self):
+            # only scalars that no other check involves: validate them alone (a diagram
+            # builds hundreds of models; a full rebuild is ~3 ms each)
+            new = copy.copy(self)
+            for name, val in fields.items():
+                val = (scalars[name](name, val) if name in scalars
+                       else float(v.finite_array(name, val, ndim=0)))
+                object.__setattr__(new, name, jnp.asarray(val, dtype=float))
+            return new
         kw = {n: getattr(self, n) for n in names}
         kw.update(fields)
         return Model(**kw)

@@ -390,13 +390,15 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
         raise ValueError(f"lyapunov must be True, False or 'aperiodic', got {lyapunov!r}")
     want = ~failed & ((p == 0) if lyapunov == "aperiodic" else np.full(np.shape(p), bool(lyapunov)))
     if np.any(want):
-        from ._stability import largest_lyapunov
+        from ._stability import lyapunov_spectrum
 
         lyap_meshes = _check_count("lyapunov_meshes", lyapunov_meshes, 20)
         pts = np.asarray(sec.points).reshape(-1, n_keep, np.shape(sec.points)[-1])
         idx = np.nonzero(np.atleast_1d(want))[0]
-        # in batches of a power of 8: few distinct compiled sizes
-        out = _in_batches(lambda sub: largest_lyapunov(
+        # in batches of a power of 8: few distinct compiled sizes. The whole spectrum (its
+        # first exponent is the one of largest_lyapunov) runs in the tangent program that
+        # the shooting checks use too, so a diagram compiles one program for both.
+        out = _in_batches(lambda sub: lyapunov_spectrum(
             sys, jnp.asarray(pts[sub, -1]), lyap_meshes, transient=0,
             start=sec.first + n_keep - 1), idx, lambda L: (L.exponents[:, 0], L.error[:, 0]))
         lam = np.atleast_1d(lyap).copy()
@@ -467,7 +469,7 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
                         lam, lam_err):
     """Relabel ``QP`` states that are slow transients toward a stable periodic orbit.
     ``model`` is a `System`."""
-    from ._stability import find_periodic_orbit, floquet
+    from ._stability import find_periodic_orbit, floquet, orbit_points
 
     lab = np.atleast_1d(label).astype(object).copy()
     settled = settled.copy()
@@ -517,9 +519,8 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
         steps = nn * r
         # the orbit's own points: 2 periods from the orbit, through the period test
         y_ok = np.asarray(orb.y)[: len(todo)][ok]
-        (orbit_pts,) = _in_batches(lambda sub: poincare(model, y_ok[sub], 0, 2 * steps, start=k_last,
-                                                        solver=solver), np.arange(len(y_ok)),
-                                   lambda sec: (sec.points,))
+        (orbit_pts,) = _in_batches(lambda sub: (orbit_points(model, y_ok[sub], k_last, 2 * steps),),
+                                   np.arange(len(y_ok)), lambda o: o)
         chk = analyse_points(orbit_pts, r, tol=tol, cluster_tol=cluster_tol, max_period=nn)
         good = np.asarray(chk["micro_period"]) == steps
         for j, i in enumerate(idx):

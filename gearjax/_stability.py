@@ -77,13 +77,19 @@ class Lyapunov:
         return self.exponents[..., 0]
 
 
+#: states recorded by `_tangents` (the first _REC blocks): enough for the orbit points of
+#: the shooting checks, a fixed size so every use shares one compiled program
+_REC = 128
+
+
 @eqx.filter_jit
-def _lyap_core(system, y0, k0, n_blocks, every, m, n_seg):
+def _tangents_core(system, y0, V0, k0, n_blocks, every, renorm, n_seg):
     B, d = y0.shape
-    V0 = jnp.broadcast_to(jnp.eye(d, dtype=y0.dtype)[:, :m], (B, d, m))
+    m = V0.shape[-1]
+    eye = jnp.eye(d, dtype=y0.dtype)[:, :m]
 
     def body(i, carry):
-        y, V, S, seg, status = carry
+        y, V, S, seg, status, rec = carry
         k = k0 + i * every
 
         def g(yy):
@@ -97,25 +103,73 @@ def _lyap_core(system, y0, k0, n_blocks, every, m, n_seg):
         y1, W, st = jax.vmap(jv, in_axes=2, out_axes=(None, 2, None))(V)
         status = jnp.where(status == OK, st, status)
         ok = status == OK
-        W = jnp.where(ok[:, None, None], W, jnp.eye(d, dtype=y0.dtype)[:, :m])
+        rec = rec.at[jnp.minimum(i, _REC - 1)].set(y1)
         Q, logs = [], []
+        Wr = jnp.where(ok[:, None, None], W, eye)
         for j in range(m):  # modified Gram–Schmidt (no LAPACK call inside the loop)
-            w = W[:, :, j]
+            w = Wr[:, :, j]
             for q in Q:
                 w = w - jnp.sum(q * w, axis=-1, keepdims=True) * q
             nrm = jnp.sqrt(jnp.sum(w * w, axis=-1))
             Q.append(w / nrm[:, None])
             logs.append(jnp.log(nrm))
-        logs = jnp.where(ok[:, None], jnp.stack(logs, axis=-1), 0.0)
+        logs = jnp.where(ok[:, None] & renorm, jnp.stack(logs, axis=-1), 0.0)
         sidx = (i * n_seg) // n_blocks
         seg = seg.at[sidx].add(logs)
-        y = jnp.where(ok[:, None], y1, jnp.zeros_like(y1))
-        return y, jnp.stack(Q, axis=-1), S + logs, seg, status
+        y = jnp.where(ok[:, None] | ~renorm, y1, jnp.zeros_like(y1))
+        return y, jnp.where(renorm, jnp.stack(Q, axis=-1), W), S + logs, seg, status, rec
 
     carry0 = (y0, V0, jnp.zeros((B, m), y0.dtype), jnp.zeros((n_seg, B, m), y0.dtype),
-              jnp.full((B,), OK))
-    y, V, S, seg, status = lax.fori_loop(0, n_blocks, body, carry0)
-    return y, S, seg, status
+              jnp.full((B,), OK), jnp.full((_REC, B, d), jnp.nan, y0.dtype))
+    return lax.fori_loop(0, n_blocks, body, carry0)
+
+
+def _tangents(system, y0, V0, k0, n_blocks, every, renorm, n_seg=10):
+    """``n_blocks`` blocks of ``every`` steps from step ``k0`` for states y0 (B, d), pushing
+    tangent vectors V0 (B, d, m) through each block with ``jax.jvp``; with ``renorm`` they
+    are re-orthonormalised (modified Gram–Schmidt) after every block and the logs of their
+    growth summed (Benettin), without it they are the plain product (the Jacobian of the
+    whole run applied to V0). Failed states are flagged in status (and, with ``renorm``,
+    restarted from 0 so they cannot poison the batch).
+
+    One compiled program serves the Lyapunov exponents of `gj.classify`, the Newton steps
+    and Floquet multipliers of shooting, and the orbit points of its checks: the counts and
+    the switch are traced arguments. Returns (y, V, S (B, m) summed logs, seg (n_seg, B, m)
+    logs per segment, status (B,), rec (_REC, B, d): the state after each of the first
+    _REC blocks)."""
+    i64 = lambda v: jnp.asarray(v, dtype=jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)  # noqa: E731
+    return _tangents_core(system, y0, V0, i64(k0), i64(n_blocks), i64(every),
+                          jnp.asarray(renorm, dtype=bool), int(n_seg))
+
+
+def prewarm_tangents(system, batch: int = 8):
+    """Compile the tangent program (`_tangents`) for ``system`` and ``batch`` states in a
+    background thread, while the caller goes on with other work (a diagram's sections):
+    the Lyapunov and shooting checks of `classify_section` then find it compiled. Returns
+    the thread (daemon; join it or not). A failure in the thread is ignored: the real
+    call compiles it again and raises there."""
+    import threading
+
+    sys = as_system(system)
+    if sys.dim is None:
+        return None
+
+    def run():
+        try:
+            y = jnp.zeros((batch, sys.dim), jnp.result_type(float))
+            jax.block_until_ready(_tangents(sys, y, _eye_batch(y), 0, 1, 1, True))
+        except Exception:  # noqa: BLE001 (only a warm-up)
+            pass
+
+    th = threading.Thread(target=run, name="gearjax-prewarm", daemon=True)
+    th.start()
+    return th
+
+
+def _eye_batch(y, m=None):
+    d = y.shape[-1]
+    return jnp.broadcast_to(jnp.eye(d, dtype=y.dtype)[:, : (d if m is None else m)],
+                            y.shape + (d if m is None else m,))
 
 
 def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
@@ -160,8 +214,8 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
     if transient:
         y, status0 = system.block(y, jnp.asarray(start), transient)
         y = jnp.where(jnp.isfinite(y), y, 0.0)
-    y_end, S, seg, status = _lyap_core(system, y, jnp.asarray(start + transient),
-                                       n_blocks, every, m, n_seg)
+    y_end, _, S, seg, status, _ = _tangents(system, y, _eye_batch(y, m), start + transient,
+                                            n_blocks, every, True, n_seg)
     status = np.where(np.asarray(status0) == OK, np.asarray(status), np.asarray(status0))
     unit = float(dt) if per == "time" else 1.0
     S, seg = np.asarray(S), np.asarray(seg)
@@ -215,19 +269,29 @@ def _period_steps(sys, n):
     return n * sys.r
 
 
-@eqx.filter_jit
 def _G_and_J(system, y, start, steps):
-    """G(y) = P^steps(y) − y, its Jacobian (B, d, d) by one jvp per direction, and status."""
-    d = y.shape[-1]
+    """G(y) = P^steps(y) − y, its Jacobian (B, d, d) (one jvp per direction, through
+    `_tangents`: the same compiled program as the Lyapunov exponents), and status."""
+    y = jnp.asarray(y)
+    V0 = _eye_batch(y)
+    y1, W, _, _, st, _ = _tangents(system, y, V0, start, 1, steps, False)
+    return y1 - y, W - V0, st
 
-    def g(yy):
-        y1, st = system.block(yy, start, steps)
-        return y1 - yy, st
 
-    def col(e):
-        return jax.jvp(g, (y,), (jnp.broadcast_to(e, y.shape),), has_aux=True)
-
-    return jax.vmap(col, in_axes=0, out_axes=(None, 2, None))(jnp.eye(d, dtype=y.dtype))
+def orbit_points(system, y, start, n):
+    """The section points of the orbit through ``y`` (B, d) at steps start … start + n − 1
+    (the states at the start of each step), (B, n, d); NaN where a trajectory failed. Runs
+    in the tangent program (`_tangents`) when n − 1 ≤ _REC, so the shooting checks compile
+    nothing new; through the plain engine otherwise."""
+    sys = as_system(system)
+    y = jnp.asarray(y)
+    if n - 1 > _REC or n < 1:
+        pts, _, _, _ = sys.section_points(y, start, n, 1)
+        return np.asarray(pts)
+    _, _, _, _, st, rec = _tangents(sys, y, _eye_batch(y), start, max(n - 1, 0), 1, True)
+    pts = np.concatenate([np.asarray(y)[:, None], np.moveaxis(np.asarray(rec)[: n - 1], 0, 1)], axis=1)
+    pts[np.asarray(st) != OK] = np.nan
+    return pts
 
 
 def _expand(mask, like):

@@ -291,14 +291,34 @@ def take(stacked: System, sel) -> System:
                   solver=stacked.solver, kind=stacked.kind, r=stacked.r)
 
 
-def sections_stacked(stacked: System, y0, n_transient: int, n_keep: int, start: int = 0):
+def sections_stacked(stacked: System, y0, n_transient: int, n_keep: int, start: int = 0,
+                     max_substeps: int | None = None):
     """Σ_μ points for every value of a stacked gear System (see `stack_systems`) from the
     same states y0 (B, 2): one engine call for all values × states (the batch path under a
-    vmap over the values). The same numbers as `gj.poincare` value by value with that
-    solver, bit for bit. Returns numpy arrays (points (P, B, n_keep, 2), NaN after a
-    failure; status (P, B); contact (P, B, 3); impacts (P, B))."""
-    out = _stacked_sections(stacked.model, jnp.asarray(y0), jnp.asarray(start),
-                            jnp.asarray(int(n_transient)), int(n_keep), stacked.solver)
+    vmap over the values), the numbers of `gj.poincare` value by value with that solver (to
+    rounding: another compiled program). Returns numpy arrays (points (P, B, n_keep, 2), NaN
+    after a failure; status (P, B); contact (P, B, 3); impacts (P, B)).
+
+    The substep count is an argument of the compiled program, not part of it: the tables
+    (built value by value, the same numbers however many values share the call) are padded
+    to ``max_substeps`` (default the stacked solver's), so every group of a wide parameter
+    range, whatever its substeps, runs in one compiled program; a value's numbers do not
+    depend on the padding."""
+    solver = stacked.solver
+    if solver.switch != "exact":
+        raise ValueError("sections_stacked runs the exact switch; got Solver(switch="
+                         f"{solver.switch!r})")
+    n_sub = int(solver.substeps)
+    n_max = n_sub if max_substeps is None else int(max_substeps)
+    if n_max < n_sub:
+        raise ValueError(f"max_substeps={n_max} is below the solver's substeps {n_sub}")
+    tabs = _stacked_tables(stacked.model, n_sub)
+    if n_max > n_sub:
+        pad = lambda a: jnp.pad(a, [(0, 0), (0, n_max - n_sub)] + [(0, 0)] * (a.ndim - 2))  # noqa: E731
+        tabs = tabs._replace(**{f: pad(getattr(tabs, f)) for f in ("rows", "end", "ecoef", "bern", "ebern")})
+    out = _stacked_sections(stacked.model, tabs, jnp.asarray(y0), jnp.asarray(start),
+                            jnp.asarray(int(n_transient)), int(n_keep), jnp.asarray(n_sub),
+                            dataclasses.replace(solver, substeps=None))
     pts, st, contact, impacts = (np.asarray(a) for a in out)
     failed = st != OK
     if np.any(failed):
@@ -307,18 +327,21 @@ def sections_stacked(stacked: System, y0, n_transient: int, n_keep: int, start: 
 
 
 @eqx.filter_jit
-def _stacked_sections(models, y0, start, n_transient, n_keep, solver):
-    def run(models, y0, start, n_transient):
-        # the coefficient tables value by value (lax.map, not vmap): the same numbers however
-        # many values share the call (a batched matrix product rounds by its batch size)
-        tabs = lax.map(lambda m: _engine._tables(m, solver.substeps), models)
+def _stacked_tables(models, n_sub):
+    # value by value (lax.map, not vmap): the same numbers however many values share the
+    # call (a batched matrix product rounds by its batch size)
+    return lax.map(lambda m: _engine._tables(m, n_sub), models)
 
+
+@eqx.filter_jit
+def _stacked_sections(models, tabs, y0, start, n_transient, n_keep, n_sub, solver):
+    def run(models, tabs, y0, start, n_transient, n_sub):
         def one(model, tab):
             pts, st, contact, impacts = _engine._window(model, y0, start, n_transient, n_keep,
-                                                        solver, tab)
+                                                        solver, tab, n_sub)
             return pts, st, jnp.mean(contact, axis=-2), jnp.mean(impacts, axis=-1)
 
         return jax.vmap(one)(models, tabs)
 
     # several devices: the values are spread over them
-    return _engine.sharded(run, (models,), (y0, start, n_transient))
+    return _engine.sharded(run, (models, tabs), (y0, start, n_transient, n_sub))

@@ -59,10 +59,10 @@ def test_wide_range_groups_values_by_substeps(p2, diagram):
     fixed = gj.Solver(substeps=64)
     models = [p2.replace(Omega=v) for v in vals]
     assert gj._bifurcation._value_solvers(models, fixed) == [fixed] * 5
-    systems, chunks = gj._bifurcation._plan(models, ICS, fixed)
-    assert [c for c, _ in chunks] == [[0, 1, 2, 3, 4]]
-    systems, chunks = gj._bifurcation._plan(models, ICS, None)
-    assert [c for c, _ in chunks] == [[0, 1], [2, 3, 4]]
+    systems, chunks, n_max = gj._bifurcation._plan(models, ICS, fixed)
+    assert [c for c, _ in chunks] == [[0, 1, 2, 3, 4]] and n_max == 64
+    systems, chunks, n_max = gj._bifurcation._plan(models, ICS, None)
+    assert [c for c, _ in chunks] == [[0, 1], [2, 3, 4]] and n_max == 16
 
 
 def test_si_parameter_equals_nondimensional(p2, diagram):
