@@ -217,20 +217,25 @@ def _gauss_jordan(A, B):
     n = A.shape[-1]
     M = jnp.concatenate([A, B], axis=-1)
     rows = jnp.arange(n)
-    for j in range(n):
-        col = jnp.abs(M[..., :, j]) * (rows >= j)
+    at = lambda X, j, axis: lax.dynamic_index_in_dim(X, j, axis=axis, keepdims=False)  # noqa: E731
+
+    def step(j, M):  # a loop, not unrolled: one copy of the step to compile, same numbers
+        col = jnp.abs(at(M, j, -1)) * (rows >= j)
         p = jnp.argmax(col, axis=-1)
         onehot_p = (rows == p[..., None]).astype(M.dtype)
         onehot_j = (rows == j).astype(M.dtype)
         row_p = jnp.einsum("...r,...rc->...c", onehot_p, M)
-        row_j = M[..., j, :]
+        row_j = at(M, j, -2)
         # swap rows j and p
         M = (M + onehot_j[..., :, None] * (row_p - row_j)[..., None, :]
              + onehot_p[..., :, None] * (row_j - row_p)[..., None, :] * (1 - onehot_j[..., :, None]))
-        pivot = M[..., j, :] / M[..., j, j][..., None]
-        factor = M[..., :, j] - onehot_j
+        Mj = at(M, j, -2)
+        pivot = Mj / at(Mj, j, -1)[..., None]
+        factor = at(M, j, -1) - onehot_j
         M = M - factor[..., :, None] * pivot[..., None, :]
-        M = M.at[..., j, :].set(pivot)
+        return lax.dynamic_update_index_in_dim(M, pivot, j, axis=-2)
+
+    M = lax.fori_loop(0, n, step, M)
     return M[..., n:]
 
 
@@ -247,22 +252,27 @@ def _tables(model: Model, n_sub: int) -> _Tables:
     ones = jnp.ones((n_sub, _D), dtype)
     zeros = jnp.zeros((n_sub, _D), dtype)
 
-    def solve(K, forcing_p, forcing_q):
+    def system(K, forcing_p, forcing_q):
         # Picard collocation: X = x0 + S V,  V = v0 + S(−2ζ V − K X + b). Eliminating X,
         # (I + 2ζ S + S K S) V = v0 1 − x0 S K 1 + S b, then X = x0 1 + S V.
         SK = S[None] * K[:, None, :]  # (N, D, D)
         A = eye + 2 * model.zeta * S + jnp.einsum("nil,lm->nim", SK, S)
         Sb = lambda b: jnp.einsum("il,nl->ni", S, b)  # noqa: E731
         rhs = jnp.stack([-SK.sum(-1), ones, Sb(forcing_p), Sb(forcing_q)], axis=-1)  # (N, D, 4)
-        V = _gauss_jordan(A, rhs)
+        return A, rhs
+
+    def rows_of(V):
         x0 = jnp.asarray([1.0, 0.0, 0.0, 0.0], dtype)
         X = x0 + jnp.einsum("il,nlc->nic", S, V)
         vals = jnp.stack([X[..., 0], X[..., 1], V[..., 0], V[..., 1],
                           X[..., 2], V[..., 2], X[..., 3], V[..., 3]], axis=1)  # (N, 8, D)
         return jnp.einsum("ml,nrl->nrm", jnp.asarray(_VMINV, dtype), vals)
 
-    contact = solve(k, F + k * e, k)
-    lost = solve(zeros, F, zeros)
+    # both regions' systems in one elimination (one copy of it to compile; the pivoting is
+    # elementwise and its row selection exact, so the numbers are those of two)
+    (Ac, bc), (Al, bl) = system(k, F + k * e, k), system(zeros, F, zeros)
+    V = _gauss_jordan(jnp.stack([Ac, Al]), jnp.stack([bc, bl]))
+    contact, lost = rows_of(V[0]), rows_of(V[1])
     rows = jnp.stack([lost, contact], axis=1)
     ecoef = jnp.einsum("ml,nl->nm", jnp.asarray(_VMINV, dtype), e)
     B = jnp.asarray(_BERN, dtype)
