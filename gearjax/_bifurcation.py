@@ -305,7 +305,10 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
         from ._stability import prewarm_tangents
 
         subs = [s.solver.substeps for s in systems]
-        prewarm_tangents(systems[subs.index(max(set(subs), key=subs.count))])
+        warm = prewarm_tangents(systems[subs.index(max(set(subs), key=subs.count))],
+                                after="_stacked_sections")
+    else:
+        warm = None
     rows = {}
     complete = True
     try:
@@ -314,6 +317,8 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
                                     keys=[sel for sel, _ in chunks]):
             rows.update(zip(sel, res))
             bar.step(len(sel))
+            if warm is not None:
+                warm()  # (normally started while the first sections compiled)
     except KeyboardInterrupt:
         complete = False
     out = []

@@ -142,28 +142,53 @@ def _tangents(system, y0, V0, k0, n_blocks, every, renorm, n_seg=10):
                           jnp.asarray(renorm, dtype=bool), int(n_seg))
 
 
-def prewarm_tangents(system, batch: int = 8):
+_LOWERED = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+
+
+def prewarm_tangents(system, batch: int = 8, after: str | None = None):
     """Compile the tangent program (`_tangents`) for ``system`` and ``batch`` states in a
-    background thread, while the caller goes on with other work (a diagram's sections):
-    the Lyapunov and shooting checks of `classify_section` then find it compiled. Returns
-    the thread (daemon; join it or not). A failure in the thread is ignored: the real
-    call compiles it again and raises there."""
+    background thread, while the caller goes on with other work (a diagram's sections): the
+    Lyapunov and shooting checks of `classify_section` then find it compiled. With
+    ``after`` (part of a program's name) the thread starts when that program has been
+    lowered, i.e. while XLA compiles it (tracing is Python and would only compete for the
+    interpreter). Returns ``start()``: starts the thread now if it has not started (call it
+    once the awaited program has run; it also stops the waiting). A failure in the thread
+    is ignored: the real call compiles the program again and raises there."""
     import threading
 
+    import jax.monitoring as monitoring
+
     sys = as_system(system)
-    if sys.dim is None:
-        return None
+    state = {"started": False, "listener": None}
+    lock = threading.Lock()
 
     def run():
         try:
-            y = jnp.zeros((batch, sys.dim), jnp.result_type(float))
+            y = jnp.zeros((batch, sys.dim or 2), jnp.result_type(float))
             jax.block_until_ready(_tangents(sys, y, _eye_batch(y), 0, 1, 1, True))
         except Exception:  # noqa: BLE001 (only a warm-up)
             pass
 
-    th = threading.Thread(target=run, name="gearjax-prewarm", daemon=True)
-    th.start()
-    return th
+    def start():
+        with lock:
+            if state["listener"] is not None:
+                monitoring.unregister_event_duration_listener(state["listener"])
+                state["listener"] = None
+            if state["started"] or sys.dim is None:
+                return
+            state["started"] = True
+        threading.Thread(target=run, name="gearjax-prewarm", daemon=True).start()
+
+    if after is None:
+        start()
+    else:
+        def listener(event, duration, fun_name="", **kw):
+            if event == _LOWERED and after in str(fun_name) and not state["started"]:
+                threading.Thread(target=start, daemon=True).start()  # not inside JAX's callback
+
+        state["listener"] = listener
+        monitoring.register_event_duration_secs_listener(listener)
+    return start
 
 
 def _eye_batch(y, m=None):
