@@ -327,8 +327,8 @@ def classify(model: Model, y0, n_transient: int = 300, n_keep: int | None = None
       max(extent of the kept points, 1) in units of b (and b·ω_n);
     - label ``P-n`` (r = 1) or ``N-n`` (r > 1) with n = p / r; ``aperiodic`` if no p
       passes; ``diverged`` if the engine flagged the trajectory;
-    - no period: the largest Lyapunov exponent λ (per unit τ, `gj.largest_lyapunov` over
-      ``lyapunov_meshes`` meshes after the kept ones, error e from its segments) names it:
+    - no period: the largest Lyapunov exponent λ (per unit τ, the first exponent of
+      `gj.lyapunov_spectrum` over ``lyapunov_meshes`` meshes after the kept ones, error e from its segments) names it:
       ``chaos`` if λ > max(5e, ``qp_tol``), ``QP`` if |λ| ≤ max(5e, ``qp_tol``), else it
       stays ``aperiodic`` (λ clearly negative: a period beyond the window or a slow
       transient). ``lyapunov=True`` computes λ for every state, ``False`` for none
