@@ -1192,15 +1192,19 @@ def _fates(sys, arr, cfg, cell, grid_from=None, quick=None):
     """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
     ``cell``-sized cells over the bounding box of ``grid_from`` (default ``arr``), doubled:
     (runner, fates, steps used)."""
-    box = arr if grid_from is None else grid_from
+    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr if grid_from is None else grid_from), cfg)
+    fate, used = runner.run(arr, quick=quick)
+    return runner, fate, used
+
+
+def _box_grid(sys, cfg, cell, box):
+    """The fate grid of `_fates`: ``cell``-sized cells over the bounding box of the states
+    ``box``, doubled."""
     lo, hi = box.min(0), box.max(0)
     span = np.maximum(hi - lo, 10 * cell)
     lo, hi = lo - span / 2, hi + span / 2
     n = np.ceil((hi - lo) / cell).astype(int) + 1
-    grid = _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, cfg.section))
-    runner = _Runner(sys, grid, cfg)
-    fate, used = runner.run(arr, quick=quick)
-    return runner, fate, used
+    return _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, cfg.section))
 
 
 def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,

@@ -22,8 +22,8 @@ import warnings
 
 import numpy as np
 
-from ._basins import (DIVERGED_FATE, UNRESOLVED_FATE, _check_section, _fates, _hausdorff,
-                      _settings)
+from ._basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
+                      _fates, _hausdorff, _Runner, _settings)
 from ._bifurcation import _common_solver, _describe, _ics, _Progress, _values, _version
 from ._engine import _pow2ceil
 from ._system import as_system, with_value
@@ -110,13 +110,53 @@ def _swings(sys, items, start, amplitude_meshes):
     return out
 
 
+def _value_fates(sys, arr, cfg, cell):
+    """The first wave at one value: the early-stopping brute force from the fixed states
+    alone. Returns (fates (B,), catalogue JSON). A pure function of its arguments, the same
+    here or on a Dask worker, and independent of every other value."""
+    runner, fate, _ = _fates(sys, arr, cfg, cell)
+    return np.asarray(fate), runner.cat.to_json()
+
+
+def _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts):
+    """The second wave at one value: the catalogue of the first wave, and the attractors
+    that seeds (points of the previous value's attractors) reach beyond it, on the same
+    fate grid. Returns the catalogue's items."""
+    cat = _Catalogue.from_json(cat_json)
+    if not len(seed_pts):
+        return cat.items
+    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg, cat)
+    seed_pts = np.asarray(seed_pts).reshape(len(seed_pts), -1)
+    runner.run(seed_pts, quick=np.ones(len(seed_pts), bool))
+    return runner.cat.items
+
+
+def _first_waves(client, systems, arr, cfg, cell):
+    """Yield (value index, `_value_fates`) in value order: computed here one after another,
+    or on the workers of a Dask ``client`` (all submitted at once, taken in order as they
+    arrive; a worker that dies is replaced and its values rerun)."""
+    if client is None:
+        for i, sys in enumerate(systems):
+            yield i, _value_fates(sys, arr, cfg, cell)
+        return
+    from ._distributed import as_completed_chunks
+
+    done, nxt = {}, 0
+    for i, res in as_completed_chunks(client, _value_fates, [(s,) for s in systems],
+                                      (arr, cfg, cell), keys=list(range(len(systems)))):
+        done[i] = res
+        while nxt in done:
+            yield nxt, done.pop(nxt)
+            nxt += 1
+
+
 def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: int = 4,
                      match_distance: float = 0.3, section: str = "macro", start: int = 0,
                      solver=None, amplitude_meshes: int = 64, batch: int | None = None,
                      max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
                      n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
                      chaos_steps: int = 256, lyapunov_meshes: int = 512, rng_seed: int = 0,
-                     progress: bool = False):
+                     progress: bool = False, client=None):
     """Find the attractors of ``system`` at every value of ``param`` and follow them across
     the values: births, deaths, coexistence and basin fractions.
 
@@ -135,6 +175,13 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
       divided by max(1, the extent of the two sets) (state units, b for a gear model).
     - the rest: as for `gj.basin_fractions` (the finding of attractors at one value), and
       ``amplitude_meshes``: the window of the DTE amplitude of non-periodic attractors.
+    - ``client``: a ``dask.distributed.Client``: the first wave of every value runs on the
+      cluster's workers (see below), with the same results as a local run.
+
+    Each value runs in two waves: first the fixed states alone (independent of every other
+    value, so the values can run anywhere at once), then the seeds from the previous
+    value's attractors, on the first wave's catalogue (they add the attractors whose basin
+    the fixed states missed). Only the second, small wave goes value after value.
 
     **Returns:** an ``xarray.Dataset`` with dims (param, attractor), attractor = a global
     identity across values: ``present``, ``label`` ("" where absent), ``fraction`` and
@@ -172,6 +219,11 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     cfg = _settings(sys0, section, start, batch, B + 8 * seeds, max_meshes, discover_meshes,
                     stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
 
+    if client is not None:
+        from ._distributed import check_client
+
+        check_client(client)
+    systems = [as_system(m, solver if gear else None) for m in models]
     rows = []  # per value: {gid: entry}, fates (B,) in gids, diverged, unresolved
     events = []
     prev = {}  # gid -> macro points at the previous value
@@ -180,20 +232,15 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     bar = _Progress(len(vals), f"track {param}", progress)
     complete = True
     try:
-        for i, m in enumerate(models):
-            sys = as_system(m, solver if gear else None)
+        for i, (fate, cat_json) in _first_waves(client, systems, arr, cfg, cell):
+            sys = systems[i]
             seed_pts = []
             for g, pts in prev.items():
                 take = np.unique(np.linspace(0, len(pts) - 1, min(seeds, len(pts))).astype(int))
                 seed_pts.extend(pts[take])
-            # seeds first: they enter the first wave and are classified after one window
-            # (they start on or near an attractor), so the fixed states can stop on it early
-            S = len(seed_pts)
-            states = np.concatenate([np.asarray(seed_pts).reshape(-1, 2), arr]) if S else arr
-            quick = np.arange(len(states)) < S
-            runner, fate, _ = _fates(sys, states, cfg, cell, grid_from=arr, quick=quick)
-            fate = fate[S:]  # the fixed states' fates
-            items = runner.cat.items
+            # the second wave: seeds (classified after one window: they start on or near an
+            # attractor) on the first wave's catalogue; the fixed states' fates stand
+            items = _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts)
             ids = _match(prev, items, match_distance) if i else {}
             for a in range(len(items)):
                 if a not in ids:

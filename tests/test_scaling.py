@@ -1,6 +1,7 @@
 """Scale-out (issue 13): several devices give the results of one; a Dask cluster gives the
 results of a local run and survives a worker killed mid-run."""
 
+import json
 import os
 import re
 import subprocess
@@ -60,22 +61,25 @@ def cluster():
         yield lc, client
 
 
+async def _die():
+    os._exit(1)  # the worker process ends at once, mid-task (a coroutine: run without waiting)
+
+
 def _kill_a_busy_worker(client, done):
-    """Kill the process of a worker that is running a chunk (the nanny starts a new one)."""
+    """Kill the process of a worker that is running a chunk (the nanny starts a new one).
+    Returns the killed worker's address, or None if no worker was busy before ``done``."""
     while not done.is_set():
         busy = [w for w, tasks in client.processing().items() if tasks]
         if busy:
-            try:
-                client.run(os._exit, 1, workers=[busy[0]], wait=False)
-            except Exception:  # noqa: BLE001  (the worker may be gone already)
-                pass
+            client.run(_die, workers=[busy[0]], wait=False)
             return busy[0]
         time.sleep(0.05)
     return None
 
 
 def _with_a_worker_killed(client, run):
-    """``run()`` while a worker is killed as soon as one runs a chunk; asserts the kill."""
+    """``run()`` while a worker is killed as soon as one runs a chunk; asserts the kill:
+    the worker that was running a chunk is gone (its nanny starts one at a new address)."""
     done, killed = threading.Event(), []
     killer = threading.Thread(target=lambda: killed.append(_kill_a_busy_worker(client, done)))
     killer.start()
@@ -84,7 +88,12 @@ def _with_a_worker_killed(client, run):
     finally:
         done.set()
         killer.join()
-        assert killed and killed[0] is not None  # a worker was killed while it ran a chunk
+        assert killed and killed[0] is not None  # a worker was busy with a chunk
+        t0 = time.time()
+        while killed[0] in client.scheduler_info()["workers"] and time.time() - t0 < 30:
+            time.sleep(0.1)
+        assert killed[0] not in client.scheduler_info()["workers"]  # and its process died
+        client.wait_for_workers(2, timeout=60)
 
 
 def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, monkeypatch):
@@ -166,3 +175,20 @@ def test_inside_a_users_shard_map_the_batch_is_not_split_again():
     f = jax.shard_map(lambda y: gj.iterate(m, y, 5, last_only=True).y, mesh=mesh,
                       in_specs=P("u"), out_specs=P("u"), check_vma=False)
     np.testing.assert_array_equal(np.asarray(f(ys)), np.asarray(gj.iterate(m, ys, 5, last_only=True).y))
+
+
+def test_tracking_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster):
+    # the first wave of every value (the fixed states) runs on the workers, the seeds' wave
+    # here in value order: the local run's dendrogram, also with a worker killed mid-value
+    lc, client = cluster
+    m = gj.presets.perfect_p2().nondim()
+    kw = dict(ics=24, max_meshes=600, lyapunov_meshes=64, chaos_steps=64)
+    vals = [1.8, 1.84, 1.92]
+    local = gj.track_attractors(m, "Omega", vals, **kw)
+    remote = _with_a_worker_killed(client, lambda: gj.track_attractors(m, "Omega", vals,
+                                                                      client=client, **kw))
+    assert remote.attrs["complete"] == 1
+    assert remote.attrs["events"] == local.attrs["events"]
+    for name in ("present", "label", "fraction", "fate", "points_x", "amplitude"):
+        np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
+    assert any(e["type"] == "death" and e["label"] == "P-1" for e in json.loads(local.attrs["events"]))
