@@ -467,7 +467,7 @@ def _dendrogram_cmd(args) -> int:
     from gearjax import plot
 
     _apply_config(args, {"preset", "param", "start", "stop", "num", "ics", "seeds", "sweep",
-                         "branches", "out"})
+                         "branches", "out", "scheduler"})
     for name in ("start", "stop"):
         if getattr(args, name) is None:
             raise ValueError(f"--{name} is required (or give it in --config)")
@@ -478,8 +478,19 @@ def _dendrogram_cmd(args) -> int:
     values = np.linspace(float(args.start), float(args.stop), int(args.num))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    tr = gj.track_attractors(system, args.param, values, ics=int(args.ics), seeds=int(args.seeds),
-                             progress=True)
+    client = None
+    if getattr(args, "scheduler", None):
+        from gearjax._distributed import client_from
+
+        client = client_from(args.scheduler)
+        print(f"running the values' first waves on the Dask cluster at "
+              f"{client.scheduler.address}", file=sys.stderr)
+    try:
+        tr = gj.track_attractors(system, args.param, values, ics=int(args.ics),
+                                 seeds=int(args.seeds), progress=True, client=client)
+    finally:
+        if client is not None:
+            client.close()
     gj.save(tr, out / "tracking.npz")
     sw = None
     if args.sweep and tr.attrs["complete"]:
@@ -636,6 +647,9 @@ def main(argv=None) -> int:
     g.add_argument("--branches", action="store_true",
                    help="also continue the P-1 branch and its doubled branches (dashed where unstable)")
     g.add_argument("--out", default="gearjax-dendrogram", help="output folder")
+    g.add_argument("--scheduler", help="track on a Dask cluster (every value's fixed states on "
+                   "the workers): the scheduler's address (tcp://host:8786) or its scheduler "
+                   "file (.json); needs gearjax[distributed]")
     args = parser.parse_args(argv)
     try:
         if args.command == "continue":

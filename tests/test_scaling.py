@@ -192,3 +192,19 @@ def test_tracking_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster
     for name in ("present", "label", "fraction", "fate", "points_x", "amplitude"):
         np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
     assert any(e["type"] == "death" and e["label"] == "P-1" for e in json.loads(local.attrs["events"]))
+
+
+def test_cli_dendrogram_scheduler_gives_the_local_tracking(cluster, tmp_path, capsys):
+    from gearjax import _cli
+
+    lc, _ = cluster
+    args = ["dendrogram", "--start", "1.8", "--stop", "1.92", "--num", "2", "--ics", "12",
+            "--no-sweep"]
+    assert _cli.main(args + ["--out", str(tmp_path / "local")]) == 0
+    assert _cli.main(args + ["--out", str(tmp_path / "remote"), "--scheduler",
+                             lc.scheduler_address]) == 0
+    assert "on the Dask cluster" in capsys.readouterr().err
+    a, b = (gj.load(tmp_path / d / "tracking.npz") for d in ("local", "remote"))
+    for name in ("present", "label", "fraction", "fate"):
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+    assert a.attrs["events"] == b.attrs["events"]
