@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -110,27 +109,36 @@ def _values(values):
 
 
 class _Progress:
+    """A progress bar (tqdm) on stderr with the time elapsed and left, for ``total`` items;
+    shown when ``enabled`` and stderr is a terminal or a Jupyter kernel runs (a widget
+    there), silent otherwise (a log file, CI). ``GEARJAX_PROGRESS=1`` forces it on, ``0``
+    off."""
+
     def __init__(self, total, label, enabled):
-        self.total, self.label, self.enabled = total, label, enabled
-        self.t0 = time.perf_counter()
-        self.done = 0
+        import os
+
+        self.total, self.label, self.done = int(total), label, 0
+        self.bar = None
+        force = os.environ.get("GEARJAX_PROGRESS")
+        show = enabled and force != "0" and (
+            force == "1" or sys.stderr.isatty() or "ipykernel" in sys.modules)
+        if show:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.total, desc=label, file=sys.stderr, mininterval=0.5,
+                            dynamic_ncols=True, leave=True)
 
     def step(self, k=1):
         self.done += k
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if self.done < self.total and now - getattr(self, "_last", 0.0) < 0.5:
-            return
-        self._last = now
-        el = now - self.t0
-        eta = el / self.done * (self.total - self.done) if self.done else float("nan")
-        n = int(30 * self.done / self.total)
-        sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {self.done}/{self.total} "
-                         f"{el:6.1f} s elapsed, {eta:6.1f} s left")
-        if self.done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        if self.bar is not None:
+            self.bar.update(k)
+            if self.done >= self.total:
+                self.close()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def _common_solver(models, solver):
@@ -497,29 +505,104 @@ def _hysteresis(vals, labels, amp, tol):
 # ---------------------------------------------------------------------------------------
 # Saving
 # ---------------------------------------------------------------------------------------
-def save(ds, path) -> Path:
-    """Write a result Dataset to ``path`` (.npz: every variable and coordinate with its
-    dimensions, and the attributes); read it back with `gj.load`."""
+#: the layout of a saved result; a file of a newer layout is refused by `load`
+FILE_FORMAT = 1
+_BOOKKEEPING = ("gearjax_file_format", "gearjax_saved_by")
+
+
+def save(ds, path, format: str | None = None) -> Path:
+    """Write a result Dataset to ``path``; read it back with `gj.load`.
+
+    - ``.npz`` (the default; any other suffix gets ``.npz`` appended): every variable and
+      coordinate with its dimensions, and the attributes, as plain arrays (no pickles).
+    - ``.nc``: NetCDF-4 (HDF5, through xarray's ``h5netcdf`` engine), readable by any
+      xarray, netCDF or HDF5 user: ``xr.open_dataset(path)``.
+
+    ``format`` (``"npz"`` or ``"netcdf"``) overrides the suffix. Either way the file records
+    the gearjax version that wrote it and its file format, and the result's own attributes
+    (the system, the settings, the version that computed it). Returns the path written."""
     path = Path(path)
-    if path.suffix != ".npz":
+    if format is None:
+        format = "netcdf" if path.suffix == ".nc" else "npz"
+    if format not in ("npz", "netcdf"):
+        raise ValueError(f"format must be 'npz' or 'netcdf' (or None: from the suffix), got {format!r}")
+    if format == "npz" and path.suffix != ".npz":
         path = path.with_suffix(path.suffix + ".npz")
-    arrays, meta = {}, {"attrs": dict(ds.attrs), "vars": {}, "coords": {}}
+    attrs = {**dict(ds.attrs), "gearjax_file_format": FILE_FORMAT, "gearjax_saved_by": _version()}
+    if format == "netcdf":
+        out = ds.copy()
+        for name in list(out.data_vars) + list(out.coords):
+            if out[name].dtype.kind == "O":
+                out[name] = out[name].astype(str)
+        out.attrs = {k: (int(v) if isinstance(v, (bool, np.bool_)) else v) for k, v in attrs.items()}
+        tmp = path.with_name("." + path.name + ".tmp")
+        out.to_netcdf(tmp, engine="h5netcdf")
+        tmp.replace(path)
+        return path
+    arrays, meta = {}, {"attrs": attrs, "vars": {}, "coords": {}}
     for kind, items in (("vars", ds.data_vars), ("coords", ds.coords)):
         for name, da in items.items():
             key = f"{kind}__{name}"
             vals = da.values
             arrays[key] = vals.astype(str) if vals.dtype.kind in "OU" else vals
             meta[kind][name] = list(da.dims)
-    np.savez_compressed(path, __meta__=np.asarray(json.dumps(meta)), **arrays)
+    tmp = path.with_name("." + path.name + ".tmp")  # written whole, then renamed: never half a file
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, __meta__=np.asarray(json.dumps(meta)), **arrays)
+    tmp.replace(path)
     return path
 
 
+def _check_format(attrs, path):
+    fmt = int(attrs.pop("gearjax_file_format", 1))  # files from before the field: format 1
+    by = attrs.pop("gearjax_saved_by", "an earlier version")
+    if fmt > FILE_FORMAT:
+        raise ValueError(f"{str(path)!r} was written by gearjax {by} in file format {fmt}; this "
+                         f"gearjax ({_version()}) reads formats up to {FILE_FORMAT}: upgrade "
+                         "gearjax to read it")
+    return attrs
+
+
+def _plain(v):
+    """An attribute read back from NetCDF as a plain Python value (numpy scalars are not
+    JSON-serialisable and compare differently)."""
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
 def load(path):
-    """Read a Dataset written by `gj.save`."""
+    """Read a Dataset written by `gj.save` (``.npz`` or ``.nc``). A file that is not a
+    gearjax result, or one written in a newer file format, is refused with a ValueError
+    saying so."""
     import xarray as xr
 
-    with np.load(path, allow_pickle=False) as z:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such file: {str(path)!r}")
+    with open(path, "rb") as fh:
+        magic = fh.read(8)
+    if magic.startswith(b"\x89HDF") or path.suffix == ".nc":
+        with xr.open_dataset(path, engine="h5netcdf", decode_times=False,
+                             decode_timedelta=False) as f:
+            ds = f.load()
+        if "gearjax_file_format" not in ds.attrs:
+            raise ValueError(f"{str(path)!r} is a NetCDF file but not a gearjax result (no "
+                             "gearjax_file_format attribute); open it with xarray directly")
+        ds.attrs = _check_format({k: _plain(v) for k, v in ds.attrs.items()}, path)
+        return ds
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as exc:
+        raise ValueError(f"{str(path)!r} is not a gearjax result file (.npz or .nc): {exc}") from exc
+    with z:
+        if "__meta__" not in getattr(z, "files", ()):
+            raise ValueError(f"{str(path)!r} is not a gearjax result file: no __meta__ entry "
+                             "(written by gj.save?)")
         meta = json.loads(str(z["__meta__"]))
+        attrs = _check_format(dict(meta["attrs"]), path)
         data = {n: (tuple(d), z[f"vars__{n}"]) for n, d in meta["vars"].items()}
         coords = {n: (tuple(d), z[f"coords__{n}"]) for n, d in meta["coords"].items()}
-    return xr.Dataset(data, coords=coords, attrs=meta["attrs"])
+    return xr.Dataset(data, coords=coords, attrs=attrs)

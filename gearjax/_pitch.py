@@ -75,6 +75,9 @@ def damaged_tooth(Z: int, tooth: int, depth: float) -> np.ndarray:
 
 def mesh_errors(delta_p, delta_g, n: int, start: int = 0):
     """Composite pitch errors δ_k = δ_p[k mod Z_p] − δ_g[k mod Z_g] for k = start..start+n-1."""
+    from . import _validate
+
+    n = _validate.count("n", n, 0)
     dp = jnp.asarray(delta_p)
     dg = jnp.asarray(delta_g)
     k = jnp.arange(start, start + n)

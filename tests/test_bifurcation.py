@@ -82,6 +82,63 @@ def test_saved_result_reads_back_equal(diagram, tmp_path):
     assert back.attrs == diagram.attrs
 
 
+def test_netcdf_round_trip_readable_by_plain_xarray(diagram, tmp_path):
+    import xarray as xr
+
+    nc = gj.save(diagram, tmp_path / "diagram.nc")
+    assert nc.suffix == ".nc"
+    back = gj.load(nc)
+    for name in list(diagram.data_vars) + list(diagram.coords):
+        np.testing.assert_array_equal(back[name].values, diagram[name].values, err_msg=name)
+        assert back[name].dims == diagram[name].dims
+    assert back.attrs == diagram.attrs
+    with xr.open_dataset(nc, engine="h5netcdf") as plain:  # any xarray user
+        np.testing.assert_array_equal(plain["x"].values, diagram["x"].values)
+        assert plain.attrs["gearjax_saved_by"] == gj.__version__
+        assert json.loads(plain.attrs["system"])["type"] == "Model"
+    # the format can also be named; a bad one is refused
+    assert gj.save(diagram, tmp_path / "other", format="netcdf").name == "other"
+    with pytest.raises(ValueError, match="format must be 'npz' or 'netcdf'"):
+        gj.save(diagram, tmp_path / "x", format="csv")
+
+
+def test_newer_or_foreign_files_are_refused_by_name(diagram, tmp_path):
+    import xarray as xr
+
+    from gearjax._bifurcation import FILE_FORMAT
+
+    p = gj.save(diagram, tmp_path / "d.npz")
+    with np.load(p, allow_pickle=False) as z:
+        items = {k: z[k] for k in z.files}
+    meta = json.loads(str(items["__meta__"]))
+    meta["attrs"]["gearjax_file_format"] = FILE_FORMAT + 1
+    items["__meta__"] = np.asarray(json.dumps(meta))
+    np.savez(tmp_path / "newer.npz", **items)
+    with pytest.raises(ValueError, match=f"file format {FILE_FORMAT + 1}.*upgrade gearjax"):
+        gj.load(tmp_path / "newer.npz")
+    nc = gj.save(diagram, tmp_path / "d.nc")
+    with xr.open_dataset(nc, engine="h5netcdf") as f:
+        ds = f.load()
+    ds.attrs["gearjax_file_format"] = FILE_FORMAT + 1
+    ds.to_netcdf(tmp_path / "newer.nc", engine="h5netcdf")
+    with pytest.raises(ValueError, match="upgrade gearjax"):
+        gj.load(tmp_path / "newer.nc")
+    xr.Dataset({"a": ("t", np.zeros(3))}).to_netcdf(tmp_path / "foreign.nc", engine="h5netcdf")
+    with pytest.raises(ValueError, match="not a gearjax result"):
+        gj.load(tmp_path / "foreign.nc")
+    np.savez(tmp_path / "foreign.npz", a=np.zeros(3))
+    with pytest.raises(ValueError, match="not a gearjax result"):
+        gj.load(tmp_path / "foreign.npz")
+    np.save(tmp_path / "pickled.npy", np.array([{"a": 1}], dtype=object))  # needs a pickle
+    with pytest.raises(ValueError, match="not a gearjax result"):
+        gj.load(tmp_path / "pickled.npy")
+    (tmp_path / "text.npz").write_text("hello")
+    with pytest.raises(ValueError, match="not a gearjax result"):
+        gj.load(tmp_path / "text.npz")
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        gj.load(tmp_path / "missing.npz")
+
+
 def test_sweeps_agree_where_unique_and_show_hysteresis(p2, tmp_path):
     vals = np.linspace(1.6, 2.3, 15)
     ds = gj.sweep(p2, "Omega", vals, "both")
