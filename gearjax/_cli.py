@@ -235,6 +235,14 @@ def _bifurcation_cmd(args) -> int:
     ics = int(args.ics)
     kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
               lyapunov=True if args.lyapunov else "aperiodic")
+    # the chunks of an earlier run are reused only for the same settings
+    settings = json.dumps({"preset": args.preset, "param": args.param, "values": values.tolist(),
+                           "chunk": chunk, "gearjax": gj.__version__, **kw}, sort_keys=True)
+    sfile = chunks_dir / "settings.json"
+    if sfile.exists() and sfile.read_text() != settings:
+        raise ValueError(f"{str(chunks_dir)!r} holds chunks of a run with other settings; allowed: "
+                         "the same settings (to resume), or another --out")
+    sfile.write_text(settings)
     todo = []
     for j, vals in enumerate(pieces):
         path = chunks_dir / f"chunk_{j:04d}.npz"

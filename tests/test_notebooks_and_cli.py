@@ -71,3 +71,47 @@ def test_cli_basins_writes_data_and_figure(tmp_path, capsys):
     assert rc == 0 and (gj.load(out / "basins.npz")["basin"].values == ds["basin"].values).all()
     rc = _cli.main(["basins", "--x", "1", "1", "12", "--out", str(tmp_path / "c")])
     assert rc == 2 and "lo must be < hi" in capsys.readouterr().err
+
+
+def test_cli_resumes_after_a_real_sigint(tmp_path):
+    """A running `gearjax bifurcation` gets SIGINT once its first chunk is on disk: it keeps
+    the finished chunks and says so; the same command again computes only the rest, and the
+    result equals an uninterrupted run's."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import numpy as np
+
+    cmd = [sys.executable, "-c", "import sys; from gearjax._cli import main; sys.exit(main(sys.argv[1:]))",
+           "bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "12",
+           "--ics", "4", "--n-transient", "200", "--n-keep", "16", "--chunk", "1"]
+    env = {**os.environ, "GEARJAX_CPU_DEVICES": "1"}
+    out = tmp_path / "run"
+    proc = subprocess.Popen(cmd + ["--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
+    chunks = out / "chunks"
+    t0 = time.time()
+    while not list(chunks.glob("chunk_*.npz")) and time.time() - t0 < 300 and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    kept = sorted(chunks.glob("chunk_*.npz"))
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted: keeping" in err and 1 <= len(kept) < 12
+    stamps = {p.name: p.stat().st_mtime_ns for p in kept}
+    again = subprocess.run(cmd + ["--out", str(out)], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert len(list(chunks.glob("chunk_*.npz"))) == 12
+    assert {p.name: p.stat().st_mtime_ns for p in kept} == stamps  # reused, not recomputed
+    whole = tmp_path / "whole"
+    assert _cli.main(cmd[3:] + ["--out", str(whole)]) == 0
+    a, b = gj.load(out / "bifurcation.npz"), gj.load(whole / "bifurcation.npz")
+    np.testing.assert_array_equal(a["x"].values, b["x"].values)
+    np.testing.assert_array_equal(a["label"].values, b["label"].values)
+    assert a.attrs["complete"] == 1
+    # other settings into the same folder are refused, not mixed in
+    bad = subprocess.run(cmd[:-6] + ["--ics", "8", "--n-transient", "200", "--n-keep", "16",
+                                     "--chunk", "1", "--out", str(out)],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "other settings" in bad.stderr
