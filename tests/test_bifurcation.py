@@ -186,7 +186,7 @@ def test_cli_bifurcation_writes_data_and_figure_and_reuses_chunks(tmp_path):
     assert _cli.main(args) == 0
     ds = gj.load(out / "bifurcation.npz")
     assert ds["x"].shape[:2] == (4, 4) and (out / "bifurcation.png").stat().st_size > 0
-    assert sorted(p.name for p in (out / "chunks").iterdir()) == ["chunk_0000.npz", "chunk_0001.npz"]
+    assert sorted(p.name for p in (out / "chunks").glob("chunk_*")) == ["chunk_0000.npz", "chunk_0001.npz"]
     # a second run reuses the finished chunks (as after Ctrl-C) and gives the same data
     assert _cli.main(args) == 0
     assert gj.load(out / "bifurcation.npz").equals(ds)
@@ -217,7 +217,7 @@ def test_cli_interrupt_keeps_finished_chunks(tmp_path, monkeypatch):
     assert _cli.main(args) == 130
     part = gj.load(out / "bifurcation.npz")
     assert part["x"].shape[0] == 2 and part.attrs["complete"] == 0
-    assert [p.name for p in (out / "chunks").iterdir()] == ["chunk_0000.npz"]
+    assert sorted(p.name for p in (out / "chunks").glob("chunk_*")) == ["chunk_0000.npz"]
     monkeypatch.setattr(gj, "bifurcation", real)
     assert _cli.main(args) == 0  # the rerun finishes the rest
     full = gj.load(out / "bifurcation.npz")
