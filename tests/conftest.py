@@ -10,3 +10,13 @@ if os.environ.get("PYTEST_XDIST_WORKER") and "GEARJAX_CPU_DEVICES" not in os.env
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+# The longest files first: `--dist loadfile` hands files to the two workers in collection
+# order, so the heaviest (the notebooks, each in its own kernel, ~4.5 min together) should
+# start first, and the many shorter files fill the other worker and the tail.
+_FIRST = ("test_notebooks.py", "test_scaling.py", "test_cli.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(_FIRST)}
+    items.sort(key=lambda it: rank.get(os.path.basename(str(it.fspath)), len(_FIRST)))
