@@ -329,6 +329,9 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
                 warm()  # (normally started while the first sections compiled)
     except KeyboardInterrupt:
         complete = False
+    finally:
+        if warm is not None:
+            warm(cancel=True)  # never leave the listener behind (an error, Ctrl-C)
     out = []
     for i in range(len(models)):
         if i not in rows:

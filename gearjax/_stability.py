@@ -151,9 +151,10 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
     Lyapunov and shooting checks of `classify_section` then find it compiled. With
     ``after`` (part of a program's name) the thread starts when that program has been
     lowered, i.e. while XLA compiles it (tracing is Python and would only compete for the
-    interpreter). Returns ``start()``: starts the thread now if it has not started (call it
-    once the awaited program has run; it also stops the waiting). A failure in the thread
-    is ignored: the real call compiles the program again and raises there."""
+    interpreter). Returns ``start(cancel=False)``: starts the thread now if it has not
+    started (call it once the awaited program has run), or with ``cancel`` stops waiting
+    without starting it; either way the listener is removed. A failure in the thread is
+    ignored: the real call compiles the program again and raises there."""
     import threading
 
     import jax.monitoring as monitoring
@@ -169,12 +170,13 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
         except Exception:  # noqa: BLE001 (only a warm-up)
             pass
 
-    def start():
+    def start(cancel=False):
         with lock:
             if state["listener"] is not None:
                 monitoring.unregister_event_duration_listener(state["listener"])
                 state["listener"] = None
-            if state["started"] or sys.dim is None:
+            if state["started"] or sys.dim is None or cancel:
+                state["started"] = True
                 return
             state["started"] = True
         threading.Thread(target=run, name="gearjax-prewarm", daemon=True).start()
