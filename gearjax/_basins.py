@@ -1188,12 +1188,12 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     return ds
 
 
-def _fates(sys, arr, cfg, cell, grid_from=None, quick=None):
+def _fates(sys, arr, cfg, cell):
     """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
-    ``cell``-sized cells over the bounding box of ``grid_from`` (default ``arr``), doubled:
-    (runner, fates, steps used)."""
-    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr if grid_from is None else grid_from), cfg)
-    fate, used = runner.run(arr, quick=quick)
+    ``cell``-sized cells over their bounding box, doubled (`_box_grid`): (runner, fates,
+    steps used)."""
+    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg)
+    fate, used = runner.run(arr)
     return runner, fate, used
 
 

@@ -117,7 +117,7 @@ class _Progress:
     def __init__(self, total, label, enabled):
         import os
 
-        self.total, self.label, self.done = int(total), label, 0
+        self.total, self.done = int(total), 0
         self.bar = None
         force = os.environ.get("GEARJAX_PROGRESS")
         show = enabled and force != "0" and (

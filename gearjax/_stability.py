@@ -165,7 +165,7 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
 
     def run():
         try:
-            y = jnp.zeros((batch, sys.dim or 2), jnp.result_type(float))
+            y = jnp.zeros((batch, sys.dim), jnp.result_type(float))
             jax.block_until_ready(_tangents(sys, y, _eye_batch(y), 0, 1, 1, True))
         except Exception:  # noqa: BLE001 (only a warm-up)
             pass
