@@ -10,165 +10,9 @@ from pathlib import Path
 
 
 def _demo(args) -> int:
-    import matplotlib
+    from gearjax import _demo
 
-    matplotlib.use("Agg")
-    import jax.numpy as jnp
-    import numpy as np
-
-    import gearjax as gj
-    from gearjax import plot
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    pair = gj.presets.get(args.preset)
-    model = pair.nondim()
-    r = model.r
-    y0 = jnp.asarray(gj.presets.initial_state(pair))
-    n_trans = args.transient_cycles * r
-    n_keep = args.cycles * r
-    print(f"gearjax demo: preset {args.preset!r}, r = {r}, Omega = {float(model.Omega):.4g}; "
-          f"{n_trans} transient + {n_keep} kept meshes", flush=True)
-    mo = gj.classify(model, y0, n_transient=n_trans, n_keep=max(n_keep, 2 * r))
-    micro = np.asarray(mo.points)
-    macro = mo.macro_points()  # y_{n r}: after whole combination cycles
-    y_first = jnp.asarray(micro[0]) if np.all(np.isfinite(micro[0])) else y0
-    traj = gj.simulate(model, y_first, 40, samples_per_mesh=64, start=mo.first)
-    n_spec = r if r > 1 else 64  # whole combination cycles: the sidebands fall on bins
-    traj_spec = gj.simulate(model, y_first, n_spec, samples_per_mesh=32, start=mo.first)
-    contact = np.asarray(mo.contact)
-    impacts = float(mo.impacts)
-    status = gj._engine.STATUS_NAMES[int(mo.status)]
-
-    import matplotlib.pyplot as plt
-
-    fig, axs = plt.subplots(1, 2, figsize=(11, 3.6), constrained_layout=True,
-                            gridspec_kw={"width_ratios": [1.6, 1]})
-    plot.time_trace(traj, model, si=True, ax=axs[0])
-    axs[0].set_title(f"DTE, 40 meshes after {n_trans} transient meshes", fontsize=9)
-    plot.sections(micro, macro, model, ax=axs[1],
-                  title=f"sections: {len(micro)} micro points, {len(macro)} macro points (r = {r})")
-    fig.suptitle(f"gearjax demo — preset '{args.preset}', ω_m = {pair.omega_m:.4g} rad/s "
-                 f"(Ω = {float(model.Omega):.3g})", fontsize=10)
-    fig.savefig(out / "demo.png", dpi=130)
-    plt.close(fig)
-    # a small bifurcation diagram of the default case against Ω (2 states per value)
-    if args.bifurcation_points > 0:
-        Om = float(model.Omega)
-        diag = gj.bifurcation(model, "Omega", np.linspace(0.5 * Om, 2.0 * Om, args.bifurcation_points),
-                              ics=np.stack([np.asarray(y0), np.asarray(y0) + np.array([1.5, 0.0])]),
-                              n_transient=r, n_keep=min(2 * r, 256))
-        gj.save(diag, out / "bifurcation.npz")
-        _bifurcation_figure(diag, out / "bifurcation.png", f"preset '{args.preset}': Σ_μ against Ω, "
-                            f"2 initial states, {r} transient meshes")
-    basin_line = None
-    if args.basin_points > 0:
-        # coexisting motions: the basin map of the bistable preset (P-1 and P-2)
-        n = int(args.basin_points)
-        bds = gj.basins(gj.presets.bistable(), x=(-2.0, 4.0, n), v=(-2.0, 2.0, n))
-        gj.save(bds, out / "basins.npz")
-        fig, ax = plt.subplots(figsize=(6.8, 5), constrained_layout=True)
-        plot.basins(bds, ax=ax, title=f"preset 'bistable' (Ω = 1.7): which motion each start "
-                    f"state reaches, {n} × {n} states at mesh 0")
-        fig.savefig(out / "basins.png", dpi=130)
-        plt.close(fig)
-        basin_line = ", ".join(f"{bds['label'].values[a]} {100 * float(bds['fraction'][a]):.3g} %"
-                               for a in range(bds.sizes["attractor"]))
-    fit_line = None
-    if args.fit:
-        # identification: find the damaged tooth of a 19/21 pair from one cycle of its DTE
-        truth, record, template = _fit_example()
-        res = gj.fit(record, template, initial="template")
-        fig = plot.fit(res, truth=truth)
-        fig.suptitle("identification: one combination cycle (399 meshes) of DTE with 0.2 μm noise; "
-                     "pinion tooth 7 damaged (8 μm)", fontsize=9)
-        fig.savefig(out / "fit.png", dpi=120)
-        plt.close(fig)
-        worst = int(np.argmax(np.abs(res.value("delta_p"))))
-        fit_line = (f"pinion tooth {worst}: {res.value('delta_p')[worst] * 1e6:.3f} ± "
-                    f"{res.se('delta_p')[worst] * 1e6:.3f} um (true 8 um + {1e6 * (truth.delta_p[worst] - 8e-6 - truth.delta_g.mean()):.3f}); "
-                    f"kappa1 {res.value('stiffness_harmonics')[0]:.4f} (true 0.25); "
-                    f"converged {res.converged}")
-    spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == 0 else None
-    fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
-    fig.savefig(out / "identification.png", dpi=130)
-    plt.close(fig)
-
-    summary = {
-        "preset": args.preset,
-        "r": r,
-        "Omega": float(model.Omega),
-        "omega_m_rad_s": pair.omega_m,
-        "transient_meshes": n_trans,
-        "kept_meshes": n_keep,
-        "contact_fraction": {"forward": contact[0], "lost": contact[1], "back": contact[2]},
-        "contact_loss_fraction": contact[1],
-        "back_side_fraction": contact[2],
-        "impacts_per_mesh": impacts,
-        "status": status,
-        "motion": {"label": str(mo.label), "micro_period": int(mo.micro_period),
-                   "macro_period": int(mo.macro_period), "n_clusters": int(mo.n_clusters),
-                   "cluster_sizes": [int(c) for c in np.atleast_1d(mo.cluster_sizes) if c > 0],
-                   "cluster_spread_b": float(mo.cluster_spread), "residual": float(mo.residual)},
-        "dte_range_um": [float(model.to_si(x=np.min(micro[:, 0])).x),
-                         float(model.to_si(x=np.max(micro[:, 0])).x)],
-    }
-    if fit_line:
-        summary["fit_damaged_tooth"] = {"worst_pinion_tooth": worst, "converged": res.converged,
-                                        "delta_p_um": float(res.value("delta_p")[worst] * 1e6),
-                                        "se_um": float(res.se("delta_p")[worst] * 1e6)}
-    if basin_line:
-        summary["basins_bistable"] = {str(bds["label"].values[a]) + f"#{a}": float(bds["fraction"][a])
-                                      for a in range(bds.sizes["attractor"])}
-    summary = json.loads(json.dumps(summary, default=float))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    lines = [
-        f"gearjax demo — preset '{args.preset}'",
-        f"combination period r        : {r} meshes",
-        f"mesh frequency              : omega_m = {pair.omega_m:.6g} rad/s, Omega = {float(model.Omega):.6g}",
-        f"meshes simulated            : {n_trans} transient + {n_keep} kept",
-        f"time in forward contact     : {contact[0]:.4f}",
-        f"contact-loss fraction       : {contact[1]:.4f} (lost contact)",
-        f"back-side contact fraction  : {contact[2]:.4f}",
-        f"impacts per mesh            : {impacts:.4f}",
-        f"trajectory status           : {status}",
-        f"identified motion           : {plot.verdict(mo)}",
-    ] + ([f"basins (preset 'bistable')  : {basin_line} of the start states"] if basin_line else []) \
-      + ([f"fit (damaged-tooth example) : {fit_line}"] if fit_line else []) + [
-        f"wall time                   : {time.perf_counter() - t0:.1f} s",
-    ]
-    (out / "summary.txt").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    names = ["demo.png", "identification.png"] + (["bifurcation.png"] if args.bifurcation_points > 0 else []) \
-        + (["basins.png"] if args.basin_points > 0 else []) + (["fit.png"] if args.fit else [])
-    print("wrote " + ", ".join(str(out / n) for n in names + ["summary.txt", "summary.json"]))
-    return 0
-
-
-def _fit_example():
-    """The identification example of the demo and notebooks/identification.ipynb: a 19/21
-    pair with pinion tooth 7 damaged (8 μm) and 1 μm random errors elsewhere, one
-    combination cycle of DTE at 16 samples per mesh with 0.2 μm noise; the template knows
-    nothing of the deviations and half the stiffness fluctuation."""
-    import numpy as np
-
-    import gearjax as gj
-
-    Zp, Zg = 19, 21
-    truth = gj.GearPair(Zp=Zp, Zg=Zg, Fm=2000.0, omega_m=8000.0, stiffness_harmonics=(0.25, 0.1),
-                        stiffness_phases=(0.3, -1.0), te_harmonics=(1e-6,), te_phases=(0.5,),
-                        delta_p=gj.pitch.random(Zp, 1e-6, seed=1) + gj.pitch.damaged_tooth(Zp, 7, 8e-6),
-                        delta_g=gj.pitch.random(Zg, 1e-6, seed=2))
-    m = truth.nondim()
-    full = gj.synthetic_record(truth, [float(m.Fm) + 1.0, 0.0], 60 + truth.r, 16, noise=0.2e-6,
-                               seed=3)
-    i = 60 * 16  # the record starts at mesh 60, after the start-up transient
-    record = gj.TERecord(full.t[i:] - full.t[i], full.values[i:], omega_m=full.omega_m,
-                         first_mesh=60)
-    template = truth.replace(stiffness_harmonics=(0.125, 0.0), stiffness_phases=(0.0, 0.0),
-                             delta_p=np.zeros(Zp), delta_g=np.zeros(Zg))
-    return truth, record, template
+    return _demo.run(args)
 
 
 def _apply_config(args, allowed):
@@ -556,16 +400,24 @@ def _dendrogram_cmd(args) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", help="simulate the default case and write a small report")
+    d = sub.add_parser("demo", help="the phenomena in about 90 s: neighbouring periodic motion on "
+                       "both sections, a jump and hysteresis, basins, a dendrogram, an "
+                       "identification; figures and summary.txt")
     d.add_argument("--out", default="gearjax-demo", help="output folder (default: gearjax-demo)")
-    d.add_argument("--preset", default="seed", help="preset name (default: seed)")
+    d.add_argument("--preset", default="neighboring_p2",
+                   help="case of the sections panel (default: neighboring_p2; 'seed' for the seed "
+                   "table's case); the sweep, basins and dendrogram always use neighboring_p2")
     d.add_argument("--cycles", type=int, default=8, help="combination cycles kept (default 8)")
-    d.add_argument("--transient-cycles", type=int, default=2,
-                   help="combination cycles discarded as transient (default 2)")
-    d.add_argument("--bifurcation-points", type=int, default=16,
-                   help="values of Ω in the small bifurcation diagram (0: none; default 16)")
-    d.add_argument("--basin-points", dest="basin_points", type=int, default=60,
-                   help="grid points per axis of the basin map of preset 'bistable' (0: none; default 60)")
+    d.add_argument("--transient-cycles", type=int, default=None,
+                   help="combination cycles discarded as transient (default: 300 meshes' worth, "
+                   "at least 2)")
+    d.add_argument("--sweep-points", "--bifurcation-points", dest="sweep_points", type=int,
+                   default=17, help="values of Ω in the run-up/run-down sweep and the dendrogram "
+                   "(0: neither; default 17)")
+    d.add_argument("--basin-points", dest="basin_points", type=int, default=50,
+                   help="grid points per axis of the basin map (0: none; default 50)")
+    d.add_argument("--dendrogram-ics", dest="dendrogram_ics", type=int, default=16,
+                   help="random initial states per value of the dendrogram (0: none; default 16)")
     d.add_argument("--no-fit", dest="fit", action="store_false",
                    help="skip the identification example (fit.png)")
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")

@@ -4,6 +4,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import gearjax as gj
@@ -13,31 +14,91 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_demo_writes_report(tmp_path):
+    """The demo at small sizes: every figure and file, the N-2 of the default preset on both
+    sections, a sentence per result, the identification finding the damaged tooth."""
     out = tmp_path / "demo"
-    rc = _cli.main(["demo", "--out", str(out), "--cycles", "2", "--transient-cycles", "1",
-                    "--bifurcation-points", "3", "--basin-points", "10"])
+    rc = _cli.main(["demo", "--out", str(out), "--cycles", "4", "--sweep-points", "3",
+                    "--basin-points", "10", "--dendrogram-ics", "4"])
     assert rc == 0
-    for name in ("demo.png", "identification.png", "bifurcation.png", "basins.png", "fit.png",
+    for name in ("demo.png", "identification.png", "bifurcation.png", "basins.png",
+                 "dendrogram.png", "fit.png", "sweep.nc", "basins.nc", "tracking.nc",
                  "summary.txt", "summary.json"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["r"] == 546 == gj.presets.seed().r
-    assert summary["Omega"] == pytest.approx(1.0)
+    assert summary["preset"] == "neighboring_p2" and summary["r"] == 21
+    assert summary["Omega"] == pytest.approx(2.0)
     frac = summary["contact_fraction"]
     assert sum(frac.values()) == pytest.approx(1.0, abs=1e-9)
     assert summary["contact_loss_fraction"] == frac["lost"]
     assert summary["status"] == "ok"
-    # the classifier's verdict is in the report: the seed case is N-1 (p = r = 546)
-    assert summary["motion"]["label"] == "N-1" and summary["motion"]["micro_period"] == 546
-    assert "N-1" in (out / "summary.txt").read_text()
-    assert "P-1" in (out / "summary.txt").read_text().split("basins")[1]
+    # neighbouring period-2 motion: p = 2r, two clusters of r points on Σ_μ
+    mo = summary["motion"]
+    assert (mo["label"], mo["micro_period"], mo["macro_period"], mo["n_clusters"]) == ("N-2", 42, 2, 2)
+    assert mo["cluster_sizes"] == [21, 21]
+    # one sentence per result, each in summary.txt
+    text = (out / "summary.txt").read_text()
+    heads = ("Motion of preset", "Jump and hysteresis", "Coexisting attractors", "Dendrogram",
+             "Identification")
+    assert [s.split(":")[0].split(" (")[0] for s in summary["sentences"]] == [
+        "Motion of preset 'neighboring_p2'", *heads[1:]]
+    for s in summary["sentences"]:
+        assert f"- {s}" in text
+    assert "2 cluster(s) of 21, 21 points" in summary["sentences"][0]
     # the identification example finds the damaged tooth (pinion tooth 7)
     assert summary["fit_damaged_tooth"]["worst_pinion_tooth"] == 7
     assert summary["fit_damaged_tooth"]["converged"]
-    labels = {k.split("#")[0] for k in summary["basins_bistable"]}
-    assert {"P-1", "P-2"} <= labels
-    diag = gj.load(out / "bifurcation.npz")
-    assert diag["label"].shape == (3, 2) and diag.attrs["param"] == "Omega"
+    # the saved results read back (NetCDF) and agree with the summary
+    sw = gj.load(out / "sweep.nc")
+    assert sw["label"].shape == (2, 3) and sw.attrs["param"] == "Omega"
+    bds = gj.load(out / "basins.nc")
+    assert bds["basin"].shape == (10, 10)
+    assert {f"{lab}#{a}" for a, lab in enumerate(bds["label"].values)} == set(summary["basins"])
+    tr = gj.load(out / "tracking.nc")
+    assert tr.sizes["Omega"] == 3 and tr.sizes["ic"] == 4
+    assert json.loads(tr.attrs["events"]) == summary["dendrogram_events"]
+
+
+def test_demo_seed_preset(tmp_path):
+    """``--preset seed`` keeps the seed table's case: N-1 with p = r = 546."""
+    out = tmp_path / "seed"
+    rc = _cli.main(["demo", "--out", str(out), "--preset", "seed", "--cycles", "2",
+                    "--transient-cycles", "1", "--sweep-points", "0", "--basin-points", "0",
+                    "--dendrogram-ics", "0", "--no-fit"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["r"] == 546 == gj.presets.seed().r and summary["Omega"] == pytest.approx(1.0)
+    assert summary["motion"]["label"] == "N-1" and summary["motion"]["micro_period"] == 546
+    assert "N-1" in (out / "summary.txt").read_text()
+    assert len(summary["sentences"]) == 1
+    assert (out / "demo.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_demo_default_shows_every_phenomenon(tmp_path):
+    """The demo as the README runs it (about 90 s): the run-up jumps N-1 → N-2, the run-down
+    N-2 → N-1 at a lower Ω, with a hysteresis interval between them; the basin map holds the
+    smooth N-1 (no contact loss) and the contact-losing N-2 side by side; the dendrogram
+    has the N-2's birth and the N-1's death at the two jumps."""
+    out = tmp_path / "demo"
+    assert _cli.main(["demo", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    up = [(w, a, b) for w, a, b in s["sweep"]["jumps_up"] if (a, b) == ("N-1", "N-2")]
+    down = [(w, a, b) for w, a, b in s["sweep"]["jumps_down"] if (a, b) == ("N-2", "N-1")]
+    assert up and down and down[0][0] < up[0][0]
+    hyst = [iv for iv in s["sweep"]["hysteresis"] if iv[1] - iv[0] > 0.3]
+    assert hyst and down[0][0] <= hyst[0][0] and hyst[0][1] <= up[0][0]
+    bds = gj.load(out / "basins.nc")
+    big = np.asarray(bds["fraction"].values) > 0.1
+    labels = set(np.asarray(bds["label"].values)[big].tolist())
+    assert labels == {"N-1", "N-2"}
+    lost = dict(zip(np.asarray(bds["label"].values)[big], np.asarray(bds["contact_lost"].values)[big]))
+    assert lost["N-1"] < 0.01 < 0.2 < lost["N-2"]
+    ev = s["dendrogram_events"]
+    births = [e["param"] for e in ev if e["type"] == "birth" and e["label"] == "N-2"]
+    deaths = [e["param"] for e in ev if e["type"] == "death" and e["label"] == "N-1"]
+    assert any(abs(b - down[0][0]) < 0.1 for b in births)
+    assert any(abs(d - up[0][0]) < 0.1 for d in deaths)
+    assert s["fit_damaged_tooth"]["worst_pinion_tooth"] == 7
 
 
 def test_cli_bad_preset_is_a_clear_error(tmp_path, capsys):

@@ -1,0 +1,418 @@
+"""``gearjax demo``: the phenomena the tool exists for, in about a minute and a half.
+
+Six results, each saved, drawn and stated in one sentence of ``summary.txt``:
+
+1. *Neighbouring periodic motion on both sections* — the chosen preset (default
+   ``neighboring_p2``: N-2, two clusters of 21 points on Σ_μ, two points on Σ_M).
+2. *A jump and hysteresis* — run-up and run-down sweeps over Ω of the showcase case.
+3. *Coexisting attractors* — the basin map of the showcase case where a smooth N-1 and a
+   contact-losing N-2 coexist (Ω = 1.7).
+4. *The dendrogram* — the showcase's attractors tracked over the sweep's values, with the
+   sweep's jumps as arrows.
+5. *Identification* — a damaged tooth and the stiffness harmonics fitted to one
+   combination cycle of a synthetic, noisy DTE record.
+6. The DTE time trace and spectrum of the chosen preset's motion.
+
+The showcase case of 2–4 is ``neighboring_p2`` (the seed pair in principal parametric
+resonance with a 1 μm one-per-revolution pinion deviation, r = 21) whatever ``--preset``
+says: the preset chooses the case of 1 and 6 (``--preset seed`` gives the seed table's
+case, r = 546).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+SHOWCASE = "neighboring_p2"
+SWEEP_RANGE = (1.1, 2.3)  # Ω: both jumps of the showcase (fold ≈ 1.23, doubling ≈ 1.88) inside
+BASIN_OMEGA = 1.7  # where the N-1 and the N-2 coexist
+
+
+def _fit_example():
+    """The identification example of the demo and notebooks/identification.ipynb: a 19/21
+    pair with pinion tooth 7 damaged (8 μm) and 1 μm random errors elsewhere, one
+    combination cycle of DTE at 16 samples per mesh with 0.2 μm noise; the template knows
+    nothing of the deviations and half the stiffness fluctuation."""
+    import numpy as np
+
+    import gearjax as gj
+
+    Zp, Zg = 19, 21
+    truth = gj.GearPair(Zp=Zp, Zg=Zg, Fm=2000.0, omega_m=8000.0, stiffness_harmonics=(0.25, 0.1),
+                        stiffness_phases=(0.3, -1.0), te_harmonics=(1e-6,), te_phases=(0.5,),
+                        delta_p=gj.pitch.random(Zp, 1e-6, seed=1) + gj.pitch.damaged_tooth(Zp, 7, 8e-6),
+                        delta_g=gj.pitch.random(Zg, 1e-6, seed=2))
+    m = truth.nondim()
+    full = gj.synthetic_record(truth, [float(m.Fm) + 1.0, 0.0], 60 + truth.r, 16, noise=0.2e-6,
+                               seed=3)
+    i = 60 * 16  # the record starts at mesh 60, after the start-up transient
+    record = gj.TERecord(full.t[i:] - full.t[i], full.values[i:], omega_m=full.omega_m,
+                         first_mesh=60)
+    template = truth.replace(stiffness_harmonics=(0.125, 0.0), stiffness_phases=(0.0, 0.0),
+                             delta_p=np.zeros(Zp), delta_g=np.zeros(Zg))
+    return truth, record, template
+
+
+def _intervals(text):
+    return [tuple(map(float, iv)) for iv in json.loads(text)]
+
+
+def _jumps(sw, direction):
+    """(Ω where the jump is reported, label before, label after) of one sweep direction; the
+    labels are the nearest settled (non-``aperiodic``) ones on either side, since the values
+    next to a bifurcation are often still converging."""
+    import numpy as np
+
+    p = np.asarray(sw[sw.attrs["param"]].values)
+    lab = np.asarray(sw["label"].sel(direction=direction).values).astype(str)
+
+    def settled(idx):
+        for i in idx:
+            if lab[i] not in ("aperiodic", ""):
+                return lab[i]
+        return lab[idx[0]] if len(idx) else "?"
+
+    out = []
+    for w in json.loads(sw.attrs[f"jumps_{direction}"]):
+        below = [i for i in range(len(p) - 1, -1, -1) if p[i] < w]
+        above = [i for i in range(len(p)) if p[i] > w]
+        lo, hi = settled(below), settled(above)
+        out.append((float(w), lo, hi) if direction == "up" else (float(w), hi, lo))
+    return out
+
+
+def _sweep_sentence(sw):
+    ups, downs = _jumps(sw, "up"), _jumps(sw, "down")
+    hyst = _intervals(sw.attrs["hysteresis"])
+    lo, hi = float(sw[sw.attrs["param"]].values[0]), float(sw[sw.attrs["param"]].values[-1])
+    parts = [f"Jump and hysteresis: sweeping Ω from {lo:g} to {hi:g} and back (each value starting "
+             f"from the previous end state),"]
+    if ups:
+        parts.append("the run-up jumps " + ", ".join(f"{a} → {b} at Ω ≈ {w:.3g}" for w, a, b in ups))
+    else:
+        parts.append("the run-up never jumps")
+    if downs:
+        parts.append("and the run-down " + ", ".join(f"{a} → {b} at Ω ≈ {w:.3g}" for w, a, b in downs))
+    else:
+        parts.append("and the run-down never jumps")
+    wide = [iv for iv in hyst if iv[1] > iv[0]]
+    if wide:
+        main = max(wide, key=lambda iv: iv[1] - iv[0])
+        tail = (f"; in between, Ω ∈ [{main[0]:.3g}, {main[1]:.3g}], the motion depends on the "
+                f"direction of the sweep (hysteresis)")
+    else:
+        tail = "; the branches agree everywhere (no hysteresis)"
+    return " ".join(parts) + tail + "."
+
+
+def _basin_sentence(bds):
+    import numpy as np
+
+    A = bds.sizes["attractor"]
+    f = np.asarray(bds["fraction"].values)
+    lost = np.asarray(bds["contact_lost"].values) if "contact_lost" in bds else np.full(A, np.nan)
+    order = np.argsort(-f)
+    items = []
+    for a in order:
+        what = (f" (contact lost {lost[a]:.0%} of the time)" if np.isfinite(lost[a]) else "")
+        items.append(f"{100 * f[a]:.3g} % on {bds['label'].values[a]}{what}")
+    return (f"Coexisting attractors: at Ω = {float(bds.attrs.get('Omega', BASIN_OMEGA)):g} the "
+            f"{bds.sizes['v'] * bds.sizes['x']} start states of the grid settle "
+            + ", ".join(items) + "; which one a gear pair ends on depends on where a disturbance "
+            f"leaves it (basin entropy {float(bds.attrs.get('basin_entropy', float('nan'))):.2f}).")
+
+
+def _dendrogram_sentence(tr):
+    import numpy as np
+
+    events = json.loads(tr.attrs["events"])
+    p = np.asarray(tr[tr.attrs["param"]].values)
+    n_alive = np.asarray(tr["present"].values).sum(1)
+    said = []
+    for e in events:
+        if e["type"] in ("birth", "death"):
+            other = e.get("previous", e.get("next"))
+            a, b = sorted((other, e["param"]))
+            said.append(f"{e['label']} #{e['attractor']} {'born' if e['type'] == 'birth' else 'dies'} "
+                        f"between Ω = {a:.3g} and {b:.3g}")
+    k = int(n_alive.max())
+    where = p[n_alive == k]
+    return (f"Dendrogram: tracking the attractors over Ω {p[0]:g}–{p[-1]:g} ("
+            f"{tr.sizes['ic']} states per value plus seeds) shows "
+            + ("; ".join(said) if said else "no births or deaths")
+            + f"; up to {k} attractors coexist (Ω {where.min():.3g}–{where.max():.3g}).")
+
+
+def run(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    import gearjax as gj
+    from gearjax import plot
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    times = {}
+
+    def lap(name, t):
+        times[name] = round(time.perf_counter() - t, 1)
+        print(f"  {name}: {times[name]:.1f} s", flush=True)
+
+    pair = gj.presets.get(args.preset)
+    model = pair.nondim()
+    r = model.r
+    y0 = jnp.asarray(gj.presets.initial_state(pair))
+    tc = args.transient_cycles if args.transient_cycles is not None else max(2, -(-300 // r))
+    n_trans = tc * r
+    n_keep = max(args.cycles * r, 2 * r)
+    show = gj.presets.get(SHOWCASE).nondim()
+    values = np.linspace(*SWEEP_RANGE, int(args.sweep_points)) if args.sweep_points > 0 else None
+    print(f"gearjax demo → {out}/: preset {args.preset!r} (r = {r}, Ω = {float(model.Omega):.4g}), "
+          f"showcase {SHOWCASE!r} (r = {show.r})", flush=True)
+    sentences, names = [], []
+
+    # 5 (started first): the identification runs in a thread while the rest computes; it
+    # is mostly compilation, which leaves the GIL to the main thread
+    fit_job = None
+    if args.fit:
+        from concurrent.futures import ThreadPoolExecutor
+
+        def identify():
+            t = time.perf_counter()
+            truth, record, template = _fit_example()
+            return truth, gj.fit(record, template, initial="template"), time.perf_counter() - t
+
+        pool = ThreadPoolExecutor(1)
+        fit_job = pool.submit(identify)
+        pool.shutdown(wait=False)
+
+    # 1. the motion of the preset on both sections
+    t = time.perf_counter()
+    mo = gj.classify(model, y0, n_transient=n_trans, n_keep=n_keep)
+    micro = np.asarray(mo.points)
+    y_first = jnp.asarray(micro[0]) if np.all(np.isfinite(micro[0])) else y0
+    # one trajectory for the spectrum (whole combination cycles: the sidebands fall on
+    # bins) and the time trace (its first 40 meshes)
+    n_spec = r * max(1, -(-42 // r)) if r > 1 else 64
+    traj_spec = gj.simulate(model, y_first, n_spec, samples_per_mesh=32, start=mo.first)
+    first40 = np.asarray(traj_spec.mesh) < mo.first + 40
+    traj = type(traj_spec)(*(np.asarray(a)[first40] for a in traj_spec[:-1]), traj_spec.status)
+    spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == 0 else None
+    fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
+    fig.savefig(out / "identification.png", dpi=130)
+    plt.close(fig)
+    names.append("identification.png")
+    contact = np.asarray(mo.contact)
+    impacts = float(mo.impacts)
+    status = gj._engine.STATUS_NAMES[int(mo.status)]
+    sizes = [int(c) for c in np.atleast_1d(mo.cluster_sizes) if c > 0]
+    if int(mo.micro_period) > 0:
+        npm = (f"Motion of preset '{args.preset}' (Ω = {float(model.Omega):.3g}): {mo.label} — it "
+               f"repeats after p = {int(mo.micro_period)} meshes, i.e. {int(mo.macro_period)} "
+               f"combination cycle(s) of r = {r}; on the per-mesh section Σ_μ its points form "
+               f"{int(mo.n_clusters)} cluster(s) of {', '.join(map(str, sizes[:6]))}"
+               f"{', …' if len(sizes) > 6 else ''} points, on the per-cycle section Σ_M "
+               f"{int(mo.macro_period)} point(s); contact is lost {contact[1]:.0%} of the time"
+               + (f", back-side {contact[2]:.0%}" if contact[2] > 0 else "") + ".")
+    else:
+        npm = (f"Motion of preset '{args.preset}' (Ω = {float(model.Omega):.3g}): {mo.label} — no "
+               f"period within {n_keep} meshes; contact is lost {contact[1]:.0%} of the time.")
+    sentences.append(npm)
+    lap("sections", t)
+
+    # 2. run-up and run-down: a jump and hysteresis
+    sw = None
+    if values is not None:
+        t = time.perf_counter()
+        sw = gj.sweep(show, "Omega", values, "both", n_keep=4 * show.r)  # two N-2 periods
+        gj.save(sw, out / "sweep.nc")
+        fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+        _draw_sweep(sw, ax)
+        fig.savefig(out / "bifurcation.png", dpi=130)
+        plt.close(fig)
+        names += ["bifurcation.png", "sweep.nc"]
+        sentences.append(_sweep_sentence(sw))
+        lap("sweep", t)
+
+    # 3. basins of coexisting attractors
+    bds = None
+    if args.basin_points > 0:
+        t = time.perf_counter()
+        n = int(args.basin_points)
+        bds = gj.basins(show.replace(Omega=BASIN_OMEGA), x=(-2.0, 4.0, n), v=(-2.0, 2.0, n))
+        bds.attrs["Omega"] = BASIN_OMEGA
+        gj.save(bds, out / "basins.nc")
+        fig, ax = plt.subplots(figsize=(6.8, 5), constrained_layout=True)
+        plot.basins(bds, ax=ax, title=f"'{SHOWCASE}' at Ω = {BASIN_OMEGA}: which motion each start "
+                    f"state reaches ({n} × {n} states at mesh 0, Σ_M)")
+        fig.savefig(out / "basins.png", dpi=130)
+        plt.close(fig)
+        names += ["basins.png", "basins.nc"]
+        sentences.append(_basin_sentence(bds))
+        lap("basins", t)
+
+    # 4. the dendrogram over the sweep's values
+    tr = None
+    if args.dendrogram_ics > 0 and values is not None:
+        t = time.perf_counter()
+        tr = gj.track_attractors(show, "Omega", values, ics=int(args.dendrogram_ics))
+        gj.save(tr, out / "tracking.nc")
+        fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
+        plot.dendrogram(tr, sweep=sw, ax=ax, title=f"'{SHOWCASE}': attractors against Ω, "
+                        f"{int(args.dendrogram_ics)} states per value; arrows: the sweep's jumps")
+        ax.set_yscale("log")  # smooth (≈ 0.2 b) and violent (tens of b) motions on one axis
+        fig.savefig(out / "dendrogram.png", dpi=130)
+        plt.close(fig)
+        names += ["dendrogram.png", "tracking.nc"]
+        sentences.append(_dendrogram_sentence(tr))
+        lap("dendrogram", t)
+
+    # 5. identification from a synthetic record (computed in its thread)
+    res = truth = None
+    if fit_job is not None:
+        t = time.perf_counter()
+        truth, res, fit_s = fit_job.result()
+        fig = plot.fit(res, truth=truth)
+        fig.suptitle("identification: one combination cycle (399 meshes) of DTE with 0.2 μm noise; "
+                     "pinion tooth 7 damaged (8 μm)", fontsize=9)
+        fig.savefig(out / "fit.png", dpi=120)
+        plt.close(fig)
+        names.append("fit.png")
+        dp, se = res.value("delta_p"), res.se("delta_p")
+        worst = int(np.argmax(np.abs(dp)))
+        true_w = 1e6 * (truth.delta_p[worst] - truth.delta_g.mean())
+        k1, k1se = res.value("stiffness_harmonics")[0], res.se("stiffness_harmonics")[0]
+        sentences.append(
+            f"Identification: from one combination cycle ({truth.r} meshes) of DTE with 0.2 μm "
+            f"noise, the fit (converged: {res.converged}) points at pinion tooth {worst} with "
+            f"{dp[worst] * 1e6:.2f} ± {se[worst] * 1e6:.2f} μm (true {true_w:.2f} μm) and finds "
+            f"κ1 = {k1:.4f} ± {k1se:.4f} (true 0.25), starting from no deviations and κ1 = 0.125.")
+        lap("identification", t)
+        times["identification (in its thread)"] = round(fit_s, 1)
+
+    # the overview figure
+    _overview(out / "demo.png", args.preset, pair, model, mo, traj, sw, bds, tr, res, truth)
+    names.insert(0, "demo.png")
+
+    wall = time.perf_counter() - t0
+    summary = {
+        "preset": args.preset, "showcase": SHOWCASE, "r": r, "Omega": float(model.Omega),
+        "omega_m_rad_s": pair.omega_m, "transient_meshes": n_trans, "kept_meshes": n_keep,
+        "contact_fraction": {"forward": contact[0], "lost": contact[1], "back": contact[2]},
+        "contact_loss_fraction": contact[1], "back_side_fraction": contact[2],
+        "impacts_per_mesh": impacts, "status": status,
+        "motion": {"label": str(mo.label), "micro_period": int(mo.micro_period),
+                   "macro_period": int(mo.macro_period), "n_clusters": int(mo.n_clusters),
+                   "cluster_sizes": sizes, "cluster_spread_b": float(mo.cluster_spread),
+                   "residual": float(mo.residual)},
+        "dte_range_um": [float(model.to_si(x=np.nanmin(micro[:, 0])).x),
+                         float(model.to_si(x=np.nanmax(micro[:, 0])).x)],
+        "sentences": sentences, "seconds": times, "wall_s": round(wall, 1),
+    }
+    if sw is not None:
+        summary["sweep"] = {"jumps_up": _jumps(sw, "up"), "jumps_down": _jumps(sw, "down"),
+                            "hysteresis": _intervals(sw.attrs["hysteresis"])}
+    if bds is not None:
+        summary["basins"] = {f"{bds['label'].values[a]}#{a}": float(bds["fraction"][a])
+                             for a in range(bds.sizes["attractor"])}
+    if tr is not None:
+        summary["dendrogram_events"] = json.loads(tr.attrs["events"])
+    if res is not None:
+        summary["fit_damaged_tooth"] = {"worst_pinion_tooth": worst, "converged": bool(res.converged),
+                                        "delta_p_um": float(dp[worst] * 1e6),
+                                        "se_um": float(se[worst] * 1e6),
+                                        "kappa1": float(k1), "kappa1_se": float(k1se)}
+    summary = json.loads(json.dumps(summary, default=float))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    head = [
+        f"gearjax demo — preset '{args.preset}' (showcase of the sweep, basins and dendrogram: "
+        f"'{SHOWCASE}')",
+        f"  combination period r       : {r} meshes",
+        f"  mesh frequency             : omega_m = {pair.omega_m:.6g} rad/s, Omega = {float(model.Omega):.6g}",
+        f"  meshes simulated           : {n_trans} transient + {n_keep} kept",
+        f"  contact fwd / lost / back  : {contact[0]:.4f} / {contact[1]:.4f} / {contact[2]:.4f}",
+        f"  impacts per mesh           : {impacts:.4f}",
+        f"  trajectory status          : {status}",
+        f"  identified motion          : {plot.verdict(mo)}",
+        "",
+        "What the figures show:",
+    ]
+    body = [f"- {s}" for s in sentences]
+    tail = ["", f"wall time: {wall:.1f} s (" + ", ".join(f"{k} {v:g} s" for k, v in times.items())
+            + ")"]
+    text = "\n".join(head + body + tail) + "\n"
+    (out / "summary.txt").write_text(text)
+    print(text)
+    print("wrote " + ", ".join(str(out / n) for n in names + ["summary.txt", "summary.json"]))
+    return 0
+
+
+def _draw_sweep(sw, ax, small=False):
+    from gearjax import plot
+
+    plot.bifurcation(sw, ax=ax, title=None if small else
+                     "run-up (blue) and run-down (red) of '%s': Σ_μ points after each value's "
+                     "transient" % SHOWCASE)
+    for k, (a, b) in enumerate(_intervals(sw.attrs["hysteresis"])):
+        if b > a:
+            ax.axvspan(a, b, color="0.85", zorder=0, label="hysteresis" if k == 0 else None)
+    for d, c in (("up", "tab:blue"), ("down", "tab:red")):
+        for w, _, _ in _jumps(sw, d):
+            ax.axvline(w, color=c, lw=0.8, ls=":")
+    ax.legend(loc="upper left", fontsize=7, markerscale=2)
+
+
+def _overview(path, preset, pair, model, mo, traj, sw, bds, tr, res, truth):
+    """demo.png: the six results on one page (the README's figure)."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from gearjax import plot
+
+    fig, axs = plt.subplots(2, 3, figsize=(16, 9.2), constrained_layout=True)
+    (a, b, c), (d, e, f) = axs
+    plot.motion(mo, model, ax=a, title=False)
+    a.set_title(f"(a) '{preset}' on both sections: {mo.label}\n" + plot.verdict(mo).split(";")[0]
+                .split(": ", 1)[-1], fontsize=9)
+    if sw is not None:
+        _draw_sweep(sw, b, small=True)
+        b.set_title("(b) run-up / run-down over Ω: jumps (dotted) and hysteresis (grey)", fontsize=9)
+    else:
+        b.set_axis_off()
+    if bds is not None:
+        plot.basins(bds, ax=c, title=f"(c) basins at Ω = {BASIN_OMEGA}: coexisting attractors")
+    else:
+        c.set_axis_off()
+    if tr is not None:
+        plot.dendrogram(tr, sweep=sw, ax=d, title="(d) dendrogram: births, deaths, coexistence; "
+                        "arrows: the sweep's jumps")
+        d.set_yscale("log")
+    else:
+        d.set_axis_off()
+    if res is not None:
+        g = "delta_g" if res.gauge and res.gauge.startswith("sum of delta_g") else "delta_p"
+        shift = float(np.mean(getattr(truth, g)))
+        val, se = res.value("delta_p") * 1e6, res.se("delta_p") * 1e6
+        i = np.arange(len(val))
+        e.errorbar(i, val, yerr=2 * se, fmt="o", ms=3.5, capsize=2, color="C0", label="fitted ± 2σ")
+        e.plot(i, (np.asarray(truth.delta_p) - shift) * 1e6, "x", color="C3", ms=6, label="true")
+        e.axhline(0, color="k", lw=0.5)
+        e.set_xlabel("pinion tooth")
+        e.set_ylabel("δ_p [μm]")
+        e.legend(fontsize=7)
+        e.set_title(f"(e) identification from a noisy DTE record: the damaged tooth\n"
+                    f"κ1 = {res.value('stiffness_harmonics')[0]:.4f} (true 0.25)", fontsize=9)
+    else:
+        e.set_axis_off()
+    plot.time_trace(traj, model, si=True, ax=f)
+    f.set_title(f"(f) '{preset}': DTE over 40 meshes, ω_m = {pair.omega_m:.4g} rad/s", fontsize=9)
+    fig.suptitle("gearjax demo", fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
