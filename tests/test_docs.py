@@ -1,0 +1,52 @@
+"""The documentation: the API reference builds from the docstrings with every reference
+resolved (``mkdocs build --strict``), covers every public name, and the README's links
+point at files that exist."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _public_names():
+    src = (ROOT / "gearjax" / "__init__.py").read_text()
+    return sorted(set(re.findall(r"^from \.\w+ import (\w+) as \1\b", src, re.M)))
+
+
+def test_api_reference_builds_strictly(tmp_path):
+    """A broken cross-reference, a missing object or a dead link between pages is a warning,
+    and --strict turns every warning into a failed build."""
+    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d",
+                           str(tmp_path / "site")], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    page = (tmp_path / "site" / "api" / "sections" / "index.html").read_text()
+    assert "classify" in page and "micro period p" in page  # rendered from the docstring
+
+
+def test_api_reference_covers_every_public_name():
+    text = "\n".join(p.read_text() for p in (ROOT / "docs" / "api").glob("*.md"))
+    documented = set(re.findall(r"^::: gearjax\.(\w+)", text, re.M))
+    missing = [n for n in _public_names() if n not in documented]
+    assert not missing, f"public names without an API entry: {missing}"
+    assert len(_public_names()) > 40
+    for module in ("gearjax._pitch", "gearjax.presets", "gearjax.plot"):
+        assert f"::: {module}" in text
+
+
+def test_cli_page_lists_every_command():
+    from gearjax import _cli
+
+    src = Path(_cli.__file__).read_text()
+    commands = re.findall(r'sub\.add_parser\("(\w+)"', src)
+    page = (ROOT / "docs" / "api" / "cli.md").read_text()
+    assert commands and all(f"`gearjax {c}`" in page for c in commands)
+
+
+def test_readme_links_exist():
+    text = (ROOT / "README.md").read_text()
+    links = [m for m in re.findall(r"\]\(([^)#\s]+)", text) if not m.startswith("http")]
+    assert links
+    missing = [m for m in links if not (ROOT / m).exists()]
+    assert not missing, f"README links to missing files: {missing}"
