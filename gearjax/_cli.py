@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 
@@ -15,24 +14,97 @@ def _demo(args) -> int:
     return _demo.run(args)
 
 
+def _read_config(path):
+    """The options in a JSON (``.json``) or TOML (``.toml``) file, as a dict."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"--config {str(path)!r}: no such file")
+    kind = "TOML" if p.suffix.lower() == ".toml" else "JSON"
+    if p.suffix.lower() not in (".json", ".toml"):
+        raise ValueError(f"--config {str(path)!r}: the file must end in .json or .toml, got "
+                         f"{p.suffix or 'no suffix'!r}")
+    try:
+        if kind == "TOML":
+            import tomllib
+
+            cfg = tomllib.loads(p.read_text())
+        else:
+            cfg = json.loads(p.read_text())
+    except (json.JSONDecodeError, ValueError) as exc:  # tomllib.TOMLDecodeError is a ValueError
+        raise ValueError(f"--config {str(path)!r}: not valid {kind} ({exc})") from None
+    if not isinstance(cfg, dict):
+        raise ValueError(f"--config {str(path)!r}: must hold a {kind} table of options, got "
+                         f"{type(cfg).__name__}")
+    return cfg
+
+
+def _check_option(name, value, action, path):
+    """A config value against its command-line option: type, number of items, choices."""
+    where = f"{name} = {value!r} in {path}"
+    if action is None:
+        return value
+    if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: must be true or false")
+        return value
+    if isinstance(action, argparse._AppendAction):  # e.g. basins' --param NAME VALUE, repeated
+        if not (isinstance(value, list) and all(isinstance(v, list) and len(v) == action.nargs
+                                                for v in value)):
+            raise ValueError(f"{where}: must be a list of [{', '.join(action.metavar or ())}] "
+                             f"pairs" if action.metavar else f"{where}: must be a list of lists")
+        return value
+    items = value if action.nargs not in (None, "?") else [value]
+    if action.nargs not in (None, "?"):
+        if not isinstance(value, list):
+            raise ValueError(f"{where}: must be a list of {action.nargs} values")
+        if isinstance(action.nargs, int) and len(value) != action.nargs:
+            raise ValueError(f"{where}: must hold {action.nargs} values, got {len(value)}")
+    for v in items:
+        if action.type in (int, float):
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and (
+                action.type is float or float(v).is_integer())
+            if not ok:
+                raise ValueError(f"{where}: must be {'an integer' if action.type is int else 'a number'}")
+        elif action.type is None and action.choices is None and action.nargs in (None, "?") \
+                and not isinstance(v, str):
+            raise ValueError(f"{where}: must be a string")
+        if action.choices is not None and v not in action.choices:
+            raise ValueError(f"{where}: allowed: {sorted(action.choices)}")
+    if action.type in (int, float) and action.nargs in (None, "?"):
+        return action.type(value)
+    return value
+
+
 def _apply_config(args, allowed):
-    """Options from the JSON file ``args.config`` (keys spelt with _), checked against
-    ``allowed``."""
+    """Options from ``args.config`` (a JSON or TOML file, keys spelt with _), checked
+    against ``allowed`` and against the type and choices of the command-line option of the
+    same name. Options given on the command line win over the file."""
     if not args.config:
         return
-    try:
-        cfg = json.loads(Path(args.config).read_text())
-    except FileNotFoundError:
-        raise ValueError(f"--config {args.config!r}: no such file") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--config {args.config!r}: not valid JSON ({exc})") from None
-    if not isinstance(cfg, dict):
-        raise ValueError(f"--config {args.config!r}: must hold a JSON object, got {type(cfg).__name__}")
+    cfg = _read_config(args.config)
     unknown = set(cfg) - set(allowed)
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: {sorted(allowed)}")
+    actions = getattr(args, "_actions", {})
+    given = getattr(args, "_given", set())
     for k, v in cfg.items():
-        setattr(args, k, v)
+        v = _check_option(k, v, actions.get(k), args.config)
+        if k not in given:
+            setattr(args, k, v)
+
+
+def _given_options(parser, argv):
+    """The dests of the options that appear on the command line ``argv``."""
+    flags = {}
+    for act in parser._actions:
+        for o in act.option_strings:
+            flags[o] = act.dest
+    given = set()
+    for tok in argv:
+        name = tok.split("=", 1)[0]
+        if name in flags:
+            given.add(flags[name])
+    return given
 
 
 def _bifurcation_figure(ds, path, title):
@@ -397,7 +469,7 @@ def _dendrogram_cmd(args) -> int:
     return 0 if tr.attrs["complete"] else 130
 
 
-def main(argv=None) -> int:
+def _parser():
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="the phenomena in about 90 s: neighbouring periodic motion on "
@@ -421,7 +493,7 @@ def main(argv=None) -> int:
     d.add_argument("--no-fit", dest="fit", action="store_false",
                    help="skip the identification example (fit.png)")
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")
-    b.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    b.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
     b.add_argument("--preset", default="seed", help="preset name (default: seed)")
     b.add_argument("--param", help="parameter: nondimensional (Omega, Fm, zeta, kappa1, e1, …, "
                    "pitch_scale) or SI (omega_m [rad/s], backlash [m], k0, m_eq)")
@@ -438,7 +510,7 @@ def main(argv=None) -> int:
                    "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
     b.add_argument("--out", default="gearjax-bifurcation", help="output folder")
     c = sub.add_parser("basins", help="a basin map: data (.npz) and figure (.png)")
-    c.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    c.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
     c.add_argument("--preset", default="bistable", help="preset name (default: bistable)")
     c.add_argument("--param", nargs=2, action="append", metavar=("NAME", "VALUE"),
                    help="set a parameter (repeatable): nondimensional (Omega, Fm, zeta, kappa1, "
@@ -478,7 +550,7 @@ def main(argv=None) -> int:
     f.add_argument("--out", default="gearjax-fit", help="output folder")
     k = sub.add_parser("continue", help="continue a periodic orbit in a parameter: branches "
                        "(.npz), events (.json) and a figure")
-    k.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    k.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
     k.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
     k.add_argument("--param", default="Omega", help="nondimensional parameter: Omega, zeta, Fm, "
                    "kappa1, e1, … (default Omega)")
@@ -494,7 +566,7 @@ def main(argv=None) -> int:
     k.add_argument("--out", default="gearjax-continue", help="output folder")
     g = sub.add_parser("dendrogram", help="attractors tracked across a parameter: data (.npz), "
                        "events, summary and the dendrogram figure")
-    g.add_argument("--config", help="a JSON file with any of the options below (keys with _)")
+    g.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
     g.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
     g.add_argument("--param", default="Omega", help="parameter, as for bifurcation (default Omega)")
     g.add_argument("--start", type=float)
@@ -510,7 +582,23 @@ def main(argv=None) -> int:
     g.add_argument("--scheduler", help="track on a Dask cluster (every value's fixed states on "
                    "the workers): the scheduler's address (tcp://host:8786) or its scheduler "
                    "file (.json); needs gearjax[distributed]")
+    return parser, sub
+
+
+def _parse(argv=None):
+    """The parsed command line, with each option's argparse action (``_actions``) and the
+    options given on the command line (``_given``) for the config files' checks."""
+    parser, sub = _parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    sp = sub.choices[args.command]
+    args._actions = {a.dest: a for a in sp._actions}
+    args._given = _given_options(sp, argv)
+    return args
+
+
+def main(argv=None) -> int:
+    args = _parse(argv)
     try:
         if args.command == "continue":
             return _continue_cmd(args)

@@ -194,6 +194,11 @@ def test_cli_bifurcation_writes_data_and_figure_and_reuses_chunks(tmp_path):
     cfg.write_text(json.dumps({"preset": "perfect_p2", "param": "Omega", "start": 2.0, "stop": 2.0,
                                "num": 1, "ics": 4, "n_transient": 50, "out": str(tmp_path / "c")}))
     assert _cli.main(["bifurcation", "--config", str(cfg)]) == 0
+    toml = tmp_path / "cfg.toml"  # the same run from a TOML file gives the same data
+    toml.write_text('preset = "perfect_p2"\nparam = "Omega"\nstart = 2.0\nstop = 2.0\nnum = 1\n'
+                    f'ics = 4\nn_transient = 50\nout = "{tmp_path / "t"}"\n')
+    assert _cli.main(["bifurcation", "--config", str(toml)]) == 0
+    assert gj.load(tmp_path / "t" / "bifurcation.npz").equals(gj.load(tmp_path / "c" / "bifurcation.npz"))
     cfg.write_text(json.dumps({"param": "Omega", "colour": "red"}))
     assert _cli.main(["bifurcation", "--config", str(cfg)]) == 2
     assert _cli.main(["bifurcation", "--preset", "perfect_p2", "--param", "speed", "--start", "1",

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -166,3 +167,53 @@ def test_cli_resumes_after_a_real_sigint(tmp_path):
                                      "--chunk", "1", "--out", str(out)],
                          env=env, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "other settings" in bad.stderr
+
+
+def test_config_files_json_and_toml(tmp_path):
+    """--config takes JSON or TOML; both give the same options; the command line wins;
+    every bad value is refused with the key, the value and what is allowed."""
+    toml = tmp_path / "run.toml"
+    toml.write_text('preset = "perfect_p2"\nstart = 1.5\nstop = 2\nnum = 9\nics = 32\n'
+                    'sweep = false\nout = "here"\n')
+    js = tmp_path / "run.json"
+    js.write_text(json.dumps({"preset": "perfect_p2", "start": 1.5, "stop": 2, "num": 9,
+                              "ics": 32, "sweep": False, "out": "here"}))
+    allowed = {"preset", "param", "start", "stop", "num", "ics", "seeds", "sweep", "branches",
+               "out", "scheduler"}
+    got = []
+    for f in (toml, js):
+        args = _cli._parse(["dendrogram", "--config", str(f), "--num", "7"])
+        _cli._apply_config(args, allowed)
+        got.append((args.preset, args.start, args.stop, args.num, args.ics, args.sweep, args.out))
+    assert got[0] == got[1] == ("perfect_p2", 1.5, 2.0, 7, 32, False, "here")  # --num 7 wins
+    bad = [('num = "many"', "num = 'many'", "must be an integer"),
+           ("num = 2.5", "num = 2.5", "must be an integer"),
+           ("sweep = 1", "sweep = 1", "must be true or false"),
+           ("start = [1, 2]", "start = [1, 2]", "must be a number"),
+           ("preset = 3", "preset = 3", "must be a string"),
+           ("colour = 'red'", "unknown key(s) ['colour']", "allowed:"),
+           ("num = ", "not valid TOML", "run.toml")]
+    for line, what, allowed_text in bad:
+        toml.write_text(line + "\n")
+        args = _cli._parse(["dendrogram", "--config", str(toml)])
+        with pytest.raises(ValueError) as err:
+            _cli._apply_config(args, allowed)
+        assert what in str(err.value) and allowed_text in str(err.value), str(err.value)
+    # choices and lists of the basins command
+    b_allowed = {"preset", "param", "x", "v", "method", "section", "start", "chunk", "out",
+                 "max_meshes", "batch", "scheduler"}
+    for text, what in (('method = "fast"', "allowed: ['brute', 'cell']"),
+                       ("x = [-1, 3]", "must hold 3 values, got 2"),
+                       ('param = [["zeta"]]', "must be a list of [NAME, VALUE] pairs")):
+        toml.write_text(text + "\n")
+        with pytest.raises(ValueError, match=re.escape(what)):
+            _cli._apply_config(_cli._parse(["basins", "--config", str(toml)]), b_allowed)
+    toml.write_text('param = [["zeta", 0.05]]\nx = [-1, 3.5, 12]\nmethod = "cell"\n')
+    args = _cli._parse(["basins", "--config", str(toml)])
+    _cli._apply_config(args, b_allowed)
+    assert (args.param, args.x, args.method) == ([["zeta", 0.05]], [-1, 3.5, 12], "cell")
+    for name, what in (("run.yaml", "must end in .json or .toml"), ("none.toml", "no such file")):
+        if name == "run.yaml":
+            (tmp_path / name).write_text("a: 1\n")
+        with pytest.raises(ValueError, match=re.escape(what)):
+            _cli._apply_config(_cli._parse(["basins", "--config", str(tmp_path / name)]), b_allowed)
