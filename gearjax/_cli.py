@@ -492,6 +492,9 @@ def _parser():
                    help="random initial states per value of the dendrogram (0: none; default 16)")
     d.add_argument("--no-fit", dest="fit", action="store_false",
                    help="skip the identification example (fit.png)")
+    d.add_argument("--sequential", action="store_true",
+                   help="compute the identification after the rest instead of alongside it "
+                   "(slower; the baseline of benchmarks/demo.py)")
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")
     b.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
     b.add_argument("--preset", default="seed", help="preset name (default: seed)")

@@ -180,14 +180,14 @@ def run(args) -> int:
 
     # 5 (started first): the identification runs in a thread while the rest computes; it
     # is mostly compilation, which leaves the GIL to the main thread
-    fit_job = None
-    if args.fit:
-        from concurrent.futures import ThreadPoolExecutor
+    def identify():
+        t = time.perf_counter()
+        truth, record, template = _fit_example()
+        return truth, gj.fit(record, template, initial="template"), time.perf_counter() - t
 
-        def identify():
-            t = time.perf_counter()
-            truth, record, template = _fit_example()
-            return truth, gj.fit(record, template, initial="template"), time.perf_counter() - t
+    fit_job = None
+    if args.fit and not getattr(args, "sequential", False):
+        from concurrent.futures import ThreadPoolExecutor
 
         pool = ThreadPoolExecutor(1)
         fit_job = pool.submit(identify)
@@ -276,9 +276,9 @@ def run(args) -> int:
 
     # 5. identification from a synthetic record (computed in its thread)
     res = truth = None
-    if fit_job is not None:
+    if args.fit:
         t = time.perf_counter()
-        truth, res, fit_s = fit_job.result()
+        truth, res, fit_s = fit_job.result() if fit_job is not None else identify()
         fig = plot.fit(res, truth=truth)
         fig.suptitle("identification: one combination cycle (399 meshes) of DTE with 0.2 μm noise; "
                      "pinion tooth 7 damaged (8 μm)", fontsize=9)
@@ -295,7 +295,8 @@ def run(args) -> int:
             f"{dp[worst] * 1e6:.2f} ± {se[worst] * 1e6:.2f} μm (true {true_w:.2f} μm) and finds "
             f"κ1 = {k1:.4f} ± {k1se:.4f} (true 0.25), starting from no deviations and κ1 = 0.125.")
         lap("identification", t)
-        times["identification (in its thread)"] = round(fit_s, 1)
+        if fit_job is not None:
+            times["identification (in its thread)"] = round(fit_s, 1)
 
     # the overview figure
     _overview(out / "demo.png", args.preset, pair, model, mo, traj, sw, bds, tr, res, truth)

@@ -14,7 +14,9 @@ jax.config.update("jax_enable_x64", True)
 # The longest files first: `--dist loadfile` hands files to the two workers in collection
 # order, so the heaviest (the notebooks, each in its own kernel, ~4.5 min together) should
 # start first, and the many shorter files fill the other worker and the tail.
-_FIRST = ("test_notebooks.py", "test_scaling.py", "test_cli.py")
+# test_cli.py early: its demo test compiles the identification example's programs, which the
+# identification notebook (run last, see test_notebooks.py) then finds in the disk cache
+_FIRST = ("test_notebooks.py", "test_cli.py", "test_scaling.py")
 
 
 def pytest_collection_modifyitems(config, items):

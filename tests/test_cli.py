@@ -125,10 +125,11 @@ def test_cli_basins_writes_data_and_figure(tmp_path, capsys):
     assert rc == 2 and "lo must be < hi" in capsys.readouterr().err
 
 
-def test_cli_resumes_after_a_real_sigint(tmp_path):
+def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
     """A running `gearjax bifurcation` gets SIGINT once its first chunk is on disk: it keeps
     the finished chunks and says so; the same command again computes only the rest, and the
-    result equals an uninterrupted run's."""
+    result equals an uninterrupted run's. (The interrupted run is a real process; the rerun
+    and the reference run here, sharing one set of traced programs.)"""
     import signal
     import subprocess
     import sys
@@ -136,9 +137,10 @@ def test_cli_resumes_after_a_real_sigint(tmp_path):
 
     import numpy as np
 
+    args = ["bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "12",
+            "--ics", "4", "--n-transient", "200", "--n-keep", "16", "--chunk", "1"]
     cmd = [sys.executable, "-c", "import sys; from gearjax._cli import main; sys.exit(main(sys.argv[1:]))",
-           "bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "12",
-           "--ics", "4", "--n-transient", "200", "--n-keep", "16", "--chunk", "1"]
+           *args]
     env = {**os.environ, "GEARJAX_CPU_DEVICES": "1"}
     out = tmp_path / "run"
     proc = subprocess.Popen(cmd + ["--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
@@ -152,21 +154,20 @@ def test_cli_resumes_after_a_real_sigint(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted: keeping" in err and 1 <= len(kept) < 12
     stamps = {p.name: p.stat().st_mtime_ns for p in kept}
-    again = subprocess.run(cmd + ["--out", str(out)], env=env, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stderr[-2000:]
+    assert _cli.main(args + ["--out", str(out)]) == 0  # the same command again
     assert len(list(chunks.glob("chunk_*.npz"))) == 12
     assert {p.name: p.stat().st_mtime_ns for p in kept} == stamps  # reused, not recomputed
     whole = tmp_path / "whole"
-    assert _cli.main(cmd[3:] + ["--out", str(whole)]) == 0
+    assert _cli.main(args + ["--out", str(whole)]) == 0
     a, b = gj.load(out / "bifurcation.npz"), gj.load(whole / "bifurcation.npz")
     np.testing.assert_array_equal(a["x"].values, b["x"].values)
     np.testing.assert_array_equal(a["label"].values, b["label"].values)
     assert a.attrs["complete"] == 1
     # other settings into the same folder are refused, not mixed in
-    bad = subprocess.run(cmd[:-6] + ["--ics", "8", "--n-transient", "200", "--n-keep", "16",
-                                     "--chunk", "1", "--out", str(out)],
-                         env=env, capture_output=True, text=True, timeout=600)
-    assert bad.returncode == 2 and "other settings" in bad.stderr
+    capsys.readouterr()
+    assert _cli.main(args[:-8] + ["--ics", "8", "--n-transient", "200", "--n-keep", "16",
+                                  "--chunk", "1", "--out", str(out)]) == 2
+    assert "other settings" in capsys.readouterr().err
 
 
 def test_config_files_json_and_toml(tmp_path):

@@ -7,7 +7,9 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+# identification last: it fits the demo's example, whose compiled programs the demo test
+# (test_cli.py, started at the same time on the other worker) leaves in the disk cache
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"), key=lambda p: (p.stem == "identification", p.name))
 
 
 @pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.name)

@@ -20,7 +20,7 @@ ICS = np.array([[1.5, 0.0], [3.0, 0.0], [0.0, 0.5], [-1.0, 1.0]])
 VALS = [1.5, 1.7, 1.9, 2.0, 2.2, 2.4]
 
 
-def test_two_devices_give_the_one_device_results(tmp_path):
+def _one_and_two_devices(tmp_path, *mode):
     # the same script with one CPU device and with two forced host devices, side by side
     procs = {}
     for n in (1, 2):
@@ -28,13 +28,14 @@ def test_two_devices_give_the_one_device_results(tmp_path):
         flags = re.sub(r"--xla_force_host_platform_device_count=\S+", "", env.get("XLA_FLAGS", ""))
         env["XLA_FLAGS"] = (flags + f" --xla_force_host_platform_device_count={n}").strip()
         env["JAX_PLATFORMS"] = "cpu"
-        procs[n] = subprocess.Popen([sys.executable, str(SCRIPT), str(tmp_path / f"d{n}.npz")],
+        procs[n] = subprocess.Popen([sys.executable, str(SCRIPT), str(tmp_path / f"d{n}.npz"), *mode],
                                     env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for n, p in procs.items():
         out, err = p.communicate(timeout=900)
         assert p.returncode == 0, err[-3000:]
     one, two = np.load(tmp_path / "d1.npz"), np.load(tmp_path / "d2.npz")
     assert int(one["devices"]) == 1 and int(two["devices"]) == 2
+    assert sorted(one.files) == sorted(two.files)
     for key in one.files:
         if key == "devices":
             continue
@@ -44,7 +45,22 @@ def test_two_devices_give_the_one_device_results(tmp_path):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=0, err_msg=key)
         else:
             np.testing.assert_array_equal(a, b, err_msg=key)  # bit for bit (NaN where failed)
-    # and the run did something: both kinds of motion at Ω = 1.8, several attractors
+    # and the run did something: periodic motions named in the diagram, states that moved
+    assert any(str(lab).startswith("P-") for lab in one["bif_label"].ravel())
+    assert np.all(one["iterate_status"] == 0) and np.ptp(one["iterate_y"][:, -1, 0]) > 0.1
+    return one
+
+
+def test_two_devices_give_the_one_device_results_engine_and_diagram(tmp_path):
+    """The default suite's check: the engine (13 states, an odd batch) and a bifurcation
+    diagram, one device against two, bit for bit."""
+    _one_and_two_devices(tmp_path, "quick")
+
+
+@pytest.mark.slow
+def test_two_devices_give_the_one_device_results(tmp_path):
+    """Everything that spreads over devices: also classify with λ and a basin map."""
+    one = _one_and_two_devices(tmp_path)
     assert set(one["classify_label"]) >= {"P-1", "P-2"}
     assert len(set(one["basin_label"])) >= 2
 
