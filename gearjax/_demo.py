@@ -365,8 +365,8 @@ def _draw_sweep(sw, ax, small=False):
         if b > a:
             ax.axvspan(a, b, color="0.85", zorder=0, label="hysteresis" if k == 0 else None)
     for d, c in (("up", "tab:blue"), ("down", "tab:red")):
-        for w, _, _ in _jumps(sw, d):
-            ax.axvline(w, color=c, lw=0.8, ls=":")
+        for k, (w, _, _) in enumerate(_jumps(sw, d)):
+            ax.axvline(w, color=c, lw=0.8, ls=":", label=f"run-{d} jump" if k == 0 else None)
     ax.legend(loc="upper left", fontsize=7, markerscale=2)
 
 

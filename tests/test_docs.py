@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -50,3 +52,19 @@ def test_readme_links_exist():
     assert links
     missing = [m for m in links if not (ROOT / m).exists()]
     assert not missing, f"README links to missing files: {missing}"
+
+
+@pytest.mark.slow
+def test_readme_python_runs(tmp_path, monkeypatch):
+    """Every ```python block of the README, in order in one namespace, as a new user pastes
+    them (about 40 s)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    monkeypatch.chdir(tmp_path)
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    assert len(blocks) >= 3
+    ns = {}
+    for i, block in enumerate(blocks):
+        exec(compile(block, f"README python block {i}", "exec"), ns)
+    assert ns["mo"].label[0] == "N-2"
