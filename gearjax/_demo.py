@@ -55,6 +55,31 @@ def _fit_example():
     return truth, record, template
 
 
+class _Background:
+    """``fn()`` in a daemon thread; ``result()`` waits for it and re-raises its error."""
+
+    def __init__(self, fn):
+        import threading
+
+        self._out = None
+        self._err = None
+
+        def work():
+            try:
+                self._out = fn()
+            except BaseException as exc:  # noqa: BLE001 — handed to result()
+                self._err = exc
+
+        self._thread = threading.Thread(target=work, name="gearjax-demo-fit", daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        if self._err is not None:
+            raise self._err
+        return self._out
+
+
 def _intervals(text):
     return [tuple(map(float, iv)) for iv in json.loads(text)]
 
@@ -156,6 +181,15 @@ def run(args) -> int:
     import gearjax as gj
     from gearjax import plot
 
+    for name, low, what in (("cycles", 1, ">= 1"), ("transient_cycles", 0, ">= 0"),
+                            ("sweep_points", 0, "0 (none) or >= 2"),
+                            ("basin_points", 0, "0 (none) or >= 2"),
+                            ("dendrogram_ics", 0, ">= 0")):
+        v = getattr(args, name)
+        if v is None and name == "transient_cycles":
+            continue
+        if v < low or (what.startswith("0 (none)") and v == 1):
+            raise ValueError(f"--{name.replace('_', '-')} must be {what}, got {v}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -187,11 +221,7 @@ def run(args) -> int:
 
     fit_job = None
     if args.fit and not getattr(args, "sequential", False):
-        from concurrent.futures import ThreadPoolExecutor
-
-        pool = ThreadPoolExecutor(1)
-        fit_job = pool.submit(identify)
-        pool.shutdown(wait=False)
+        fit_job = _Background(identify)  # a daemon thread: Ctrl-C or an error ends the demo at once
 
     # 1. the motion of the preset on both sections
     t = time.perf_counter()

@@ -151,7 +151,13 @@ def test_the_table_covers_the_api():
      "unknown param 'Omeg' for a Model; allowed: ['Omega'"),
     (["dendrogram", "--start", "1.0", "--stop", "1.2", "--num", "1"], "--num must be >= 2 values, got 1"),
     (["dendrogram", "--stop", "1.2"], "--start is required"),
-], ids=["preset", "bifurcation num", "bifurcation param", "dendrogram num", "dendrogram start"])
+    (["demo", "--sweep-points", "1"], "--sweep-points must be 0 (none) or >= 2, got 1"),
+    (["demo", "--basin-points", "-4"], "--basin-points must be 0 (none) or >= 2, got -4"),
+    (["demo", "--cycles", "0"], "--cycles must be >= 1, got 0"),
+    (["demo", "--preset", "nope"], "unknown preset 'nope'"),
+    (["basins", "--config", "nowhere.toml"], "--config 'nowhere.toml': no such file"),
+], ids=["preset", "bifurcation num", "bifurcation param", "dendrogram num", "dendrogram start",
+        "demo sweep points", "demo basin points", "demo cycles", "demo preset", "config file"])
 def test_cli_bad_input_is_one_clear_line(argv, match, tmp_path, capsys):
     rc = _cli.main(argv + ["--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
