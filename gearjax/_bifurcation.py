@@ -538,10 +538,7 @@ def save(ds, path, format: str | None = None) -> Path:
             if out[name].dtype.kind == "O":
                 out[name] = out[name].astype(str)
         out.attrs = {k: (int(v) if isinstance(v, (bool, np.bool_)) else v) for k, v in attrs.items()}
-        tmp = path.with_name("." + path.name + ".tmp")
-        out.to_netcdf(tmp, engine="h5netcdf")
-        tmp.replace(path)
-        return path
+        return _atomic(path, lambda tmp: out.to_netcdf(tmp, engine="h5netcdf"))
     arrays, meta = {}, {"attrs": attrs, "vars": {}, "coords": {}}
     for kind, items in (("vars", ds.data_vars), ("coords", ds.coords)):
         for name, da in items.items():
@@ -549,9 +546,19 @@ def save(ds, path, format: str | None = None) -> Path:
             vals = da.values
             arrays[key] = vals.astype(str) if vals.dtype.kind in "OU" else vals
             meta[kind][name] = list(da.dims)
-    tmp = path.with_name("." + path.name + ".tmp")  # written whole, then renamed: never half a file
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, __meta__=np.asarray(json.dumps(meta)), **arrays)
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, __meta__=np.asarray(json.dumps(meta)), **arrays)
+
+    return _atomic(path, write)
+
+
+def _atomic(path, write):
+    """``write(tmp)`` to a hidden file beside ``path``, then rename it to ``path``: a killed
+    run never leaves half a file (and globs for ``*.npz`` never see the temporary one)."""
+    tmp = path.with_name("." + path.name + ".tmp")
+    write(tmp)
     tmp.replace(path)
     return path
 

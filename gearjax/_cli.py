@@ -93,18 +93,14 @@ def _apply_config(args, allowed):
             setattr(args, k, v)
 
 
-def _given_options(parser, argv):
-    """The dests of the options that appear on the command line ``argv``."""
-    flags = {}
-    for act in parser._actions:
-        for o in act.option_strings:
-            flags[o] = act.dest
-    given = set()
-    for tok in argv:
-        name = tok.split("=", 1)[0]
-        if name in flags:
-            given.add(flags[name])
-    return given
+def _given_options(argv):
+    """The dests of the options given on the command line ``argv``: argparse itself parses
+    it again with every default suppressed (so abbreviations and ``--opt=value`` count)."""
+    parser, sub = _parser()
+    for sp in sub.choices.values():
+        for act in sp._actions:
+            act.default = argparse.SUPPRESS
+    return set(vars(parser.parse_args(argv))) - {"command"}
 
 
 def _bifurcation_figure(ds, path, title):
@@ -469,6 +465,9 @@ def _dendrogram_cmd(args) -> int:
     return 0 if tr.attrs["complete"] else 130
 
 
+_CONFIG_HELP = "a JSON or TOML file with any of the options below (keys with _; the command line wins)"
+
+
 def _parser():
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -496,7 +495,7 @@ def _parser():
                    help="compute the identification after the rest instead of alongside it "
                    "(slower; the baseline of benchmarks/demo.py)")
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")
-    b.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
+    b.add_argument("--config", help=_CONFIG_HELP)
     b.add_argument("--preset", default="seed", help="preset name (default: seed)")
     b.add_argument("--param", help="parameter: nondimensional (Omega, Fm, zeta, kappa1, e1, …, "
                    "pitch_scale) or SI (omega_m [rad/s], backlash [m], k0, m_eq)")
@@ -513,7 +512,7 @@ def _parser():
                    "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
     b.add_argument("--out", default="gearjax-bifurcation", help="output folder")
     c = sub.add_parser("basins", help="a basin map: data (.npz) and figure (.png)")
-    c.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
+    c.add_argument("--config", help=_CONFIG_HELP)
     c.add_argument("--preset", default="bistable", help="preset name (default: bistable)")
     c.add_argument("--param", nargs=2, action="append", metavar=("NAME", "VALUE"),
                    help="set a parameter (repeatable): nondimensional (Omega, Fm, zeta, kappa1, "
@@ -553,7 +552,7 @@ def _parser():
     f.add_argument("--out", default="gearjax-fit", help="output folder")
     k = sub.add_parser("continue", help="continue a periodic orbit in a parameter: branches "
                        "(.npz), events (.json) and a figure")
-    k.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
+    k.add_argument("--config", help=_CONFIG_HELP)
     k.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
     k.add_argument("--param", default="Omega", help="nondimensional parameter: Omega, zeta, Fm, "
                    "kappa1, e1, … (default Omega)")
@@ -569,7 +568,7 @@ def _parser():
     k.add_argument("--out", default="gearjax-continue", help="output folder")
     g = sub.add_parser("dendrogram", help="attractors tracked across a parameter: data (.npz), "
                        "events, summary and the dendrogram figure")
-    g.add_argument("--config", help="a JSON or TOML file with any of the options below (keys with _; the command line wins)")
+    g.add_argument("--config", help=_CONFIG_HELP)
     g.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
     g.add_argument("--param", default="Omega", help="parameter, as for bifurcation (default Omega)")
     g.add_argument("--start", type=float)
@@ -596,7 +595,7 @@ def _parse(argv=None):
     args = parser.parse_args(argv)
     sp = sub.choices[args.command]
     args._actions = {a.dest: a for a in sp._actions}
-    args._given = _given_options(sp, argv)
+    args._given = _given_options(argv)
     return args
 
 

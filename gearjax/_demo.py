@@ -263,10 +263,7 @@ def run(args) -> int:
         t = time.perf_counter()
         sw = gj.sweep(show, "Omega", values, "both", n_keep=4 * show.r)  # two N-2 periods
         gj.save(sw, out / "sweep.nc")
-        fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
-        _draw_sweep(sw, ax)
-        fig.savefig(out / "bifurcation.png", dpi=130)
-        plt.close(fig)
+        _figure(out / "bifurcation.png", (8, 4.2), lambda ax: _draw_sweep(sw, ax))
         names += ["bifurcation.png", "sweep.nc"]
         sentences.append(_sweep_sentence(sw))
         lap("sweep", t)
@@ -279,11 +276,9 @@ def run(args) -> int:
         bds = gj.basins(show.replace(Omega=BASIN_OMEGA), x=(-2.0, 4.0, n), v=(-2.0, 2.0, n))
         bds.attrs["Omega"] = BASIN_OMEGA
         gj.save(bds, out / "basins.nc")
-        fig, ax = plt.subplots(figsize=(6.8, 5), constrained_layout=True)
-        plot.basins(bds, ax=ax, title=f"'{SHOWCASE}' at Ω = {BASIN_OMEGA}: which motion each start "
-                    f"state reaches ({n} × {n} states at mesh 0, Σ_M)")
-        fig.savefig(out / "basins.png", dpi=130)
-        plt.close(fig)
+        _figure(out / "basins.png", (6.8, 5), lambda ax: plot.basins(
+            bds, ax=ax, title=f"'{SHOWCASE}' at Ω = {BASIN_OMEGA}: which motion each start state "
+            f"reaches ({n} × {n} states at mesh 0, Σ_M)"))
         names += ["basins.png", "basins.nc"]
         sentences.append(_basin_sentence(bds))
         lap("basins", t)
@@ -294,12 +289,9 @@ def run(args) -> int:
         t = time.perf_counter()
         tr = gj.track_attractors(show, "Omega", values, ics=int(args.dendrogram_ics))
         gj.save(tr, out / "tracking.nc")
-        fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
-        plot.dendrogram(tr, sweep=sw, ax=ax, title=f"'{SHOWCASE}': attractors against Ω, "
-                        f"{int(args.dendrogram_ics)} states per value; arrows: the sweep's jumps")
-        ax.set_yscale("log")  # smooth (≈ 0.2 b) and violent (tens of b) motions on one axis
-        fig.savefig(out / "dendrogram.png", dpi=130)
-        plt.close(fig)
+        _figure(out / "dendrogram.png", (7.5, 4.6), lambda ax: _draw_dendrogram(
+            tr, sw, ax, f"'{SHOWCASE}': attractors against Ω, {int(args.dendrogram_ics)} states "
+            "per value; arrows: the sweep's jumps"))
         names += ["dendrogram.png", "tracking.nc"]
         sentences.append(_dendrogram_sentence(tr))
         lap("dendrogram", t)
@@ -385,6 +377,23 @@ def run(args) -> int:
     return 0
 
 
+def _figure(path, size, draw, dpi=130):
+    """One-panel figure: ``draw(ax)``, saved to ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=size, constrained_layout=True)
+    draw(ax)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+def _draw_dendrogram(tr, sw, ax, title):
+    from gearjax import plot
+
+    plot.dendrogram(tr, sweep=sw, ax=ax, title=title)
+    ax.set_yscale("log")  # smooth (≈ 0.2 b) and violent (tens of b) motions on one axis
+
+
 def _draw_sweep(sw, ax, small=False):
     from gearjax import plot
 
@@ -403,7 +412,6 @@ def _draw_sweep(sw, ax, small=False):
 def _overview(path, preset, pair, model, mo, traj, sw, bds, tr, res, truth):
     """demo.png: the six results on one page (the README's figure)."""
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from gearjax import plot
 
@@ -422,22 +430,12 @@ def _overview(path, preset, pair, model, mo, traj, sw, bds, tr, res, truth):
     else:
         c.set_axis_off()
     if tr is not None:
-        plot.dendrogram(tr, sweep=sw, ax=d, title="(d) dendrogram: births, deaths, coexistence; "
-                        "arrows: the sweep's jumps")
-        d.set_yscale("log")
+        _draw_dendrogram(tr, sw, d, "(d) dendrogram: births, deaths, coexistence; arrows: the "
+                         "sweep's jumps")
     else:
         d.set_axis_off()
     if res is not None:
-        g = "delta_g" if res.gauge and res.gauge.startswith("sum of delta_g") else "delta_p"
-        shift = float(np.mean(getattr(truth, g)))
-        val, se = res.value("delta_p") * 1e6, res.se("delta_p") * 1e6
-        i = np.arange(len(val))
-        e.errorbar(i, val, yerr=2 * se, fmt="o", ms=3.5, capsize=2, color="C0", label="fitted ± 2σ")
-        e.plot(i, (np.asarray(truth.delta_p) - shift) * 1e6, "x", color="C3", ms=6, label="true")
-        e.axhline(0, color="k", lw=0.5)
-        e.set_xlabel("pinion tooth")
-        e.set_ylabel("δ_p [μm]")
-        e.legend(fontsize=7)
+        plot.deviations(res, "delta_p", truth=truth, ax=e)
         e.set_title(f"(e) identification from a noisy DTE record: the damaged tooth\n"
                     f"κ1 = {res.value('stiffness_harmonics')[0]:.4f} (true 0.25)", fontsize=9)
     else:

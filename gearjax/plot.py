@@ -342,29 +342,37 @@ def fit(result, truth=None, *, meshes: int | None = 24, fig=None):
     ax.set_title(f"residual: s = {r.sigma * 1e6:.3g} μm, converged = {r.converged}, "
                  f"{r.iterations} iterations", fontsize=9)
     if devs:
-        shift = 0.0
-        if truth is not None and r.gauge:
-            g = "delta_g" if r.gauge.startswith("sum of delta_g") else "delta_p"
-            shift = float(np.mean(getattr(truth, g)))
         for c, f in enumerate(devs):
-            ax = fig.add_subplot(gs[2, c])
-            val, se = r.value(f) * 1e6, r.se(f) * 1e6
-            i = np.arange(len(val))
-            ax.errorbar(i, val, yerr=2 * se, fmt="o", ms=3.5, color="C0", capsize=2,
-                        label="fitted ± 2σ")
-            if truth is not None:
-                ax.plot(i, (np.asarray(getattr(truth, f)) - shift) * 1e6, "x", color="C3", ms=6,
-                        label="true")
-            ax.axhline(0.0, color="k", lw=0.5)
-            ax.set_xlabel(("pinion" if f == "delta_p" else "gear") + " tooth")
-            ax.set_ylabel(f"{'δ_p' if f == 'delta_p' else 'δ_g'} [μm]")
-            ax.legend(fontsize=7)
+            deviations(r, f, truth=truth, ax=fig.add_subplot(gs[2, c]))
         kap = [n for n in r.table.index if n.startswith("stiffness_harmonics")]
         if kap:
             txt = ", ".join(f"κ{j + 1} = {r.table.loc[n, 'value']:.4f} ± {r.table.loc[n, 'se']:.1g}"
                             for j, n in enumerate(kap))
             fig.axes[-len(devs)].set_title(txt, fontsize=8, loc="left")
     return fig
+
+
+def deviations(result, field: str = "delta_p", truth=None, *, ax=None):
+    """The fitted pitch deviations of one gear (``field``: ``"delta_p"`` or ``"delta_g"``)
+    of a `gj.Fit`, per tooth with ±2σ error bars, and the true ones of ``truth`` (a
+    `GearPair`) shifted into the fit's gauge."""
+    ax = _ax(ax)
+    r = result
+    shift = 0.0
+    if truth is not None and r.gauge:
+        g = "delta_g" if r.gauge.startswith("sum of delta_g") else "delta_p"
+        shift = float(np.mean(getattr(truth, g)))
+    val, se = r.value(field) * 1e6, r.se(field) * 1e6
+    i = np.arange(len(val))
+    ax.errorbar(i, val, yerr=2 * se, fmt="o", ms=3.5, color="C0", capsize=2, label="fitted ± 2σ")
+    if truth is not None:
+        ax.plot(i, (np.asarray(getattr(truth, field)) - shift) * 1e6, "x", color="C3", ms=6,
+                label="true")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel(("pinion" if field == "delta_p" else "gear") + " tooth")
+    ax.set_ylabel(f"{'δ_p' if field == 'delta_p' else 'δ_g'} [μm]")
+    ax.legend(fontsize=7)
+    return ax
 
 
 def branches(*brs, ax=None, variable: str = "x", labels=None):
