@@ -439,7 +439,7 @@ def sweep(system, param: str, values, direction: str = "both", *, y0=None, n_tra
     models = [with_parameter(system, param, v) for v in vals]
     solver = _common_solver(models, solver)
     start = (np.array([float(models[0].Fm) + 1.0, 0.0]) if y0 is None
-             else np.asarray(y0, dtype=float).reshape(2))
+             else np.asarray(_engine._check_state(y0, allow_batch=False)))
     dirs = ["up", "down"] if direction == "both" else [direction]
     bar = _Progress(len(vals) * len(dirs), f"sweep {param}", progress)
     out = {}
@@ -594,10 +594,18 @@ def load(path):
         raise FileNotFoundError(f"no such file: {str(path)!r}")
     with open(path, "rb") as fh:
         magic = fh.read(8)
-    if magic.startswith(b"\x89HDF") or path.suffix == ".nc":
-        with xr.open_dataset(path, engine="h5netcdf", decode_times=False,
-                             decode_timedelta=False) as f:
-            ds = f.load()
+    if path.suffix == ".nc" and not magic.startswith(b"\x89HDF"):
+        raise ValueError(f"{str(path)!r} is not a gearjax result file: a .nc result is "
+                         f"NetCDF-4 (HDF5), and this file does not start with the HDF5 "
+                         f"signature (its first bytes: {magic!r})")
+    if magic.startswith(b"\x89HDF"):
+        try:
+            with xr.open_dataset(path, engine="h5netcdf", decode_times=False,
+                                 decode_timedelta=False) as f:
+                ds = f.load()
+        except (OSError, ValueError) as exc:  # HDF5 but not NetCDF-4, or damaged
+            raise ValueError(f"{str(path)!r} is not a gearjax result file (an HDF5 file "
+                             f"h5netcdf cannot read: {exc})") from exc
         if "gearjax_file_format" not in ds.attrs:
             raise ValueError(f"{str(path)!r} is a NetCDF file but not a gearjax result (no "
                              "gearjax_file_format attribute); open it with xarray directly")

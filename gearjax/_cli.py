@@ -123,7 +123,7 @@ def _bifurcation_cmd(args) -> int:
 
     import gearjax as gj
 
-    _apply_config(args, {"preset", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
+    _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
                          "scale", "lyapunov", "chunk", "out", "scheduler"})
     for name in ("param", "start", "stop"):
         if getattr(args, name) is None:
@@ -189,12 +189,12 @@ def _bifurcation_cmd(args) -> int:
         return 130
     ds = xr.concat([done[j] for j in sorted(done)], dim=args.param, combine_attrs="override")
     ds.attrs["complete"] = int(not interrupted and len(done) == len(pieces))
-    gj.save(ds, out / "bifurcation.npz")
+    data = gj.save(ds, out / f"bifurcation.{args.format}")
     _bifurcation_figure(ds, out / "bifurcation.png", f"preset '{args.preset}': {args.param} from "
                         f"{args.start} to {args.stop}, {ics} initial conditions, {args.scale} section")
     labels, counts = np.unique(ds["label"].values, return_counts=True)
     print("labels:", dict(zip(labels.tolist(), counts.tolist())))
-    print(f"wrote {out / 'bifurcation.npz'} and {out / 'bifurcation.png'}")
+    print(f"wrote {data} and {out / 'bifurcation.png'}")
     return 130 if interrupted else 0
 
 
@@ -212,7 +212,7 @@ def _basins_cmd(args) -> int:
 
     import gearjax as gj
 
-    _apply_config(args, {"preset", "param", "x", "v", "method", "section", "start", "chunk", "out",
+    _apply_config(args, {"preset", "format", "param", "x", "v", "method", "section", "start", "chunk", "out",
                          "max_meshes", "batch", "scheduler"})
     pair = gj.presets.get(args.preset)
     system = pair.nondim()
@@ -257,7 +257,7 @@ def _basins_cmd(args) -> int:
     finally:
         if client is not None:
             client.close()
-    gj.save(ds, out / "basins.npz")
+    data = gj.save(ds, out / f"basins.{args.format}")
     import matplotlib.pyplot as plt
 
     from gearjax import plot
@@ -273,7 +273,7 @@ def _basins_cmd(args) -> int:
               f"± {float(ds['fraction_error'][a]):.4f}")
     print(f"diverged {ds.attrs['diverged_fraction']:.4f}, unresolved {ds.attrs['unresolved_fraction']:.4f}; "
           f"basin entropy {ds.attrs['basin_entropy']:.3f}, boundary {ds.attrs['boundary_basin_entropy']:.3f}")
-    print(f"wrote {out / 'basins.npz'} and {out / 'basins.png'}")
+    print(f"wrote {data} and {out / 'basins.png'}")
     return 0 if ds.attrs["complete"] else 130
 
 
@@ -327,7 +327,7 @@ def _continue_cmd(args) -> int:
     import gearjax as gj
     from gearjax import plot
 
-    _apply_config(args, {"preset", "param", "start", "stop", "period", "ds", "ds_max",
+    _apply_config(args, {"preset", "format", "param", "start", "stop", "period", "ds", "ds_max",
                          "max_points", "doublings", "out"})
     if args.stop is None:
         raise ValueError("--stop is required (or give it in --config)")
@@ -357,7 +357,7 @@ def _continue_cmd(args) -> int:
             if e["type"] == "period-doubling":
                 branches.append(gj.switch_branch(base, br, i, p0, **kw))
     for j, b in enumerate(branches):
-        gj.save(b, out / f"branch_{j}.npz")
+        gj.save(b, out / f"branch_{j}.{args.format}")
     events = [{"branch": j, **e} for j, b in enumerate(branches) for e in json.loads(b.attrs["events"])]
     (out / "events.json").write_text(json.dumps(events, indent=1))
     fig, ax = plt.subplots(figsize=(7, 4.4), constrained_layout=True)
@@ -372,7 +372,7 @@ def _continue_cmd(args) -> int:
               f"{b.attrs['stop_reason']}")
     for e in events:
         print(f"  branch {e['branch']}: {e['type']} at {args.param} = {e['param']:.10g}")
-    print(f"wrote {out}/branch_*.npz, events.json, branches.png")
+    print(f"wrote {out}/branch_*.{args.format}, events.json, branches.png")
     return 0
 
 
@@ -386,7 +386,7 @@ def _dendrogram_cmd(args) -> int:
     import gearjax as gj
     from gearjax import plot
 
-    _apply_config(args, {"preset", "param", "start", "stop", "num", "ics", "seeds", "sweep",
+    _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "seeds", "sweep",
                          "branches", "out", "scheduler"})
     for name in ("start", "stop"):
         if getattr(args, name) is None:
@@ -411,11 +411,11 @@ def _dendrogram_cmd(args) -> int:
     finally:
         if client is not None:
             client.close()
-    gj.save(tr, out / "tracking.npz")
+    gj.save(tr, out / f"tracking.{args.format}")
     sw = None
     if args.sweep and tr.attrs["complete"]:
         sw = gj.sweep(system, args.param, values, progress=True)
-        gj.save(sw, out / "sweep.npz")
+        gj.save(sw, out / f"sweep.{args.format}")
     brs = []
     if args.branches and tr.attrs["complete"]:
         model = system if isinstance(system, gj.Model) else system.nondim()
@@ -433,7 +433,7 @@ def _dendrogram_cmd(args) -> int:
                     brs.append(gj.switch_branch(m0, br, i, float(values[0]), ds=0.01, ds_max=0.04,
                                                 max_points=300))
         for j, b in enumerate(brs):
-            gj.save(b, out / f"branch_{j}.npz")
+            gj.save(b, out / f"branch_{j}.{args.format}")
     events = json.loads(tr.attrs["events"])
     (out / "events.json").write_text(json.dumps(events, indent=1))
     fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
@@ -460,9 +460,18 @@ def _dendrogram_cmd(args) -> int:
                      f"hysteresis {sw.attrs['hysteresis']}")
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    print(f"wrote {out}/tracking.npz, events.json, dendrogram.png, summary.txt"
-          + (", sweep.npz" if sw is not None else "") + (", branch_*.npz" if brs else ""))
+    ext = args.format
+    print(f"wrote {out}/tracking.{ext}, events.json, dendrogram.png, summary.txt"
+          + (f", sweep.{ext}" if sw is not None else "") + (f", branch_*.{ext}" if brs else ""))
     return 0 if tr.attrs["complete"] else 130
+
+
+def _add_format(parser, sub):
+    # `gearjax CMD --help` opens with the command's line from `gearjax --help`
+    parser.description = next(a.help for a in sub._choices_actions if a.dest == parser.prog.split()[-1])
+    parser.add_argument("--format", default="npz", choices=("npz", "nc"),
+                        help="file format of the data: npz (numpy, default) or nc (NetCDF-4, "
+                        "readable by xarray.open_dataset); either loads with gj.load")
 
 
 _CONFIG_HELP = "a JSON or TOML file with any of the options below (keys with _; the command line wins)"
@@ -494,7 +503,9 @@ def _parser():
     d.add_argument("--sequential", action="store_true",
                    help="compute the identification after the rest instead of alongside it "
                    "(slower; the baseline of benchmarks/demo.py)")
-    b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (.npz) and figure (.png)")
+    b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (bifurcation.npz, or "
+                       "bifurcation.nc with --format nc) and figure (bifurcation.png)")
+    _add_format(b, sub)
     b.add_argument("--config", help=_CONFIG_HELP)
     b.add_argument("--preset", default="seed", help="preset name (default: seed)")
     b.add_argument("--param", help="parameter: nondimensional (Omega, Fm, zeta, kappa1, e1, …, "
@@ -511,7 +522,9 @@ def _parser():
     b.add_argument("--scheduler", help="run the chunks on a Dask cluster: the scheduler's address "
                    "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
     b.add_argument("--out", default="gearjax-bifurcation", help="output folder")
-    c = sub.add_parser("basins", help="a basin map: data (.npz) and figure (.png)")
+    c = sub.add_parser("basins", help="a basin map: data (basins.npz, or basins.nc with "
+                       "--format nc) and figure (basins.png)")
+    _add_format(c, sub)
     c.add_argument("--config", help=_CONFIG_HELP)
     c.add_argument("--preset", default="bistable", help="preset name (default: bistable)")
     c.add_argument("--param", nargs=2, action="append", metavar=("NAME", "VALUE"),
@@ -551,7 +564,8 @@ def _parser():
     f.add_argument("--truth", default=None, help="GearPair JSON of the true pair, for the figure")
     f.add_argument("--out", default="gearjax-fit", help="output folder")
     k = sub.add_parser("continue", help="continue a periodic orbit in a parameter: branches "
-                       "(.npz), events (.json) and a figure")
+                       "(branch_J.npz, or .nc with --format nc), events.json and branches.png")
+    _add_format(k, sub)
     k.add_argument("--config", help=_CONFIG_HELP)
     k.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
     k.add_argument("--param", default="Omega", help="nondimensional parameter: Omega, zeta, Fm, "
@@ -566,8 +580,10 @@ def _parser():
     k.add_argument("--doublings", action="store_true",
                    help="also continue the doubled branch from every period doubling, back to --start")
     k.add_argument("--out", default="gearjax-continue", help="output folder")
-    g = sub.add_parser("dendrogram", help="attractors tracked across a parameter: data (.npz), "
-                       "events, summary and the dendrogram figure")
+    g = sub.add_parser("dendrogram", help="attractors tracked across a parameter: data "
+                       "(tracking.npz, or .nc with --format nc), events, summary.txt and "
+                       "dendrogram.png")
+    _add_format(g, sub)
     g.add_argument("--config", help=_CONFIG_HELP)
     g.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
     g.add_argument("--param", default="Omega", help="parameter, as for bifurcation (default Omega)")
@@ -620,5 +636,30 @@ def main(argv=None) -> int:
     return 1
 
 
+def run(argv=None) -> None:
+    """The ``gearjax`` command: `main`, then exit with its status. A background thread
+    still running (the tangent program compiled ahead of need, the demo's fit after an
+    error or Ctrl-C) is abandoned cleanly (`_background.exit_now`) instead of being waited
+    for or aborting the interpreter's teardown."""
+    from . import _background
+
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        if not isinstance(exc.code, (int, type(None))):
+            print(exc.code, file=sys.stderr)
+    except KeyboardInterrupt:
+        print("gearjax: interrupted", file=sys.stderr)
+        code = 130
+    except BaseException:  # noqa: BLE001 (reported, then the same exit as Python's)
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    _background.exit_now(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

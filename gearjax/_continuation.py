@@ -126,6 +126,8 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
         n = 1
     if y0.ndim != 1:
         raise ValueError(f"orbit must be one orbit (a state of shape (d,)), got shape {y0.shape}")
+    if not np.all(np.isfinite(y0)):
+        raise ValueError(f"orbit must be finite (no NaN or infinity), got {y0.tolist()}")
     for name, val in (("ds", ds), ("ds_min", ds_min), ("ds_max", ds_max), ("tol", tol),
                       ("event_tol", event_tol)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):

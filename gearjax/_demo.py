@@ -56,10 +56,11 @@ def _fit_example():
 
 
 class _Background:
-    """``fn()`` in a daemon thread; ``result()`` waits for it and re-raises its error."""
+    """``fn()`` in a background thread (`_background`: the command line abandons it cleanly
+    on an error or Ctrl-C); ``result()`` waits for it and re-raises its error."""
 
     def __init__(self, fn):
-        import threading
+        from . import _background
 
         self._out = None
         self._err = None
@@ -70,8 +71,7 @@ class _Background:
             except BaseException as exc:  # noqa: BLE001 — handed to result()
                 self._err = exc
 
-        self._thread = threading.Thread(target=work, name="gearjax-demo-fit", daemon=True)
-        self._thread.start()
+        self._thread = _background.start(work, "gearjax-demo-fit")
 
     def result(self):
         self._thread.join()

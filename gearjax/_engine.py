@@ -619,7 +619,16 @@ def _check_state(y0, allow_batch=True):
             f"y0 must be a state (x̄, x̄') of shape {allowed}; got shape {y0.shape}. "
             "For other batch shapes use jax.vmap"
         )
-    return jnp.asarray(y0, dtype=jnp.result_type(float))
+    return _finite_single(jnp.asarray(y0, dtype=jnp.result_type(float)))
+
+
+def _finite_single(y0):
+    """A single concrete state must be finite (a ValueError naming y0 and its value); in a
+    batch a non-finite state is flagged in the status instead, so it cannot stop the rest."""
+    if y0.ndim == 1 and not isinstance(y0, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(y0))):
+        raise ValueError(f"y0 must be finite (no NaN or infinity), got {np.asarray(y0).tolist()}; "
+                         "a non-finite state inside a batch (B, d) is flagged, not refused")
+    return y0
 
 
 def _update_status(status, y1, ovf, bound):

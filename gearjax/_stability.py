@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import _validate
+from . import _engine, _validate
 from ._engine import OK, Solver
 from ._system import as_system
 
@@ -39,7 +39,7 @@ def _states(y0, d=None):
     if y0.ndim not in (1, 2) or (d is not None and y0.shape[-1] != d):
         want = f"({d},) or (B, {d})" if d else "(d,) or (B, d)"
         raise ValueError(f"y0 must have shape {want}; got {y0.shape}")
-    return y0
+    return _engine._finite_single(y0)
 
 
 _check_int = _validate.count
@@ -154,10 +154,14 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
     interpreter). Returns ``start(cancel=False)``: starts the thread now if it has not
     started (call it once the awaited program has run), or with ``cancel`` stops waiting
     without starting it; either way the listener is removed. A failure in the thread is
-    ignored: the real call compiles the program again and raises there."""
+    ignored: the real call compiles the program again and raises there. The thread is
+    registered with `_background`, so a program that ends while it compiles waits for it
+    (seconds) instead of aborting."""
     import threading
 
     import jax.monitoring as monitoring
+
+    from . import _background
 
     sys = as_system(system)
     state = {"started": False, "listener": None}
@@ -179,7 +183,7 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
                 state["started"] = True
                 return
             state["started"] = True
-        threading.Thread(target=run, name="gearjax-prewarm", daemon=True).start()
+        _background.start(run, "gearjax-prewarm", low_priority=True)
 
     if after is None:
         start()

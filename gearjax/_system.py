@@ -80,7 +80,7 @@ class System(eqx.Module):
         y0 = jnp.asarray(y0, dtype=jnp.result_type(float))
         if y0.ndim not in ((1, 2) if allow_batch else (1,)):
             raise ValueError(f"y0 must be a state (d,) or a batch (B, d); got shape {y0.shape}")
-        return y0
+        return _engine._finite_single(y0)
 
     # -- the map -------------------------------------------------------------------------
     def block(self, y, k0, n):

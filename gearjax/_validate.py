@@ -26,7 +26,14 @@ def _fmt(value) -> str:
 
 
 def finite_array(name: str, value, *, ndim: int | None = None) -> np.ndarray:
-    """Return ``value`` as a float64 array after checking it is finite."""
+    """Return ``value`` as a float64 array after checking it holds real numbers (numpy
+    scalars and arrays included; strings, booleans and None refused, though numpy would
+    convert them) and is finite."""
+    if not is_traced(value):
+        kind = np.asarray(value).dtype.kind if not isinstance(value, (str, bytes)) else "U"
+        if kind not in "iuf":
+            raise ValueError(f"{name} must be a real number or array of reals, got {value!r}"
+                             f" ({type(value).__name__})")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -2,6 +2,10 @@
 value given and what is allowed (issue 14). Every case fails in validation, before any
 compilation, so the table is cheap."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -128,7 +132,37 @@ CASES = [
      r"format must be 'npz' or 'netcdf'.*got 'csv'"),
     ("load path", lambda: gj.load("/nonexistent/run.npz"), FileNotFoundError,
      r"no such file: '/nonexistent/run\.npz'"),
+    ("load nc not hdf5", lambda: gj.load(_text_file("x.nc")), ValueError,
+     r"'.*x\.nc' is not a gearjax result file: a \.nc result is NetCDF-4.*b'hello wo'"),
+    # issue 22: inputs that were let through
+    ("classify y0 nan", lambda: gj.classify(M, np.array([np.nan, 0.0])), ValueError,
+     r"y0 must be finite \(no NaN or infinity\), got \[nan, 0\.0\]"),
+    ("lyapunov y0 inf", lambda: gj.lyapunov_spectrum(M, np.array([1.0, np.inf]), 100), ValueError,
+     r"y0 must be finite \(no NaN or infinity\), got \[1\.0, inf\]"),
+    ("shooting y0 nan", lambda: gj.find_periodic_orbit(M, np.array([np.nan, 0.0]), 1),
+     ValueError, r"y0 must be finite.*nan"),
+    ("continue orbit nan", lambda: gj.continue_orbit(M, np.array([np.nan, 0.0]), "Omega", 2.0),
+     ValueError, r"orbit must be finite \(no NaN or infinity\), got \[nan, 0\.0\]"),
+    ("sweep y0 nan", lambda: gj.sweep(M, "Omega", [1.0, 1.1], y0=np.array([0.0, np.nan])),
+     ValueError, r"y0 must be finite.*nan"),
+    ("GearPair zeta str", lambda: gj.GearPair(zeta="0.05"), ValueError,
+     r"zeta must be a real number or array of reals, got '0\.05' \(str\)"),
+    ("GearPair Fm bool", lambda: gj.GearPair(Fm=True), ValueError,
+     r"Fm must be a real number or array of reals, got True \(bool\)"),
+    ("Model Omega str", lambda: gj.Model(Omega="2"), ValueError,
+     r"Omega must be a real number or array of reals, got '2' \(str\)"),
+    ("GearPair delta_p str", lambda: P.replace(delta_p=["0"] * 21), ValueError,
+     r"delta_p must be a real number or array of reals, got \['0'"),
 ]
+
+
+def _text_file(name):
+    import tempfile
+
+    path = os.path.join(tempfile.mkdtemp(), name)
+    with open(path, "w") as fh:
+        fh.write("hello world")
+    return path
 
 
 @pytest.mark.parametrize("call, exc, match", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
@@ -162,3 +196,23 @@ def test_cli_bad_input_is_one_clear_line(argv, match, tmp_path, capsys):
     rc = _cli.main(argv + ["--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert rc == 2 and match in err
+
+
+@pytest.mark.parametrize("command, data", [("bifurcation", "bifurcation.npz"),
+                                           ("basins", "basins.npz"), ("continue", "branch_J.npz"),
+                                           ("dendrogram", "tracking.npz")])
+def test_cli_help_says_what_is_written(command, data):
+    # a real process: the installed command's entry point (`_cli.run`) and argparse's exit
+    res = subprocess.run([sys.executable, "-m", "gearjax._cli", command, "--help"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    text = " ".join(res.stdout.split())
+    assert data in text and "--format {npz,nc}" in text and "NetCDF-4" in text
+
+
+def test_cli_format_choice_is_refused_by_name(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main(["bifurcation", "--param", "Omega", "--start", "1", "--stop", "2",
+                   "--format", "csv"])
+    assert exc.value.code == 2
+    assert "argument --format: invalid choice: 'csv' (choose from" in capsys.readouterr().err

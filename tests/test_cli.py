@@ -119,8 +119,11 @@ def test_cli_basins_writes_data_and_figure(tmp_path, capsys):
     assert list((out / "chunks").glob("chunk_*.npz"))
     # a rerun reads the finished chunk back and gives the same map
     rc = _cli.main(["basins", "--preset", "bistable", "--param", "zeta", "0.05", "--x", "-1", "3.5",
-                    "12", "--v", "-1.5", "1.5", "10", "--batch", "256", "--out", str(out)])
-    assert rc == 0 and (gj.load(out / "basins.npz")["basin"].values == ds["basin"].values).all()
+                    "12", "--v", "-1.5", "1.5", "10", "--batch", "256", "--out", str(out),
+                    "--format", "nc"])
+    assert rc == 0 and (gj.load(out / "basins.nc")["basin"].values == ds["basin"].values).all()
+    with open(out / "basins.nc", "rb") as fh:  # NetCDF-4: an HDF5 file
+        assert fh.read(4) == b"\x89HDF"
     rc = _cli.main(["basins", "--x", "1", "1", "12", "--out", str(tmp_path / "c")])
     assert rc == 2 and "lo must be < hi" in capsys.readouterr().err
 
