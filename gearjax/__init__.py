@@ -77,7 +77,9 @@ def _compilation_cache():
 _cache_dir = _compilation_cache()
 
 from . import _pitch as pitch  # noqa: E402
-from . import _system  # noqa: E402,F401  (the one system interface of the analyses)
+from . import _gear  # noqa: E402,F401  (registers gj.Model and gj.GearPair as systems)
+from ._gear import GearSystem as GearSystem  # noqa: E402
+from ._system import AbstractSystem as AbstractSystem  # noqa: E402
 from . import presets  # noqa: E402
 from ._basins import basin_entropy as basin_entropy  # noqa: E402
 from ._basins import basin_fractions as basin_fractions  # noqa: E402
@@ -85,10 +87,10 @@ from ._basins import basins as basins  # noqa: E402
 from ._basins import uncertainty_exponent as uncertainty_exponent  # noqa: E402
 from ._bifurcation import bifurcation as bifurcation  # noqa: E402
 from ._bifurcation import load as load  # noqa: E402
-from ._bifurcation import parameter_names as parameter_names  # noqa: E402
+from ._system import parameter_names as parameter_names  # noqa: E402
 from ._bifurcation import save as save  # noqa: E402
 from ._bifurcation import sweep as sweep  # noqa: E402
-from ._bifurcation import with_parameter as with_parameter  # noqa: E402
+from ._system import with_parameter as with_parameter  # noqa: E402
 from ._continuation import continue_orbit as continue_orbit  # noqa: E402
 from ._continuation import switch_branch as switch_branch  # noqa: E402
 from ._diagnostics import Spectrum as Spectrum  # noqa: E402
@@ -130,7 +132,7 @@ from ._model import Model as Model  # noqa: E402
 from ._pitch import combination_period as combination_period  # noqa: E402
 from ._pitch import mesh_errors as mesh_errors  # noqa: E402
 
-__version__ = "0.1.0"
+from ._version import __version__ as __version__  # noqa: E402
 
 
 def __getattr__(name):

@@ -846,9 +846,7 @@ def _check_section(sys, section, method):
 
 
 def _state_names(sys):
-    if sys.kind == "gear":
-        return ("x", "v"), ("x/b (DTE over half backlash)", "dx/dτ / b (τ = ω_n t)")
-    return ("x", "v"), ("y[0]", "y[1]")
+    return ("x", "v"), tuple(sys.state_units[:2])
 
 
 def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "brute",

@@ -17,87 +17,12 @@ import numpy as np
 
 from . import _engine
 from ._engine import Solver
+from ._gear import _check_param, parameter_names, with_parameter  # noqa: F401 (gj. names)
 from ._gearpair import GearPair
 from ._model import Model
 from ._sections import classify
 
 __all__ = ["bifurcation", "sweep", "save", "load", "parameter_names", "with_parameter"]
-
-_MODEL_SCALARS = ("Omega", "zeta", "Fm")
-_MODEL_HARMONICS = {"kappa": "phi", "phi": "kappa", "e": "psi", "psi": "e", "f": "chi", "chi": "f"}
-_PAIR_SCALARS = ("omega_m", "Fm", "zeta", "backlash", "k0", "m_eq")
-_PAIR_HARMONICS = {"kappa": ("stiffness_harmonics", "stiffness_phases"),
-                   "phi": ("stiffness_phases", "stiffness_harmonics"),
-                   "e": ("te_harmonics", "te_phases"), "psi": ("te_phases", "te_harmonics"),
-                   "f": ("force_harmonics", "force_phases"), "chi": ("force_phases", "force_harmonics")}
-
-
-def parameter_names(system) -> list[str]:
-    """The parameter names `bifurcation` and `sweep` accept for ``system``: nondimensional
-    names for a `gj.Model` (``Omega``, ``zeta``, ``Fm``, ``kappa1``, ``phi1``, ``e1``, …),
-    SI names for a `gj.GearPair` (``omega_m`` [rad/s], ``Fm`` [N], ``zeta``, ``backlash``
-    [m], ``k0``, ``m_eq``, ``kappa1``, ``e1`` [m], …), and ``pitch_scale`` (a factor on all
-    pitch deviations) for both. Harmonic names take an index n ≥ 1."""
-    base = list(_MODEL_SCALARS) if isinstance(system, Model) else list(_PAIR_SCALARS)
-    return base + [f"{h}<n>" for h in _MODEL_HARMONICS] + ["pitch_scale"]
-
-
-def _split(name):
-    for h in _MODEL_HARMONICS:
-        if name.startswith(h) and name[len(h):].isdigit() and int(name[len(h):]) >= 1:
-            return h, int(name[len(h):])
-    return name, None
-
-
-def _check_param(system, name):
-    if not isinstance(system, (Model, GearPair)):
-        raise TypeError(f"system must be a gj.Model or a gj.GearPair, got {type(system).__name__}")
-    if not isinstance(name, str):
-        raise ValueError(f"param must be a string naming a field, got {name!r}")
-    h, n = _split(name)
-    scalars = _MODEL_SCALARS if isinstance(system, Model) else _PAIR_SCALARS
-    if name in scalars or name == "pitch_scale" or n is not None:
-        return
-    hint = ""
-    if isinstance(system, Model) and name in _PAIR_SCALARS:
-        hint = " (an SI name: pass the gj.GearPair, or use the nondimensional name)"
-    if isinstance(system, GearPair) and name in ("Omega",):
-        hint = " (nondimensional: pass pair.nondim(), or sweep 'omega_m' in rad/s)"
-    raise ValueError(f"unknown param {name!r} for a {type(system).__name__}{hint}; allowed: "
-                     f"{parameter_names(system)}")
-
-
-def _padded(arr, n):
-    arr = np.array(arr, dtype=float)  # a writable copy (JAX arrays are read-only views)
-    return arr if len(arr) >= n else np.concatenate([arr, np.zeros(n - len(arr))])
-
-
-def with_parameter(system, name: str, value: float) -> Model:
-    """The nondimensional model of ``system`` with parameter ``name`` set to ``value``."""
-    _check_param(system, name)
-    value = float(value)
-    h, n = _split(name)
-    if isinstance(system, Model):
-        if name == "pitch_scale":
-            return system.replace(delta_p=np.asarray(system.delta_p) * value,
-                                  delta_g=np.asarray(system.delta_g) * value)
-        if n is None:
-            return system.replace(**{name: value})
-        other = _MODEL_HARMONICS[h]
-        a = _padded(getattr(system, h), n)
-        b = _padded(getattr(system, other), len(a))
-        a[n - 1] = value
-        return system.replace(**{h: a, other: b})
-    if name == "pitch_scale":
-        return system.replace(delta_p=system.delta_p * value, delta_g=system.delta_g * value).nondim()
-    if n is None:
-        return system.replace(**{name: value}).nondim()
-    field, other = _PAIR_HARMONICS[h]
-    a = _padded(getattr(system, field), n)
-    b = _padded(getattr(system, other), len(a))
-    a[n - 1] = value
-    return system.replace(**{field: a, other: b}).nondim()
-
 
 def _values(values):
     vals = np.asarray(values, dtype=float).reshape(-1)
@@ -142,10 +67,9 @@ class _Progress:
 
 
 def _common_solver(models, solver):
-    solver = Solver() if solver is None else solver
-    if solver.switch == "exact" and solver.substeps is None:
-        solver = dataclasses.replace(solver, substeps=max(_engine.auto_substeps(m) for m in models))
-    return solver
+    from ._system import common_solver
+
+    return common_solver(models, solver)
 
 
 def _ics(ics, model, rng_seed=0):
@@ -250,7 +174,8 @@ def _plan(models, ic, solver):
     all chunks of one size. Returns (prepared systems, [(indices of a chunk's values, padded
     chunk size)] in order of their first value, the largest substep count (None for the
     smoothed switch)): every chunk then runs in the same compiled program."""
-    from ._system import as_system, stack_systems
+    from ._gear import stack_systems
+    from ._system import as_system
 
     solvers = _value_solvers(models, solver)
     systems = [as_system(m, s) for m, s in zip(models, solvers)]
@@ -277,7 +202,7 @@ def _run_chunk(systems, size, max_substeps, ic, n_transient, n_keep, scale, lyap
     each value labelled from its own points by `classify_section`. Returns the rows. A pure
     function of its arguments: it runs the same wherever it runs (here or on a Dask worker)."""
     from ._sections import Section, classify_section
-    from ._system import sections_stacked, stack_systems
+    from ._gear import sections_stacked, stack_systems
 
     r = systems[0].r
     keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
@@ -404,7 +329,7 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
 
 
 def _version():
-    from . import __version__
+    from ._version import __version__
 
     return __version__
 

@@ -32,20 +32,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _engine
-from ._model import Model
-from ._system import as_system
+from ._system import as_system, common_solver, with_parameter
 from ._system import parameter_setter as _setter
 
 __all__ = ["continue_orbit", "switch_branch"]
 
 
 def _solver(base, param, p0, stop, substeps):
-    """The exact-switch solver for a gear branch (None for a ForcedSystem): substeps for the
-    smallest Ω on the way when Ω is the parameter, so one compilation serves the branch."""
-    if not isinstance(base, Model):
-        return None
-    lo = base if param != "Omega" else base.replace(Omega=min(p0, float(stop)))
-    return _engine.Solver(substeps=substeps or _engine.auto_substeps(lo))
+    """The one solver for the whole branch (the system family's choice; None for systems
+    without one): for a gear model, substeps for the more demanding end (the smallest Ω
+    when Ω is the parameter), so one compilation serves the branch."""
+    ends = [base]
+    try:
+        ends.append(with_parameter(base, param, float(stop)))
+    except ValueError:  # the stop value itself is not a valid system: the start decides
+        pass
+    return common_solver(ends, _engine.Solver(substeps=substeps) if substeps else None)
 
 
 @eqx.filter_jit
@@ -136,9 +138,10 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
         raise ValueError(f"need ds_min <= ds <= ds_max, got {ds_min}, {ds}, {ds_max}")
     if _start is None and float(stop) == p0:
         raise ValueError(f"stop = {stop} equals the starting value of {param}")
-    gear = isinstance(base, Model)
     solver = _solver(base, param, p0, stop, substeps)
-    steps = n * base.r if gear else n
+    sys0 = as_system(base, solver)
+    gear = sys0.has_contact  # contact fractions, impacts, grazing events and amplitudes
+    steps = n * sys0.r
     steps_j = jnp.asarray(steps)
     d = y0.shape[0]
     direction = 1.0 if float(stop) > p0 else -1.0
@@ -261,7 +264,7 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                                       **({"region": ["forward", "lost", "back"]} if gear else {})})
     ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
                         events=json.dumps(events), kind="branch",
-                        system="gear" if gear else "forced")
+                        system=sys0.describe()["system"])
     return ds_out
 
 
@@ -286,11 +289,10 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
         raise ValueError(f"event {event} is a {ev['type']!r}, not a period doubling")
     param, n = branch.attrs["param"], int(branch.attrs["n"])
     base, setter, _ = _setter(system, param)
-    gear = isinstance(base, Model)
     y = np.asarray(ev["state"])
     p = float(ev["param"])
     solver = _solver(base, param, p, stop, kw.get("substeps"))
-    steps = n * (base.r if gear else 1)
+    steps = n * as_system(base, solver).r
     u = np.concatenate([y, [p]])
     _, J, _ = _residual_and_jacobian(base, setter, solver, jnp.asarray(steps), jnp.asarray(u))
     d = y.shape[0]

@@ -26,6 +26,7 @@ import optimistix as optx
 from jax import lax
 
 from ._engine import DIVERGED, EVENT_OVERFLOW, NONFINITE, OK
+from ._system import AbstractSystem, Setter
 
 __all__ = ["ForcedSystem"]
 
@@ -35,7 +36,7 @@ __all__ = ["ForcedSystem"]
 _NUDGE = 1e-9
 
 
-class ForcedSystem(eqx.Module):
+class ForcedSystem(AbstractSystem):
     """A periodically forced ODE y' = field(t, y, args), forcing period ``period``.
 
     **Fields:**
@@ -50,6 +51,10 @@ class ForcedSystem(eqx.Module):
     - ``steps_per_period``: ``None`` (default, adaptive) or N fixed Dopri8 steps per
       period (smooth fields only).
     - ``name``: for reports.
+    - ``dim``: the state dimension, or ``None`` (default: any, taken from the states).
+
+    Its parameters (for bifurcation diagrams, sweeps, tracking, continuation) are the keys
+    of ``args`` when it is a dict.
 
     Exponents of a ForcedSystem are per unit ``t`` (or per period on request).
     """
@@ -65,10 +70,11 @@ class ForcedSystem(eqx.Module):
     bound: float = eqx.field(static=True, default=1e8)
     name: str = eqx.field(static=True, default="forced system")
     steps_per_period: int | None = eqx.field(static=True, default=None)
+    dim: int | None = eqx.field(static=True, default=None)
 
     def __init__(self, field, period, args=None, *, switches=(), rtol=1e-10, atol=1e-12,
                  max_steps=20_000, max_events=64, bound=1e8, name="forced system",
-                 steps_per_period=None):
+                 steps_per_period=None, dim=None):
         if not callable(field):
             raise TypeError(f"field must be a function (t, y, args) -> dy/dt, got {type(field).__name__}")
         try:
@@ -102,6 +108,61 @@ class ForcedSystem(eqx.Module):
                                  "drop switches or use the adaptive default (None)")
             steps_per_period = int(steps_per_period)
         self.steps_per_period = steps_per_period
+        if dim is not None and (isinstance(dim, bool) or int(dim) != dim or dim < 1):
+            raise ValueError(f"dim must be None (any) or an integer >= 1, got {dim!r}")
+        self.dim = None if dim is None else int(dim)
+
+    @property
+    def step_time(self):
+        """One forcing period, in the unit of t."""
+        return self.period
+
+    def step(self, y, k):
+        """The period map: one forcing period from period index k."""
+        return _period_map(self, y, k)
+
+    def describe(self) -> dict:
+        out = {"system": "forced", "name": self.name, "time_unit": "t", "r": 1}
+        if self.dim is not None:
+            out.update(state_dim=self.dim, state_names=list(self.state_names),
+                       state_units=list(self.state_units))
+        return out
+
+    def swing(self, y, k0, n: int, spm: int = 32):
+        """Half the peak-to-peak of y[0] over n periods, sampled spm times per period (the
+        period map over sub-periods of period/spm: the field is explicit in t)."""
+        from ._system import _points
+
+        sub = eqx.tree_at(lambda s: s.period, self, self.period / spm)
+        pts, st = _points(sub, y, jnp.asarray(k0) * spm, int(n) * spm, 1)
+        x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
+        return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
+    def default_state(self):
+        if self.dim is None:
+            raise ValueError("a ForcedSystem without dim has no default state: give y0")
+        return super().default_state()
+
+    # parameters: the keys of the args dict
+    def parameter_names(self) -> list[str]:
+        return list(self.args) if isinstance(self.args, dict) else []
+
+    def check_parameter(self, name):
+        if not isinstance(self.args, dict) or name not in self.args:
+            raise ValueError(f"param {name!r}: a ForcedSystem's parameter must be a key of its "
+                             f"args dict; got keys {self.parameter_names()}")
+
+    def parameter(self, name: str) -> float:
+        self.check_parameter(name)
+        return float(self.args[name])
+
+    def with_parameter(self, name: str, value) -> ForcedSystem:
+        self.check_parameter(name)
+        return eqx.tree_at(lambda s: s.args[name], self, jnp.asarray(float(value)))
+
+    def parameter_setter(self, name: str):
+        self.check_parameter(name)
+        return self, Setter("args", name), self.parameter(name)
 
     @property
     def r(self) -> int:
@@ -192,35 +253,3 @@ def _period_map(system: ForcedSystem, y, k):
     t, y1, n, bad = lax.while_loop(cond, body, (t0, y, jnp.asarray(0), jnp.asarray(False)))
     status = jnp.where(bad, NONFINITE, jnp.where(t < t1, EVENT_OVERFLOW, OK))
     return y1, status
-
-
-def forced_block(system: ForcedSystem, y, k0, n):
-    """n periods from period index k0 for a batch of states (B, d): (y_n, status)."""
-
-    def one(y):
-        def step(i, st):
-            yy, s = st
-            y1, s1 = _period_map(system, jnp.where(s == OK, yy, jnp.zeros_like(yy)), k0 + i)
-            finite = jnp.all(jnp.isfinite(y1))
-            big = jnp.any(jnp.abs(y1) > system.bound)
-            s_new = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED, s1))
-            s = jnp.where(s == OK, s_new, s)
-            return jnp.where(s == OK, y1, jnp.nan * y1), s
-
-        return lax.fori_loop(0, n, step, (y, jnp.asarray(OK)))
-
-    return jax.vmap(one)(y)
-
-
-@eqx.filter_jit
-def forced_points(system: ForcedSystem, y, first, n_keep):
-    """The states at the start of periods first … first + n_keep − 1 from y (B, d):
-    (points (B, n_keep, d), status)."""
-    def step(carry, j):
-        yy, st = carry
-        y1, s1 = forced_block(system, jnp.where(jnp.isfinite(yy), yy, 0.0), first + j, 1)
-        st = jnp.where(st == OK, s1, st)
-        return (y1, st), yy
-
-    (_, st), pts = lax.scan(step, (y, jnp.full(y.shape[:1], OK)), jnp.arange(n_keep))
-    return jnp.moveaxis(pts, 0, 1), st

@@ -7,8 +7,9 @@ import math
 import equinox as eqx
 import numpy as np
 
-from . import _pitch
+from . import _model, _pitch
 from . import _validate as v
+from ._model import Model
 
 __all__ = ["GearPair", "stiffness_from_contact_ratio"]
 
@@ -270,10 +271,32 @@ class GearPair(eqx.Module):
                              f"{list(cls._FIELDS)}")
         return cls(**data)
 
+    @classmethod
+    def from_model(cls, model: Model) -> GearPair:
+        """The SI `GearPair` a nondimensional `gj.Model` describes (inverse of `nondim`)."""
+        b = float(model.b)
+        k0 = float(model.k0)
+        return cls(
+            Zp=model.Zp,
+            Zg=model.Zg,
+            m_eq=float(model.m_eq),
+            k0=k0,
+            zeta=float(model.zeta),
+            backlash=2 * b,
+            Fm=float(model.Fm) * k0 * b,
+            omega_m=float(model.Omega * model.omega_n),
+            stiffness_harmonics=np.asarray(model.kappa),
+            stiffness_phases=np.asarray(model.phi),
+            te_harmonics=np.asarray(model.e) * b,
+            te_phases=np.asarray(model.psi),
+            force_harmonics=np.asarray(model.f) * k0 * b,
+            force_phases=np.asarray(model.chi),
+            delta_p=np.asarray(model.delta_p) * b,
+            delta_g=np.asarray(model.delta_g) * b,
+        )
+
     def nondim(self):
         """The nondimensional `gj.Model` of this pair (MODEL.md §2)."""
-        from ._model import Model
-
         b = self.backlash / 2.0
         return Model(
             Zp=self.Zp,
@@ -293,3 +316,6 @@ class GearPair(eqx.Module):
             k0=self.k0,
             m_eq=self.m_eq,
         )
+
+
+_model._FROM_MODEL[:] = [GearPair.from_model]

@@ -34,6 +34,11 @@ def _harm(coef, phase, s, Omega):
     return jnp.sum(coef * jnp.cos(arg), axis=-1)
 
 
+# filled by gearjax._gearpair on import: GearPair.from_model (kept out of this module's
+# imports, since the pair's module imports this one)
+_FROM_MODEL: list = []
+
+
 class Model(eqx.Module):
     """Nondimensional gear-pair parameters (MODEL.md §2); an ``equinox.Module``.
 
@@ -172,29 +177,13 @@ class Model(eqx.Module):
         )
 
     def to_gearpair(self):
-        """The SI `GearPair` this model describes (inverse of `GearPair.nondim`)."""
-        from ._gearpair import GearPair
+        """Deprecated: use `gj.GearPair.from_model(model)` (the SI pair sits a layer above the
+        nondimensional model, so the conversion lives with the pair)."""
+        import warnings
 
-        b = float(self.b)
-        k0 = float(self.k0)
-        return GearPair(
-            Zp=self.Zp,
-            Zg=self.Zg,
-            m_eq=float(self.m_eq),
-            k0=k0,
-            zeta=float(self.zeta),
-            backlash=2 * b,
-            Fm=float(self.Fm) * k0 * b,
-            omega_m=float(self.Omega * self.omega_n),
-            stiffness_harmonics=np.asarray(self.kappa),
-            stiffness_phases=np.asarray(self.phi),
-            te_harmonics=np.asarray(self.e) * b,
-            te_phases=np.asarray(self.psi),
-            force_harmonics=np.asarray(self.f) * k0 * b,
-            force_phases=np.asarray(self.chi),
-            delta_p=np.asarray(self.delta_p) * b,
-            delta_g=np.asarray(self.delta_g) * b,
-        )
+        warnings.warn("Model.to_gearpair() is deprecated; use gj.GearPair.from_model(model)",
+                      DeprecationWarning, stacklevel=2)
+        return _FROM_MODEL[0](self)
 
     def replace(self, **fields) -> "Model":
         """A copy with some fields changed, validated again and with r recomputed."""

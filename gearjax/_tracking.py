@@ -24,7 +24,7 @@ import numpy as np
 
 from ._basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
                       _fates, _hausdorff, _Runner, _settings)
-from ._bifurcation import _common_solver, _describe, _ics, _Progress, _values, _version
+from ._bifurcation import _common_solver, _describe, _Progress, _values, _version
 from ._engine import _pow2ceil
 from ._system import as_system, with_value
 
@@ -42,7 +42,7 @@ def _grid_states(grid):
     return np.stack([X.ravel(), V.ravel()], 1)
 
 
-def _initial_states(system, model0, ics, grid, rng_seed):
+def _initial_states(sys0, ics, grid, rng_seed):
     if grid is not None and ics is not None:
         raise ValueError("give ics or grid, not both")
     if grid is not None:
@@ -50,10 +50,9 @@ def _initial_states(system, model0, ics, grid, rng_seed):
     if ics is None:
         ics = 256
     if isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
-        if model0 is None:
-            raise ValueError("ics: a ForcedSystem needs explicit initial states (an array (B, d)) "
-                             "or grid=((x_lo, x_hi, nx), (v_lo, v_hi, nv))")
-        return _ics(int(ics), model0, rng_seed)
+        if int(ics) < 1:
+            raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
+        return sys0.random_states(int(ics), rng_seed)
     arr = np.asarray(ics, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
         raise ValueError(f"ics must be a number of random states or an array (B, 2); got shape "
@@ -201,10 +200,9 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     vals = _values(values)
     with_value(system, param, float(vals[0]))  # checks the name
     models = [with_value(system, param, float(v)) for v in vals]
-    gear = as_system(models[0]).kind == "gear"
-    if gear:
-        solver = _common_solver(models, solver)
-    arr = _initial_states(system, models[0] if gear else None, ics, grid, rng_seed)
+    solver = _common_solver(models, solver)
+    sys0 = as_system(models[0], solver)
+    arr = _initial_states(sys0, ics, grid, rng_seed)
     B = len(arr)
     seeds = int(seeds) if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) \
         else seeds
@@ -214,7 +212,6 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
         if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
                 or val <= 0:
             raise ValueError(f"{name} must be a positive number (state units), got {val!r}")
-    sys0 = as_system(models[0], solver if gear else None)
     _check_section(sys0, section, "brute")
     cfg = _settings(sys0, section, start, batch, B + 8 * seeds, max_meshes, discover_meshes,
                     stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
@@ -223,7 +220,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
         from ._distributed import check_client
 
         check_client(client)
-    systems = [as_system(m, solver if gear else None) for m in models]
+    systems = [as_system(m, solver) for m in models]
     rows = []  # per value: {gid: entry}, fates (B,) in gids, diverged, unresolved
     events = []
     prev = {}  # gid -> macro points at the previous value
