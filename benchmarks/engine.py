@@ -105,7 +105,6 @@ def main():
     import diffrax
     import jax.numpy as jnp
     from reference import mesh_map_ref, params
-    from scipy.integrate import solve_ivp
 
     import gearjax as gj
 

@@ -76,11 +76,11 @@ def _compilation_cache():
 
 _cache_dir = _compilation_cache()
 
-from . import _pitch as pitch  # noqa: E402
+from . import _pitch as pitch  # noqa: E402,F401  (gj.pitch)
 from . import _gear  # noqa: E402,F401  (registers gj.Model and gj.GearPair as systems)
 from ._gear import GearSystem as GearSystem  # noqa: E402
 from ._system import AbstractSystem as AbstractSystem  # noqa: E402
-from . import presets  # noqa: E402
+from . import presets  # noqa: E402,F401  (gj.presets)
 from ._basins import basin_entropy as basin_entropy  # noqa: E402
 from ._basins import basin_fractions as basin_fractions  # noqa: E402
 from ._basins import basins as basins  # noqa: E402

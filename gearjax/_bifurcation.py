@@ -18,8 +18,6 @@ import numpy as np
 from . import _engine
 from ._engine import Solver
 from ._gear import _check_param, parameter_names, with_parameter  # noqa: F401 (gj. names)
-from ._gearpair import GearPair
-from ._model import Model
 from ._sections import classify
 
 __all__ = ["bifurcation", "sweep", "save", "load", "parameter_names", "with_parameter"]

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jax import lax
 
-from ._engine import DIVERGED, EVENT_OVERFLOW, NONFINITE, OK
+from ._engine import EVENT_OVERFLOW, NONFINITE, OK
 from ._system import AbstractSystem, Setter
 
 __all__ = ["ForcedSystem"]

@@ -203,6 +203,28 @@ def _eye_batch(y, m=None):
                             y.shape + (d if m is None else m,))
 
 
+#: seed of the fixed generic frame the Lyapunov tangent vectors start from
+_FRAME_SEED = 20240611
+
+
+def _generic_frame(y, m):
+    """The first m columns of a fixed, generic orthonormal frame of R^d (the Q of a
+    pseudo-random Gaussian matrix, fixed seed, signs fixed by diag R > 0), broadcast to
+    (B, d, m). Not the identity: the coordinate axes are special for many systems. In a
+    linear chain with real mode shapes the displacement axes span {(v1, 0), (v2, 0), …}, one
+    direction of each mode plane, so the first two axes meet the slow mode plane in a
+    single direction; the second tangent vector then reaches that plane only through
+    rounding (~1e-16) and its exponent carries a one-off log deficit ln(1e-16) ≈ −37 that
+    decays only as 37/(n T). A generic frame makes every leading j-dimensional subspace
+    transversal to the Oseledets complements, as Benettin's method (and a QR iteration)
+    assumes. Deterministic: the same bits every call."""
+    d = y.shape[-1]
+    g = np.random.default_rng(_FRAME_SEED).standard_normal((d, d))
+    q, r = np.linalg.qr(g)
+    q = q * np.where(np.diag(r) < 0, -1.0, 1.0)
+    return jnp.broadcast_to(jnp.asarray(q[:, :m], dtype=y.dtype), y.shape + (m,))
+
+
 def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
                       renormalise_every: int = 1, n_exponents: int | None = None,
                       per: str = "time", start: int = 0, n_segments: int = 10,
@@ -218,6 +240,11 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
       ``n_periods``); ``n_exponents``: how many (default all, d).
     - ``per``: ``"time"`` (per unit τ, or t for a ForcedSystem) or ``"iteration"``.
     - ``n_segments``: segments for the error estimate.
+
+    The tangent vectors start from a fixed generic orthonormal frame (not the coordinate
+    axes, which can be non-generic: see `_generic_frame`) and are pushed and
+    re-orthonormalised through the transient as well, so every exponent converges as O(1/n),
+    at the rate of a QR iteration of the period map's Jacobian.
 
     The exponents of a gear model sum to −2ζ per unit τ exactly (the trace of the Jacobian
     of the field is −2ζ everywhere, kinks included): a check, not a constraint.
@@ -242,10 +269,18 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
     if m > d:
         raise ValueError(f"n_exponents must be <= the state dimension {d}, got {m}")
     status0 = jnp.full(y.shape[:1], OK)
+    V = _generic_frame(y, m)
     if transient:
-        y, status0 = system.block(y, jnp.asarray(start), transient)
-        y = jnp.where(jnp.isfinite(y), y, 0.0)
-    y_end, _, S, seg, status, _ = _tangents(system, y, _eye_batch(y, m), start + transient,
+        # the transient aligns the tangent frame too (its logs are discarded): the frame
+        # then starts the average on the Oseledets subspaces, not on an arbitrary frame.
+        # The same compiled tangent program (counts are traced); failed states restart at 0.
+        t_every = every if transient % every == 0 else 1
+        y, V, _, _, status0, _ = _tangents(system, y, V, start, transient // t_every, t_every,
+                                           True, n_seg)
+        # plain (host) arrays again: the program's outputs carry the engine's batch sharding
+        # when there are several devices, which would be a second cache key (a recompile)
+        y, V = jnp.asarray(np.asarray(y)), jnp.asarray(np.asarray(V))
+    y_end, _, S, seg, status, _ = _tangents(system, y, V, start + transient,
                                             n_blocks, every, True, n_seg)
     status = np.where(np.asarray(status0) == OK, np.asarray(status), np.asarray(status0))
     unit = float(dt) if per == "time" else 1.0

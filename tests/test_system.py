@@ -1,0 +1,154 @@
+"""A new system is one subclass of `gj.AbstractSystem` (issue 23): a linear 2-DOF forced
+chain with a 4-d state, written here in about 40 lines, runs through the analyses and is
+checked against its closed forms — the periodic steady state (the forced response), the
+Floquet multipliers (the eigenvalues of exp(A T)), the Lyapunov exponents (the real parts
+of the eigenvalues of A) and a branch of steady states in the forcing amplitude. The
+package has no import cycles."""
+
+import ast
+import os
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+import gearjax as gj
+
+
+class Chain(gj.AbstractSystem):
+    """Two masses: springs k1 to ground and kc between, damping c·K, mass 1 forced by
+    F cos(Ω t). y = (x1, x2, v1, v2), y' = A y + b cos(Ω t); one step = one forcing period,
+    integrated exactly (matrix exponential about the periodic steady state)."""
+
+    k1: float = 1.0
+    kc: float = 1.5
+    c: float = 0.1
+    F: float = 1.0
+    Omega: float = eqx.field(static=True, default=1.3)
+
+    @property
+    def dim(self):
+        return 4
+
+    @property
+    def step_time(self):
+        return 2 * jnp.pi / self.Omega
+
+    def matrices(self):
+        K = jnp.array([[self.k1 + self.kc, -self.kc], [-self.kc, self.k1 + self.kc]])
+        A = jnp.block([[jnp.zeros((2, 2)), jnp.eye(2)], [-K, -self.c * K]])
+        return A, jnp.array([0.0, 0.0, self.F, 0.0])
+
+    def steady(self):
+        """y_p(0) of the periodic response y_p(t) = Re[z e^{iΩt}], z = (iΩ − A)⁻¹ b."""
+        A, b = self.matrices()
+        return jnp.linalg.solve(1j * self.Omega * jnp.eye(4) - A, b.astype(complex)).real
+
+    def step(self, y, k):
+        A, _ = self.matrices()
+        yp = self.steady()
+        return jax.scipy.linalg.expm(A * self.step_time) @ (y - yp) + yp, jnp.asarray(0)
+
+
+def _closed_form(s):
+    A, _ = (np.asarray(m) for m in s.matrices())
+    T = 2 * np.pi / s.Omega
+    return A, np.asarray(s.steady()), np.linalg.eigvals(sla.expm(A * T)), T
+
+
+S = Chain()
+Y0 = jnp.array([0.3, 0.0, 0.0, 0.1])
+
+
+def test_a_subclass_that_leaves_an_abstract_method_out_fails_at_construction():
+    class NoStep(gj.AbstractSystem):
+        @property
+        def dim(self):
+            return 3
+
+        @property
+        def step_time(self):
+            return 1.0
+
+    with pytest.raises(TypeError, match="step"):
+        NoStep()
+
+
+def test_bad_input_names_the_dimension_and_the_parameters():
+    with pytest.raises(ValueError, match=r"y0 must be a state of Chain \(dimension 4\).*got shape \(2,\)"):
+        gj.classify(S, np.zeros(2))
+    with pytest.raises(ValueError, match=r"unknown param 'k2' for Chain; allowed: \['k1', 'kc', 'c', 'F'\]"):
+        gj.with_parameter(S, "k2", 1.0)
+    assert gj.parameter_names(S) == ["k1", "kc", "c", "F"]
+    assert gj.with_parameter(S, "F", 2.0).F == 2.0
+
+
+def test_classify_finds_the_forced_response():
+    A, yp, mu, T = _closed_form(S)
+    mo = gj.classify(S, Y0, n_transient=400, n_keep=16)
+    assert mo.label == "P-1"
+    np.testing.assert_allclose(np.asarray(mo.points)[-1], yp, atol=1e-9)
+
+
+def test_shooting_and_floquet_are_the_closed_form():
+    A, yp, mu, T = _closed_form(S)
+    orb = gj.find_periodic_orbit(S, Y0, 1)
+    assert orb.converged
+    np.testing.assert_allclose(orb.y, yp, atol=1e-12)
+    fl = gj.floquet(S, orb)
+    got = np.sort_complex(np.asarray(fl.multipliers).ravel())
+    np.testing.assert_allclose(got, np.sort_complex(mu), atol=1e-10)
+    assert bool(np.all(fl.stable))
+
+
+def test_lyapunov_spectrum_is_the_real_parts_of_the_eigenvalues():
+    A, yp, mu, T = _closed_form(S)
+    exact = np.sort(np.linalg.eigvals(A).real)[::-1]  # each real part twice
+    L = gj.lyapunov_spectrum(S, Y0, 400)
+    assert L.exponents.shape == (4,)
+    # the QR-iteration rate over 400 periods (tests/test_lyapunov_qr.py): a few 1e-4
+    np.testing.assert_allclose(L.exponents, exact, atol=1e-3)
+    np.testing.assert_allclose(L.exponents.sum(), np.trace(A), atol=1e-8)
+
+
+def test_continuation_follows_the_steady_state_in_the_forcing():
+    br = gj.continue_orbit(S, gj.find_periodic_orbit(S, Y0, 1), "F", 2.0, ds=0.2, ds_max=0.5)
+    assert br.attrs["stop_reason"] == "stop reached" and br.sizes["dim"] == 4
+    for F, y in zip(br.param.values, br.y.values):
+        np.testing.assert_allclose(y, np.asarray(Chain(F=float(F)).steady()), atol=1e-9)
+    assert np.all(br.stable.values) and br.attrs["system"] == "Chain"
+
+
+def _imports(root):
+    mods = {}
+    for f in os.listdir(root):
+        if f.endswith(".py"):
+            deps = set()
+            for node in ast.walk(ast.parse(open(os.path.join(root, f)).read())):
+                if isinstance(node, ast.ImportFrom) and node.level == 1:
+                    deps |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
+            mods[f[:-3]] = deps - {f[:-3]}
+    return mods
+
+
+def test_the_package_has_no_import_cycles():
+    mods = _imports(os.path.dirname(gj.__file__))
+    mods.pop("__init__")  # the package's front door imports everything; nothing imports it
+    # every relative import names a module of the package (not a name of __init__)
+    assert all(d <= set(mods) for d in mods.values()), {m: d - set(mods) for m, d in mods.items()}
+    state = {}
+
+    def visit(m, path):
+        state[m] = "open"
+        for d in sorted(mods.get(m, ())):
+            assert state.get(d) != "open", f"import cycle: {' -> '.join(path + [d])}"
+            if d in mods and d not in state:
+                visit(d, path + [d])
+        state[m] = "done"
+
+    for m in sorted(mods):
+        if m not in state:
+            visit(m, [m])
