@@ -17,9 +17,11 @@ nav:
       - Continuation and dendrogram: continuation.md
       - Identification: identification.md
       - Scaling out: scaling.md
+  - Architecture: architecture.md
   - API reference:
       - Overview: api/index.md
       - Model and gear pair: api/model.md
+      - Systems: api/systems.md
       - Engine: api/engine.md
       - Sections: api/sections.md
       - Stability: api/stability.md

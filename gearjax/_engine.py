@@ -625,7 +625,8 @@ def _check_state(y0, allow_batch=True):
 def _finite_single(y0):
     """A single concrete state must be finite (a ValueError naming y0 and its value); in a
     batch a non-finite state is flagged in the status instead, so it cannot stop the rest."""
-    if y0.ndim == 1 and not isinstance(y0, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(y0))):
+    # numpy, not jnp: inside a jit trace every jnp operation is traced, constants included
+    if y0.ndim == 1 and not isinstance(y0, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(y0))):
         raise ValueError(f"y0 must be finite (no NaN or infinity), got {np.asarray(y0).tolist()}; "
                          "a non-finite state inside a batch (B, d) is flagged, not refused")
     return y0
