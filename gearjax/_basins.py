@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import itertools
 import math
 import time
 import warnings
@@ -83,31 +84,87 @@ def _check_choice(name, value, allowed):
 # ---------------------------------------------------------------------------------------
 # The fate grid: codes per (phase, cell)
 # ---------------------------------------------------------------------------------------
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class _Grid:
-    """Cells of size (dx, dv) with cell (i, j) centred at (x0 + i dx, v0 + j dv)."""
+    """Cells of sizes ``h`` (one per state coordinate), cell (i_0, …, i_{d−1}) centred at
+    lo + i·h; the flat index is mixed-radix (the first coordinate fastest), so a 2-d grid's
+    cell (i, j) is j·nx + i. ``phases`` copies (one per mesh phase of the section)."""
 
-    x0: float
-    v0: float
-    dx: float
-    dv: float
-    nx: int
-    nv: int
+    lo: tuple
+    h: tuple
+    n: tuple
     phases: int
 
+    @classmethod
+    def plane(cls, x0, v0, dx, dv, nx, nv, phases):
+        return cls((float(x0), float(v0)), (float(dx), float(dv)), (int(nx), int(nv)), int(phases))
+
+    x0 = property(lambda self: self.lo[0])
+    v0 = property(lambda self: self.lo[1])
+    dx = property(lambda self: self.h[0])
+    dv = property(lambda self: self.h[1])
+    nx = property(lambda self: self.n[0])
+    nv = property(lambda self: self.n[1])
+
     def index(self, y):
-        """Flat cell index of states (…, 2); −1 outside the grid or non-finite."""
+        """Flat cell index of states (…, d); −1 outside the grid or non-finite."""
         y = np.asarray(y)
-        fi = np.floor((y[..., 0] - self.x0) / self.dx + 0.5)
-        fj = np.floor((y[..., 1] - self.v0) / self.dv + 0.5)
-        ok = np.isfinite(fi) & np.isfinite(fj) & (fi >= 0) & (fi < self.nx) & (fj >= 0) & (fj < self.nv)
-        i = np.where(ok, fi, 0).astype(np.int64)
-        j = np.where(ok, fj, 0).astype(np.int64)
-        return np.where(ok, j * self.nx + i, -1)
+        flat = np.zeros(y.shape[:-1], np.int64)
+        ok = np.ones(y.shape[:-1], bool)
+        stride = 1
+        for k, (lo, h, n) in enumerate(zip(self.lo, self.h, self.n)):
+            f = np.floor((y[..., k] - lo) / h + 0.5)
+            ok &= np.isfinite(f) & (f >= 0) & (f < n)
+            flat += np.where(ok, f, 0).astype(np.int64) * stride
+            stride *= n
+        return np.where(ok, flat, -1)
 
     @property
     def size(self):
-        return self.nx * self.nv
+        return math.prod(self.n)
+
+    def codes(self):
+        """A code store for every (phase, cell): a dense array, or for a grid too large to
+        hold densely (a state of more than 2 dimensions) a sparse one."""
+        total = self.phases * self.size
+        if len(self.n) <= 2 or total <= _DENSE_CODES:
+            return np.zeros(total, np.int32)
+        return _SparseCodes()
+
+
+#: the most (phase, cell) codes of a grid of more than 2 dimensions held densely
+_DENSE_CODES = 1 << 24
+
+
+class _SparseCodes:
+    """The codes of the cells claimed so far (sorted keys and their codes), read and written
+    with index arrays like the dense store; unclaimed cells read 0."""
+
+    dtype = np.dtype(np.int32)
+
+    def __init__(self):
+        self.keys = np.zeros(0, np.int64)
+        self.vals = np.zeros(0, np.int32)
+
+    def __getitem__(self, idx):
+        idx = np.asarray(idx, np.int64)
+        pos = np.searchsorted(self.keys, idx)
+        posc = np.minimum(pos, max(len(self.keys) - 1, 0))
+        hit = (pos < len(self.keys)) & (self.keys[posc] == idx) if len(self.keys) else \
+            np.zeros(idx.shape, bool)
+        return np.where(hit, self.vals[posc] if len(self.vals) else 0, 0).astype(np.int32)
+
+    def __setitem__(self, idx, vals):
+        idx = np.asarray(idx, np.int64).reshape(-1)
+        vals = np.broadcast_to(np.asarray(vals, np.int32), idx.shape)
+        keys = np.concatenate([self.keys, idx])
+        allv = np.concatenate([self.vals, vals])
+        # the last write of a key wins
+        order = np.lexsort((np.arange(len(keys)), keys))
+        keys, allv = keys[order], allv[order]
+        last = np.ones(len(keys), bool)
+        last[:-1] = keys[1:] != keys[:-1]
+        self.keys, self.vals = keys[last], allv[last]
 
 
 def _att_code(a):
@@ -162,16 +219,14 @@ class _Catalogue:
     def __len__(self):
         return len(self.items)
 
-    def points(self):
-        """The Σ_M points of every entry, NaN-padded: (x (A, P), v (A, P))."""
+    def points(self, d=2):
+        """The Σ_M points of every entry, NaN-padded: (A, P, d)."""
         n = max([len(e["macro"]) for e in self.items] + [1])
-        px = np.full((len(self.items), n), np.nan)
-        pv = np.full((len(self.items), n), np.nan)
+        out = np.full((len(self.items), n, d), np.nan)
         for a, e in enumerate(self.items):
-            m = np.asarray(e["macro"]).reshape(-1, 2)
-            px[a, : len(m)] = m[:, 0]
-            pv[a, : len(m)] = m[:, 1]
-        return px, pv
+            m = np.asarray(e["macro"]).reshape(-1, d)
+            out[a, : len(m)] = m
+        return out
 
     def match(self, item, grid, match_tol):
         """Index of the entry ``item`` coincides with, or −1."""
@@ -203,22 +258,21 @@ class _Catalogue:
             d = dict(d)
             for k in ("macro", "reg_points", "reg_phase", "contact", "cluster_sizes"):
                 d[k] = np.asarray(d[k], dtype=int if k in ("reg_phase", "cluster_sizes") else float)
-            if d["macro"].ndim == 1:
-                d["macro"] = d["macro"].reshape(-1, 2)
-            if d["reg_points"].ndim == 1:
-                d["reg_points"] = d["reg_points"].reshape(-1, 2)
+            for k in ("macro", "reg_points"):  # an empty list reads back 1-d
+                if d[k].ndim == 1:
+                    d[k] = d[k].reshape(-1, 2)
             cat.items.append(d)
         return cat
 
 
 def _overlap(a, b, grid):
     """Fraction of points of b whose cell or a neighbouring cell holds a point of a."""
-    ia = np.floor((a - [grid.x0, grid.v0]) / [grid.dx, grid.dv] + 0.5).astype(np.int64)
-    ib = np.floor((b - [grid.x0, grid.v0]) / [grid.dx, grid.dv] + 0.5).astype(np.int64)
+    lo, h = np.asarray(grid.lo), np.asarray(grid.h)
+    ia = np.floor((a - lo) / h + 0.5).astype(np.int64)
+    ib = np.floor((b - lo) / h + 0.5).astype(np.int64)
     cells = set()
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            cells.update(map(tuple, ia + [di, dj]))
+    for off in itertools.product((-1, 0, 1), repeat=len(lo)):
+        cells.update(map(tuple, ia + np.asarray(off)))
     return float(np.mean([tuple(c) in cells for c in ib])) if len(ib) else 0.0
 
 
@@ -290,15 +344,14 @@ class _Runner:
         self.r = sys.r
         self.step = sys.section_step(cfg.section)
         self.P = grid.phases
-        self.codes = np.zeros(self.P * grid.size, np.int32)  # basin cells, non-periodic attractors
+        self.codes = grid.codes()  # basin cells, non-periodic attractors
         # periodic attractors: a finer grid of cells of attractor_cell (their points are few)
-        h = cfg.attractor_cell
-        nxa = min(4096, int(math.ceil(grid.nx * grid.dx / h)))
-        nva = min(4096, int(math.ceil(grid.nv * grid.dv / h)))
-        hx, hv = grid.nx * grid.dx / nxa, grid.nv * grid.dv / nva
-        self.agrid = _Grid(grid.x0 - grid.dx / 2 + hx / 2, grid.v0 - grid.dv / 2 + hv / 2, hx, hv,
-                           nxa, nva, self.P)
-        self.acodes = np.zeros(self.P * self.agrid.size, np.int32)
+        ha = cfg.attractor_cell
+        na = [min(4096, int(math.ceil(n * h / ha))) for n, h in zip(grid.n, grid.h)]
+        hs = [n * h / m for n, h, m in zip(grid.n, grid.h, na)]
+        self.agrid = _Grid(tuple(lo - h / 2 + hh / 2 for lo, h, hh in zip(grid.lo, grid.h, hs)),
+                           tuple(hs), tuple(na), self.P)
+        self.acodes = self.agrid.codes()
         # the basin grid: (ny, nx), the fate of every grid point so far, the cell of each
         self.topo = topo
         self.cat = catalogue if catalogue is not None else _Catalogue()
@@ -647,7 +700,7 @@ def _cell_map(runner: _Runner, xs, vs, cell_steps):
     cv = np.concatenate([vs - dv / 2, [vs[-1] + dv / 2]])
     CX, CV = np.meshgrid(cx, cv)
     corners = np.stack([CX.ravel(), CV.ravel()], 1)
-    cgrid = _Grid(xs[0], vs[0], dx, dv, nx, nv, P)
+    cgrid = _Grid.plane(xs[0], vs[0], dx, dv, nx, nv, P)
     step = runner.step * cell_steps
     # images of every (phase, cell) centre, and of the corners at phase 0
     img = np.empty(P * nc + 1, np.int64)
@@ -845,8 +898,13 @@ def _check_section(sys, section, method):
                          "per mesh phase); allowed: r <= 64, or section='macro'")
 
 
-def _state_names(sys):
-    return ("x", "v"), tuple(sys.state_units[:2])
+def _state_names(sys, plane=(0, 1)):
+    """(coordinate names, units) of the basin grid's axes: ``x``, ``v`` (the first and
+    second axis), with the long names and units of the state coordinates they span."""
+    if sys.dim is None or sys.dim == 2:
+        return ("x", "v"), tuple(sys.state_units[:2])
+    names, units = sys.state_names, sys.state_units
+    return (names[plane[0]], names[plane[1]]), (units[plane[0]], units[plane[1]])
 
 
 def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "brute",
@@ -855,13 +913,19 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
            stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
            margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
            entropy_box: int = 5, cell_steps: int | None = None, attractor_cell: float = 0.01,
-           directory=None,
-           chunk: int | None = None, progress: bool = False, client=None):
-    """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``.
+           directory=None, chunk: int | None = None, progress: bool = False, client=None,
+           plane=(0, 1), fixed=None):
+    """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``
+    — or on a 2-d slice of a d-dimensional state space.
 
     **Arguments:**
-    - ``system``: a `gj.Model`, a `gj.GearPair` (its nondimensional model) or a
-      `gj.ForcedSystem` with a 2-d state.
+    - ``system``: a `gj.Model`, a `gj.GearPair` (its nondimensional model), a
+      `gj.ForcedSystem` or any `gj.AbstractSystem`.
+    - ``plane``: the two state coordinates the grid spans (indices, or the system's state
+      names; default the first two); ``fixed``: a full state (d,) whose other coordinates
+      the slice holds fixed (default 0; for a 2-d state there are none). A d-dimensional
+      slice is mapped by brute force (cell mapping needs the whole state space on the
+      grid).
     - ``x``, ``v``: (lo, hi, n) of the grid (nondimensional x̄ = x/b and x̄' for a gear
       model; y[0], y[1] for a ForcedSystem). Grid point (i, j) is the state at the start of
       mesh ``start`` (default 0): for r > 1 the basin depends on the phase of the
@@ -908,8 +972,12 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     x = _axis("x", x)
     v = _axis("v", v)
     sys = as_system(system, solver)
-    if sys.dim not in (None, 2):
-        raise ValueError(f"basins need a 2-d state, the system has {sys.dim}")
+    d = 2 if sys.dim is None else int(sys.dim)
+    plane, base = _slice(sys, d, plane, fixed)
+    if d > 2 and method == "cell":
+        raise ValueError(f"method='cell' maps the whole state space on the grid, which needs a "
+                         f"2-d state; the system's state has {d} dimensions (allowed for a "
+                         "slice: method='brute')")
     _check_section(sys, section, method)
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 4):
         raise ValueError(f"margin must be a number in [0, 4], got {margin!r}")
@@ -918,7 +986,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     N = len(xs) * len(vs)
     cfg = _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
                     match_tol, chaos_steps, lyapunov_meshes, attractor_cell)
-    grid = _fate_grid(sys, cfg, xs, vs, margin)
+    grid = _fate_grid(sys, cfg, xs, vs, margin) if d == 2 else \
+        _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base)
     step = sys.section_step(section)
     if cell_steps is None:
         cell_steps = max(1, -(-8 // step))
@@ -931,9 +1000,11 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
         from ._distributed import check_client
 
         check_client(client)
-    ics = np.stack([X.ravel(), V.ravel()], 1)
+    ics = np.repeat(base[None], X.size, axis=0)
+    ics[:, plane[0]], ics[:, plane[1]] = X.ravel(), V.ravel()
     shape = (len(vs), len(xs))
     settings = {"method": method, "section": section, "x": list(x), "v": list(v),
+                **({"plane": list(plane), "fixed": base.tolist()} if d > 2 else {}),
                 "settings": dataclasses.asdict(cfg), "margin": margin, "cell_steps": cell_steps,
                 "system": _describe(system)}
     t0 = time.perf_counter()
@@ -966,7 +1037,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
                  "cell_groups": int(n_groups), "corner_samples": runner.corner_samples}
     wall = time.perf_counter() - t0
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
-                  cat, settings, shared, entropy_box, complete)
+                  cat, settings, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
     ds.attrs["wall_time_s"] = wall
     return ds
@@ -982,13 +1053,53 @@ def _fate_grid(sys, cfg, xs, vs, margin):
     mx = int(round(margin * len(xs)))
     mv = int(round(margin * len(vs)))
     P = _phases(sys, cfg.section)
-    g = _Grid(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
+    g = _Grid.plane(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
     if P * g.size > 60_000_000:
         raise ValueError(f"the fate grid would hold {P} phases × {g.size} cells = {P * g.size:.3g} "
                          "cells (section='micro' keeps one copy per mesh phase of r = "
                          f"{sys.r}); allowed: at most 6e7 — use section='macro', a coarser grid or "
                          "a smaller margin")
     return g
+
+
+def _slice(sys, d, plane, fixed):
+    """The grid's two coordinates (indices) and the state that fixes the others."""
+    names = list(sys.state_names) if sys.dim is not None else []
+    try:
+        idx = [names.index(p) if isinstance(p, str) else int(p) for p in plane]
+    except (TypeError, ValueError):
+        raise ValueError(f"plane must be two state coordinates (indices < {d} or names in "
+                         f"{names}), got {plane!r}") from None
+    if len(idx) != 2 or idx[0] == idx[1] or not all(0 <= i < d for i in idx):
+        raise ValueError(f"plane must be two different state coordinates (indices < {d} or "
+                         f"names in {names}), got {plane!r}")
+    if fixed is None:
+        base = np.zeros(d)
+    else:
+        base = np.asarray(sys.check_state(fixed, allow_batch=False), dtype=float).copy()
+        if base.shape != (d,):
+            raise ValueError(f"fixed must be a state of shape ({d},), got {base.shape}")
+    return tuple(idx), base
+
+
+def _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base):
+    """The fate grid of a 2-d slice of a d-dimensional state space: the basin grid's cells
+    (with ``margin``) along the two plane coordinates; along each other coordinate cells of
+    the smaller grid step, centred on the fixed value, over the plane's larger extent. Its
+    codes are held sparsely (only claimed cells)."""
+    dx, dv = xs[1] - xs[0], vs[1] - vs[0]
+    mx, mv = int(round(margin * len(xs))), int(round(margin * len(vs)))
+    lo, h, n = [0.0] * len(base), [0.0] * len(base), [0] * len(base)
+    lo[plane[0]], h[plane[0]], n[plane[0]] = xs[0] - mx * dx, dx, len(xs) + 2 * mx
+    lo[plane[1]], h[plane[1]], n[plane[1]] = vs[0] - mv * dv, dv, len(vs) + 2 * mv
+    cell = min(dx, dv)
+    span = max(n[plane[0]] * dx, n[plane[1]] * dv)
+    for k in range(len(base)):
+        if k not in plane:
+            m = int(math.ceil(span / cell)) | 1  # odd: one cell centred on the fixed value
+            lo[k], h[k], n[k] = base[k] - (m // 2) * cell, cell, m
+    return _Grid(tuple(float(a) for a in lo), tuple(float(a) for a in h), tuple(n),
+                 _phases(sys, cfg.section))
 
 
 def _describe(system):
@@ -1130,11 +1241,13 @@ def _restored(sys, grid, cfg, cat, fate, ics, shape):
     return runner
 
 
-def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, complete):
+def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, complete,
+             plane=(0, 1), d=2):
     A = len(cat)
     N = basin.size
-    names, units = _state_names(sys)
-    px, pv = cat.points()
+    names, units = _state_names(sys, plane)
+    pts = cat.points(d)
+    px, pv = pts[..., plane[0]], pts[..., plane[1]]
     npts = px.shape[1]
     counts = np.array([np.sum(basin == a) for a in range(A)], float)
     frac = counts / N
@@ -1158,11 +1271,15 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
             "impacts": (("attractor",), get("impacts")),
             "points_x": (("attractor", "point"), px),
             "points_v": (("attractor", "point"), pv),
+            **({"points": (("attractor", "point", "state"), pts)} if d > 2 else {}),
         },
         coords={"x": ("x", xs, {"long_name": names[0], "units": units[0]}),
                 "v": ("v", vs, {"long_name": names[1], "units": units[1]}),
-                "attractor": np.arange(A), "point": np.arange(npts)},
+                "attractor": np.arange(A), "point": np.arange(npts),
+                **({"state": list(sys.state_names)} if d > 2 else {})},
     )
+    if d > 2:
+        ds.attrs.update(plane=json.dumps(list(plane)), fixed=json.dumps(settings["fixed"]))
     ent = basin_entropy(basin, entropy_box) if min(basin.shape) >= entropy_box else {}
     unc = uncertainty_exponent(basin) if min(basin.shape) >= 8 else {}
     from ._bifurcation import _version
@@ -1186,6 +1303,21 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     return ds
 
 
+def _point_vars(dims, pts):
+    """Attractor points (…, point, d) as dataset variables: ``points_x``/``points_v`` for a
+    2-d state (the plane of the gear model), ``points`` (…, point, state) otherwise."""
+    if pts.shape[-1] == 2:
+        return {"points_x": (dims + ("point",), pts[..., 0]),
+                "points_v": (dims + ("point",), pts[..., 1])}
+    return {"points": (dims + ("point", "state"), pts)}
+
+
+def _ic_coords(arr):
+    if arr.shape[1] == 2:
+        return {"x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1])}
+    return {"y0": (("ic", "state"), arr)}
+
+
 def _fates(sys, arr, cfg, cell):
     """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
     ``cell``-sized cells over their bounding box, doubled (`_box_grid`): (runner, fates,
@@ -1202,7 +1334,8 @@ def _box_grid(sys, cfg, cell, box):
     span = np.maximum(hi - lo, 10 * cell)
     lo, hi = lo - span / 2, hi + span / 2
     n = np.ceil((hi - lo) / cell).astype(int) + 1
-    return _Grid(lo[0], lo[1], cell, cell, int(n[0]), int(n[1]), _phases(sys, cfg.section))
+    return _Grid(tuple(float(a) for a in lo), (float(cell),) * len(lo), tuple(int(k) for k in n),
+                 _phases(sys, cfg.section))
 
 
 def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
@@ -1223,8 +1356,9 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
 
     sys = as_system(system, solver)
     arr = np.asarray(ics, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 1:
-        raise ValueError(f"ics must be an array of initial states (B, 2), got shape {arr.shape}")
+    d = sys.dim if sys.dim is not None else (arr.shape[-1] if arr.ndim == 2 else 2)
+    if arr.ndim != 2 or arr.shape[1] != d or len(arr) < 1:
+        raise ValueError(f"ics must be an array of initial states (B, {d}), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError("ics must be finite (no NaN or infinity)")
     if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
@@ -1237,8 +1371,8 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     A, B = len(cat), len(arr)
     frac = np.array([np.mean(fate == a) for a in range(A)])
     err = np.sqrt(frac * (1 - frac) / B)
-    px, pv = cat.points()
-    npts = px.shape[1]
+    pts = cat.points(d)
+    npts = pts.shape[1]
     fd = float(np.mean(fate == DIVERGED_FATE))
     fu = float(np.mean(fate == UNRESOLVED_FATE))
     ds = xr.Dataset(
@@ -1248,9 +1382,8 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
          "micro_period": (("attractor",), np.array([e["micro_period"] for e in cat.items], int)),
          "macro_period": (("attractor",), np.array([e["macro_period"] for e in cat.items], int)),
          "lyapunov": (("attractor",), np.array([e["lyapunov"] for e in cat.items], float)),
-         "points_x": (("attractor", "point"), px), "points_v": (("attractor", "point"), pv)},
-        coords={"x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1]), "attractor": np.arange(A),
-                "point": np.arange(npts)},
+         **_point_vars(("attractor",), pts)},
+        coords={**_ic_coords(arr), "attractor": np.arange(A), "point": np.arange(npts)},
         attrs={"kind": "basin_fractions", "section": section, "start": int(start), "r": int(sys.r),
                "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
                "unresolved_fraction": fu, "shared_cells": int(runner.shared),

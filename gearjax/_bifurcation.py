@@ -15,9 +15,8 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from . import _engine
 from ._engine import Solver
-from ._gear import _check_param, parameter_names, with_parameter  # noqa: F401 (gj. names)
+from ._system import as_system, check_parameter, parameter_names, with_parameter  # noqa: F401
 from ._sections import classify
 
 __all__ = ["bifurcation", "sweep", "save", "load", "parameter_names", "with_parameter"]
@@ -70,18 +69,20 @@ def _common_solver(models, solver):
     return common_solver(models, solver)
 
 
-def _ics(ics, model, rng_seed=0):
+def _ics(ics, sys, rng_seed=0):
+    """The initial states (B, d) of a diagram: ``ics`` random ones (the system's
+    `random_states`) or the array given, checked against the system's dimension."""
     if ics is None:
         ics = 16
-    if isinstance(ics, (int, np.integer)):
+    if isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
         if ics < 1:
             raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
-        rng = np.random.default_rng(rng_seed)
-        x0 = float(model.Fm) + 1.0
-        return np.stack([rng.uniform(x0 - 3.0, x0 + 3.0, int(ics)), rng.uniform(-2.0, 2.0, int(ics))], 1)
+        return np.asarray(sys.random_states(int(ics), rng_seed), dtype=float)
     arr = np.asarray(ics, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
-        raise ValueError(f"ics must be a number of random states or an array (B, 2); got shape {arr.shape}")
+    d = sys.dim if sys.dim is not None else (arr.shape[-1] if arr.ndim == 2 else 2)
+    if arr.ndim != 2 or arr.shape[1] != d or len(arr) == 0:
+        raise ValueError(f"ics must be a number of random states or an array (B, {d}); got "
+                         f"shape {arr.shape}")
     return arr
 
 
@@ -130,7 +131,7 @@ def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n
     """
     import xarray as xr
 
-    _check_param(system, param)
+    check_parameter(system, param)
     vals = _values(values)
     if scale not in ("micro", "macro"):
         raise ValueError(f"scale must be 'micro' or 'macro', got {scale!r}")
@@ -141,7 +142,7 @@ def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n
 
         check_client(client)
     models = [with_parameter(system, param, v) for v in vals]
-    ic = _ics(ics, models[0])
+    ic = _ics(ics, as_system(models[0], _common_solver(models[:1], solver)))
     bar = _Progress(len(vals), f"bifurcation {param}", progress)
     rows, complete = _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, bar,
                                       client=client)
@@ -158,12 +159,9 @@ BATCH_TRAJECTORIES = 2048
 
 
 def _value_solvers(models, solver):
-    """The solver of each value: the given one, or (substeps None) each value's own
-    substeps (`gj.auto_substeps`), so a wide range is not run at its smallest Ω's cost."""
-    solver = Solver() if solver is None else solver
-    if solver.switch != "exact" or solver.substeps is not None:
-        return [solver] * len(models)
-    return [dataclasses.replace(solver, substeps=_engine.auto_substeps(m)) for m in models]
+    """The solver of each value, chosen for that value alone (for a gear model: its own
+    substeps, `gj.auto_substeps`, so a wide range is not run at its smallest Ω's cost)."""
+    return [_common_solver([m], solver) for m in models]
 
 
 def _plan(models, ic, solver):
@@ -172,13 +170,10 @@ def _plan(models, ic, solver):
     all chunks of one size. Returns (prepared systems, [(indices of a chunk's values, padded
     chunk size)] in order of their first value, the largest substep count (None for the
     smoothed switch)): every chunk then runs in the same compiled program."""
-    from ._gear import stack_systems
-    from ._system import as_system
-
     solvers = _value_solvers(models, solver)
     systems = [as_system(m, s) for m, s in zip(models, solvers)]
     per_call = max(1, BATCH_TRAJECTORIES // len(ic))
-    groups = [idx for idx, _ in stack_systems(systems)]
+    groups, shared = type(systems[0]).plan_values(systems)
     # one chunk size for every group (the largest group's, balanced), so the groups share
     # one compiled shape; a smaller group's last chunk is padded
     longest = max(len(idx) for idx in groups)
@@ -188,33 +183,22 @@ def _plan(models, ic, solver):
         for c in range(-(-len(idx) // size)):
             chunks.append((idx[c * size:(c + 1) * size], size))
     chunks.sort(key=lambda ch: ch[0][0])
-    # the tables of every chunk are padded to the range's largest substep count, so all
-    # groups share one compiled sections program (see `sections_stacked`)
-    exact = [s.solver.substeps for s in systems if s.solver.switch == "exact"]
-    return systems, chunks, (max(exact) if exact else None)
+    return systems, chunks, shared
 
 
-def _run_chunk(systems, size, max_substeps, ic, n_transient, n_keep, scale, lyapunov):
+def _run_chunk(systems, size, shared, ic, n_transient, n_keep, scale, lyapunov):
     """One engine call for the values of one chunk (their prepared systems, padded to
     ``size`` by repeating the last so every chunk of a group has one compiled shape), then
     each value labelled from its own points by `classify_section`. Returns the rows. A pure
     function of its arguments: it runs the same wherever it runs (here or on a Dask worker)."""
     from ._sections import Section, classify_section
-    from ._gear import sections_stacked, stack_systems
 
     r = systems[0].r
     keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
-    if systems[0].solver.switch == "exact":
-        padded = list(systems) + [systems[-1]] * (size - len(systems))
-        [(_, stacked)] = stack_systems(padded)
-        pts, st, contact, impacts = sections_stacked(stacked, ic, n_transient, keep,
-                                                     max_substeps=max_substeps)
-        secs = [Section(points=pts[j], scale="micro", r=r, first=int(n_transient), status=st[j],
-                        contact=contact[j], impacts=impacts[j]) for j in range(len(systems))]
-    else:  # the smoothed switch: value by value through gj.poincare
-        from ._sections import poincare
-
-        secs = [poincare(s_j, jnp.asarray(ic), n_transient, keep, "micro") for s_j in systems]
+    pts, st, contact, impacts = type(systems[0]).sections_of_values(systems, size, shared, ic,
+                                                                    n_transient, keep)
+    secs = [Section(points=pts[j], scale="micro", r=r, first=int(n_transient), status=st[j],
+                    contact=contact[j], impacts=impacts[j]) for j in range(len(systems))]
     rows = []
     for sys_j, sec in zip(systems, secs):
         mo = classify_section(sys_j, sec, n_transient=n_transient, lyapunov=lyapunov)
@@ -230,14 +214,14 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
     rows of the values finished before the first unfinished one."""
     systems, chunks, n_max = _plan(models, ic, solver)
     args = (ic, n_transient, n_keep, scale, lyapunov)
-    if client is None and lyapunov is not False and len(models) > 8:
+    after = type(systems[0]).prewarm_after
+    if client is None and lyapunov is not False and len(models) > 8 and after is not None:
         # the λ / shooting checks of the labels run in one tangent program per solver:
         # compile the largest group's while the first sections compile and run
         from ._stability import prewarm_tangents
 
-        subs = [s.solver.substeps for s in systems]
-        warm = prewarm_tangents(systems[subs.index(max(set(subs), key=subs.count))],
-                                after="_stacked_sections")
+        groups, _ = type(systems[0]).plan_values(systems)
+        warm = prewarm_tangents(systems[max(groups, key=len)[0]], after=after)
     else:
         warm = None
     rows = {}
@@ -289,20 +273,31 @@ def _classified(model, ys, n_transient, n_keep, scale, lyapunov, solver, start):
 def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, complete, kind,
              extra_dims=None):
     S = max(p.shape[-2] for _, p, _ in rows)
+    d = rows[0][1].shape[-1]
 
     def pad(p):
-        out = np.full(p.shape[:-2] + (S, 2), np.nan)
+        out = np.full(p.shape[:-2] + (S, d), np.nan)
         out[..., : p.shape[-2], :] = p
         return out
 
-    pts = np.stack([pad(p) for _, p, _ in rows])  # (P, B, S, 2)
+    pts = np.stack([pad(p) for _, p, _ in rows])  # (P, B, S, d)
     per = lambda f: np.stack([np.asarray(getattr(mo, f)) for mo, _, _ in rows])  # noqa: E731
     contact = per("contact")
     dims = (param, "ic")
+    sysd = as_system(system).describe() if d != 2 else {}
+    if d == 2:  # the plane (x, v) of the gear model and of any 2-d system
+        states = {"x": ((param, "ic", "sample"), pts[..., 0]),
+                  "v": ((param, "ic", "sample"), pts[..., 1])}
+        coords = {"x0": ("ic", ic[:, 0]), "v0": ("ic", ic[:, 1])}
+        units = "x, v nondimensional (x/b, dx/dτ / b); lyapunov per unit τ"
+    else:  # d coordinates named by the system
+        states = {"y": ((param, "ic", "sample", "state"), pts)}
+        coords = {"state": list(sysd["state_names"]), "y0": (("ic", "state"), ic)}
+        units = (f"y: {', '.join(f'{n} [{u}]' for n, u in zip(sysd['state_names'], sysd['state_units']))}; "
+                 f"lyapunov per unit {sysd['time_unit']}")
     ds = xr.Dataset(
         {
-            "x": ((param, "ic", "sample"), pts[..., 0]),
-            "v": ((param, "ic", "sample"), pts[..., 1]),
+            **states,
             "label": (dims, per("label").astype(str)),
             "micro_period": (dims, per("micro_period")),
             "macro_period": (dims, per("macro_period")),
@@ -316,12 +311,10 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
             "status": (dims, per("status")),
             "r": ((param,), np.array([r for _, _, r in rows])),
         },
-        coords={param: vals, "ic": np.arange(pts.shape[1]), "sample": np.arange(S),
-                "x0": ("ic", ic[:, 0]), "v0": ("ic", ic[:, 1])},
+        coords={param: vals, "ic": np.arange(pts.shape[1]), "sample": np.arange(S), **coords},
         attrs={"kind": kind, "param": param, "scale": scale, "n_transient": int(n_transient),
                "n_keep": int(n_keep), "complete": int(complete), "system": _describe(system),
-               "units": "x, v nondimensional (x/b, dx/dτ / b); lyapunov per unit τ",
-               "gearjax": _version()},
+               "units": units, "gearjax": _version()},
     )
     return ds
 
@@ -353,7 +346,7 @@ def sweep(system, param: str, values, direction: str = "both", *, y0=None, n_tra
     """
     import xarray as xr
 
-    _check_param(system, param)
+    check_parameter(system, param)
     vals = np.sort(_values(values))
     if direction not in ("up", "down", "both"):
         raise ValueError(f"direction must be 'up', 'down' or 'both', got {direction!r}")
@@ -361,8 +354,9 @@ def sweep(system, param: str, values, direction: str = "both", *, y0=None, n_tra
         raise ValueError(f"scale must be 'micro' or 'macro', got {scale!r}")
     models = [with_parameter(system, param, v) for v in vals]
     solver = _common_solver(models, solver)
-    start = (np.array([float(models[0].Fm) + 1.0, 0.0]) if y0 is None
-             else np.asarray(_engine._check_state(y0, allow_batch=False)))
+    sys0 = as_system(models[0], solver)
+    start = (np.asarray(sys0.default_state(), dtype=float) if y0 is None
+             else np.asarray(sys0.check_state(y0, allow_batch=False)))
     dirs = ["up", "down"] if direction == "both" else [direction]
     bar = _Progress(len(vals) * len(dirs), f"sweep {param}", progress)
     out = {}
@@ -396,7 +390,8 @@ def sweep(system, param: str, values, direction: str = "both", *, y0=None, n_tra
                       complete, kind="sweep").isel(ic=0, drop=True) for d in dirs]
     ds = xr.concat(parts, dim="direction", combine_attrs="override")
     ds = ds.assign_coords(direction=dirs)
-    amp = np.nanmax(ds["x"].values, axis=-1) - np.nanmin(ds["x"].values, axis=-1)
+    x = ds["x"].values if "x" in ds else ds["y"].values[..., 0]
+    amp = np.nanmax(x, axis=-1) - np.nanmin(x, axis=-1)
     ds["amplitude"] = (("direction", param), amp)
     for j, d in enumerate(dirs):
         ds.attrs[f"jumps_{d}"] = json.dumps(_jumps(vals, amp[j]))

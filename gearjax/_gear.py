@@ -10,6 +10,7 @@ GearPair) and the several-values-per-engine-call path of the bifurcation diagram
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -113,6 +114,28 @@ class GearSystem(AbstractSystem):
         """Half the DTE's peak-to-peak over n meshes, sampled spm times per mesh (exact
         switch), units of b."""
         return _gear_swing(self.model, y, jnp.asarray(k0), int(n), int(spm), self.solver)
+
+    # several values per engine call: grouped by structure and substeps (`stack_systems`),
+    # the tables padded to the range's largest substep count (one compiled program)
+    prewarm_after: ClassVar[str | None] = "_stacked_sections"
+
+    @staticmethod
+    def plan_values(systems):
+        groups = [idx for idx, _ in stack_systems(systems)]
+        exact = [s.solver.substeps for s in systems if s.solver.switch == "exact"]
+        return groups, (max(exact) if exact else None)
+
+    @staticmethod
+    def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
+        if systems[0].solver.switch != "exact":  # the smoothed switch: value by value
+            return AbstractSystem.sections_of_values(systems, size, shared, y0, n_transient,
+                                                     n_keep)
+        padded = list(systems) + [systems[-1]] * (size - len(systems))
+        [(_, stacked)] = stack_systems(padded)
+        pts, st, contact, impacts = sections_stacked(stacked, y0, n_transient, n_keep,
+                                                     max_substeps=shared)
+        n = len(systems)
+        return pts[:n], st[:n], contact[:n], impacts[:n]
 
     # parameters: the nondimensional names of the engine's model
     def parameter_names(self) -> list[str]:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 import equinox as eqx
 import jax
@@ -182,6 +182,34 @@ class AbstractSystem(eqx.Module):
         pts, st = _points(self, y, jnp.asarray(k0), int(n), 1)
         x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
         return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
+    # -- several parameter values in one call -------------------------------------------
+    #: the name of the program whose lowering starts the tangent program's compilation in
+    #: the background during a diagram (`_stability.prewarm_tangents`); None: no prewarm
+    prewarm_after: ClassVar[str | None] = None
+
+    @staticmethod
+    def plan_values(systems):
+        """How the systems of a diagram (one per parameter value) may share calls: (groups of
+        indices that may run in one call, an argument shared by every call). Default: one
+        group, nothing shared."""
+        return [list(range(len(systems)))], None
+
+    @staticmethod
+    def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
+        """Σ_μ points of every system from the same states y0 (B, d) after ``n_transient``
+        steps: numpy (points (P, B, n_keep, d), NaN after a failure; status (P, B); contact
+        (P, B, 3); impacts (P, B)). Default: system by system; ``size`` (the padded chunk
+        size) and ``shared`` (see `plan_values`) serve a subclass's batched path."""
+        outs = []
+        for s in systems:
+            y, st0 = s.block(jnp.asarray(y0), jnp.asarray(0), int(n_transient))
+            pts, st, contact, impacts = s.section_points(y, jnp.asarray(int(n_transient)),
+                                                         int(n_keep), 1)
+            st = np.where(np.asarray(st0) == OK, np.asarray(st), np.asarray(st0))
+            pts = np.where((st != OK)[..., None, None], np.nan, np.asarray(pts))
+            outs.append((pts, st, np.asarray(contact), np.asarray(impacts)))
+        return tuple(np.stack(a) for a in zip(*outs))
 
     # -- parameters ---------------------------------------------------------------------
     def parameter_names(self) -> list[str]:

@@ -23,6 +23,7 @@ import warnings
 import numpy as np
 
 from ._basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
+                      _ic_coords, _point_vars,
                       _fates, _hausdorff, _Runner, _settings)
 from ._bifurcation import _common_solver, _describe, _Progress, _values, _version
 from ._engine import _pow2ceil
@@ -54,9 +55,10 @@ def _initial_states(sys0, ics, grid, rng_seed):
             raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
         return sys0.random_states(int(ics), rng_seed)
     arr = np.asarray(ics, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
-        raise ValueError(f"ics must be a number of random states or an array (B, 2); got shape "
-                         f"{arr.shape}")
+    d = sys0.dim if sys0.dim is not None else (arr.shape[-1] if arr.ndim == 2 else 2)
+    if arr.ndim != 2 or arr.shape[1] != d or len(arr) == 0:
+        raise ValueError(f"ics must be a number of random states or an array (B, {d}); got "
+                         f"shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError("ics must be finite (no NaN or infinity)")
     return arr
@@ -77,7 +79,7 @@ def _match(prev, items, limit):
     pairs = []
     for a, e in enumerate(items):
         for g, pts in prev.items():
-            d = _distance(np.asarray(e["macro"]).reshape(-1, 2), pts)
+            d = _distance(np.atleast_2d(np.asarray(e["macro"])), pts)
             if d <= limit:
                 pairs.append((d, a, g))
     out, used = {}, set()
@@ -100,7 +102,7 @@ def _swings(sys, items, start, amplitude_meshes):
         W = max(int(amplitude_meshes), p, sys.r)
         groups.setdefault(_pow2ceil(W), []).append(a)
     for W, idx in groups.items():
-        y = np.stack([np.asarray(items[a]["macro"]).reshape(-1, 2)[0] for a in idx])
+        y = np.stack([np.atleast_2d(np.asarray(items[a]["macro"]))[0] for a in idx])
         B = 8 * max(1, -(-len(idx) // 8))
         pad = np.zeros((B, y.shape[1]))
         pad[: len(idx)] = y
@@ -260,7 +262,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
                     events.append({"type": "change", "attractor": g, "param": float(vals[i]),
                                    "previous": float(vals[i - 1]), "from": prev_label[g],
                                    "to": e["label"]})
-                pts = np.asarray(e["macro"], float).reshape(-1, 2)
+                pts = np.atleast_2d(np.asarray(e["macro"], float))
                 n_hit = int(np.sum(fate == a))
                 row[g] = {"label": e["label"], "fraction": n_hit / B,
                           "micro_period": int(e["micro_period"]), "macro_period": int(e["macro_period"]),
@@ -295,8 +297,8 @@ def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, comp
                                                "x_mean", "x_min", "x_max")}
     ints = {k: np.full((P, A), -1, int) for k in ("micro_period", "macro_period", "n_clusters",
                                                     "n_points")}
-    px = np.full((P, A, S), np.nan)
-    pv = np.full((P, A, S), np.nan)
+    D = arr.shape[1]
+    pts_all = np.full((P, A, S, D), np.nan)
     B = len(arr)
     for i, (row, _, _, _) in enumerate(rows):
         for g, e in row.items():
@@ -313,17 +315,16 @@ def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, comp
                 ints[k][i, g] = e[k]
             n = len(e["points"])
             ints["n_points"][i, g] = n
-            px[i, g, :n] = e["points"][:, 0]
-            pv[i, g, :n] = e["points"][:, 1]
+            pts_all[i, g, :n] = e["points"]
     dims = (param, "attractor")
     data = {"present": (dims, present), "label": (dims, label.astype(str)),
             **{k: (dims, v) for k, v in f.items()}, **{k: (dims, v) for k, v in ints.items()},
-            "points_x": (dims + ("point",), px), "points_v": (dims + ("point",), pv),
+            **_point_vars(dims, pts_all),
             "fate": ((param, "ic"), np.stack([r[1] for r in rows]).astype(np.int32)),
             "diverged_fraction": ((param,), np.array([r[2] for r in rows])),
             "unresolved_fraction": ((param,), np.array([r[3] for r in rows]))}
     ds = xr.Dataset(data, coords={param: vals, "attractor": np.arange(A), "point": np.arange(S),
-                                  "ic": np.arange(B), "x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1])})
+                                  "ic": np.arange(B), **_ic_coords(arr)})
     ds.attrs.update(kind="tracking", param=param, events=json.dumps(events), complete=int(complete),
                     n_ics=int(B), settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
                     system=_describe(system), gearjax=_version(),

@@ -1,11 +1,14 @@
 """A new system is one subclass of `gj.AbstractSystem` (issue 23): a linear 2-DOF forced
 chain with a 4-d state, written here in about 40 lines, runs through the analyses and is
-checked against its closed forms — the periodic steady state (the forced response), the
-Floquet multipliers (the eigenvalues of exp(A T)), the Lyapunov exponents (the real parts
-of the eigenvalues of A) and a branch of steady states in the forcing amplitude. The
-package has no import cycles."""
+checked against its closed forms — the periodic steady state (the forced response: the
+one attractor, from every state, at every parameter value), the Floquet multipliers (the
+eigenvalues of exp(A T)), the Lyapunov exponents (the real parts of the eigenvalues of A)
+and a branch of steady states in the forcing amplitude — through classification, shooting,
+Floquet, Lyapunov, continuation, a bifurcation diagram, a sweep, basin fractions, a basin
+slice and tracking. The package has no import cycles."""
 
 import ast
+import json
 import os
 
 import equinox as eqx
@@ -120,6 +123,49 @@ def test_continuation_follows_the_steady_state_in_the_forcing():
     for F, y in zip(br.param.values, br.y.values):
         np.testing.assert_allclose(y, np.asarray(Chain(F=float(F)).steady()), atol=1e-9)
     assert np.all(br.stable.values) and br.attrs["system"] == "Chain"
+
+
+FS = [1.0, 1.1, 1.2]
+ICS = np.random.default_rng(0).normal(size=(6, 4))
+
+
+def _steady(F):
+    return np.asarray(Chain(F=float(F)).steady())
+
+
+def test_bifurcation_diagram_and_sweep_have_the_forced_response_everywhere():
+    ds = gj.bifurcation(S, "F", FS, ics=ICS, n_transient=300, n_keep=4)
+    assert ds["y"].shape == (3, 6, 4, 4) and list(ds["state"].values) == ["y0", "y1", "y2", "y3"]
+    assert (ds["label"].values == "P-1").all()
+    for i, F in enumerate(FS):
+        np.testing.assert_allclose(ds["y"].values[i], np.broadcast_to(_steady(F), (6, 4, 4)),
+                                   atol=1e-9)
+    sw = gj.sweep(S, "F", FS, y0=ICS[0], n_transient=300, n_keep=4)
+    assert (sw["label"].values == "P-1").all() and json.loads(sw.attrs["hysteresis"]) == []
+    for i, F in enumerate(FS):
+        np.testing.assert_allclose(sw["y"].values[:, i], np.broadcast_to(_steady(F), (2, 4, 4)),
+                                   atol=1e-9)
+
+
+def test_basin_fractions_slice_and_tracking_find_the_one_attractor():
+    fr = gj.basin_fractions(S, ICS, max_meshes=600)
+    assert fr.sizes["attractor"] == 1 and float(fr["fraction"][0]) == 1.0
+    np.testing.assert_allclose(fr["points"].values[0, 0], _steady(1.0), atol=1e-6)
+    yp = _steady(1.0)
+    b = gj.basins(S, x=(-1.0, 1.0, 5), v=(-1.0, 1.0, 4), plane=("y0", "y2"), fixed=yp,
+                  max_meshes=600)
+    assert b["basin"].shape == (4, 5) and (b["basin"].values == 0).all()
+    assert json.loads(b.attrs["plane"]) == [0, 2] and b["x"].attrs["long_name"] == "y0"
+    np.testing.assert_allclose(b["points"].values[0, 0], yp, atol=1e-6)
+    tr = gj.track_attractors(S, "F", FS, ics=ICS, seeds=0, max_meshes=600)
+    assert tr.sizes["attractor"] == 1 and tr["present"].values.all()
+    np.testing.assert_allclose(tr["fraction"].values[:, 0], 1.0)
+    for i, F in enumerate(FS):
+        np.testing.assert_allclose(tr["points"].values[i, 0, 0], _steady(F), atol=1e-6)
+    with pytest.raises(ValueError, match=r"method='cell' maps the whole state space.*4 dimensions"):
+        gj.basins(S, x=(-1.0, 1.0, 5), v=(-1.0, 1.0, 4), method="cell")
+    with pytest.raises(ValueError, match=r"plane must be two different state coordinates"):
+        gj.basins(S, x=(-1.0, 1.0, 5), v=(-1.0, 1.0, 4), plane=(1, 1))
 
 
 def _imports(root):
