@@ -43,7 +43,7 @@ def _worker(args):
     m = gj.presets.perfect_p2().nondim()
     vals = np.linspace(args.lo, args.hi, args.values)
     subs = sorted({gj.auto_substeps(m.replace(Omega=float(v))) for v in vals})
-    ics = gj._bifurcation._ics(args.ics, m)
+    ics = gj._analyses.bifurcation._ics(args.ics, m)
 
     def run():
         if args.path == "new":

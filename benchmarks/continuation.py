@@ -32,7 +32,7 @@ def dendrogram():
     tr = gj.track_attractors(m, "Omega", vals, ics=256)
     wall = time.perf_counter() - t0
     ev = json.loads(tr.attrs["events"])
-    from gearjax._bifurcation import _common_solver, _ics
+    from gearjax._analyses.bifurcation import _common_solver, _ics
 
     ics = _ics(256, m)
     solver = _common_solver([m.replace(Omega=v) for v in vals], None)

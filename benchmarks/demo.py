@@ -21,7 +21,7 @@ from pathlib import Path
 def run(out, cache, *extra):
     env = dict(os.environ, XDG_CACHE_HOME=str(cache), GEARJAX_PROGRESS="0")
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "gearjax._cli", "demo", "--out", str(out), *extra],
+    proc = subprocess.run([sys.executable, "-m", "gearjax._io.cli", "demo", "--out", str(out), *extra],
                           env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t
     if proc.returncode:

@@ -24,7 +24,7 @@ import os as _os
 def _cpu_devices():
     """Expose the CPU cores as JAX devices (before JAX starts its backends), so a batch is
     spread over all of them: XLA runs one program on about one core, and the engine's
-    batches split cleanly (`gearjax._engine.sharded`). ``GEARJAX_CPU_DEVICES=N`` sets the
+    batches split cleanly (`gearjax._core.engine.sharded`). ``GEARJAX_CPU_DEVICES=N`` sets the
     count (1: off); a count already in ``XLA_FLAGS`` is left as it is. No effect on GPUs."""
     flags = _os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" in flags:
@@ -76,63 +76,63 @@ def _compilation_cache():
 
 _cache_dir = _compilation_cache()
 
-from . import _pitch as pitch  # noqa: E402,F401  (gj.pitch)
-from . import _gear  # noqa: E402,F401  (registers gj.Model and gj.GearPair as systems)
-from ._gear import GearSystem as GearSystem  # noqa: E402
-from ._system import AbstractSystem as AbstractSystem  # noqa: E402
+from ._core import pitch  # noqa: E402,F401  (gj.pitch)
+from ._systems import gear as _gear  # noqa: E402,F401  (registers gj.Model and gj.GearPair as systems)
+from ._systems.gear import GearSystem as GearSystem  # noqa: E402
+from ._systems.base import AbstractSystem as AbstractSystem  # noqa: E402
 from . import presets  # noqa: E402,F401  (gj.presets)
-from ._basins import basin_entropy as basin_entropy  # noqa: E402
-from ._basins import basin_fractions as basin_fractions  # noqa: E402
-from ._basins import basins as basins  # noqa: E402
-from ._basins import uncertainty_exponent as uncertainty_exponent  # noqa: E402
-from ._bifurcation import bifurcation as bifurcation  # noqa: E402
-from ._bifurcation import load as load  # noqa: E402
-from ._system import parameter_names as parameter_names  # noqa: E402
-from ._bifurcation import save as save  # noqa: E402
-from ._bifurcation import sweep as sweep  # noqa: E402
-from ._system import with_parameter as with_parameter  # noqa: E402
-from ._continuation import continue_orbit as continue_orbit  # noqa: E402
-from ._continuation import switch_branch as switch_branch  # noqa: E402
-from ._diagnostics import Spectrum as Spectrum  # noqa: E402
-from ._diagnostics import shaft_orders as shaft_orders  # noqa: E402
-from ._diagnostics import spectrum as spectrum  # noqa: E402
-from ._engine import Iterates as Iterates  # noqa: E402
-from ._engine import Solver as Solver  # noqa: E402
-from ._engine import Trajectory as Trajectory  # noqa: E402
-from ._engine import auto_substeps as auto_substeps  # noqa: E402
-from ._engine import iterate as iterate  # noqa: E402
-from ._engine import macro_map as macro_map  # noqa: E402
-from ._engine import mesh_map as mesh_map  # noqa: E402
-from ._engine import simulate as simulate  # noqa: E402
-from ._fit import FREE_FIELDS as FREE_FIELDS  # noqa: E402
-from ._fit import Fit as Fit  # noqa: E402
-from ._fit import first_guess as first_guess  # noqa: E402
-from ._fit import fit as fit  # noqa: E402
-from ._forced import ForcedSystem as ForcedSystem  # noqa: E402
-from ._gearpair import GearPair as GearPair  # noqa: E402
-from ._record import TERecord as TERecord  # noqa: E402
-from ._record import load_record as load_record  # noqa: E402
-from ._record import synthetic_record as synthetic_record  # noqa: E402
-from ._stability import Floquet as Floquet  # noqa: E402
-from ._stability import Lyapunov as Lyapunov  # noqa: E402
-from ._stability import PeriodicOrbit as PeriodicOrbit  # noqa: E402
-from ._tracking import track_attractors as track_attractors  # noqa: E402
-from ._stability import find_periodic_orbit as find_periodic_orbit  # noqa: E402
-from ._stability import floquet as floquet  # noqa: E402
-from ._stability import largest_lyapunov as largest_lyapunov  # noqa: E402
-from ._stability import lyapunov_spectrum as lyapunov_spectrum  # noqa: E402
-from ._sections import Motion as Motion  # noqa: E402
-from ._sections import Section as Section  # noqa: E402
-from ._sections import analyse_points as analyse_points  # noqa: E402
-from ._sections import classify as classify  # noqa: E402
-from ._sections import poincare as poincare  # noqa: E402
-from ._gearpair import stiffness_from_contact_ratio as stiffness_from_contact_ratio  # noqa: E402
-from ._model import SI as SI  # noqa: E402
-from ._model import Model as Model  # noqa: E402
-from ._pitch import combination_period as combination_period  # noqa: E402
-from ._pitch import mesh_errors as mesh_errors  # noqa: E402
+from ._analyses.basins import basin_entropy as basin_entropy  # noqa: E402
+from ._analyses.basins import basin_fractions as basin_fractions  # noqa: E402
+from ._analyses.basins import basins as basins  # noqa: E402
+from ._analyses.basins import uncertainty_exponent as uncertainty_exponent  # noqa: E402
+from ._analyses.bifurcation import bifurcation as bifurcation  # noqa: E402
+from ._analyses.bifurcation import load as load  # noqa: E402
+from ._systems.base import parameter_names as parameter_names  # noqa: E402
+from ._analyses.bifurcation import save as save  # noqa: E402
+from ._analyses.bifurcation import sweep as sweep  # noqa: E402
+from ._systems.base import with_parameter as with_parameter  # noqa: E402
+from ._analyses.continuation import continue_orbit as continue_orbit  # noqa: E402
+from ._analyses.continuation import switch_branch as switch_branch  # noqa: E402
+from ._analyses.diagnostics import Spectrum as Spectrum  # noqa: E402
+from ._analyses.diagnostics import shaft_orders as shaft_orders  # noqa: E402
+from ._analyses.diagnostics import spectrum as spectrum  # noqa: E402
+from ._core.engine import Iterates as Iterates  # noqa: E402
+from ._core.engine import Solver as Solver  # noqa: E402
+from ._core.engine import Trajectory as Trajectory  # noqa: E402
+from ._core.engine import auto_substeps as auto_substeps  # noqa: E402
+from ._core.engine import iterate as iterate  # noqa: E402
+from ._core.engine import macro_map as macro_map  # noqa: E402
+from ._core.engine import mesh_map as mesh_map  # noqa: E402
+from ._core.engine import simulate as simulate  # noqa: E402
+from ._identification.fit import FREE_FIELDS as FREE_FIELDS  # noqa: E402
+from ._identification.fit import Fit as Fit  # noqa: E402
+from ._identification.fit import first_guess as first_guess  # noqa: E402
+from ._identification.fit import fit as fit  # noqa: E402
+from ._systems.forced import ForcedSystem as ForcedSystem  # noqa: E402
+from ._core.gearpair import GearPair as GearPair  # noqa: E402
+from ._identification.record import TERecord as TERecord  # noqa: E402
+from ._identification.record import load_record as load_record  # noqa: E402
+from ._identification.record import synthetic_record as synthetic_record  # noqa: E402
+from ._analyses.stability import Floquet as Floquet  # noqa: E402
+from ._analyses.stability import Lyapunov as Lyapunov  # noqa: E402
+from ._analyses.stability import PeriodicOrbit as PeriodicOrbit  # noqa: E402
+from ._analyses.tracking import track_attractors as track_attractors  # noqa: E402
+from ._analyses.stability import find_periodic_orbit as find_periodic_orbit  # noqa: E402
+from ._analyses.stability import floquet as floquet  # noqa: E402
+from ._analyses.stability import largest_lyapunov as largest_lyapunov  # noqa: E402
+from ._analyses.stability import lyapunov_spectrum as lyapunov_spectrum  # noqa: E402
+from ._analyses.sections import Motion as Motion  # noqa: E402
+from ._analyses.sections import Section as Section  # noqa: E402
+from ._analyses.sections import analyse_points as analyse_points  # noqa: E402
+from ._analyses.sections import classify as classify  # noqa: E402
+from ._analyses.sections import poincare as poincare  # noqa: E402
+from ._core.gearpair import stiffness_from_contact_ratio as stiffness_from_contact_ratio  # noqa: E402
+from ._core.model import SI as SI  # noqa: E402
+from ._core.model import Model as Model  # noqa: E402
+from ._core.pitch import combination_period as combination_period  # noqa: E402
+from ._core.pitch import mesh_errors as mesh_errors  # noqa: E402
 
-from ._version import __version__ as __version__  # noqa: E402
+from ._version import __version__  # noqa: E402,F401
 
 
 def __getattr__(name):

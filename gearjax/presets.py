@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _pitch
-from ._gearpair import GearPair
+from ._core import pitch as _pitch
+from ._core.gearpair import GearPair
 
 __all__ = ["seed", "perfect_p2", "neighboring_p2", "tight_n1", "grouped_r3", "grouped_r6",
            "chaos", "bistable", "names", "get", "initial_state"]

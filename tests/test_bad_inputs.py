@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax import _cli
+from gearjax._io import cli as _cli
 
 M = gj.presets.perfect_p2().nondim()
 P = gj.presets.perfect_p2()
@@ -203,7 +203,7 @@ def test_cli_bad_input_is_one_clear_line(argv, match, tmp_path, capsys):
                                            ("dendrogram", "tracking.npz")])
 def test_cli_help_says_what_is_written(command, data):
     # a real process: the installed command's entry point (`_cli.run`) and argparse's exit
-    res = subprocess.run([sys.executable, "-m", "gearjax._cli", command, "--help"],
+    res = subprocess.run([sys.executable, "-m", "gearjax._io.cli", command, "--help"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     text = " ".join(res.stdout.split())

@@ -10,7 +10,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import gearjax as gj
-from gearjax import _basins
+from gearjax._analyses import basins as _basins
 
 
 # A constructed system with exactly known basins: in X = x − c v², X' = s (X − X³), v' = −v.
@@ -183,8 +183,8 @@ def test_fixed_step_accuracy_against_adaptive():
     fixed = gj.ForcedSystem(_duffing, 2 * np.pi, None, steps_per_period=64)
     adapt = gj.ForcedSystem(_duffing, 2 * np.pi, None)
     ys = np.random.default_rng(1).uniform(-2, 2, (8, 2))
-    a = np.asarray(gj._system.as_system(fixed).block(jnp.asarray(ys), 0, 1)[0])
-    b = np.asarray(gj._system.as_system(adapt).block(jnp.asarray(ys), 0, 1)[0])
+    a = np.asarray(gj._systems.base.as_system(fixed).block(jnp.asarray(ys), 0, 1)[0])
+    b = np.asarray(gj._systems.base.as_system(adapt).block(jnp.asarray(ys), 0, 1)[0])
     assert np.max(np.abs(a - b)) < 1e-6  # docs/basins.md states the measured figure
 
 

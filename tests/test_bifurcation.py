@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax import _cli
+from gearjax._io import cli as _cli
 
 ICS = np.array([[1.5, 0.0], [3.0, 0.0], [0.0, 0.5], [-1.0, 1.0]])
 CLI_ARGS = ["bifurcation", "--preset", "perfect_p2", "--param", "Omega", "--start", "1.9",
@@ -58,10 +58,10 @@ def test_wide_range_groups_values_by_substeps(p2, diagram):
     # an explicit solver is used for every value (and then all values share one group)
     fixed = gj.Solver(substeps=64)
     models = [p2.replace(Omega=v) for v in vals]
-    assert gj._bifurcation._value_solvers(models, fixed) == [fixed] * 5
-    systems, chunks, n_max = gj._bifurcation._plan(models, ICS, fixed)
+    assert gj._analyses.bifurcation._value_solvers(models, fixed) == [fixed] * 5
+    systems, chunks, n_max = gj._analyses.bifurcation._plan(models, ICS, fixed)
     assert [c for c, _ in chunks] == [[0, 1, 2, 3, 4]] and n_max == 64
-    systems, chunks, n_max = gj._bifurcation._plan(models, ICS, None)
+    systems, chunks, n_max = gj._analyses.bifurcation._plan(models, ICS, None)
     assert [c for c, _ in chunks] == [[0, 1], [2, 3, 4]] and n_max == 16
 
 
@@ -105,7 +105,7 @@ def test_netcdf_round_trip_readable_by_plain_xarray(diagram, tmp_path):
 def test_newer_or_foreign_files_are_refused_by_name(diagram, tmp_path):
     import xarray as xr
 
-    from gearjax._bifurcation import FILE_FORMAT
+    from gearjax._analyses.bifurcation import FILE_FORMAT
 
     p = gj.save(diagram, tmp_path / "d.npz")
     with np.load(p, allow_pickle=False) as z:

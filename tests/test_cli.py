@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax import _cli
+from gearjax._io import cli as _cli
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -142,7 +142,7 @@ def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
 
     args = ["bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "12",
             "--ics", "4", "--n-transient", "200", "--n-keep", "16", "--chunk", "1"]
-    cmd = [sys.executable, "-c", "import sys; from gearjax._cli import main; sys.exit(main(sys.argv[1:]))",
+    cmd = [sys.executable, "-c", "import sys; from gearjax._io.cli import main; sys.exit(main(sys.argv[1:]))",
            *args]
     env = {**os.environ, "GEARJAX_CPU_DEVICES": "1"}
     out = tmp_path / "run"

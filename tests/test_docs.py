@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _public_names():
     src = (ROOT / "gearjax" / "__init__.py").read_text()
-    return sorted(set(re.findall(r"^from \.\w+ import (\w+) as \1\b", src, re.M)))
+    return sorted(set(re.findall(r"^from \.[\w.]+ import (\w+) as \1\b", src, re.M)))
 
 
 def test_api_reference_builds_strictly(tmp_path):
@@ -33,12 +33,12 @@ def test_api_reference_covers_every_public_name():
     missing = [n for n in _public_names() if n not in documented]
     assert not missing, f"public names without an API entry: {missing}"
     assert len(_public_names()) > 40
-    for module in ("gearjax._pitch", "gearjax.presets", "gearjax.plot"):
+    for module in ("gearjax._core.pitch", "gearjax.presets", "gearjax.plot"):
         assert f"::: {module}" in text
 
 
 def test_cli_page_lists_every_command():
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     src = Path(_cli.__file__).read_text()
     commands = re.findall(r'sub\.add_parser\("(\w+)"', src)

@@ -10,7 +10,7 @@ import pytest
 from reference import mesh_map_ref, params
 
 import gearjax as gj
-from gearjax import _engine
+from gearjax._core import engine as _engine
 
 SUB = gj.Solver(substeps=64)  # one static configuration for all random cases: one compile
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
-from gearjax import _engine
+from gearjax._core import engine as _engine
 
 ZP, ZG = 19, 21
 KAPPA, PHI = (0.25, 0.1), (0.3, -1.0)
@@ -244,7 +244,7 @@ def test_fit_refuses_bad_records_and_templates():
 
 
 def test_cli_fit_writes_pair_table_and_figure(forward, tmp_path, capsys):
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     pair, rec, fit = forward
     csv = tmp_path / "run.csv"

@@ -115,7 +115,7 @@ def _with_a_worker_killed(client, run):
 def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, monkeypatch):
     lc, client = cluster
     m = gj.presets.perfect_p2().nondim()
-    monkeypatch.setattr(gj._bifurcation, "BATCH_TRAJECTORIES", 8)  # 2 values per chunk: 3 chunks
+    monkeypatch.setattr(gj._analyses.bifurcation, "BATCH_TRAJECTORIES", 8)  # 2 values per chunk: 3 chunks
     kw = dict(ics=ICS, n_transient=40, n_keep=16, lyapunov=False)
     local = gj.bifurcation(m, "Omega", VALS, **kw)
     remote = gj.bifurcation(m, "Omega", VALS, client=client, **kw)
@@ -159,7 +159,7 @@ def test_basins_on_a_cluster_equal_local_and_survive_a_killed_worker(cluster, tm
 
 
 def test_cli_scheduler_runs_the_chunks_on_the_cluster(cluster, tmp_path, capsys):
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     lc, _ = cluster
     args = ["bifurcation", "--preset", "perfect_p2", "--param", "Omega", "--start", "1.9",
@@ -173,7 +173,7 @@ def test_cli_scheduler_runs_the_chunks_on_the_cluster(cluster, tmp_path, capsys)
     np.testing.assert_array_equal(a["label"].values, b["label"].values)
     assert sorted(p.name for p in (tmp_path / "remote" / "chunks").glob("*.npz")) == \
         ["chunk_0000.npz", "chunk_0001.npz"]
-    from gearjax._distributed import client_from
+    from gearjax._core.distributed import client_from
 
     with pytest.raises(ValueError, match="scheduler must be an address"):
         client_from("")
@@ -211,7 +211,7 @@ def test_tracking_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster
 
 
 def test_cli_dendrogram_scheduler_gives_the_local_tracking(cluster, tmp_path, capsys):
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     lc, _ = cluster
     args = ["dendrogram", "--start", "1.8", "--stop", "1.92", "--num", "2", "--ics", "12",

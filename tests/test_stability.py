@@ -14,7 +14,7 @@ from reference import mesh_map_ref, params
 from scipy.integrate import solve_ivp
 
 import gearjax as gj
-from gearjax import _stability
+from gearjax._analyses import stability as _stability
 
 ICS = jnp.array([[1.5, 0.0], [3.0, 0.0], [0.0, 0.0], [-1.0, 1.0]])
 
@@ -157,7 +157,7 @@ def test_forced_system_with_switches_equals_the_engine():
     ref = gj.poincare(m, ys, 2, 3)
     assert np.max(np.abs(sec.points - ref.points)) < 1e-8
     # Jacobians through the event-located solve and through the exact engine agree
-    J1 = jax.jacfwd(lambda y: gj._system.as_system(fs).block(y[None], 0, 2)[0][0])(ys[0])
+    J1 = jax.jacfwd(lambda y: gj._systems.base.as_system(fs).block(y[None], 0, 2)[0][0])(ys[0])
     J2 = jax.jacfwd(lambda y: gj.iterate(m, y, 2, last_only=True).y)(ys[0])
     np.testing.assert_allclose(np.asarray(J1), np.asarray(J2), rtol=0, atol=1e-7)
 

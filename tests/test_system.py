@@ -169,22 +169,42 @@ def test_basin_fractions_slice_and_tracking_find_the_one_attractor():
 
 
 def _imports(root):
+    """{module: the package's modules it imports (at any depth of its code)}, dotted names
+    relative to the package, from the modules' own import statements."""
+    files = {}
+    for dirpath, _, names in os.walk(root):
+        for f in names:
+            if f.endswith(".py"):
+                rel = os.path.relpath(os.path.join(dirpath, f), root)[:-3].replace(os.sep, ".")
+                files[rel.removesuffix(".__init__") if rel != "__init__" else ""] = \
+                    os.path.join(dirpath, f)
     mods = {}
-    for f in os.listdir(root):
-        if f.endswith(".py"):
-            deps = set()
-            for node in ast.walk(ast.parse(open(os.path.join(root, f)).read())):
-                if isinstance(node, ast.ImportFrom) and node.level == 1:
-                    deps |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
-            mods[f[:-3]] = deps - {f[:-3]}
+    for mod, path in files.items():
+        pkg = mod.split(".") if path.endswith("__init__.py") else mod.split(".")[:-1]
+        pkg = [p for p in pkg if p]
+        deps = set()
+        for node in ast.walk(ast.parse(open(path).read())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = pkg[: len(pkg) - (node.level - 1)] + (node.module.split(".") if node.module else [])
+                for a in node.names:  # `from .x import y`: y may be a module of x
+                    sub = ".".join(base + [a.name])
+                    deps.add(sub if sub in files else ".".join(base))
+        mods[mod] = deps - {mod}
     return mods
 
 
 def test_the_package_has_no_import_cycles():
     mods = _imports(os.path.dirname(gj.__file__))
-    mods.pop("__init__")  # the package's front door imports everything; nothing imports it
-    # every relative import names a module of the package (not a name of __init__)
-    assert all(d <= set(mods) for d in mods.values()), {m: d - set(mods) for m, d in mods.items()}
+    front = mods.pop("")  # the package's front door imports everything; nothing imports it
+    assert len(front) > 15
+    assert all("" not in d for d in mods.values()), {m: d for m, d in mods.items() if "" in d}
+    layers = ["_core", "_systems", "_analyses", "_identification", "_io"]
+    rank = {m: next((i for i, n in enumerate(layers) if m.startswith(n)), len(layers))
+            for m in mods}
+    for m, deps in mods.items():  # a layer imports only from the layers below it (or its own)
+        for d in deps:
+            if d in rank and not d.endswith("_version"):
+                assert rank[d] <= rank[m] or m in ("plot", "presets"), f"{m} imports {d}"
     state = {}
 
     def visit(m, path):

@@ -137,7 +137,7 @@ def test_forced_system_needs_explicit_states():
 
 
 def test_cli_dendrogram_writes_data_figure_and_summary(tmp_path, capsys):
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     out = tmp_path / "d"
     rc = _cli.main(["dendrogram", "--preset", "perfect_p2", "--start", "1.16", "--stop", "1.24",
@@ -161,7 +161,7 @@ def test_cli_dendrogram_writes_data_figure_and_summary(tmp_path, capsys):
 
 
 def test_cli_continue_refuses_bad_input(tmp_path, capsys):
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     assert _cli.main(["continue", "--out", str(tmp_path)]) == 2
     assert "--stop is required" in capsys.readouterr().err
@@ -173,7 +173,7 @@ def test_cli_continue_refuses_bad_input(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_cli_continue_writes_branches_with_both_doublings(tmp_path):
-    from gearjax import _cli
+    from gearjax._io import cli as _cli
 
     out = tmp_path / "c"
     assert _cli.main(["continue", "--start", "1.2", "--stop", "2.3", "--ds-max", "0.1",
@@ -190,9 +190,9 @@ def test_cli_continue_writes_branches_with_both_doublings(tmp_path):
 def test_the_seeds_wave_adds_an_attractor_the_fixed_states_miss(death):
     # Ω = 1.8: P-1 and P-2 coexist. Fixed states on the P-2 alone find only the P-2 in the
     # first wave; seeds on the P-1 (as from the previous value) add it in the second.
-    from gearjax._basins import _settings
-    from gearjax._system import as_system
-    from gearjax._tracking import _value_fates, _with_seeds
+    from gearjax._analyses.basins import _settings
+    from gearjax._systems.base import as_system
+    from gearjax._analyses.tracking import _value_fates, _with_seeds
 
     labels = list(death["label"].values[0])
 
@@ -205,7 +205,7 @@ def test_the_seeds_wave_adds_an_attractor_the_fixed_states_miss(death):
     cfg = _settings(sys, "macro", 0, None, len(fixed) + 8 * 4, 3000, 100, (2, 4), None, 0.05,
                     256, 512)
     fate, cat_json = _value_fates(sys, fixed, cfg, 0.02)
-    assert [e["label"] for e in gj._basins._Catalogue.from_json(cat_json).items] == ["P-2"]
+    assert [e["label"] for e in gj._analyses.basins._Catalogue.from_json(cat_json).items] == ["P-2"]
     assert (fate == 0).all()
     items = _with_seeds(sys, fixed, cfg, 0.02, cat_json, seeds)
     assert [e["label"] for e in items] == ["P-2", "P-1"]

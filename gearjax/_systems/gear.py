@@ -18,11 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import _engine
-from ._engine import OK, Solver
-from ._gearpair import GearPair
-from ._model import Model
-from ._system import AbstractSystem, Family, Setter, register
+from .._core import engine as _engine
+from .._core.engine import OK, Solver
+from .._core.gearpair import GearPair
+from .._core.model import Model
+from .base import AbstractSystem, Family, Setter, register
 
 __all__ = ["GearSystem", "parameter_names", "with_parameter", "stack_systems", "take",
            "sections_stacked"]

@@ -15,9 +15,9 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ._engine import Solver
-from ._system import as_system, check_parameter, parameter_names, with_parameter  # noqa: F401
-from ._sections import classify
+from .._core.engine import Solver
+from .._systems.base import as_system, check_parameter, parameter_names, with_parameter  # noqa: F401
+from .sections import classify
 
 __all__ = ["bifurcation", "sweep", "save", "load", "parameter_names", "with_parameter"]
 
@@ -64,7 +64,7 @@ class _Progress:
 
 
 def _common_solver(models, solver):
-    from ._system import common_solver
+    from .._systems.base import common_solver
 
     return common_solver(models, solver)
 
@@ -138,7 +138,7 @@ def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n
     if lyapunov not in (True, False, "aperiodic"):
         raise ValueError(f"lyapunov must be True, False or 'aperiodic', got {lyapunov!r}")
     if client is not None:
-        from ._distributed import check_client
+        from .._core.distributed import check_client
 
         check_client(client)
     models = [with_parameter(system, param, v) for v in vals]
@@ -191,7 +191,7 @@ def _run_chunk(systems, size, shared, ic, n_transient, n_keep, scale, lyapunov):
     ``size`` by repeating the last so every chunk of a group has one compiled shape), then
     each value labelled from its own points by `classify_section`. Returns the rows. A pure
     function of its arguments: it runs the same wherever it runs (here or on a Dask worker)."""
-    from ._sections import Section, classify_section
+    from .sections import Section, classify_section
 
     r = systems[0].r
     keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
@@ -218,7 +218,7 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
     if client is None and lyapunov is not False and len(models) > 8 and after is not None:
         # the λ / shooting checks of the labels run in one tangent program per solver:
         # compile the largest group's while the first sections compile and run
-        from ._stability import prewarm_tangents
+        from .stability import prewarm_tangents
 
         groups, _ = type(systems[0]).plan_values(systems)
         warm = prewarm_tangents(systems[max(groups, key=len)[0]], after=after)
@@ -255,7 +255,7 @@ def _map_chunks(client, items, args, keys):
         for key, item in zip(keys, items):
             yield key, _run_chunk(*item, *args)
         return
-    from ._distributed import as_completed_chunks
+    from .._core.distributed import as_completed_chunks
 
     yield from as_completed_chunks(client, _run_chunk, items, args, keys)
 
@@ -320,7 +320,7 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
 
 
 def _version():
-    from ._version import __version__
+    from .._version import __version__
 
     return __version__
 

@@ -18,10 +18,10 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validate
-from ._engine import OK, Solver
-from ._model import Model
-from ._system import as_system
+from .._core import validate as _validate
+from .._core.engine import OK, Solver
+from .._core.model import Model
+from .._systems.base import as_system
 
 __all__ = ["Section", "Motion", "poincare", "classify", "analyse_points"]
 
@@ -390,7 +390,7 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
         raise ValueError(f"lyapunov must be True, False or 'aperiodic', got {lyapunov!r}")
     want = ~failed & ((p == 0) if lyapunov == "aperiodic" else np.full(np.shape(p), bool(lyapunov)))
     if np.any(want):
-        from ._stability import lyapunov_spectrum
+        from .stability import lyapunov_spectrum
 
         lyap_meshes = _check_count("lyapunov_meshes", lyapunov_meshes, 20)
         pts = np.asarray(sec.points).reshape(-1, n_keep, np.shape(sec.points)[-1])
@@ -469,7 +469,7 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
                         lam, lam_err):
     """Relabel ``QP`` states that are slow transients toward a stable periodic orbit.
     ``model`` is a `System`."""
-    from ._stability import find_periodic_orbit, floquet, orbit_points
+    from .stability import find_periodic_orbit, floquet, orbit_points
 
     lab = np.atleast_1d(label).astype(object).copy()
     settled = settled.copy()

@@ -47,8 +47,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import _validate
-from ._model import Model
+from . import validate as _validate
+from .model import Model
 
 __all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate", "auto_substeps"]
 

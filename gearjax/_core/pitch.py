@@ -11,7 +11,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validate as v
+from . import validate as v
 
 __all__ = ["sinusoid", "grouped", "random", "damaged_tooth", "zero"]
 
@@ -75,7 +75,7 @@ def damaged_tooth(Z: int, tooth: int, depth: float) -> np.ndarray:
 
 def mesh_errors(delta_p, delta_g, n: int, start: int = 0):
     """Composite pitch errors δ_k = δ_p[k mod Z_p] − δ_g[k mod Z_g] for k = start..start+n-1."""
-    from . import _validate
+    from . import validate as _validate
 
     n = _validate.count("n", n, 0)
     dp = jnp.asarray(delta_p)

@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _pitch
-from . import _validate as v
+from . import pitch as _pitch
+from . import validate as v
 
 __all__ = ["Model", "SI"]
 
@@ -34,7 +34,7 @@ def _harm(coef, phase, s, Omega):
     return jnp.sum(coef * jnp.cos(arg), axis=-1)
 
 
-# filled by gearjax._gearpair on import: GearPair.from_model (kept out of this module's
+# filled by gearjax._core.gearpair on import: GearPair.from_model (kept out of this module's
 # imports, since the pair's module imports this one)
 _FROM_MODEL: list = []
 

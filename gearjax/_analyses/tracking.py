@@ -22,18 +22,18 @@ import warnings
 
 import numpy as np
 
-from ._basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
+from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
                       _ic_coords, _point_vars,
                       _fates, _hausdorff, _Runner, _settings)
-from ._bifurcation import _common_solver, _describe, _Progress, _values, _version
-from ._engine import _pow2ceil
-from ._system import as_system, with_value
+from .bifurcation import _common_solver, _describe, _Progress, _values, _version
+from .._core.engine import _pow2ceil
+from .._systems.base import as_system, with_value
 
 __all__ = ["track_attractors"]
 
 
 def _grid_states(grid):
-    from ._basins import _axis
+    from .basins import _axis
 
     if not isinstance(grid, (tuple, list)) or len(grid) != 2:
         raise ValueError(f"grid must be ((x_lo, x_hi, nx), (v_lo, v_hi, nv)), got {grid!r}")
@@ -140,7 +140,7 @@ def _first_waves(client, systems, arr, cfg, cell):
         for i, sys in enumerate(systems):
             yield i, _value_fates(sys, arr, cfg, cell)
         return
-    from ._distributed import as_completed_chunks
+    from .._core.distributed import as_completed_chunks
 
     done, nxt = {}, 0
     for i, res in as_completed_chunks(client, _value_fates, [(s,) for s in systems],
@@ -219,7 +219,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
                     stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
 
     if client is not None:
-        from ._distributed import check_client
+        from .._core.distributed import check_client
 
         check_client(client)
     systems = [as_system(m, solver) for m in models]

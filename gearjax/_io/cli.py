@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 def _demo(args) -> int:
-    from gearjax import _demo
+    from gearjax._io import demo as _demo
 
     return _demo.run(args)
 
@@ -142,7 +142,7 @@ def _bifurcation_cmd(args) -> int:
     chunks_dir.mkdir(parents=True, exist_ok=True)
     chunk = max(1, int(args.chunk))
     pieces = [values[i:i + chunk] for i in range(0, len(values), chunk)]
-    bar = gj._bifurcation._Progress(len(values), f"gearjax bifurcation {args.param}", True)
+    bar = gj._analyses.bifurcation._Progress(len(values), f"gearjax bifurcation {args.param}", True)
     done, interrupted = {}, False
     ics = int(args.ics)
     kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
@@ -165,7 +165,7 @@ def _bifurcation_cmd(args) -> int:
             todo.append(j)
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._distributed import as_completed_chunks, client_from
+        from gearjax._core.distributed import as_completed_chunks, client_from
 
         client = client_from(args.scheduler)
         print(f"running {len(todo)} chunk(s) on the Dask cluster at {client.scheduler.address} "
@@ -246,7 +246,7 @@ def _basins_cmd(args) -> int:
         kw["batch"] = int(args.batch)
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._distributed import client_from
+        from gearjax._core.distributed import client_from
 
         client = client_from(args.scheduler)
         kw["client"] = client
@@ -335,7 +335,7 @@ def _continue_cmd(args) -> int:
     model = pair.nondim()
     if args.start is not None:
         model = gj.with_parameter(model, args.param, float(args.start))
-    base, _, p0 = gj._system.parameter_setter(model, args.param)
+    base, _, p0 = gj._systems.base.parameter_setter(model, args.param)
     n = int(args.period)
     if n < 1:
         raise ValueError(f"--period must be >= 1 (combination cycles), got {n}")
@@ -400,7 +400,7 @@ def _dendrogram_cmd(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._distributed import client_from
+        from gearjax._core.distributed import client_from
 
         client = client_from(args.scheduler)
         print(f"running the values' first waves on the Dask cluster at "
@@ -641,7 +641,7 @@ def run(argv=None) -> None:
     still running (the tangent program compiled ahead of need, the demo's fit after an
     error or Ctrl-C) is abandoned cleanly (`_background.exit_now`) instead of being waited
     for or aborting the interpreter's teardown."""
-    from . import _background
+    from .._core import background as _background
 
     try:
         code = main(argv)

@@ -31,9 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _engine
-from ._system import as_system, common_solver, with_parameter
-from ._system import parameter_setter as _setter
+from .._core import engine as _engine
+from .._systems.base import as_system, common_solver, with_parameter
+from .._systems.base import parameter_setter as _setter
 
 __all__ = ["continue_orbit", "switch_branch"]
 
@@ -114,7 +114,7 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     """
     import xarray as xr
 
-    from ._stability import PeriodicOrbit
+    from .stability import PeriodicOrbit
 
     base, setter, p0 = _setter(system, param)
     if isinstance(orbit, PeriodicOrbit):
@@ -299,7 +299,7 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
     mu, V = np.linalg.eig(np.asarray(J)[:, :d] + np.eye(d))
     v = np.real(V[:, int(np.argmin(np.abs(mu + 1.0)))])
     t = np.concatenate([v / np.linalg.norm(v), [0.0]])
-    from ._stability import PeriodicOrbit
+    from .stability import PeriodicOrbit
 
     orbit = PeriodicOrbit(y=y, n=2 * n, steps=2 * steps, start=0, residual=np.zeros(()),
                           converged=np.ones((), bool), iterations=np.zeros((), int))

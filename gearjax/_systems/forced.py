@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import optimistix as optx
 from jax import lax
 
-from ._engine import EVENT_OVERFLOW, NONFINITE, OK
-from ._system import AbstractSystem, Setter
+from .._core.engine import EVENT_OVERFLOW, NONFINITE, OK
+from .base import AbstractSystem, Setter
 
 __all__ = ["ForcedSystem"]
 
@@ -131,7 +131,7 @@ class ForcedSystem(AbstractSystem):
     def swing(self, y, k0, n: int, spm: int = 32):
         """Half the peak-to-peak of y[0] over n periods, sampled spm times per period (the
         period map over sub-periods of period/spm: the field is explicit in t)."""
-        from ._system import _points
+        from .base import _points
 
         sub = eqx.tree_at(lambda s: s.period, self, self.period / spm)
         pts, st = _points(sub, y, jnp.asarray(k0) * spm, int(n) * spm, 1)

@@ -17,9 +17,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from . import _engine, _validate
-from ._engine import OK, Solver
-from ._system import as_system
+from .._core import engine as _engine, validate as _validate
+from .._core.engine import OK, Solver
+from .._systems.base import as_system
 
 __all__ = ["Lyapunov", "PeriodicOrbit", "Floquet", "lyapunov_spectrum", "largest_lyapunov",
            "find_periodic_orbit", "floquet"]
@@ -161,7 +161,7 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
 
     import jax.monitoring as monitoring
 
-    from . import _background
+    from .._core import background as _background
 
     sys = as_system(system)
     state = {"started": False, "listener": None}

@@ -18,7 +18,7 @@ subclass that leaves an abstract member out fails at construction, naming it.
 
 User-level objects that are not systems themselves (a `gj.Model`, a `gj.GearPair`) are
 turned into one by `as_system` through `register` — the gear family registers itself in
-`gearjax/_gear.py` — and name their parameters through the same registration, so the
+`gearjax/_systems/gear.py` — and name their parameters through the same registration, so the
 analyses reach parameters by `parameter_names`, `with_parameter` and `parameter_setter`
 whatever the system.
 """
@@ -35,8 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ._engine import DIVERGED, NONFINITE, OK
-from ._engine import _finite_single as _finite_single
+from .._core.engine import DIVERGED, NONFINITE, OK
+from .._core.engine import _finite_single as _finite_single
 
 __all__ = ["AbstractSystem", "as_system", "register", "parameter_names", "with_parameter",
            "parameter_setter", "with_value", "System"]

@@ -1,7 +1,7 @@
 """Basins of attraction: batched brute force with early stopping, cell mapping, an attractor
 catalogue and basin metrics (MODEL.md §6).
 
-Everything reaches the system through `gearjax._system.System`: *n steps of the map from
+Everything reaches the system through `gearjax._systems.base.System`: *n steps of the map from
 step k for a batch of states, with status*. One compiled shape serves a whole run: a
 working set of ``batch`` trajectories advances one section step per call, and finished
 trajectories are replaced from the queue of grid points (a stream, not a shrinking batch,
@@ -45,10 +45,10 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from . import _validate
-from ._engine import OK, Solver
-from ._sections import Section, classify_section
-from ._system import System, as_system
+from .._core import validate as _validate
+from .._core.engine import OK, Solver
+from .sections import Section, classify_section
+from .._systems.base import System, as_system
 
 __all__ = ["basins", "basin_fractions", "basin_entropy", "uncertainty_exponent"]
 
@@ -997,7 +997,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
         if method != "brute":
             raise ValueError(f"client runs the brute force's chunks; got method={method!r} "
                              "(allowed with a client: 'brute')")
-        from ._distributed import check_client
+        from .._core.distributed import check_client
 
         check_client(client)
     ics = np.repeat(base[None], X.size, axis=0)
@@ -1009,7 +1009,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
                 "system": _describe(system)}
     t0 = time.perf_counter()
     extra = {}
-    from ._bifurcation import _Progress
+    from .bifurcation import _Progress
 
     bar = _Progress(N, f"basins ({method})", progress)
     complete = True
@@ -1103,7 +1103,7 @@ def _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base):
 
 
 def _describe(system):
-    from ._bifurcation import _describe as describe
+    from .bifurcation import _describe as describe
 
     try:
         return describe(system)
@@ -1185,7 +1185,7 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape, client
         if client is None:
             gen = ((c, _basin_chunk(*item, bar)) for c, item in zip(todo, items))
         else:
-            from ._distributed import as_completed_chunks
+            from .._core.distributed import as_completed_chunks
 
             gen = as_completed_chunks(client, _basin_chunk, items, (), keys=todo)
         for c, res in gen:
@@ -1282,7 +1282,7 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
         ds.attrs.update(plane=json.dumps(list(plane)), fixed=json.dumps(settings["fixed"]))
     ent = basin_entropy(basin, entropy_box) if min(basin.shape) >= entropy_box else {}
     unc = uncertainty_exponent(basin) if min(basin.shape) >= 8 else {}
-    from ._bifurcation import _version
+    from .bifurcation import _version
 
     ds.attrs.update({
         "kind": "basins", "method": settings["method"], "section": settings["section"],

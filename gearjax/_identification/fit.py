@@ -60,11 +60,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import _engine
-from ._engine import Solver
-from ._gearpair import GearPair
-from ._model import Model
-from ._record import TERecord
+from .._core import engine as _engine
+from .._core.engine import Solver
+from .._core.gearpair import GearPair
+from .._core.model import Model
+from .record import TERecord
 
 __all__ = ["Fit", "fit", "first_guess", "FREE_FIELDS"]
 
@@ -680,7 +680,7 @@ def _linear_guess(x, template, free, first, spm, gauge):
 
 def _known_period(template, free):
     """The period (in meshes) of the known deviations: candidate phases for first_mesh=None."""
-    from ._pitch import combination_period
+    from .._core.pitch import combination_period
 
     dp = np.asarray(template.delta_p) if "delta_p" not in free else np.zeros(template.Zp)
     dg = np.asarray(template.delta_g) if "delta_g" not in free else np.zeros(template.Zg)

@@ -7,9 +7,9 @@ import math
 import equinox as eqx
 import numpy as np
 
-from . import _model, _pitch
-from . import _validate as v
-from ._model import Model
+from . import model as _model, pitch as _pitch
+from . import validate as v
+from .model import Model
 
 __all__ = ["GearPair", "stiffness_from_contact_ratio"]
 

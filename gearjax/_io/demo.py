@@ -60,7 +60,7 @@ class _Background:
     on an error or Ctrl-C); ``result()`` waits for it and re-raises its error."""
 
     def __init__(self, fn):
-        from . import _background
+        from .._core import background as _background
 
         self._out = None
         self._err = None
@@ -241,7 +241,7 @@ def run(args) -> int:
     names.append("identification.png")
     contact = np.asarray(mo.contact)
     impacts = float(mo.impacts)
-    status = gj._engine.STATUS_NAMES[int(mo.status)]
+    status = gj._core.engine.STATUS_NAMES[int(mo.status)]
     sizes = [int(c) for c in np.atleast_1d(mo.cluster_sizes) if c > 0]
     if int(mo.micro_period) > 0:
         npm = (f"Motion of preset '{args.preset}' (Ω = {float(model.Omega):.3g}): {mo.label} — it "

@@ -192,8 +192,8 @@ def synthetic_record(pair, y0, n_meshes: int, samples_per_mesh: int = 32, *, noi
     nondimensional state ``y0`` at the start of mesh ``start`` over ``n_meshes`` meshes,
     ``samples_per_mesh`` samples each, plus Gaussian noise of standard deviation ``noise``
     [m]. ``quantity="te"`` adds the static transmission error e(t)."""
-    from ._engine import simulate
-    from ._gearpair import GearPair
+    from .._core.engine import simulate
+    from .._core.gearpair import GearPair
 
     if not isinstance(pair, GearPair):
         raise TypeError(f"pair must be a gj.GearPair, got {type(pair).__name__}")

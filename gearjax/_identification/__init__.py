@@ -1,0 +1,2 @@
+"""Identification: measured transmission-error records and fitting a gear pair to them.
+"""

@@ -1,0 +1,2 @@
+"""The top layer: the command line (`cli`) and the demo (`demo`).
+"""
