@@ -55,7 +55,7 @@ def _initial_states(sys0, ics, grid, rng_seed):
             raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
         return sys0.random_states(int(ics), rng_seed)
     arr = np.asarray(ics, dtype=float)
-    d = sys0.dim if sys0.dim is not None else (arr.shape[-1] if arr.ndim == 2 else 2)
+    d = sys0.dim if sys0.dim is not None else 2  # (a ForcedSystem of another dimension: dim=)
     if arr.ndim != 2 or arr.shape[1] != d or len(arr) == 0:
         raise ValueError(f"ics must be a number of random states or an array (B, {d}); got "
                          f"shape {arr.shape}")

@@ -1,0 +1,533 @@
+"""`gj.basins` (a grid or a 2-d slice of the state space) and `gj.basin_fractions`: settings,
+chunked runs that resume, and the result datasets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..._core import validate as _validate
+from ..._core.engine import Solver
+from ..._systems.base import as_system
+from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
+from .catalogue import _Catalogue
+from .runner import _Runner, _check_choice, _check_section, _phases, _settings
+from .cellmap import _cell_map
+from .metrics import basin_entropy, uncertainty_exponent
+
+
+def _axis(name, spec):
+    try:
+        lo, hi, n = spec
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (lo, hi, n), got {spec!r}") from None
+    for what, val in (("lo", lo), ("hi", hi)):
+        if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(float(val)):
+            raise ValueError(f"{name}: {what} must be a finite number, got {val!r}")
+    if not float(lo) < float(hi):
+        raise ValueError(f"{name}: lo must be < hi, got lo = {lo!r}, hi = {hi!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+        raise ValueError(f"{name}: n must be an integer >= 2 grid points, got {n!r}")
+    return float(lo), float(hi), int(n)
+
+
+
+
+def _state_names(sys, plane=(0, 1)):
+    """(coordinate names, units) of the basin grid's axes: ``x``, ``v`` (the first and
+    second axis), with the long names and units of the state coordinates they span."""
+    if sys.dim is None or sys.dim == 2:
+        return ("x", "v"), tuple(sys.state_units[:2])
+    names, units = sys.state_names, sys.state_units
+    return (names[plane[0]], names[plane[1]]), (units[plane[0]], units[plane[1]])
+
+
+def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "brute",
+           section: str = "macro", start: int = 0, solver: Solver | None = None,
+           batch: int | None = None, max_meshes: int = 3000, discover_meshes: int = 100,
+           stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
+           margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
+           entropy_box: int = 5, cell_steps: int | None = None, attractor_cell: float = 0.01,
+           directory=None, chunk: int | None = None, progress: bool = False, client=None,
+           plane=(0, 1), fixed=None):
+    """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``
+    — or on a 2-d slice of a d-dimensional state space.
+
+    **Arguments:**
+    - ``system``: a `gj.Model`, a `gj.GearPair` (its nondimensional model), a
+      `gj.ForcedSystem` or any `gj.AbstractSystem`.
+    - ``plane``: the two state coordinates the grid spans (indices, or the system's state
+      names; default the first two); ``fixed``: a full state (d,) whose other coordinates
+      the slice holds fixed (default 0; for a 2-d state there are none). A d-dimensional
+      slice is mapped by brute force (cell mapping needs the whole state space on the
+      grid).
+    - ``x``, ``v``: (lo, hi, n) of the grid (nondimensional x̄ = x/b and x̄' for a gear
+      model; y[0], y[1] for a ForcedSystem). Grid point (i, j) is the state at the start of
+      mesh ``start`` (default 0): for r > 1 the basin depends on the phase of the
+      combination cycle, which is part of the question (MODEL.md §6).
+    - ``method``: ``"brute"`` (every grid point integrated, with early stopping) or
+      ``"cell"`` (cell mapping, boundary cells redone by brute force).
+    - ``section``: ``"macro"`` (default; the map of r meshes, whose steady motions are
+      fixed sets) or ``"micro"`` (one mesh per step; for r > 1 the fate grid holds one copy
+      per mesh phase). Both are the same when r = 1.
+    - ``batch``: trajectories advanced together (default from the grid size, 256–4096).
+    - ``max_meshes``: a trajectory with no verdict after this many meshes is labelled
+      unresolved (−2); ``discover_meshes``: meshes after which an unstopped trajectory
+      is classified as a candidate attractor (and again every as many meshes).
+    - ``stop_after``: (consecutive section steps in cells of one attractor, in basin cells
+      of one fate) before a trajectory stops.
+    - ``n_keep``: micro points classified per candidate (default max(64, 4 r), as
+      `gj.classify`); ``match_tol``: section point sets of periodic attractors closer than
+      this (Hausdorff, state units) are the same attractor.
+    - ``margin``: the fate grid extends the basin grid by this fraction of its size on
+      every side (states outside it are never looked up, only integrated).
+    - ``attractor_cell``: the cell size (state units) of the grid that marks the points of
+      periodic attractors; a trajectory must come this close to stop on an attractor.
+    - ``cell_steps``: section steps per cell-mapping step (default: at least 8 meshes), so
+      that the map contracts more than a cell across a step.
+    - ``directory``: write each chunk of ``chunk`` grid points there as it finishes and
+      resume from it (a directory written with other settings is refused). The first chunk
+      runs alone; the others start from its state and are independent of each other.
+    - ``client``: a ``dask.distributed.Client`` (brute force only): the chunks after the
+      first run on the cluster's workers, with the same results as here (see
+      docs/scaling.md).
+
+    **Returns:** an ``xarray.Dataset``: ``basin`` (v, x), the attractor index of each grid
+    point (−1 diverged, −2 unresolved); ``steps`` (v, x), section steps integrated; per
+    attractor ``label`` (as `gj.classify` names it), ``fraction``, ``fraction_error``
+    (binomial standard error over the grid points), ``micro_period``, ``macro_period``,
+    ``n_clusters``, ``lyapunov``, ``contact_*``, ``impacts`` and the representative
+    section points ``points_x``, ``points_v`` on Σ_M (NaN-padded); attrs with the settings,
+    the system, the basin entropy, the uncertainty exponent, the shared cells and, for cell
+    mapping, the boundary and sink fractions.
+    """
+    import xarray as xr
+
+    _check_choice("method", method, ("brute", "cell"))
+    x = _axis("x", x)
+    v = _axis("v", v)
+    sys = as_system(system, solver)
+    d = 2 if sys.dim is None else int(sys.dim)
+    plane, base = _slice(sys, d, plane, fixed)
+    if d > 2 and method == "cell":
+        raise ValueError(f"method='cell' maps the whole state space on the grid, which needs a "
+                         f"2-d state; the system's state has {d} dimensions (allowed for a "
+                         "slice: method='brute')")
+    _check_section(sys, section, method)
+    if not (isinstance(margin, (int, float)) and 0 <= margin <= 4):
+        raise ValueError(f"margin must be a number in [0, 4], got {margin!r}")
+    xs = np.linspace(*x)
+    vs = np.linspace(*v)
+    N = len(xs) * len(vs)
+    cfg = _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
+                    match_tol, chaos_steps, lyapunov_meshes, attractor_cell)
+    grid = _fate_grid(sys, cfg, xs, vs, margin) if d == 2 else \
+        _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base)
+    step = sys.section_step(section)
+    if cell_steps is None:
+        cell_steps = max(1, -(-8 // step))
+    cell_steps = _validate.count("cell_steps", cell_steps, 1)
+    X, V = np.meshgrid(xs, vs)
+    if client is not None:
+        if method != "brute":
+            raise ValueError(f"client runs the brute force's chunks; got method={method!r} "
+                             "(allowed with a client: 'brute')")
+        from ..._core.distributed import check_client
+
+        check_client(client)
+    ics = np.repeat(base[None], X.size, axis=0)
+    ics[:, plane[0]], ics[:, plane[1]] = X.ravel(), V.ravel()
+    shape = (len(vs), len(xs))
+    settings = {"method": method, "section": section, "x": list(x), "v": list(v),
+                **({"plane": list(plane), "fixed": base.tolist()} if d > 2 else {}),
+                "settings": dataclasses.asdict(cfg), "margin": margin, "cell_steps": cell_steps,
+                "system": _describe(system)}
+    t0 = time.perf_counter()
+    extra = {}
+    from ..bifurcation import _Progress
+
+    bar = _Progress(N, f"basins ({method})", progress)
+    complete = True
+    if method == "brute":
+        fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk, settings,
+                                                     bar, shape, client=client)
+    else:
+        gfate = np.full(N, UNRESOLVED_FATE)
+        runner = _Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
+        cgrid_fate, boundary, sink, n_groups = _cell_map(runner, xs, vs, cell_steps)
+        fate = cgrid_fate.ravel().copy()
+        used = np.full(N, cell_steps)
+        redo = np.nonzero(boundary.ravel())[0]
+        keep = np.nonzero(~boundary.ravel() & (fate >= 0))[0]
+        # the mapped cells are known basin cells for the brute-force redo
+        gfate[keep] = fate[keep]
+        runner.claim_interior(keep)
+        if len(redo):
+            f2, u2 = runner.run(ics[redo], gidx=redo)
+            fate[redo] = f2
+            used[redo] = u2 + cell_steps
+        cat, shared = runner.cat, runner.shared
+        bar.step(N)
+        extra = {"boundary_fraction": float(boundary.mean()), "sink_fraction": float(sink.mean()),
+                 "cell_groups": int(n_groups), "corner_samples": runner.corner_samples}
+    wall = time.perf_counter() - t0
+    ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
+                  cat, settings, shared, entropy_box, complete, plane=plane, d=d)
+    ds.attrs.update(extra)
+    ds.attrs["wall_time_s"] = wall
+    return ds
+
+
+def _fate_grid(sys, cfg, xs, vs, margin):
+    dx, dv = xs[1] - xs[0], vs[1] - vs[0]
+    mx = int(round(margin * len(xs)))
+    mv = int(round(margin * len(vs)))
+    P = _phases(sys, cfg.section)
+    g = _Grid.plane(xs[0] - mx * dx, vs[0] - mv * dv, dx, dv, len(xs) + 2 * mx, len(vs) + 2 * mv, P)
+    if P * g.size > 60_000_000:
+        raise ValueError(f"the fate grid would hold {P} phases × {g.size} cells = {P * g.size:.3g} "
+                         "cells (section='micro' keeps one copy per mesh phase of r = "
+                         f"{sys.r}); allowed: at most 6e7 — use section='macro', a coarser grid or "
+                         "a smaller margin")
+    return g
+
+
+def _slice(sys, d, plane, fixed):
+    """The grid's two coordinates (indices) and the state that fixes the others."""
+    names = list(sys.state_names) if sys.dim is not None else []
+    try:
+        idx = [names.index(p) if isinstance(p, str) else int(p) for p in plane]
+    except (TypeError, ValueError):
+        raise ValueError(f"plane must be two state coordinates (indices < {d} or names in "
+                         f"{names}), got {plane!r}") from None
+    if len(idx) != 2 or idx[0] == idx[1] or not all(0 <= i < d for i in idx):
+        raise ValueError(f"plane must be two different state coordinates (indices < {d} or "
+                         f"names in {names}), got {plane!r}")
+    if fixed is None:
+        base = np.zeros(d)
+    else:
+        base = np.asarray(sys.check_state(fixed, allow_batch=False), dtype=float).copy()
+        if base.shape != (d,):
+            raise ValueError(f"fixed must be a state of shape ({d},), got {base.shape}")
+    return tuple(idx), base
+
+
+def _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base):
+    """The fate grid of a 2-d slice of a d-dimensional state space: the basin grid's cells
+    (with ``margin``) along the two plane coordinates; along each other coordinate cells of
+    the smaller grid step, centred on the fixed value, over the plane's larger extent. Its
+    codes are held sparsely (only claimed cells)."""
+    dx, dv = xs[1] - xs[0], vs[1] - vs[0]
+    mx, mv = int(round(margin * len(xs))), int(round(margin * len(vs)))
+    lo, h, n = [0.0] * len(base), [0.0] * len(base), [0] * len(base)
+    lo[plane[0]], h[plane[0]], n[plane[0]] = xs[0] - mx * dx, dx, len(xs) + 2 * mx
+    lo[plane[1]], h[plane[1]], n[plane[1]] = vs[0] - mv * dv, dv, len(vs) + 2 * mv
+    cell = min(dx, dv)
+    span = max(n[plane[0]] * dx, n[plane[1]] * dv)
+    for k in range(len(base)):
+        if k not in plane:
+            m = int(math.ceil(span / cell)) | 1  # odd: one cell centred on the fixed value
+            lo[k], h[k], n[k] = base[k] - (m // 2) * cell, cell, m
+    return _Grid(tuple(float(a) for a in lo), tuple(float(a) for a in h), tuple(n),
+                 _phases(sys, cfg.section))
+
+
+def _describe(system):
+    from ..bifurcation import _describe as describe
+
+    try:
+        return describe(system)
+    except Exception:  # noqa: BLE001  (a description must never stop a run)
+        return json.dumps({"type": type(system).__name__})
+
+
+def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape, client=None):
+    """Brute force over the grid in chunks; with a directory each chunk is written as it
+    finishes, and finished chunks are read back instead of recomputed.
+
+    Chunks run in two waves: the first chunk alone (it finds the attractors and claims
+    their basin cells), then every other chunk from the state after the first — so they are
+    independent of each other and can run anywhere (on the workers of a Dask ``client``, or
+    here one after another) with the same results. Their catalogues are then merged in
+    chunk order (a new attractor matching an earlier one is the same attractor)."""
+    N = len(ics)
+    chunk = N if chunk is None and directory is None else (chunk or 16384)
+    chunk = _validate.count("chunk", chunk, 1)
+    # a spread-out order: neighbouring grid points land in different parts of the stream,
+    # so basin cells fill in evenly
+    order = np.random.default_rng(12345).permutation(N)
+    pieces = [order[a:a + chunk] for a in range(0, N, chunk)]
+    fate = np.full(N, UNRESOLVED_FATE)
+    used = np.zeros(N, int)
+    d = None
+    if directory is not None:
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        key = json.dumps({k: settings[k] for k in settings if k != "system"}, sort_keys=True) + \
+            hashlib.sha256(settings["system"].encode()).hexdigest()
+        sfile = d / "settings.json"
+        if sfile.exists():
+            old = sfile.read_text()
+            if old != key:
+                raise ValueError(f"directory {str(d)!r} holds chunks written for different "
+                                 "settings; allowed: the same settings, or a new directory")
+        else:
+            sfile.write_text(key)
+
+    def path(c):
+        return d / f"chunk_{c:04d}.npz" if d is not None else None
+
+    def saved(c):
+        p = path(c)
+        if p is None or not p.exists():
+            return None
+        with np.load(p, allow_pickle=False) as z:
+            return z["fate"], z["used"], str(z["catalogue"])
+
+    def write(c, res):
+        p = path(c)
+        if p is not None:
+            tmp = p.with_name(p.stem + ".tmp.npz")
+            np.savez(tmp, fate=res[0], used=res[1], catalogue=np.asarray(res[2]))
+            tmp.replace(p)
+
+    complete = True
+    results = {}
+    try:
+        res0 = saved(0)
+        if res0 is None:
+            res0 = _basin_chunk(sys, grid, cfg, _Catalogue().to_json(), fate, ics, shape, pieces[0], bar)
+            write(0, res0)
+        else:
+            bar.step(len(pieces[0]))
+        results[0] = res0
+        fate0 = fate.copy()
+        fate0[pieces[0]] = res0[0]
+        todo = []
+        for c in range(1, len(pieces)):
+            res = saved(c)
+            if res is None:
+                todo.append(c)
+            else:
+                results[c] = res
+                bar.step(len(pieces[c]))
+        items = [(sys, grid, cfg, res0[2], fate0, ics, shape, pieces[c]) for c in todo]
+        if client is None:
+            gen = ((c, _basin_chunk(*item, bar)) for c, item in zip(todo, items))
+        else:
+            from ..._core.distributed import as_completed_chunks
+
+            gen = as_completed_chunks(client, _basin_chunk, items, (), keys=todo)
+        for c, res in gen:
+            write(c, res)
+            results[c] = res
+            if client is not None:
+                bar.step(len(pieces[c]))
+    except KeyboardInterrupt:
+        complete = False
+        warnings.warn("basins interrupted: the finished chunks are kept; unfinished points are "
+                      "labelled −2", stacklevel=3)
+    # merge in chunk order: the first chunk's catalogue, then each chunk's new attractors
+    cat = _Catalogue.from_json(results[0][2]) if 0 in results else _Catalogue()
+    n0 = len(cat)
+    for c in sorted(results):
+        f, u, cj = results[c]
+        mapping = np.arange(max(n0, 1))
+        if c:
+            items_c = _Catalogue.from_json(cj).items
+            mapping = np.zeros(len(items_c), int)
+            for a, e in enumerate(items_c):
+                if a < n0:
+                    mapping[a] = a
+                    continue
+                j = cat.match(e, grid, cfg.match_tol)
+                if j < 0:
+                    cat.items.append(e)
+                    j = len(cat) - 1
+                mapping[a] = j
+        f = np.asarray(f)
+        fate[pieces[c]] = np.where(f >= 0, mapping[np.clip(f, 0, len(mapping) - 1)], f)
+        used[pieces[c]] = u
+    # the shared cells of the final state (the same whichever chunks were resumed)
+    shared = _restored(sys, grid, cfg, cat, fate, ics, shape).shared
+    return fate, used, cat, shared, complete
+
+
+def _basin_chunk(sys, grid, cfg, cat_json, fate, ics, shape, idx, bar=None):
+    """One chunk of the brute force: the runner restored from (catalogue, finished fates),
+    run on the grid points ``idx``. Returns (fates, meshes used, catalogue JSON). A pure
+    function of its arguments: the same here or on a Dask worker."""
+    runner = _restored(sys, grid, cfg, _Catalogue.from_json(cat_json), fate, ics, shape)
+    f, u = runner.run(ics[idx], progress=bar, gidx=idx)
+    return np.asarray(f), np.asarray(u), runner.cat.to_json()
+
+
+def _restored(sys, grid, cfg, cat, fate, ics, shape):
+    """A runner in the state rebuilt from saved data alone: the catalogue's cells and the
+    interior grid points among the finished ones."""
+    runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()),
+                     topo=(shape, fate.copy(), grid.index(ics)))
+    runner.claim_interior(np.nonzero(fate >= 0)[0])
+    return runner
+
+
+def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, complete,
+             plane=(0, 1), d=2):
+    A = len(cat)
+    N = basin.size
+    names, units = _state_names(sys, plane)
+    pts = cat.points(d)
+    px, pv = pts[..., plane[0]], pts[..., plane[1]]
+    npts = px.shape[1]
+    counts = np.array([np.sum(basin == a) for a in range(A)], float)
+    frac = counts / N
+    err = np.sqrt(frac * (1 - frac) / N)
+    get = lambda k, dt=float: np.array([e[k] for e in cat.items], dtype=dt)  # noqa: E731
+    contact = np.array([e["contact"] for e in cat.items], float).reshape(A, 3)
+    ds = xr.Dataset(
+        {
+            "basin": (("v", "x"), basin.astype(np.int32)),
+            "steps": (("v", "x"), used.astype(np.int32)),
+            "label": (("attractor",), np.array([e["label"] for e in cat.items], dtype=str)),
+            "fraction": (("attractor",), frac),
+            "fraction_error": (("attractor",), err),
+            "micro_period": (("attractor",), get("micro_period", int)),
+            "macro_period": (("attractor",), get("macro_period", int)),
+            "n_clusters": (("attractor",), get("n_clusters", int)),
+            "lyapunov": (("attractor",), get("lyapunov")),
+            "contact_forward": (("attractor",), contact[:, 0]),
+            "contact_lost": (("attractor",), contact[:, 1]),
+            "contact_back": (("attractor",), contact[:, 2]),
+            "impacts": (("attractor",), get("impacts")),
+            "points_x": (("attractor", "point"), px),
+            "points_v": (("attractor", "point"), pv),
+            **({"points": (("attractor", "point", "state"), pts)} if d > 2 else {}),
+        },
+        coords={"x": ("x", xs, {"long_name": names[0], "units": units[0]}),
+                "v": ("v", vs, {"long_name": names[1], "units": units[1]}),
+                "attractor": np.arange(A), "point": np.arange(npts),
+                **({"state": list(sys.state_names)} if d > 2 else {})},
+    )
+    if d > 2:
+        ds.attrs.update(plane=json.dumps(list(plane)), fixed=json.dumps(settings["fixed"]))
+    ent = basin_entropy(basin, entropy_box) if min(basin.shape) >= entropy_box else {}
+    unc = uncertainty_exponent(basin) if min(basin.shape) >= 8 else {}
+    from ..bifurcation import _version
+
+    ds.attrs.update({
+        "kind": "basins", "method": settings["method"], "section": settings["section"],
+        "start": int(settings["settings"]["start"]), "r": int(sys.r),
+        "grid_note": f"grid points are the states at the start of mesh {settings['settings']['start']}",
+        "settings": json.dumps(settings["settings"]), "system": settings["system"],
+        "diverged_fraction": float(np.mean(basin == DIVERGED_FATE)),
+        "unresolved_fraction": float(np.mean(basin == UNRESOLVED_FATE)),
+        "shared_cells": int(shared),
+        "basin_entropy": ent.get("S_b", float("nan")),
+        "boundary_basin_entropy": ent.get("S_bb", float("nan")),
+        "fractal_boundary": int(ent.get("fractal", False)),
+        "entropy_box": int(entropy_box),
+        "uncertainty_exponent": unc.get("alpha", float("nan")),
+        "uncertainty_exponent_error": unc.get("alpha_error", float("nan")),
+        "complete": int(complete), "catalogue": cat.to_json(), "gearjax": _version(),
+    })
+    return ds
+
+
+def _point_vars(dims, pts):
+    """Attractor points (…, point, d) as dataset variables: ``points_x``/``points_v`` for a
+    2-d state (the plane of the gear model), ``points`` (…, point, state) otherwise."""
+    if pts.shape[-1] == 2:
+        return {"points_x": (dims + ("point",), pts[..., 0]),
+                "points_v": (dims + ("point",), pts[..., 1])}
+    return {"points": (dims + ("point", "state"), pts)}
+
+
+def _ic_coords(arr):
+    if arr.shape[1] == 2:
+        return {"x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1])}
+    return {"y0": (("ic", "state"), arr)}
+
+
+def _fates(sys, arr, cfg, cell):
+    """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
+    ``cell``-sized cells over their bounding box, doubled (`_box_grid`): (runner, fates,
+    steps used)."""
+    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg)
+    fate, used = runner.run(arr)
+    return runner, fate, used
+
+
+def _box_grid(sys, cfg, cell, box):
+    """The fate grid of `_fates`: ``cell``-sized cells over the bounding box of the states
+    ``box``, doubled."""
+    lo, hi = box.min(0), box.max(0)
+    span = np.maximum(hi - lo, 10 * cell)
+    lo, hi = lo - span / 2, hi + span / 2
+    n = np.ceil((hi - lo) / cell).astype(int) + 1
+    return _Grid(tuple(float(a) for a in lo), (float(cell),) * len(lo), tuple(int(k) for k in n),
+                 _phases(sys, cfg.section))
+
+
+def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
+                    solver: Solver | None = None, batch: int | None = None,
+                    max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
+                    n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
+                    chaos_steps: int = 256, lyapunov_meshes: int = 512):
+    """Monte Carlo basin fractions from arbitrary initial states ``ics`` (B, 2) at the start
+    of mesh ``start``, by the same early-stopping brute force as `basins` (fate grid of
+    ``cell``-sized cells over the states' bounding box, doubled).
+
+    **Returns:** an ``xarray.Dataset``: ``fate`` (ic) (attractor index, −1 diverged, −2
+    unresolved), per attractor ``label``, ``fraction`` and ``fraction_error`` (the
+    binomial standard error sqrt(f (1 − f) / B)), periods, λ_max and section points; attrs
+    ``diverged_fraction`` and ``unresolved_fraction`` with their errors.
+    """
+    import xarray as xr
+
+    sys = as_system(system, solver)
+    arr = np.asarray(ics, dtype=float)
+    d = sys.dim if sys.dim is not None else 2  # (a ForcedSystem of another dimension: dim=)
+    if arr.ndim != 2 or arr.shape[1] != d or len(arr) < 1:
+        raise ValueError(f"ics must be an array of initial states (B, {d}), got shape {arr.shape}"
+                         + ("" if sys.dim is not None else "; a ForcedSystem of another "
+                            "dimension says so with dim="))
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("ics must be finite (no NaN or infinity)")
+    if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
+        raise ValueError(f"cell must be a positive number (state units), got {cell!r}")
+    _check_section(sys, section, "brute")
+    cfg = _settings(sys, section, start, batch, len(arr), max_meshes, discover_meshes, stop_after,
+                    n_keep, match_tol, chaos_steps, lyapunov_meshes)
+    runner, fate, used = _fates(sys, arr, cfg, cell)
+    cat = runner.cat
+    A, B = len(cat), len(arr)
+    frac = np.array([np.mean(fate == a) for a in range(A)])
+    err = np.sqrt(frac * (1 - frac) / B)
+    pts = cat.points(d)
+    npts = pts.shape[1]
+    fd = float(np.mean(fate == DIVERGED_FATE))
+    fu = float(np.mean(fate == UNRESOLVED_FATE))
+    ds = xr.Dataset(
+        {"fate": (("ic",), fate.astype(np.int32)), "steps": (("ic",), used.astype(np.int32)),
+         "label": (("attractor",), np.array([e["label"] for e in cat.items], dtype=str)),
+         "fraction": (("attractor",), frac), "fraction_error": (("attractor",), err),
+         "micro_period": (("attractor",), np.array([e["micro_period"] for e in cat.items], int)),
+         "macro_period": (("attractor",), np.array([e["macro_period"] for e in cat.items], int)),
+         "lyapunov": (("attractor",), np.array([e["lyapunov"] for e in cat.items], float)),
+         **_point_vars(("attractor",), pts)},
+        coords={**_ic_coords(arr), "attractor": np.arange(A), "point": np.arange(npts)},
+        attrs={"kind": "basin_fractions", "section": section, "start": int(start), "r": int(sys.r),
+               "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
+               "unresolved_fraction": fu, "shared_cells": int(runner.shared),
+               "settings": json.dumps(dataclasses.asdict(cfg)), "system": _describe(system),
+               "catalogue": cat.to_json()})
+    return ds
