@@ -86,9 +86,9 @@ from ._analyses.basins import basin_fractions as basin_fractions  # noqa: E402
 from ._analyses.basins import basins as basins  # noqa: E402
 from ._analyses.basins import uncertainty_exponent as uncertainty_exponent  # noqa: E402
 from ._analyses.bifurcation import bifurcation as bifurcation  # noqa: E402
-from ._analyses.bifurcation import load as load  # noqa: E402
+from ._io.files import load as load  # noqa: E402
 from ._systems.base import parameter_names as parameter_names  # noqa: E402
-from ._analyses.bifurcation import save as save  # noqa: E402
+from ._io.files import save as save  # noqa: E402
 from ._analyses.bifurcation import sweep as sweep  # noqa: E402
 from ._systems.base import with_parameter as with_parameter  # noqa: E402
 from ._analyses.continuation import continue_orbit as continue_orbit  # noqa: E402

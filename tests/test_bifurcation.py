@@ -105,7 +105,7 @@ def test_netcdf_round_trip_readable_by_plain_xarray(diagram, tmp_path):
 def test_newer_or_foreign_files_are_refused_by_name(diagram, tmp_path):
     import xarray as xr
 
-    from gearjax._analyses.bifurcation import FILE_FORMAT
+    from gearjax._io.files import FILE_FORMAT
 
     p = gj.save(diagram, tmp_path / "d.npz")
     with np.load(p, allow_pickle=False) as z:

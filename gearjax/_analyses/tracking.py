@@ -25,7 +25,11 @@ import numpy as np
 from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
                       _ic_coords, _point_vars,
                       _fates, _hausdorff, _Runner, _settings)
-from .bifurcation import _common_solver, _describe, _Progress, _values, _version
+from .common import Progress as _Progress
+from .common import check_values as _values
+from .common import common_solver as _common_solver
+from .common import describe as _describe
+from .common import version as _version
 from .._core.engine import _pow2ceil
 from .._systems.base import as_system, with_value
 

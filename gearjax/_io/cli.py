@@ -142,7 +142,7 @@ def _bifurcation_cmd(args) -> int:
     chunks_dir.mkdir(parents=True, exist_ok=True)
     chunk = max(1, int(args.chunk))
     pieces = [values[i:i + chunk] for i in range(0, len(values), chunk)]
-    bar = gj._analyses.bifurcation._Progress(len(values), f"gearjax bifurcation {args.param}", True)
+    bar = gj._analyses.common.Progress(len(values), f"gearjax bifurcation {args.param}", True)
     done, interrupted = {}, False
     ics = int(args.ics)
     kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,

@@ -153,7 +153,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
                 "system": _describe(system)}
     t0 = time.perf_counter()
     extra = {}
-    from ..bifurcation import _Progress
+    from ..common import Progress as _Progress
 
     bar = _Progress(N, f"basins ({method})", progress)
     complete = True
@@ -242,7 +242,7 @@ def _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base):
 
 
 def _describe(system):
-    from ..bifurcation import _describe as describe
+    from ..common import describe
 
     try:
         return describe(system)
@@ -421,7 +421,7 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
         ds.attrs.update(plane=json.dumps(list(plane)), fixed=json.dumps(settings["fixed"]))
     ent = basin_entropy(basin, entropy_box) if min(basin.shape) >= entropy_box else {}
     unc = uncertainty_exponent(basin) if min(basin.shape) >= 8 else {}
-    from ..bifurcation import _version
+    from ..common import version as _version
 
     ds.attrs.update({
         "kind": "basins", "method": settings["method"], "section": settings["section"],
