@@ -112,11 +112,31 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     fractions and impacts per period; attrs ``events`` (JSON list: type, parameter, state,
     multipliers), ``stop_reason``, the settings.
     """
-    import xarray as xr
+    base, setter, p0 = _setter(system, param)
+    y0, n = _orbit_state(orbit)
+    _check_steps(ds, ds_min, ds_max, tol, event_tol)
+    if _start is None and float(stop) == p0:
+        raise ValueError(f"stop = {stop} equals the starting value of {param}")
+    solver = _solver(base, param, p0, stop, substeps)
+    sys0 = as_system(base, solver)
+    steps = n * sys0.r
+    corr = _Corrector(base, setter, solver, steps, y0.shape[0], tol, max_newton,
+                      gear=sys0.has_contact)
+    direction = 1.0 if float(stop) > p0 else -1.0
+    u, J, t, direction = _first_point(corr, y0, p0, stop, direction, _start)
+    pts, events, stop_reason = _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max,
+                                      max_points, event_tol, param, progress)
+    ds_out = _branch_dataset(corr, pts)
+    ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
+                        events=json.dumps(events), kind="branch",
+                        system=sys0.describe()["system"])
+    return ds_out
 
+
+def _orbit_state(orbit):
+    """(the orbit's section state y0 (d,), its period n in section maps), checked."""
     from .stability import PeriodicOrbit
 
-    base, setter, p0 = _setter(system, param)
     if isinstance(orbit, PeriodicOrbit):
         if int(orbit.start) != 0:
             raise ValueError(f"orbit.start must be 0 (continuation works on the section at step 0), "
@@ -130,33 +150,42 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
         raise ValueError(f"orbit must be one orbit (a state of shape (d,)), got shape {y0.shape}")
     if not np.all(np.isfinite(y0)):
         raise ValueError(f"orbit must be finite (no NaN or infinity), got {y0.tolist()}")
+    return y0, n
+
+
+def _check_steps(ds, ds_min, ds_max, tol, event_tol):
     for name, val in (("ds", ds), ("ds_min", ds_min), ("ds_max", ds_max), ("tol", tol),
                       ("event_tol", event_tol)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
             raise ValueError(f"{name} must be a positive number, got {val!r}")
     if not ds_min <= ds <= ds_max:
         raise ValueError(f"need ds_min <= ds <= ds_max, got {ds_min}, {ds}, {ds_max}")
-    if _start is None and float(stop) == p0:
-        raise ValueError(f"stop = {stop} equals the starting value of {param}")
-    solver = _solver(base, param, p0, stop, substeps)
-    sys0 = as_system(base, solver)
-    gear = sys0.has_contact  # contact fractions, impacts, grazing events and amplitudes
-    steps = n * sys0.r
-    steps_j = jnp.asarray(steps)
-    d = y0.shape[0]
-    direction = 1.0 if float(stop) > p0 else -1.0
 
-    point_stats = {}  # contact fractions and impacts of corrected points, from the corrector
 
-    def correct(u_pred, t):
+class _Corrector:
+    """The branch's Newton corrector and its point records: ``correct`` (a predicted point
+    onto the branch, in the hyperplane normal to the tangent), ``stats`` (contact fractions
+    and impacts of a point) and ``record`` (a point's multipliers, test functions, smallest
+    singular value and statistics)."""
+
+    def __init__(self, base, setter, solver, steps, d, tol, max_newton, gear):
+        self.base, self.setter, self.solver = base, setter, solver
+        self.steps, self.steps_j = steps, jnp.asarray(steps)
+        self.d, self.tol, self.max_newton = d, tol, max_newton
+        self.gear = gear  # contact fractions, impacts, grazing events and amplitudes
+        self.point_stats = {}  # contact fractions and impacts of corrected points
+
+    def correct(self, u_pred, t):
+        d = self.d
         u = u_pred.copy()
-        for it in range(max_newton):
-            g, J, st, contact, impacts = _evaluate(base, setter, solver, steps_j, jnp.asarray(u))
+        for it in range(self.max_newton):
+            g, J, st, contact, impacts = _evaluate(self.base, self.setter, self.solver,
+                                                   self.steps_j, jnp.asarray(u))
             g, J = np.asarray(g), np.asarray(J)
             if int(st) != 0 or not np.all(np.isfinite(J)):
                 return None, None, it
-            if np.max(np.abs(g)) <= tol * max(1.0, np.max(np.abs(u[:d]))):
-                point_stats[u.tobytes()] = (np.asarray(contact), int(impacts))
+            if np.max(np.abs(g)) <= self.tol * max(1.0, np.max(np.abs(u[:d]))):
+                self.point_stats[u.tobytes()] = (np.asarray(contact), int(impacts))
                 return u, J, it
             A = np.vstack([J, t[None]])
             rhs = -np.concatenate([g, [t @ (u - u_pred)]])
@@ -164,51 +193,64 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                 u = u + np.linalg.solve(A, rhs)
             except np.linalg.LinAlgError:
                 return None, None, it
-        return None, None, max_newton
+        return None, None, self.max_newton
 
-    if _start is None:
-        # the first point: correct y at fixed p (the orbit may come from a looser shooting)
+    def stats(self, u):
+        got = self.point_stats.get(np.asarray(u).tobytes())
+        if got is None:  # a point the corrector did not produce (a switched branch's start)
+            c, imp = _stats(self.base, self.setter, self.solver, self.steps_j, jnp.asarray(u))
+            got = (np.asarray(c), int(imp))
+        return got
+
+    def record(self, u, J, t):
+        mu, tests = _tests(J, t)
+        row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests,
+               "smin": float(np.linalg.svd(J, compute_uv=False)[-1])}
+        if self.gear:
+            row["contact"], row["impacts"] = self.stats(u)
+        return row
+
+    def locate(self, kind, prev, h, event_tol):
+        return _locate(kind, prev, h, self.correct, self.stats, self.base, self.setter,
+                       self.solver, self.steps_j, event_tol, self.gear)
+
+
+def _first_point(corr, y0, p0, stop, direction, start):
+    """(u, J, tangent, direction) of the branch's first point: the orbit corrected at fixed
+    p (it may come from a looser shooting), or a branch switch's given point and tangent."""
+    if start is None:
         u = np.concatenate([y0, [p0]])
-        e_p = np.zeros(d + 1)
+        e_p = np.zeros(corr.d + 1)
         e_p[-1] = 1.0
-        u, J, _ = correct(u, e_p)
+        u, J, _ = corr.correct(u, e_p)
         if u is None:
             raise ValueError("the starting orbit does not converge at the starting parameter; "
                              "refine it with gj.find_periodic_orbit")
         t = _null(J)
         if t[-1] * direction < 0:
             t = -t
-    else:  # branch switching: a point where branches cross, with the new branch's tangent
-        u, t = (np.asarray(a, dtype=float) for a in _start)
-        direction = 1.0 if float(stop) > u[-1] else -1.0
-        _, J, _ = _residual_and_jacobian(base, setter, solver, steps_j, jnp.asarray(u))
-        J = np.asarray(J)
-    pts = []
+        return u, J, t, direction
+    # branch switching: a point where branches cross, with the new branch's tangent
+    u, t = (np.asarray(a, dtype=float) for a in start)
+    direction = 1.0 if float(stop) > u[-1] else -1.0
+    _, J, _ = _residual_and_jacobian(corr.base, corr.setter, corr.solver, corr.steps_j,
+                                     jnp.asarray(u))
+    return u, np.asarray(J), t, direction
+
+
+def _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max, max_points, event_tol, param,
+           progress):
+    """Predictor–corrector steps along the arclength until ``stop``, ``max_points`` or a
+    corrector failure at ``ds_min``: (point records, events, stop reason)."""
+    pts = [corr.record(u, J, t)]
     events = []
-
-    def stats(u):
-        got = point_stats.get(np.asarray(u).tobytes())
-        if got is None:  # a point the corrector did not produce (a switched branch's start)
-            c, imp = _stats(base, setter, solver, steps_j, jnp.asarray(u))
-            got = (np.asarray(c), int(imp))
-        return got
-
-    def record(u, J, t):
-        mu, tests = _tests(J, t)
-        row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests,
-               "smin": float(np.linalg.svd(J, compute_uv=False)[-1])}
-        if gear:
-            row["contact"], row["impacts"] = stats(u)
-        return row
-
-    pts.append(record(u, J, t))
     h = float(ds)
     stop_reason = "max_points"
     while len(pts) < max_points:
         if (u[-1] - float(stop)) * direction >= 0:
             stop_reason = "stop reached"
             break
-        u_new, J_new, iters = correct(u + h * t, t)
+        u_new, J_new, iters = corr.correct(u + h * t, t)
         if u_new is None:
             h /= 2
             if h < ds_min:
@@ -218,23 +260,8 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
         t_new = _null(J_new)
         if t_new @ t < 0:
             t_new = -t_new
-        row = record(u_new, J_new, t_new)
-        prev = pts[-1]
-        prev["scale"] = max(p["smin"] for p in pts + [row])
-        for kind in ("fold", "period-doubling", "neimark-sacker"):
-            a, b = prev["tests"][kind], row["tests"][kind]
-            if kind == "fold" and max(abs(a), abs(b)) < 1e-6:
-                continue  # a branch at constant parameter (e.g. the line of period-2 orbits
-                # of a linear, contact-keeping regime at its period doubling): t_p is noise
-            if a is not None and b is not None and a * b < 0:
-                events.append(_locate(kind, prev, h, correct, stats, base, setter, solver, steps_j,
-                                      event_tol, gear))
-        if gear and row["impacts"] != prev["impacts"]:
-            events.append(_locate("grazing", prev, h, correct, stats, base, setter, solver, steps_j,
-                                  event_tol, gear))
-        while (len(events) >= 2 and events[-1]["type"] == events[-2]["type"]
-               and abs(events[-1]["param"] - events[-2]["param"]) < 10 * event_tol):
-            events.pop()  # the same event found twice in a row (a step across a crossing)
+        row = corr.record(u_new, J_new, t_new)
+        _events_of_step(corr, pts, row, h, event_tol, events)
         pts.append(row)
         u, t = u_new, t_new
         if iters <= 3:
@@ -244,6 +271,34 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                   f"{len(events)} events", end="", flush=True)
     if progress:
         print()
+    return pts, events, stop_reason
+
+
+def _events_of_step(corr, pts, row, h, event_tol, events):
+    """Append the events between the last point of ``pts`` and ``row``: sign changes of the
+    test functions (folds, period doublings, Neimark–Sacker) and, for a system with contact
+    statistics, a change of the impacts per period (grazing), each located by bisection."""
+    prev = pts[-1]
+    prev["scale"] = max(p["smin"] for p in pts + [row])
+    for kind in ("fold", "period-doubling", "neimark-sacker"):
+        a, b = prev["tests"][kind], row["tests"][kind]
+        if kind == "fold" and max(abs(a), abs(b)) < 1e-6:
+            continue  # a branch at constant parameter (e.g. the line of period-2 orbits
+            # of a linear, contact-keeping regime at its period doubling): t_p is noise
+        if a is not None and b is not None and a * b < 0:
+            events.append(corr.locate(kind, prev, h, event_tol))
+    if corr.gear and row["impacts"] != prev["impacts"]:
+        events.append(corr.locate("grazing", prev, h, event_tol))
+    while (len(events) >= 2 and events[-1]["type"] == events[-2]["type"]
+           and abs(events[-1]["param"] - events[-2]["param"]) < 10 * event_tol):
+        events.pop()  # the same event found twice in a row (a step across a crossing)
+
+
+def _branch_dataset(corr, pts):
+    """The branch as a Dataset along ``point`` (the attrs are the caller's)."""
+    import xarray as xr
+
+    d = corr.d
     U = np.array([p["u"] for p in pts])
     MU = np.array([p["mu"] for p in pts])
     data = {
@@ -254,18 +309,13 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
         "stable": (("point",), np.max(np.abs(MU), axis=1) < 1.0),
         "tangent_param": (("point",), np.array([p["t"][-1] for p in pts])),
     }
-    if gear:
+    if corr.gear:
         data["contact"] = (("point", "region"), np.array([p["contact"] for p in pts]))
         data["impacts"] = (("point",), np.array([p["impacts"] for p in pts]))
-    if gear:
-        data["amplitude"] = (("point",), np.array([_amplitude(base, setter, solver, steps, p["u"])
-                                                   for p in pts]))
-    ds_out = xr.Dataset(data, coords={"param": (("point",), U[:, -1]),
-                                      **({"region": ["forward", "lost", "back"]} if gear else {})})
-    ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
-                        events=json.dumps(events), kind="branch",
-                        system=sys0.describe()["system"])
-    return ds_out
+        data["amplitude"] = (("point",), np.array([
+            _amplitude(corr.base, corr.setter, corr.solver, corr.steps, p["u"]) for p in pts]))
+    return xr.Dataset(data, coords={"param": (("point",), U[:, -1]),
+                                    **({"region": ["forward", "lost", "back"]} if corr.gear else {})})
 
 
 def _amplitude(base, setter, solver, steps, u):

@@ -209,7 +209,39 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     solver = _common_solver(models, solver)
     sys0 = as_system(models[0], solver)
     arr = _initial_states(sys0, ics, grid, rng_seed)
-    B = len(arr)
+    seeds = _check_tracking(seeds, match_distance, cell)
+    _check_section(sys0, section, "brute")
+    cfg = _settings(sys0, section, start, batch, len(arr) + 8 * seeds, max_meshes,
+                    discover_meshes, stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
+    if client is not None:
+        from .._core.distributed import check_client
+
+        check_client(client)
+    systems = [as_system(m, solver) for m in models]
+    track = _Tracker(vals, len(arr), seeds, match_distance, amplitude_meshes)
+    bar = _Progress(len(vals), f"track {param}", progress)
+    complete = True
+    try:
+        for i, (fate, cat_json) in _first_waves(client, systems, arr, cfg, cell):
+            # the second wave: seeds (classified after one window: they start on or near an
+            # attractor) on the first wave's catalogue; the fixed states' fates stand
+            items = _with_seeds(systems[i], arr, cfg, cell, cat_json, track.seed_points())
+            track.add(i, systems[i], cfg, items, fate)
+            bar.step()
+    except KeyboardInterrupt:
+        complete = False
+        warnings.warn(f"track_attractors interrupted: returning the {len(track.rows)} finished "
+                      "values", stacklevel=2)
+        if not track.rows:
+            raise
+    return _dataset(xr, system, param, vals[: len(track.rows)], arr, track.rows, track.events,
+                    track.next_gid, cfg,
+                    dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
+                         amplitude_meshes=int(amplitude_meshes)), complete)
+
+
+def _check_tracking(seeds, match_distance, cell):
+    """``seeds`` as an int, after checking it and the two distances."""
     seeds = int(seeds) if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) \
         else seeds
     if not isinstance(seeds, int) or seeds < 0:
@@ -218,76 +250,73 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
         if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
                 or val <= 0:
             raise ValueError(f"{name} must be a positive number (state units), got {val!r}")
-    _check_section(sys0, section, "brute")
-    cfg = _settings(sys0, section, start, batch, B + 8 * seeds, max_meshes, discover_meshes,
-                    stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
+    return seeds
 
-    if client is not None:
-        from .._core.distributed import check_client
 
-        check_client(client)
-    systems = [as_system(m, solver) for m in models]
-    rows = []  # per value: {gid: entry}, fates (B,) in gids, diverged, unresolved
-    events = []
-    prev = {}  # gid -> macro points at the previous value
-    prev_label = {}
-    next_gid = 0
-    bar = _Progress(len(vals), f"track {param}", progress)
-    complete = True
-    try:
-        for i, (fate, cat_json) in _first_waves(client, systems, arr, cfg, cell):
-            sys = systems[i]
-            seed_pts = []
-            for g, pts in prev.items():
-                take = np.unique(np.linspace(0, len(pts) - 1, min(seeds, len(pts))).astype(int))
-                seed_pts.extend(pts[take])
-            # the second wave: seeds (classified after one window: they start on or near an
-            # attractor) on the first wave's catalogue; the fixed states' fates stand
-            items = _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts)
-            ids = _match(prev, items, match_distance) if i else {}
-            for a in range(len(items)):
-                if a not in ids:
-                    ids[a] = next_gid
-                    next_gid += 1
-                    if i:
-                        events.append({"type": "birth", "attractor": ids[a],
-                                       "param": float(vals[i]), "previous": float(vals[i - 1]),
-                                       "label": items[a]["label"]})
-            alive = set(ids.values())
-            for g in prev:
-                if g not in alive:
-                    events.append({"type": "death", "attractor": g, "param": float(vals[i - 1]),
-                                   "next": float(vals[i]), "label": prev_label[g]})
-            amp = _swings(sys, items, cfg.start, amplitude_meshes) if items else []
-            row = {}
-            for a, e in enumerate(items):
-                g = ids[a]
-                if g in prev_label and prev_label[g] != e["label"]:
-                    events.append({"type": "change", "attractor": g, "param": float(vals[i]),
-                                   "previous": float(vals[i - 1]), "from": prev_label[g],
-                                   "to": e["label"]})
-                pts = np.atleast_2d(np.asarray(e["macro"], float))
-                n_hit = int(np.sum(fate == a))
-                row[g] = {"label": e["label"], "fraction": n_hit / B,
-                          "micro_period": int(e["micro_period"]), "macro_period": int(e["macro_period"]),
-                          "n_clusters": int(e["n_clusters"]), "lyapunov": float(e["lyapunov"]),
-                          "amplitude": float(amp[a]), "points": pts}
-            lut = np.array([ids[a] for a in range(len(items))] + [-2], int)
-            gfate = np.where(fate >= 0, lut[np.clip(fate, 0, len(items))], fate)
-            rows.append((row, gfate, float(np.mean(fate == DIVERGED_FATE)),
-                         float(np.mean(fate == UNRESOLVED_FATE))))
-            prev = {g: r["points"] for g, r in row.items()}
-            prev_label = {g: r["label"] for g, r in row.items()}
-            bar.step()
-    except KeyboardInterrupt:
-        complete = False
-        warnings.warn(f"track_attractors interrupted: returning the {len(rows)} finished values",
-                      stacklevel=2)
-        if not rows:
-            raise
-    return _dataset(xr, system, param, vals[: len(rows)], arr, rows, events, next_gid, cfg,
-                    dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
-                         amplitude_meshes=int(amplitude_meshes)), complete)
+class _Tracker:
+    """The attractors followed across the values: global identities (``gid``), the rows of
+    each value finished so far, and the events (births, deaths, label changes)."""
+
+    def __init__(self, vals, n_states, seeds, match_distance, amplitude_meshes):
+        self.vals, self.B, self.seeds = vals, n_states, seeds
+        self.match_distance, self.amplitude_meshes = match_distance, amplitude_meshes
+        self.rows = []  # per value: ({gid: entry}, fates (B,) in gids, diverged, unresolved)
+        self.events = []
+        self.prev = {}  # gid -> macro points at the previous value
+        self.prev_label = {}
+        self.next_gid = 0
+
+    def seed_points(self):
+        """Up to ``seeds`` section points of every attractor alive at the previous value."""
+        out = []
+        for pts in self.prev.values():
+            take = np.unique(np.linspace(0, len(pts) - 1, min(self.seeds, len(pts))).astype(int))
+            out.extend(pts[take])
+        return out
+
+    def _identities(self, i, items):
+        """{local index: gid} for this value's catalogue, with births and deaths recorded."""
+        vals = self.vals
+        ids = _match(self.prev, items, self.match_distance) if i else {}
+        for a in range(len(items)):
+            if a not in ids:
+                ids[a] = self.next_gid
+                self.next_gid += 1
+                if i:
+                    self.events.append({"type": "birth", "attractor": ids[a],
+                                        "param": float(vals[i]), "previous": float(vals[i - 1]),
+                                        "label": items[a]["label"]})
+        alive = set(ids.values())
+        for g in self.prev:
+            if g not in alive:
+                self.events.append({"type": "death", "attractor": g, "param": float(vals[i - 1]),
+                                    "next": float(vals[i]), "label": self.prev_label[g]})
+        return ids
+
+    def add(self, i, sys, cfg, items, fate):
+        """Record value i: its catalogue ``items`` and the fixed states' fates."""
+        vals = self.vals
+        ids = self._identities(i, items)
+        amp = _swings(sys, items, cfg.start, self.amplitude_meshes) if items else []
+        row = {}
+        for a, e in enumerate(items):
+            g = ids[a]
+            if g in self.prev_label and self.prev_label[g] != e["label"]:
+                self.events.append({"type": "change", "attractor": g, "param": float(vals[i]),
+                                    "previous": float(vals[i - 1]), "from": self.prev_label[g],
+                                    "to": e["label"]})
+            pts = np.atleast_2d(np.asarray(e["macro"], float))
+            n_hit = int(np.sum(fate == a))
+            row[g] = {"label": e["label"], "fraction": n_hit / self.B,
+                      "micro_period": int(e["micro_period"]), "macro_period": int(e["macro_period"]),
+                      "n_clusters": int(e["n_clusters"]), "lyapunov": float(e["lyapunov"]),
+                      "amplitude": float(amp[a]), "points": pts}
+        lut = np.array([ids[a] for a in range(len(items))] + [-2], int)
+        gfate = np.where(fate >= 0, lut[np.clip(fate, 0, len(items))], fate)
+        self.rows.append((row, gfate, float(np.mean(fate == DIVERGED_FATE)),
+                          float(np.mean(fate == UNRESOLVED_FATE))))
+        self.prev = {g: r["points"] for g, r in row.items()}
+        self.prev_label = {g: r["label"] for g, r in row.items()}
 
 
 def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, complete):

@@ -158,45 +158,8 @@ class _Runner:
         max_meshes run, or out of meshes)."""
         cfg, r = self.cfg, self.r
         fates = np.full(len(pts), UNRESOLVED_FATE)
-        # classify_section takes one mesh phase per call: group by phase
-        rel = (np.asarray(k_first) - cfg.start) % r
-        items = {}
-        for ph in np.unique(rel):
-            sel = np.nonzero(rel == ph)[0]
-            k0 = cfg.start + int(ph)
-            sec = Section(points=pts[sel], scale="micro", r=r, first=k0, status=st[sel],
-                          contact=contact[sel], impacts=imp[sel])
-            mo = classify_section(self.sys, sec, n_transient=0, lyapunov=False)
-            labels = np.atleast_1d(mo.label).astype(object)
-            want = (labels == "aperiodic") & old[sel]
-            if np.any(want):
-                sub = dataclasses.replace(sec, points=sec.points[want], status=sec.status[want],
-                                          contact=sec.contact[want], impacts=sec.impacts[want])
-                mo2 = classify_section(self.sys, sub, n_transient=0, lyapunov="aperiodic",
-                                       lyapunov_meshes=cfg.lyapunov_meshes)
-                mo = _merge(mo, mo2, np.nonzero(want)[0])
-            for j, i in enumerate(sel):
-                items[i] = (k0, mo, j)
-        # non-periodic verdicts: many more section points, all such candidates at once
-        chaos = [i for i, (k0, mo, j) in items.items()
-                 if str(np.atleast_1d(mo.label)[j]) in ("chaos", "QP")]
-        more = {}
-        if chaos:
-            ys, ks = [], []
-            for i in chaos:
-                k0 = items[i][0]
-                relj = (k0 - cfg.start + np.arange(cfg.n_keep)) % r
-                js = np.nonzero(relj == 0)[0] if self.step > 1 else np.arange(cfg.n_keep)
-                jj = int(js[-1]) if len(js) else cfg.n_keep - 1
-                ys.append(pts[i, jj])
-                ks.append(k0 + jj)
-            ks = np.asarray(ks)
-            for kk in np.unique((ks - cfg.start) % r):
-                sel = [c for c, k in zip(chaos, ks) if (k - cfg.start) % r == kk]
-                ysel = np.stack([ys[chaos.index(c)] for c in sel])
-                mp, st2, _, _ = self._collect(ysel, cfg.start + int(kk), cfg.chaos_steps, self.step)
-                for c, m_, s_ in zip(sel, mp, st2):
-                    more[c] = (m_, s_, cfg.start + int(kk))
+        items = self._verdicts(pts, st, contact, imp, k_first, old)
+        more = self._more_points(pts, items)
         for i in sorted(items):
             k0, mo, j = items[i]
             lab = str(np.atleast_1d(mo.label)[j])
@@ -232,15 +195,7 @@ class _Runner:
                 reg, reg_phase = micro, ph
             else:
                 reg, reg_phase = macro, np.zeros(len(macro), int)
-            cs = np.asarray(mo.cluster_sizes)
-            item = {"label": lab, "periodic": periodic, "micro_period": p,
-                    "macro_period": p // r, "n_clusters": int(np.atleast_1d(mo.n_clusters)[j]),
-                    "cluster_sizes": np.atleast_1d(cs[j] if cs.ndim > 1 else cs).astype(int),
-                    "lyapunov": float(np.atleast_1d(mo.lyapunov)[j]),
-                    "lyapunov_error": float(np.atleast_1d(mo.lyapunov_error)[j]),
-                    "contact": np.asarray(contact[i], float), "impacts": float(imp[i]),
-                    "macro": np.asarray(macro, float), "reg_points": np.asarray(reg, float),
-                    "reg_phase": np.asarray(reg_phase, int)}
+            item = _item(lab, periodic, p, r, mo, j, contact[i], imp[i], macro, reg, reg_phase)
             a = self.cat.match(item, self.grid, cfg.match_tol)
             if a < 0:
                 self.cat.items.append(item)
@@ -248,6 +203,57 @@ class _Runner:
                 self._register(a, item)
             fates[i] = a
         return fates
+
+    def _verdicts(self, pts, st, contact, imp, k_first, old):
+        """{candidate: (first mesh, Motion, index in it)}: `classify_section` per mesh phase
+        (one phase per call), λ_max only for the ``old`` ones without a period."""
+        cfg, r = self.cfg, self.r
+        # classify_section takes one mesh phase per call: group by phase
+        rel = (np.asarray(k_first) - cfg.start) % r
+        items = {}
+        for ph in np.unique(rel):
+            sel = np.nonzero(rel == ph)[0]
+            k0 = cfg.start + int(ph)
+            sec = Section(points=pts[sel], scale="micro", r=r, first=k0, status=st[sel],
+                          contact=contact[sel], impacts=imp[sel])
+            mo = classify_section(self.sys, sec, n_transient=0, lyapunov=False)
+            labels = np.atleast_1d(mo.label).astype(object)
+            want = (labels == "aperiodic") & old[sel]
+            if np.any(want):
+                sub = dataclasses.replace(sec, points=sec.points[want], status=sec.status[want],
+                                          contact=sec.contact[want], impacts=sec.impacts[want])
+                mo2 = classify_section(self.sys, sub, n_transient=0, lyapunov="aperiodic",
+                                       lyapunov_meshes=cfg.lyapunov_meshes)
+                mo = _merge(mo, mo2, np.nonzero(want)[0])
+            for j, i in enumerate(sel):
+                items[i] = (k0, mo, j)
+        return items
+
+    def _more_points(self, pts, items):
+        """{candidate: (micro points, status, first mesh)}: many more section points for the
+        non-periodic verdicts (chaos, QP), all such candidates at once."""
+        cfg, r = self.cfg, self.r
+        # non-periodic verdicts: many more section points, all such candidates at once
+        chaos = [i for i, (k0, mo, j) in items.items()
+                 if str(np.atleast_1d(mo.label)[j]) in ("chaos", "QP")]
+        more = {}
+        if chaos:
+            ys, ks = [], []
+            for i in chaos:
+                k0 = items[i][0]
+                relj = (k0 - cfg.start + np.arange(cfg.n_keep)) % r
+                js = np.nonzero(relj == 0)[0] if self.step > 1 else np.arange(cfg.n_keep)
+                jj = int(js[-1]) if len(js) else cfg.n_keep - 1
+                ys.append(pts[i, jj])
+                ks.append(k0 + jj)
+            ks = np.asarray(ks)
+            for kk in np.unique((ks - cfg.start) % r):
+                sel = [c for c, k in zip(chaos, ks) if (k - cfg.start) % r == kk]
+                ysel = np.stack([ys[chaos.index(c)] for c in sel])
+                mp, st2, _, _ = self._collect(ysel, cfg.start + int(kk), cfg.chaos_steps, self.step)
+                for c, m_, s_ in zip(sel, mp, st2):
+                    more[c] = (m_, s_, cfg.start + int(kk))
+        return more
 
     # -- the stream -----------------------------------------------------------------------
     def run(self, ics, progress=None, gidx=None, quick=None):
@@ -258,127 +264,101 @@ class _Runner:
         set stays in phase and one call serves it. ``quick`` (N,) marks states expected on
         or near an attractor (seeds from a neighbouring parameter value): they become
         candidates after one window of ``n_keep`` meshes instead of ``discover_meshes``."""
-        cfg, g, P, r = self.cfg, self.grid, self.P, self.r
-        step = self.step
-        n_att, n_bas = cfg.stop_after
-        N, d = ics.shape
-        W, H = cfg.batch, cfg.n_keep
-        fate = np.full(N, UNRESOLVED_FATE)
-        used = np.zeros(N, int)
-        nxt = 0  # the next initial condition to enter
-        slot = np.full(W, -1)
-        y = np.zeros((W, d))
-        meshes = np.zeros(W, int)
-        last_try = np.zeros(W, int)
-        first_try = np.zeros(W, int)
-        run_f = np.full(W, -9)
-        run_n = np.zeros(W, int)
-        hist = np.zeros((W, H, d))
-        hist_c = np.zeros((W, H, 3))
-        hist_i = np.zeros((W, H))
-        calls = 0
-        max_m = cfg.max_steps * step
-        disc = cfg.discover_steps * step
-
-        def finish(sl, f):
-            idx = slot[sl]
-            fate[idx] = f
-            used[idx] = meshes[sl] // step
-            if gidx is not None:
-                self.finished(gidx[idx], f)
-            slot[sl] = -1
-            if progress is not None:
-                progress.step(len(idx))
-
+        w = _Stream(self, ics, progress, gidx, quick)
         while True:
-            cyc = calls % r  # mesh phase of the working set
-            if cyc == 0 and nxt < N:
-                free = np.nonzero(slot < 0)[0]
-                take = min(len(free), N - nxt)
-                if take:
-                    fs = free[:take]
-                    slot[fs] = np.arange(nxt, nxt + take)
-                    y[fs] = ics[nxt:nxt + take]
-                    nxt += take
-                    meshes[fs] = 0
-                    last_try[fs] = 0
-                    run_f[fs] = -9
-                    run_n[fs] = 0
-                    first_try[fs] = max(H, disc) if quick is None else np.where(
-                        quick[slot[fs]], H, max(H, disc))
-            act = slot >= 0
-            if not np.any(act):
+            cyc = w.calls % self.r  # mesh phase of the working set
+            if cyc == 0:
+                w.admit()
+            if not np.any(w.slot >= 0):
                 break
-            hpos = calls % H
-            hist[:, hpos] = y
-            y1, st, c1, i1 = self._call(np.where(act[:, None], y, 0.0), cfg.start + cyc, 1)
-            hist_c[:, hpos] = c1
-            hist_i[:, hpos] = i1
-            calls += 1
-            y = np.where(act[:, None], y1, 0.0)
-            meshes = meshes + act
-            failed = act & (st != OK)
-            if np.any(failed):
-                finish(np.nonzero(failed)[0], np.full(int(failed.sum()), DIVERGED_FATE))
-                act = slot >= 0
-            cyc = calls % r
-            if cyc % step:  # not on the section
+            self._advance_stream(w, cyc)
+            cyc = w.calls % self.r
+            if cyc % self.step:  # not on the section
                 continue
-            ph = (cyc // step) % P
-            cells = g.index(y)
-            inside = act & (cells >= 0)
-            code = np.where(inside, self.codes[np.where(inside, ph * g.size + cells, 0)], 0)
-            acell = self.agrid.index(y)
-            ain = act & (acell >= 0)
-            acode = np.where(ain, self.acodes[np.where(ain, ph * self.agrid.size + acell, 0)], 0)
-            code = np.where(acode != 0, acode, code)
-            known = code > 0
-            f_now = np.where(known, (code - 1) // 2, -9)
-            is_att = known & (code % 2 == 1)
-            same = known & (f_now == run_f)
-            run_n = np.where(same, run_n + 1, np.where(known, 1, 0))
-            run_f = np.where(known, f_now, -9)
-            need = np.where(is_att, n_att, n_bas)
-            done = act & known & (run_n >= need)
-            if np.any(done):
-                sl = np.nonzero(done)[0]
-                finish(sl, f_now[sl])
-                act = slot >= 0
-            # candidates: a whole window of history, unstopped for discover_meshes since the
-            # last try (a quarter of that once no new states are left), or out of meshes
-            wait = disc if nxt < N else max(H, disc // 4)
-            over = act & (meshes >= max_m)
-            cand = (act & (meshes >= first_try) & ((last_try == 0) | (meshes - last_try >= wait))) \
-                | over
-            if not np.any(cand):
-                continue
-            sl = np.nonzero(cand)[0]
-            key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
-            _, first = np.unique(key, return_index=True)
-            pick = np.union1d(sl[np.sort(first)][:256], np.nonzero(over)[0])
-            last_try[pick] = meshes[pick]
-            # the window: the states at meshes calls − H + 1 … calls (the last is y), and
-            # the contact over the last H meshes
-            pos = np.arange(calls - H + 1, calls) % H
-            pts = np.concatenate([hist[pick][:, pos], y[pick][:, None]], axis=1)
-            cs = hist_c[pick].mean(axis=1)
-            im = hist_i[pick].mean(axis=1)
-            stp = np.zeros(len(pick), int)
-            k_first = np.full(len(pick), cfg.start + (calls - H + 1) % r)
-            old = (meshes[pick] >= 3 * disc) | over[pick]
-            ripe = (meshes[pick] >= max_m // 2) | over[pick]
-            f = self.confirm(pts, stp, cs, im, k_first, old, ripe)
-            ok = f != UNRESOLVED_FATE
-            # an old candidate without a verdict had λ_max computed over lyapunov_meshes:
-            # its next try waits that long (retrying every `wait` meshes only repeats it)
-            again = pick[old & ~ok]
-            last_try[again] += max(0, cfg.lyapunov_meshes - wait)
-            lost = over[pick] & ~ok
-            if np.any(ok):
-                finish(pick[ok], f[ok])
-            if np.any(lost):
-                finish(pick[lost], np.full(int(lost.sum()), UNRESOLVED_FATE))
-        return fate, used
+            cells = self._stop_known(w, (cyc // self.step) % self.P)
+            self._try_candidates(w, cells)
+        return w.fate, w.used
+
+    def _advance_stream(self, w, cyc):
+        """One map step of the working set, its history kept; failures finish as diverged."""
+        cfg, H = self.cfg, self.cfg.n_keep
+        act = w.slot >= 0
+        hpos = w.calls % H
+        w.hist[:, hpos] = w.y
+        y1, st, c1, i1 = self._call(np.where(act[:, None], w.y, 0.0), cfg.start + cyc, 1)
+        w.hist_c[:, hpos] = c1
+        w.hist_i[:, hpos] = i1
+        w.calls += 1
+        w.y = np.where(act[:, None], y1, 0.0)
+        w.meshes = w.meshes + act
+        failed = act & (st != OK)
+        if np.any(failed):
+            w.finish(np.nonzero(failed)[0], np.full(int(failed.sum()), DIVERGED_FATE))
+
+    def _stop_known(self, w, ph):
+        """Look the working set up in the fate grid at section phase ``ph``; stop the
+        trajectories with enough consecutive hits of one fate. Returns their cells."""
+        cfg, g = self.cfg, self.grid
+        n_att, n_bas = cfg.stop_after
+        act = w.slot >= 0
+        cells = g.index(w.y)
+        inside = act & (cells >= 0)
+        code = np.where(inside, self.codes[np.where(inside, ph * g.size + cells, 0)], 0)
+        acell = self.agrid.index(w.y)
+        ain = act & (acell >= 0)
+        acode = np.where(ain, self.acodes[np.where(ain, ph * self.agrid.size + acell, 0)], 0)
+        code = np.where(acode != 0, acode, code)
+        known = code > 0
+        f_now = np.where(known, (code - 1) // 2, -9)
+        is_att = known & (code % 2 == 1)
+        same = known & (f_now == w.run_f)
+        w.run_n = np.where(same, w.run_n + 1, np.where(known, 1, 0))
+        w.run_f = np.where(known, f_now, -9)
+        need = np.where(is_att, n_att, n_bas)
+        done = act & known & (w.run_n >= need)
+        if np.any(done):
+            sl = np.nonzero(done)[0]
+            w.finish(sl, f_now[sl])
+        return cells
+
+    def _try_candidates(self, w, cells):
+        """Classify the candidates: a whole window of history, unstopped for
+        discover_meshes since the last try (a quarter of that once no new states are left),
+        or out of meshes; finish those with a verdict."""
+        cfg, r, H = self.cfg, self.r, self.cfg.n_keep
+        act = w.slot >= 0
+        wait = w.disc if w.nxt < w.N else max(H, w.disc // 4)
+        over = act & (w.meshes >= w.max_m)
+        cand = (act & (w.meshes >= w.first_try)
+                & ((w.last_try == 0) | (w.meshes - w.last_try >= wait))) | over
+        if not np.any(cand):
+            return
+        sl = np.nonzero(cand)[0]
+        key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
+        _, first = np.unique(key, return_index=True)
+        pick = np.union1d(sl[np.sort(first)][:256], np.nonzero(over)[0])
+        w.last_try[pick] = w.meshes[pick]
+        # the window: the states at meshes calls − H + 1 … calls (the last is y), and
+        # the contact over the last H meshes
+        pos = np.arange(w.calls - H + 1, w.calls) % H
+        pts = np.concatenate([w.hist[pick][:, pos], w.y[pick][:, None]], axis=1)
+        cs = w.hist_c[pick].mean(axis=1)
+        im = w.hist_i[pick].mean(axis=1)
+        stp = np.zeros(len(pick), int)
+        k_first = np.full(len(pick), cfg.start + (w.calls - H + 1) % r)
+        old = (w.meshes[pick] >= 3 * w.disc) | over[pick]
+        ripe = (w.meshes[pick] >= w.max_m // 2) | over[pick]
+        f = self.confirm(pts, stp, cs, im, k_first, old, ripe)
+        ok = f != UNRESOLVED_FATE
+        # an old candidate without a verdict had λ_max computed over lyapunov_meshes:
+        # its next try waits that long (retrying every `wait` meshes only repeats it)
+        again = pick[old & ~ok]
+        w.last_try[again] += max(0, cfg.lyapunov_meshes - wait)
+        lost = over[pick] & ~ok
+        if np.any(ok):
+            w.finish(pick[ok], f[ok])
+        if np.any(lost):
+            w.finish(pick[lost], np.full(int(lost.sum()), UNRESOLVED_FATE))
 
 
 def _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
@@ -422,3 +402,76 @@ def _check_section(sys, section, method):
 def _phases(sys, section):
     """Copies of the fate grid: one per mesh phase on Σ_μ when r > 1, else one."""
     return sys.r if (section == "micro" and sys.r > 1) else 1
+
+
+def _item(lab, periodic, p, r, mo, j, contact, imp, macro, reg, reg_phase):
+    """A catalogue entry from candidate j's verdict ``mo`` and its section points."""
+    cs = np.asarray(mo.cluster_sizes)
+    return {"label": lab, "periodic": periodic, "micro_period": p,
+            "macro_period": p // r, "n_clusters": int(np.atleast_1d(mo.n_clusters)[j]),
+            "cluster_sizes": np.atleast_1d(cs[j] if cs.ndim > 1 else cs).astype(int),
+            "lyapunov": float(np.atleast_1d(mo.lyapunov)[j]),
+            "lyapunov_error": float(np.atleast_1d(mo.lyapunov_error)[j]),
+            "contact": np.asarray(contact, float), "impacts": float(imp),
+            "macro": np.asarray(macro, float), "reg_points": np.asarray(reg, float),
+            "reg_phase": np.asarray(reg_phase, int)}
+
+
+class _Stream:
+    """The working set of `_Runner.run`: ``batch`` slots, each holding one trajectory (its
+    state, meshes run, history window, run of consecutive fate hits) or free (slot −1);
+    the queue of initial states behind it; the fates and meshes of the finished ones."""
+
+    def __init__(self, runner, ics, progress, gidx, quick):
+        cfg = runner.cfg
+        self.runner, self.ics, self.progress, self.gidx, self.quick = runner, ics, progress, gidx, quick
+        self.N, d = ics.shape
+        W, H = cfg.batch, cfg.n_keep
+        self.fate = np.full(self.N, UNRESOLVED_FATE)
+        self.used = np.zeros(self.N, int)
+        self.nxt = 0  # the next initial condition to enter
+        self.slot = np.full(W, -1)
+        self.y = np.zeros((W, d))
+        self.meshes = np.zeros(W, int)
+        self.last_try = np.zeros(W, int)
+        self.first_try = np.zeros(W, int)
+        self.run_f = np.full(W, -9)
+        self.run_n = np.zeros(W, int)
+        self.hist = np.zeros((W, H, d))
+        self.hist_c = np.zeros((W, H, 3))
+        self.hist_i = np.zeros((W, H))
+        self.calls = 0
+        self.max_m = cfg.max_steps * runner.step
+        self.disc = cfg.discover_steps * runner.step
+
+    def admit(self):
+        """Fill the free slots from the queue (at phase 0 of the combination cycle)."""
+        if self.nxt >= self.N:
+            return
+        H, disc = self.runner.cfg.n_keep, self.disc
+        free = np.nonzero(self.slot < 0)[0]
+        take = min(len(free), self.N - self.nxt)
+        if not take:
+            return
+        fs = free[:take]
+        self.slot[fs] = np.arange(self.nxt, self.nxt + take)
+        self.y[fs] = self.ics[self.nxt:self.nxt + take]
+        self.nxt += take
+        self.meshes[fs] = 0
+        self.last_try[fs] = 0
+        self.run_f[fs] = -9
+        self.run_n[fs] = 0
+        self.first_try[fs] = max(H, disc) if self.quick is None else np.where(
+            self.quick[self.slot[fs]], H, max(H, disc))
+
+    def finish(self, sl, f):
+        """Slots ``sl`` end with fates ``f``: recorded, the slots freed."""
+        idx = self.slot[sl]
+        self.fate[idx] = f
+        self.used[idx] = self.meshes[sl] // self.runner.step
+        if self.gidx is not None:
+            self.runner.finished(self.gidx[idx], f)
+        self.slot[sl] = -1
+        if self.progress is not None:
+            self.progress.step(len(idx))
+
