@@ -82,3 +82,44 @@ def version():
     from .._version import __version__
 
     return __version__
+
+
+class ChunkStore:
+    """Finished chunks of a long run, kept in ``directory`` so that a rerun resumes: one file
+    per chunk (``chunk_0000<suffix>``, written atomically by the caller's ``write``), and a
+    ``settings.json`` holding the run's settings ``key``. A directory written with other
+    settings is refused (a ValueError naming it); ``directory=None`` keeps nothing. The one
+    resume helper of the library (`gj.basins`) and the command line."""
+
+    def __init__(self, directory, key: str, suffix: str = ".npz", what: str = "chunks"):
+        from pathlib import Path
+
+        self.dir = None if directory is None else Path(directory)
+        self.suffix = suffix
+        if self.dir is None:
+            return
+        self.dir.mkdir(parents=True, exist_ok=True)
+        sfile = self.dir / "settings.json"
+        if sfile.exists():
+            if sfile.read_text() != key:
+                raise ValueError(f"directory {str(self.dir)!r} holds {what} written for different "
+                                 "settings; allowed: the same settings, or a new directory")
+        else:
+            sfile.write_text(key)
+
+    def path(self, c: int):
+        return None if self.dir is None else self.dir / f"chunk_{c:04d}{self.suffix}"
+
+    def read(self, c: int, load):
+        """``load(path)`` of chunk c, or None if it is not finished (or nothing is kept)."""
+        p = self.path(c)
+        return None if p is None or not p.exists() else load(p)
+
+    def write(self, c: int, save):
+        """``save(tmp)`` to a temporary file, then moved onto chunk c's file in one step (a
+        run stopped mid-write leaves no half chunk)."""
+        p = self.path(c)
+        if p is not None:
+            tmp = p.with_name(p.stem + ".tmp" + self.suffix)
+            save(tmp)
+            tmp.replace(p)

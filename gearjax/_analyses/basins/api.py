@@ -10,13 +10,13 @@ import json
 import math
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
+from ..common import ChunkStore
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
 from .catalogue import _Catalogue
 from .runner import _Runner, _check_choice, _check_section, _phases, _settings
@@ -118,13 +118,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     sys = as_system(system, solver)
     d = 2 if sys.dim is None else int(sys.dim)
     plane, base = _slice(sys, d, plane, fixed)
-    if d > 2 and method == "cell":
-        raise ValueError(f"method='cell' maps the whole state space on the grid, which needs a "
-                         f"2-d state; the system's state has {d} dimensions (allowed for a "
-                         "slice: method='brute')")
-    _check_section(sys, section, method)
-    if not (isinstance(margin, (int, float)) and 0 <= margin <= 4):
-        raise ValueError(f"margin must be a number in [0, 4], got {margin!r}")
+    _check_basins(sys, d, method, section, margin, client)
     xs = np.linspace(*x)
     vs = np.linspace(*v)
     N = len(xs) * len(vs)
@@ -137,13 +131,6 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
         cell_steps = max(1, -(-8 // step))
     cell_steps = _validate.count("cell_steps", cell_steps, 1)
     X, V = np.meshgrid(xs, vs)
-    if client is not None:
-        if method != "brute":
-            raise ValueError(f"client runs the brute force's chunks; got method={method!r} "
-                             "(allowed with a client: 'brute')")
-        from ..._core.distributed import check_client
-
-        check_client(client)
     ics = np.repeat(base[None], X.size, axis=0)
     ics[:, plane[0]], ics[:, plane[1]] = X.ravel(), V.ravel()
     shape = (len(vs), len(xs))
@@ -161,30 +148,55 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
         fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk, settings,
                                                      bar, shape, client=client)
     else:
-        gfate = np.full(N, UNRESOLVED_FATE)
-        runner = _Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
-        cgrid_fate, boundary, sink, n_groups = _cell_map(runner, xs, vs, cell_steps)
-        fate = cgrid_fate.ravel().copy()
-        used = np.full(N, cell_steps)
-        redo = np.nonzero(boundary.ravel())[0]
-        keep = np.nonzero(~boundary.ravel() & (fate >= 0))[0]
-        # the mapped cells are known basin cells for the brute-force redo
-        gfate[keep] = fate[keep]
-        runner.claim_interior(keep)
-        if len(redo):
-            f2, u2 = runner.run(ics[redo], gidx=redo)
-            fate[redo] = f2
-            used[redo] = u2 + cell_steps
-        cat, shared = runner.cat, runner.shared
+        fate, used, cat, shared, extra = _by_cell_mapping(sys, grid, cfg, ics, xs, vs, shape,
+                                                          cell_steps)
         bar.step(N)
-        extra = {"boundary_fraction": float(boundary.mean()), "sink_fraction": float(sink.mean()),
-                 "cell_groups": int(n_groups), "corner_samples": runner.corner_samples}
     wall = time.perf_counter() - t0
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
                   cat, settings, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
     ds.attrs["wall_time_s"] = wall
     return ds
+
+
+def _check_basins(sys, d, method, section, margin, client):
+    if d > 2 and method == "cell":
+        raise ValueError(f"method='cell' maps the whole state space on the grid, which needs a "
+                         f"2-d state; the system's state has {d} dimensions (allowed for a "
+                         "slice: method='brute')")
+    _check_section(sys, section, method)
+    if not (isinstance(margin, (int, float)) and 0 <= margin <= 4):
+        raise ValueError(f"margin must be a number in [0, 4], got {margin!r}")
+    if client is not None:
+        if method != "brute":
+            raise ValueError(f"client runs the brute force's chunks; got method={method!r} "
+                             "(allowed with a client: 'brute')")
+        from ..._core.distributed import check_client
+
+        check_client(client)
+
+
+def _by_cell_mapping(sys, grid, cfg, ics, xs, vs, shape, cell_steps):
+    """Cell mapping of the grid, its boundary cells redone by brute force: (fates, steps,
+    catalogue, shared cells, the attrs of the method)."""
+    N = len(ics)
+    gfate = np.full(N, UNRESOLVED_FATE)
+    runner = _Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
+    cgrid_fate, boundary, sink, n_groups = _cell_map(runner, xs, vs, cell_steps)
+    fate = cgrid_fate.ravel().copy()
+    used = np.full(N, cell_steps)
+    redo = np.nonzero(boundary.ravel())[0]
+    keep = np.nonzero(~boundary.ravel() & (fate >= 0))[0]
+    # the mapped cells are known basin cells for the brute-force redo
+    gfate[keep] = fate[keep]
+    runner.claim_interior(keep)
+    if len(redo):
+        f2, u2 = runner.run(ics[redo], gidx=redo)
+        fate[redo] = f2
+        used[redo] = u2 + cell_steps
+    extra = {"boundary_fraction": float(boundary.mean()), "sink_fraction": float(sink.mean()),
+             "cell_groups": int(n_groups), "corner_samples": runner.corner_samples}
+    return fate, used, runner.cat, runner.shared, extra
 
 
 def _fate_grid(sys, cfg, xs, vs, margin):
@@ -266,40 +278,30 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape, client
     # so basin cells fill in evenly
     order = np.random.default_rng(12345).permutation(N)
     pieces = [order[a:a + chunk] for a in range(0, N, chunk)]
-    fate = np.full(N, UNRESOLVED_FATE)
-    used = np.zeros(N, int)
-    d = None
-    if directory is not None:
-        d = Path(directory)
-        d.mkdir(parents=True, exist_ok=True)
-        key = json.dumps({k: settings[k] for k in settings if k != "system"}, sort_keys=True) + \
-            hashlib.sha256(settings["system"].encode()).hexdigest()
-        sfile = d / "settings.json"
-        if sfile.exists():
-            old = sfile.read_text()
-            if old != key:
-                raise ValueError(f"directory {str(d)!r} holds chunks written for different "
-                                 "settings; allowed: the same settings, or a new directory")
-        else:
-            sfile.write_text(key)
+    store = None if directory is None else ChunkStore(
+        directory, json.dumps({k: settings[k] for k in settings if k != "system"}, sort_keys=True)
+        + hashlib.sha256(settings["system"].encode()).hexdigest())
+    results, complete = _run_chunks(sys, grid, cfg, ics, shape, pieces, store, bar, client)
+    return _merge_chunks(sys, grid, cfg, ics, shape, pieces, results, complete)
 
-    def path(c):
-        return d / f"chunk_{c:04d}.npz" if d is not None else None
 
+def _read_chunk(p):
+    with np.load(p, allow_pickle=False) as z:
+        return z["fate"], z["used"], str(z["catalogue"])
+
+
+def _run_chunks(sys, grid, cfg, ics, shape, pieces, store, bar, client):
+    """The chunks' results {chunk: (fates, steps, catalogue JSON)}, in two waves (the first
+    alone, then the rest from its state), finished ones read back; (results, complete)."""
     def saved(c):
-        p = path(c)
-        if p is None or not p.exists():
-            return None
-        with np.load(p, allow_pickle=False) as z:
-            return z["fate"], z["used"], str(z["catalogue"])
+        return None if store is None else store.read(c, _read_chunk)
 
     def write(c, res):
-        p = path(c)
-        if p is not None:
-            tmp = p.with_name(p.stem + ".tmp.npz")
-            np.savez(tmp, fate=res[0], used=res[1], catalogue=np.asarray(res[2]))
-            tmp.replace(p)
+        if store is not None:
+            store.write(c, lambda tmp: np.savez(tmp, fate=res[0], used=res[1],
+                                                catalogue=np.asarray(res[2])))
 
+    fate = np.full(len(ics), UNRESOLVED_FATE)
     complete = True
     results = {}
     try:
@@ -335,7 +337,15 @@ def _chunked(sys, grid, cfg, ics, directory, chunk, settings, bar, shape, client
     except KeyboardInterrupt:
         complete = False
         warnings.warn("basins interrupted: the finished chunks are kept; unfinished points are "
-                      "labelled −2", stacklevel=3)
+                      "labelled −2", stacklevel=4)
+    return results, complete
+
+
+def _merge_chunks(sys, grid, cfg, ics, shape, pieces, results, complete):
+    """Fates, steps and one catalogue from the chunks' results, merged in chunk order (a
+    new attractor of a later chunk matching an earlier one is the same attractor)."""
+    fate = np.full(len(ics), UNRESOLVED_FATE)
+    used = np.zeros(len(ics), int)
     # merge in chunk order: the first chunk's catalogue, then each chunk's new attractors
     cat = _Catalogue.from_json(results[0][2]) if 0 in results else _Catalogue()
     n0 = len(cat)
