@@ -478,6 +478,23 @@ def dendrogram(track, *, branches=(), sweep=None, ax=None, variable: str = "ampl
                 ("death" if first_d else None))
         first_b &= e["type"] != "birth"
         first_d &= e["type"] != "death"
+    _draw_branches(ax, branches, variable, seen)
+    if sweep is not None:
+        _sweep_arrows(ax, track, sweep, variable)
+    for lab, c in seen.items():
+        if lab != "unstable":
+            ax.plot([], [], "-", color=c, lw=3, label=lab)
+    ax.autoscale_view()
+    ax.set_xlabel(param)
+    ax.set_ylabel({"amplitude": "DTE amplitude (units of b)", "x_mean": "mean x̄ on Σ_M",
+                   "x_min": "min x̄ on Σ_M", "x_max": "max x̄ on Σ_M"}[variable])
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(title or "attractors: width ∝ basin fraction; ○ birth, × death", fontsize=9)
+    return ax
+
+
+def _draw_branches(ax, branches, variable, seen):
+    """Continuation branches, thin black: solid where stable, dashed where unstable."""
     for k, br in enumerate(branches):
         bp = np.asarray(br["param"].values)
         by = (np.asarray(br["amplitude"].values) if variable == "amplitude"
@@ -491,18 +508,6 @@ def dendrogram(track, *, branches=(), sweep=None, ax=None, variable: str = "ampl
                            "unstable" not in seen else None))
             if not both:
                 seen["unstable"] = None
-    if sweep is not None:
-        _sweep_arrows(ax, track, sweep, variable)
-    for lab, c in seen.items():
-        if lab != "unstable":
-            ax.plot([], [], "-", color=c, lw=3, label=lab)
-    ax.autoscale_view()
-    ax.set_xlabel(param)
-    ax.set_ylabel({"amplitude": "DTE amplitude (units of b)", "x_mean": "mean x̄ on Σ_M",
-                   "x_min": "min x̄ on Σ_M", "x_max": "max x̄ on Σ_M"}[variable])
-    ax.legend(fontsize=7, loc="best")
-    ax.set_title(title or "attractors: width ∝ basin fraction; ○ birth, × death", fontsize=9)
-    return ax
 
 
 def _sweep_arrows(ax, track, sweep, variable):

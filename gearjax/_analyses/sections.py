@@ -465,6 +465,18 @@ class _Cat(dict):
     __getattr__ = dict.__getitem__
 
 
+def _merged_sizes(sizes, new_sizes):
+    """The cluster sizes (B, width) with the rows of ``new_sizes`` {i: sizes} replaced,
+    zero-padded to a common width; (sizes, width)."""
+    width = max([sizes.shape[1]] + [len(v) for v in new_sizes.values()])
+    sz = np.zeros((len(sizes), width), int)
+    sz[:, : sizes.shape[1]] = sizes
+    for i, v in new_sizes.items():
+        sz[i] = 0
+        sz[i, : len(v)] = v
+    return sz, width
+
+
 def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cluster_tol, solver,
                         lam, lam_err):
     """Relabel ``QP`` states that are slow transients toward a stable periodic orbit.
@@ -536,12 +548,7 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
             new_sizes[i] = np.asarray(chk["cluster_sizes"][j])
             orbits[int(i)] = np.asarray(orbit_pts[j])
         todo = np.array([i for i in todo if lab[i] == "QP"], dtype=int)
-    width = max([sizes.shape[1]] + [len(v) for v in new_sizes.values()])
-    sz = np.zeros((n_all, width), int)
-    sz[:, : sizes.shape[1]] = sizes
-    for i, v in new_sizes.items():
-        sz[i] = 0
-        sz[i, : len(v)] = v
+    sz, width = _merged_sizes(sizes, new_sizes)
     extra = {"orbit_points": orbits, "micro_period": p.reshape(shape), "n_clusters": n_cl.reshape(shape),
              "cluster_spread": spread.reshape(shape), "cluster_id": ids.reshape(np.shape(a["cluster_id"])),
              "cluster_sizes": sz.reshape(shape + (width,)) if shape else sz[0]}

@@ -350,6 +350,11 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
 
     Written with scalars and Python-unrolled loops on purpose: under ``vmap`` every
     quantity becomes one flat array over the batch, which XLA fuses into a few loops.
+    It is one function (and its ``body`` one loop body) of more than 80 lines on purpose:
+    the kink search, the region switch and the polynomial updates share dozens of scalars
+    per trajectory that would otherwise travel between functions as tuples through the
+    while loop's carry; the engine is the product's hot path (its accuracy and batch rate
+    are pinned by tests/test_engine.py and benchmarks/engine.py), so it stays one piece.
     """
     dtype = y.dtype
 

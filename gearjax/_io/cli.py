@@ -115,6 +115,7 @@ def _bifurcation_figure(ds, path, title):
 
 
 def _bifurcation_cmd(args) -> int:
+    """``gearjax bifurcation``: the diagram in saved chunks (resumable), its data and figure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -125,6 +126,38 @@ def _bifurcation_cmd(args) -> int:
 
     _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
                          "scale", "lyapunov", "chunk", "out", "scheduler"})
+    system, values = _bifurcation_system(args)
+    out = Path(args.out)
+    chunks_dir = out / "chunks"
+    chunks_dir.mkdir(parents=True, exist_ok=True)
+    chunk = max(1, int(args.chunk))
+    pieces = [values[i:i + chunk] for i in range(0, len(values), chunk)]
+    bar = gj._analyses.common.Progress(len(values), f"gearjax bifurcation {args.param}", True)
+    ics = int(args.ics)
+    kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
+              lyapunov=True if args.lyapunov else "aperiodic")
+    _claim_chunks(chunks_dir, args, values, chunk, kw)
+    done, todo = _finished_chunks(chunks_dir, pieces, bar)
+    interrupted = _compute_chunks(args, system, pieces, todo, kw, chunks_dir, done, bar)
+    if not done:
+        return 130
+    ds = xr.concat([done[j] for j in sorted(done)], dim=args.param, combine_attrs="override")
+    ds.attrs["complete"] = int(not interrupted and len(done) == len(pieces))
+    data = gj.save(ds, out / f"bifurcation.{args.format}")
+    _bifurcation_figure(ds, out / "bifurcation.png", f"preset '{args.preset}': {args.param} from "
+                        f"{args.start} to {args.stop}, {ics} initial conditions, {args.scale} section")
+    labels, counts = np.unique(ds["label"].values, return_counts=True)
+    print("labels:", dict(zip(labels.tolist(), counts.tolist())))
+    print(f"wrote {data} and {out / 'bifurcation.png'}")
+    return 130 if interrupted else 0
+
+
+def _bifurcation_system(args):
+    """The checked ``--param`` range: (the system it is set on, its values)."""
+    import numpy as np
+
+    import gearjax as gj
+
     for name in ("param", "start", "stop"):
         if getattr(args, name) is None:
             raise ValueError(f"--{name} is required (or give it in --config)")
@@ -136,17 +169,13 @@ def _bifurcation_cmd(args) -> int:
     # are the nondimensional ones of the Model
     system = pair if args.param in ("omega_m", "backlash", "k0", "m_eq") else model
     gj.with_parameter(system, args.param, float(args.start))  # validates the name early
-    values = np.linspace(float(args.start), float(args.stop), int(args.num))
-    out = Path(args.out)
-    chunks_dir = out / "chunks"
-    chunks_dir.mkdir(parents=True, exist_ok=True)
-    chunk = max(1, int(args.chunk))
-    pieces = [values[i:i + chunk] for i in range(0, len(values), chunk)]
-    bar = gj._analyses.common.Progress(len(values), f"gearjax bifurcation {args.param}", True)
-    done, interrupted = {}, False
-    ics = int(args.ics)
-    kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
-              lyapunov=True if args.lyapunov else "aperiodic")
+    return system, np.linspace(float(args.start), float(args.stop), int(args.num))
+
+
+def _claim_chunks(chunks_dir, args, values, chunk, kw):
+    """This run's settings written to ``chunks_dir``, unless it holds another run's chunks."""
+    import gearjax as gj
+
     # the chunks of an earlier run are reused only for the same settings
     settings = json.dumps({"preset": args.preset, "param": args.param, "values": values.tolist(),
                            "chunk": chunk, "gearjax": gj.__version__, **kw}, sort_keys=True)
@@ -155,7 +184,13 @@ def _bifurcation_cmd(args) -> int:
         raise ValueError(f"{str(chunks_dir)!r} holds chunks of a run with other settings; allowed: "
                          "the same settings (to resume), or another --out")
     sfile.write_text(settings)
-    todo = []
+
+
+def _finished_chunks(chunks_dir, pieces, bar):
+    """({index: chunk} of those an earlier run finished, the indices still to compute)."""
+    import gearjax as gj
+
+    done, todo = {}, []
     for j, vals in enumerate(pieces):
         path = chunks_dir / f"chunk_{j:04d}.npz"
         if path.exists():  # finished in an earlier run: keep it
@@ -163,6 +198,14 @@ def _bifurcation_cmd(args) -> int:
             bar.step(len(vals))
         else:
             todo.append(j)
+    return done, todo
+
+
+def _compute_chunks(args, system, pieces, todo, kw, chunks_dir, done, bar) -> bool:
+    """The chunks ``todo`` saved and put in ``done``; True where Ctrl-C interrupted them."""
+    import gearjax as gj
+
+    interrupted = False
     client = None
     if getattr(args, "scheduler", None):
         from gearjax._core.distributed import as_completed_chunks, client_from
@@ -185,17 +228,7 @@ def _bifurcation_cmd(args) -> int:
     finally:
         if client is not None:
             client.close()
-    if not done:
-        return 130
-    ds = xr.concat([done[j] for j in sorted(done)], dim=args.param, combine_attrs="override")
-    ds.attrs["complete"] = int(not interrupted and len(done) == len(pieces))
-    data = gj.save(ds, out / f"bifurcation.{args.format}")
-    _bifurcation_figure(ds, out / "bifurcation.png", f"preset '{args.preset}': {args.param} from "
-                        f"{args.start} to {args.stop}, {ics} initial conditions, {args.scale} section")
-    labels, counts = np.unique(ds["label"].values, return_counts=True)
-    print("labels:", dict(zip(labels.tolist(), counts.tolist())))
-    print(f"wrote {data} and {out / 'bifurcation.png'}")
-    return 130 if interrupted else 0
+    return interrupted
 
 
 def _bifurcation_piece(system, param, values, kw):
@@ -377,14 +410,13 @@ def _continue_cmd(args) -> int:
 
 
 def _dendrogram_cmd(args) -> int:
+    """``gearjax dendrogram``: the tracking, sweep and branches, their figure and summary.txt."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
     import gearjax as gj
-    from gearjax import plot
 
     _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "seeds", "sweep",
                          "branches", "out", "scheduler"})
@@ -398,6 +430,31 @@ def _dendrogram_cmd(args) -> int:
     values = np.linspace(float(args.start), float(args.stop), int(args.num))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    tr = _track(args, system, values)
+    gj.save(tr, out / f"tracking.{args.format}")
+    sw = None
+    if args.sweep and tr.attrs["complete"]:
+        sw = gj.sweep(system, args.param, values, progress=True)
+        gj.save(sw, out / f"sweep.{args.format}")
+    brs = []
+    if args.branches and tr.attrs["complete"]:
+        brs = _dendrogram_branches(args, pair, system, values, out)
+    events = json.loads(tr.attrs["events"])
+    (out / "events.json").write_text(json.dumps(events, indent=1))
+    _dendrogram_figure(args, tr, brs, sw, values, out / "dendrogram.png")
+    lines = _dendrogram_summary(args, tr, sw, values, events)
+    (out / "summary.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    ext = args.format
+    print(f"wrote {out}/tracking.{ext}, events.json, dendrogram.png, summary.txt"
+          + (f", sweep.{ext}" if sw is not None else "") + (f", branch_*.{ext}" if brs else ""))
+    return 0 if tr.attrs["complete"] else 130
+
+
+def _track(args, system, values):
+    """The attractors tracked over ``values``, on ``--scheduler``'s Dask cluster where given."""
+    import gearjax as gj
+
     client = None
     if getattr(args, "scheduler", None):
         from gearjax._core.distributed import client_from
@@ -406,44 +463,59 @@ def _dendrogram_cmd(args) -> int:
         print(f"running the values' first waves on the Dask cluster at "
               f"{client.scheduler.address}", file=sys.stderr)
     try:
-        tr = gj.track_attractors(system, args.param, values, ics=int(args.ics),
-                                 seeds=int(args.seeds), progress=True, client=client)
+        return gj.track_attractors(system, args.param, values, ics=int(args.ics),
+                                   seeds=int(args.seeds), progress=True, client=client)
     finally:
         if client is not None:
             client.close()
-    gj.save(tr, out / f"tracking.{args.format}")
-    sw = None
-    if args.sweep and tr.attrs["complete"]:
-        sw = gj.sweep(system, args.param, values, progress=True)
-        gj.save(sw, out / f"sweep.{args.format}")
+
+
+def _dendrogram_branches(args, pair, system, values, out):
+    """``--branches``: the P-1 branch from the first value and its doubled branches, saved."""
+    import gearjax as gj
+
     brs = []
-    if args.branches and tr.attrs["complete"]:
-        model = system if isinstance(system, gj.Model) else system.nondim()
-        if args.param in ("omega_m", "backlash", "k0", "m_eq"):
-            raise ValueError("--branches continues in nondimensional names (Omega, Fm, zeta, "
-                             f"kappa1, …); got {args.param!r}")
-        m0 = gj.with_parameter(model, args.param, float(values[0]))
-        y0 = gj.poincare(m0, gj.presets.initial_state(pair), 400 * m0.r, 1).points[-1]
-        orbit = gj.find_periodic_orbit(m0, y0, 1)
-        if bool(orbit.converged):
-            br = gj.continue_orbit(m0, orbit, args.param, float(values[-1]), ds=0.02, ds_max=0.05)
-            brs.append(br)
-            for i, e in enumerate(json.loads(br.attrs["events"])):
-                if e["type"] == "period-doubling":
-                    brs.append(gj.switch_branch(m0, br, i, float(values[0]), ds=0.01, ds_max=0.04,
-                                                max_points=300))
-        for j, b in enumerate(brs):
-            gj.save(b, out / f"branch_{j}.{args.format}")
-    events = json.loads(tr.attrs["events"])
-    (out / "events.json").write_text(json.dumps(events, indent=1))
+    model = system if isinstance(system, gj.Model) else system.nondim()
+    if args.param in ("omega_m", "backlash", "k0", "m_eq"):
+        raise ValueError("--branches continues in nondimensional names (Omega, Fm, zeta, "
+                         f"kappa1, …); got {args.param!r}")
+    m0 = gj.with_parameter(model, args.param, float(values[0]))
+    y0 = gj.poincare(m0, gj.presets.initial_state(pair), 400 * m0.r, 1).points[-1]
+    orbit = gj.find_periodic_orbit(m0, y0, 1)
+    if bool(orbit.converged):
+        br = gj.continue_orbit(m0, orbit, args.param, float(values[-1]), ds=0.02, ds_max=0.05)
+        brs.append(br)
+        for i, e in enumerate(json.loads(br.attrs["events"])):
+            if e["type"] == "period-doubling":
+                brs.append(gj.switch_branch(m0, br, i, float(values[0]), ds=0.01, ds_max=0.04,
+                                            max_points=300))
+    for j, b in enumerate(brs):
+        gj.save(b, out / f"branch_{j}.{args.format}")
+    return brs
+
+
+def _dendrogram_figure(args, tr, brs, sw, values, path):
+    """dendrogram.png: the tracked attractors, the branches and the sweep's jumps."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from gearjax import plot
+
     fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
     plot.dendrogram(tr, branches=brs, sweep=sw, ax=ax,
                     title=f"preset '{args.preset}': attractors against {args.param}, "
                     f"{int(args.ics)} states per value")
     lo, hi = float(np.min(values)), float(np.max(values))
     ax.set_xlim(lo - 0.02 * (hi - lo), hi + 0.02 * (hi - lo))
-    fig.savefig(out / "dendrogram.png", dpi=130)
+    fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def _dendrogram_summary(args, tr, sw, values, events):
+    """The lines of summary.txt: the range, the attractors' events and the sweep's jumps."""
+    import numpy as np
+
+    lo, hi = float(np.min(values)), float(np.max(values))
     lines = [f"gearjax dendrogram — preset '{args.preset}', {args.param} from {lo:g} to {hi:g} "
              f"({len(tr[args.param])} of {len(values)} values), {int(args.ics)} states per value",
              f"attractors: {tr.sizes['attractor']}"]
@@ -458,12 +530,7 @@ def _dendrogram_cmd(args) -> int:
     if sw is not None:
         lines.append(f"sweep: jumps up {sw.attrs['jumps_up']}, down {sw.attrs['jumps_down']}, "
                      f"hysteresis {sw.attrs['hysteresis']}")
-    (out / "summary.txt").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    ext = args.format
-    print(f"wrote {out}/tracking.{ext}, events.json, dendrogram.png, summary.txt"
-          + (f", sweep.{ext}" if sw is not None else "") + (f", branch_*.{ext}" if brs else ""))
-    return 0 if tr.attrs["complete"] else 130
+    return lines
 
 
 def _add_format(parser, sub):
@@ -477,9 +544,8 @@ def _add_format(parser, sub):
 _CONFIG_HELP = "a JSON or TOML file with any of the options below (keys with _; the command line wins)"
 
 
-def _parser():
-    parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
-    sub = parser.add_subparsers(dest="command", required=True)
+def _demo_parser(sub):
+    """``gearjax demo``'s options."""
     d = sub.add_parser("demo", help="the phenomena in about 90 s: neighbouring periodic motion on "
                        "both sections, a jump and hysteresis, basins, a dendrogram, an "
                        "identification; figures and summary.txt")
@@ -503,6 +569,10 @@ def _parser():
     d.add_argument("--sequential", action="store_true",
                    help="compute the identification after the rest instead of alongside it "
                    "(slower; the baseline of benchmarks/demo.py)")
+
+
+def _bifurcation_parser(sub):
+    """``gearjax bifurcation``'s options."""
     b = sub.add_parser("bifurcation", help="a bifurcation diagram: data (bifurcation.npz, or "
                        "bifurcation.nc with --format nc) and figure (bifurcation.png)")
     _add_format(b, sub)
@@ -522,6 +592,10 @@ def _parser():
     b.add_argument("--scheduler", help="run the chunks on a Dask cluster: the scheduler's address "
                    "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
     b.add_argument("--out", default="gearjax-bifurcation", help="output folder")
+
+
+def _basins_parser(sub):
+    """``gearjax basins``'s options."""
     c = sub.add_parser("basins", help="a basin map: data (basins.npz, or basins.nc with "
                        "--format nc) and figure (basins.png)")
     _add_format(c, sub)
@@ -543,6 +617,10 @@ def _parser():
     c.add_argument("--max-meshes", dest="max_meshes", type=int, default=None)
     c.add_argument("--batch", type=int, default=None, help="trajectories advanced together")
     c.add_argument("--out", default="gearjax-basins", help="output folder")
+
+
+def _fit_parser(sub):
+    """``gearjax fit``'s options."""
     f = sub.add_parser("fit", help="fit a GearPair to a transmission-error record (CSV or NPZ)")
     f.add_argument("record", help="the record: CSV with a header naming t and dte or te, or NPZ")
     f.add_argument("--template", required=True, help="GearPair JSON with the fixed fields and "
@@ -563,6 +641,10 @@ def _parser():
     f.add_argument("--max-iterations", dest="max_iterations", default=200, type=int)
     f.add_argument("--truth", default=None, help="GearPair JSON of the true pair, for the figure")
     f.add_argument("--out", default="gearjax-fit", help="output folder")
+
+
+def _continue_parser(sub):
+    """``gearjax continue``'s options."""
     k = sub.add_parser("continue", help="continue a periodic orbit in a parameter: branches "
                        "(branch_J.npz, or .nc with --format nc), events.json and branches.png")
     _add_format(k, sub)
@@ -580,6 +662,10 @@ def _parser():
     k.add_argument("--doublings", action="store_true",
                    help="also continue the doubled branch from every period doubling, back to --start")
     k.add_argument("--out", default="gearjax-continue", help="output folder")
+
+
+def _dendrogram_parser(sub):
+    """``gearjax dendrogram``'s options."""
     g = sub.add_parser("dendrogram", help="attractors tracked across a parameter: data "
                        "(tracking.npz, or .nc with --format nc), events, summary.txt and "
                        "dendrogram.png")
@@ -600,6 +686,15 @@ def _parser():
     g.add_argument("--scheduler", help="track on a Dask cluster (every value's fixed states on "
                    "the workers): the scheduler's address (tcp://host:8786) or its scheduler "
                    "file (.json); needs gearjax[distributed]")
+
+
+def _parser():
+    """(The ``gearjax`` parser, its subparsers' action: ``sub.choices`` has one per command)."""
+    parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_demo_parser, _bifurcation_parser, _basins_parser, _fit_parser, _continue_parser,
+                _dendrogram_parser):  # the order of `gearjax --help`
+        add(sub)
     return parser, sub
 
 

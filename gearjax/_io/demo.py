@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 SHOWCASE = "neighboring_p2"
 SWEEP_RANGE = (1.1, 2.3)  # Ω: both jumps of the showcase (fold ≈ 1.23, doubling ≈ 1.88) inside
@@ -170,17 +171,82 @@ def _dendrogram_sentence(tr):
             + f"; up to {k} attractors coexist (Ω {where.min():.3g}–{where.max():.3g}).")
 
 
+class _Case(NamedTuple):
+    """The chosen preset's case: its pair and model, the start state, the meshes simulated."""
+
+    preset: str
+    pair: object
+    model: object
+    y0: object
+    n_trans: int
+    n_keep: int
+
+
+class _Report:
+    """What the stages leave for the summary: files written, sentences, seconds per stage."""
+
+    def __init__(self):
+        self.names, self.sentences, self.times = [], [], {}
+
+    def add(self, stage, t, files, sentence):
+        """Stage ``stage``, begun at ``t``, wrote ``files`` and found ``sentence``."""
+        self.names += files
+        self.sentences.append(sentence)
+        self.times[stage] = round(time.perf_counter() - t, 1)
+        print(f"  {stage}: {self.times[stage]:.1f} s", flush=True)
+
+
 def run(args) -> int:
+    """``gearjax demo``: the six results, the overview figure and the summary in ``args.out``."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import jax.numpy as jnp
-    import matplotlib.pyplot as plt
     import numpy as np
 
     import gearjax as gj
-    from gearjax import plot
 
+    _check_options(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    report = _Report()
+    case = _case(args)
+    show = gj.presets.get(SHOWCASE).nondim()
+    values = np.linspace(*SWEEP_RANGE, int(args.sweep_points)) if args.sweep_points > 0 else None
+    print(f"gearjax demo → {out}/: preset {args.preset!r} (r = {case.model.r}, "
+          f"Ω = {float(case.model.Omega):.4g}), showcase {SHOWCASE!r} (r = {show.r})", flush=True)
+
+    # 5 (started first): the identification runs in a thread while the rest computes; it
+    # is mostly compilation, which leaves the GIL to the main thread
+    fit_job = None
+    if args.fit and not getattr(args, "sequential", False):
+        fit_job = _Background(_identify)  # a daemon thread: Ctrl-C or an error ends the demo at once
+
+    mo, traj = _sections(report, out, case)
+    sw = _sweep(report, out, show, values) if values is not None else None
+    bds = _basin_map(report, out, show, int(args.basin_points)) if args.basin_points > 0 else None
+    tr = None
+    if args.dendrogram_ics > 0 and values is not None:
+        tr = _dendrogram(report, out, show, values, int(args.dendrogram_ics), sw)
+    res = truth = None
+    if args.fit:
+        truth, res = _identification(report, out, fit_job)
+
+    _overview(out / "demo.png", args.preset, case.pair, case.model, mo, traj, sw, bds, tr, res,
+              truth)
+    report.names.insert(0, "demo.png")
+    wall = time.perf_counter() - t0
+    summary = _summary(case, mo, sw, bds, tr, res, report, wall)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    text = _summary_text(case, mo, report, wall)
+    (out / "summary.txt").write_text(text)
+    print(text)
+    print("wrote " + ", ".join(str(out / n) for n in report.names + ["summary.txt", "summary.json"]))
+    return 0
+
+
+def _check_options(args):
+    """The counts of ``args`` in range, or a ValueError naming the first that is not."""
     for name, low, what in (("cycles", 1, ">= 1"), ("transient_cycles", 0, ">= 0"),
                             ("sweep_points", 0, "0 (none) or >= 2"),
                             ("basin_points", 0, "0 (none) or >= 2"),
@@ -190,44 +256,45 @@ def run(args) -> int:
             continue
         if v < low or (what.startswith("0 (none)") and v == 1):
             raise ValueError(f"--{name.replace('_', '-')} must be {what}, got {v}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    times = {}
 
-    def lap(name, t):
-        times[name] = round(time.perf_counter() - t, 1)
-        print(f"  {name}: {times[name]:.1f} s", flush=True)
+
+def _case(args):
+    """The `_Case` of ``--preset``, ``--cycles`` and ``--transient-cycles``."""
+    import jax.numpy as jnp
+
+    import gearjax as gj
 
     pair = gj.presets.get(args.preset)
     model = pair.nondim()
     r = model.r
     y0 = jnp.asarray(gj.presets.initial_state(pair))
     tc = args.transient_cycles if args.transient_cycles is not None else max(2, -(-300 // r))
-    n_trans = tc * r
-    n_keep = max(args.cycles * r, 2 * r)
-    show = gj.presets.get(SHOWCASE).nondim()
-    values = np.linspace(*SWEEP_RANGE, int(args.sweep_points)) if args.sweep_points > 0 else None
-    print(f"gearjax demo → {out}/: preset {args.preset!r} (r = {r}, Ω = {float(model.Omega):.4g}), "
-          f"showcase {SHOWCASE!r} (r = {show.r})", flush=True)
-    sentences, names = [], []
+    return _Case(args.preset, pair, model, y0, tc * r, max(args.cycles * r, 2 * r))
 
-    # 5 (started first): the identification runs in a thread while the rest computes; it
-    # is mostly compilation, which leaves the GIL to the main thread
-    def identify():
-        t = time.perf_counter()
-        truth, record, template = _fit_example()
-        return truth, gj.fit(record, template, initial="template"), time.perf_counter() - t
 
-    fit_job = None
-    if args.fit and not getattr(args, "sequential", False):
-        fit_job = _Background(identify)  # a daemon thread: Ctrl-C or an error ends the demo at once
+def _identify():
+    """The identification example fitted: (true pair, fit result, seconds it took)."""
+    import gearjax as gj
 
-    # 1. the motion of the preset on both sections
     t = time.perf_counter()
-    mo = gj.classify(model, y0, n_transient=n_trans, n_keep=n_keep)
+    truth, record, template = _fit_example()
+    return truth, gj.fit(record, template, initial="template"), time.perf_counter() - t
+
+
+def _sections(report, out, case):
+    """Results 1 and 6: the preset's motion on both sections, its DTE and spectrum."""
+    import jax.numpy as jnp
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    import gearjax as gj
+    from gearjax import plot
+
+    t = time.perf_counter()
+    model, r = case.model, case.model.r
+    mo = gj.classify(model, case.y0, n_transient=case.n_trans, n_keep=case.n_keep)
     micro = np.asarray(mo.points)
-    y_first = jnp.asarray(micro[0]) if np.all(np.isfinite(micro[0])) else y0
+    y_first = jnp.asarray(micro[0]) if np.all(np.isfinite(micro[0])) else case.y0
     # one trajectory for the spectrum (whole combination cycles: the sidebands fall on
     # bins) and the time trace (its first 40 meshes)
     n_spec = r * max(1, -(-42 // r)) if r > 1 else 64
@@ -238,106 +305,144 @@ def run(args) -> int:
     fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
     fig.savefig(out / "identification.png", dpi=130)
     plt.close(fig)
-    names.append("identification.png")
+    report.add("sections", t, ["identification.png"], _motion_sentence(case, mo))
+    return mo, traj
+
+
+def _cluster_sizes(mo):
+    """The points in each (non-empty) cluster of the motion on Σ_μ."""
+    import numpy as np
+
+    return [int(c) for c in np.atleast_1d(mo.cluster_sizes) if c > 0]
+
+
+def _motion_sentence(case, mo):
+    """Result 1 in one sentence of summary.txt."""
+    import numpy as np
+
     contact = np.asarray(mo.contact)
-    impacts = float(mo.impacts)
-    status = gj._core.engine.STATUS_NAMES[int(mo.status)]
-    sizes = [int(c) for c in np.atleast_1d(mo.cluster_sizes) if c > 0]
+    sizes = _cluster_sizes(mo)
+    head = f"Motion of preset '{case.preset}' (Ω = {float(case.model.Omega):.3g}): {mo.label} — "
     if int(mo.micro_period) > 0:
-        npm = (f"Motion of preset '{args.preset}' (Ω = {float(model.Omega):.3g}): {mo.label} — it "
-               f"repeats after p = {int(mo.micro_period)} meshes, i.e. {int(mo.macro_period)} "
-               f"combination cycle(s) of r = {r}; on the per-mesh section Σ_μ its points form "
-               f"{int(mo.n_clusters)} cluster(s) of {', '.join(map(str, sizes[:6]))}"
-               f"{', …' if len(sizes) > 6 else ''} points, on the per-cycle section Σ_M "
-               f"{int(mo.macro_period)} point(s); contact is lost {contact[1]:.0%} of the time"
-               + (f", back-side {contact[2]:.0%}" if contact[2] > 0 else "") + ".")
-    else:
-        npm = (f"Motion of preset '{args.preset}' (Ω = {float(model.Omega):.3g}): {mo.label} — no "
-               f"period within {n_keep} meshes; contact is lost {contact[1]:.0%} of the time.")
-    sentences.append(npm)
-    lap("sections", t)
+        return (head + f"it repeats after p = {int(mo.micro_period)} meshes, i.e. "
+                f"{int(mo.macro_period)} combination cycle(s) of r = {case.model.r}; on the "
+                f"per-mesh section Σ_μ its points form {int(mo.n_clusters)} cluster(s) of "
+                f"{', '.join(map(str, sizes[:6]))}{', …' if len(sizes) > 6 else ''} points, on "
+                f"the per-cycle section Σ_M {int(mo.macro_period)} point(s); contact is lost "
+                f"{contact[1]:.0%} of the time"
+                + (f", back-side {contact[2]:.0%}" if contact[2] > 0 else "") + ".")
+    return (head + f"no period within {case.n_keep} meshes; contact is lost {contact[1]:.0%} of "
+            "the time.")
 
-    # 2. run-up and run-down: a jump and hysteresis
-    sw = None
-    if values is not None:
-        t = time.perf_counter()
-        sw = gj.sweep(show, "Omega", values, "both", n_keep=4 * show.r)  # two N-2 periods
-        gj.save(sw, out / "sweep.nc")
-        _figure(out / "bifurcation.png", (8, 4.2), lambda ax: _draw_sweep(sw, ax))
-        names += ["bifurcation.png", "sweep.nc"]
-        sentences.append(_sweep_sentence(sw))
-        lap("sweep", t)
 
-    # 3. basins of coexisting attractors
-    bds = None
-    if args.basin_points > 0:
-        t = time.perf_counter()
-        n = int(args.basin_points)
-        bds = gj.basins(show.replace(Omega=BASIN_OMEGA), x=(-2.0, 4.0, n), v=(-2.0, 2.0, n))
-        bds.attrs["Omega"] = BASIN_OMEGA
-        gj.save(bds, out / "basins.nc")
-        _figure(out / "basins.png", (6.8, 5), lambda ax: plot.basins(
-            bds, ax=ax, title=f"'{SHOWCASE}' at Ω = {BASIN_OMEGA}: which motion each start state "
-            f"reaches ({n} × {n} states at mesh 0, Σ_M)"))
-        names += ["basins.png", "basins.nc"]
-        sentences.append(_basin_sentence(bds))
-        lap("basins", t)
+def _sweep(report, out, show, values):
+    """Result 2, a jump and hysteresis: the showcase's run-up and run-down over ``values``."""
+    import gearjax as gj
 
-    # 4. the dendrogram over the sweep's values
-    tr = None
-    if args.dendrogram_ics > 0 and values is not None:
-        t = time.perf_counter()
-        tr = gj.track_attractors(show, "Omega", values, ics=int(args.dendrogram_ics))
-        gj.save(tr, out / "tracking.nc")
-        _figure(out / "dendrogram.png", (7.5, 4.6), lambda ax: _draw_dendrogram(
-            tr, sw, ax, f"'{SHOWCASE}': attractors against Ω, {int(args.dendrogram_ics)} states "
-            "per value; arrows: the sweep's jumps"))
-        names += ["dendrogram.png", "tracking.nc"]
-        sentences.append(_dendrogram_sentence(tr))
-        lap("dendrogram", t)
+    t = time.perf_counter()
+    sw = gj.sweep(show, "Omega", values, "both", n_keep=4 * show.r)  # two N-2 periods
+    gj.save(sw, out / "sweep.nc")
+    _figure(out / "bifurcation.png", (8, 4.2), lambda ax: _draw_sweep(sw, ax))
+    report.add("sweep", t, ["bifurcation.png", "sweep.nc"], _sweep_sentence(sw))
+    return sw
 
-    # 5. identification from a synthetic record (computed in its thread)
-    res = truth = None
-    if args.fit:
-        t = time.perf_counter()
-        truth, res, fit_s = fit_job.result() if fit_job is not None else identify()
-        fig = plot.fit(res, truth=truth)
-        fig.suptitle("identification: one combination cycle (399 meshes) of DTE with 0.2 μm noise; "
-                     "pinion tooth 7 damaged (8 μm)", fontsize=9)
-        fig.savefig(out / "fit.png", dpi=120)
-        plt.close(fig)
-        names.append("fit.png")
-        dp, se = res.value("delta_p"), res.se("delta_p")
-        worst = int(np.argmax(np.abs(dp)))
-        true_w = 1e6 * (truth.delta_p[worst] - truth.delta_g.mean())
-        k1, k1se = res.value("stiffness_harmonics")[0], res.se("stiffness_harmonics")[0]
-        sentences.append(
-            f"Identification: from one combination cycle ({truth.r} meshes) of DTE with 0.2 μm "
+
+def _basin_map(report, out, show, n):
+    """Result 3, coexisting attractors: the showcase's basins at Ω = `BASIN_OMEGA`, n × n."""
+    import gearjax as gj
+    from gearjax import plot
+
+    t = time.perf_counter()
+    bds = gj.basins(show.replace(Omega=BASIN_OMEGA), x=(-2.0, 4.0, n), v=(-2.0, 2.0, n))
+    bds.attrs["Omega"] = BASIN_OMEGA
+    gj.save(bds, out / "basins.nc")
+    _figure(out / "basins.png", (6.8, 5), lambda ax: plot.basins(
+        bds, ax=ax, title=f"'{SHOWCASE}' at Ω = {BASIN_OMEGA}: which motion each start state "
+        f"reaches ({n} × {n} states at mesh 0, Σ_M)"))
+    report.add("basins", t, ["basins.png", "basins.nc"], _basin_sentence(bds))
+    return bds
+
+
+def _dendrogram(report, out, show, values, ics, sw):
+    """Result 4, the dendrogram: the showcase's attractors tracked over the sweep's values."""
+    import gearjax as gj
+
+    t = time.perf_counter()
+    tr = gj.track_attractors(show, "Omega", values, ics=ics)
+    gj.save(tr, out / "tracking.nc")
+    _figure(out / "dendrogram.png", (7.5, 4.6), lambda ax: _draw_dendrogram(
+        tr, sw, ax, f"'{SHOWCASE}': attractors against Ω, {ics} states per value; arrows: the "
+        "sweep's jumps"))
+    report.add("dendrogram", t, ["dendrogram.png", "tracking.nc"], _dendrogram_sentence(tr))
+    return tr
+
+
+def _identification(report, out, fit_job):
+    """Result 5, identification: the example's fit (``fit_job``'s, or computed here)."""
+    import matplotlib.pyplot as plt
+
+    from gearjax import plot
+
+    t = time.perf_counter()
+    truth, res, fit_s = fit_job.result() if fit_job is not None else _identify()
+    fig = plot.fit(res, truth=truth)
+    fig.suptitle("identification: one combination cycle (399 meshes) of DTE with 0.2 μm noise; "
+                 "pinion tooth 7 damaged (8 μm)", fontsize=9)
+    fig.savefig(out / "fit.png", dpi=120)
+    plt.close(fig)
+    report.add("identification", t, ["fit.png"], _fit_sentence(res, truth))
+    if fit_job is not None:
+        report.times["identification (in its thread)"] = round(fit_s, 1)
+    return truth, res
+
+
+def _fitted_tooth(res):
+    """(worst pinion tooth, δ_p, their standard errors, κ1, its standard error) of a fit."""
+    import numpy as np
+
+    dp, se = res.value("delta_p"), res.se("delta_p")
+    worst = int(np.argmax(np.abs(dp)))
+    return worst, dp, se, res.value("stiffness_harmonics")[0], res.se("stiffness_harmonics")[0]
+
+
+def _fit_sentence(res, truth):
+    """Result 5 in one sentence of summary.txt."""
+    worst, dp, se, k1, k1se = _fitted_tooth(res)
+    true_w = 1e6 * (truth.delta_p[worst] - truth.delta_g.mean())
+    return (f"Identification: from one combination cycle ({truth.r} meshes) of DTE with 0.2 μm "
             f"noise, the fit (converged: {res.converged}) points at pinion tooth {worst} with "
             f"{dp[worst] * 1e6:.2f} ± {se[worst] * 1e6:.2f} μm (true {true_w:.2f} μm) and finds "
             f"κ1 = {k1:.4f} ± {k1se:.4f} (true 0.25), starting from no deviations and κ1 = 0.125.")
-        lap("identification", t)
-        if fit_job is not None:
-            times["identification (in its thread)"] = round(fit_s, 1)
 
-    # the overview figure
-    _overview(out / "demo.png", args.preset, pair, model, mo, traj, sw, bds, tr, res, truth)
-    names.insert(0, "demo.png")
 
-    wall = time.perf_counter() - t0
+def _status(mo):
+    """The trajectory status of the motion, by name."""
+    import gearjax as gj
+
+    return gj._core.engine.STATUS_NAMES[int(mo.status)]
+
+
+def _summary(case, mo, sw, bds, tr, res, report, wall):
+    """summary.json's content: the case, the motion and each result computed (JSON types)."""
+    import numpy as np
+
+    model = case.model
+    contact = np.asarray(mo.contact)
+    micro = np.asarray(mo.points)
     summary = {
-        "preset": args.preset, "showcase": SHOWCASE, "r": r, "Omega": float(model.Omega),
-        "omega_m_rad_s": pair.omega_m, "transient_meshes": n_trans, "kept_meshes": n_keep,
+        "preset": case.preset, "showcase": SHOWCASE, "r": model.r, "Omega": float(model.Omega),
+        "omega_m_rad_s": case.pair.omega_m, "transient_meshes": case.n_trans,
+        "kept_meshes": case.n_keep,
         "contact_fraction": {"forward": contact[0], "lost": contact[1], "back": contact[2]},
         "contact_loss_fraction": contact[1], "back_side_fraction": contact[2],
-        "impacts_per_mesh": impacts, "status": status,
+        "impacts_per_mesh": float(mo.impacts), "status": _status(mo),
         "motion": {"label": str(mo.label), "micro_period": int(mo.micro_period),
                    "macro_period": int(mo.macro_period), "n_clusters": int(mo.n_clusters),
-                   "cluster_sizes": sizes, "cluster_spread_b": float(mo.cluster_spread),
+                   "cluster_sizes": _cluster_sizes(mo), "cluster_spread_b": float(mo.cluster_spread),
                    "residual": float(mo.residual)},
         "dte_range_um": [float(model.to_si(x=np.nanmin(micro[:, 0])).x),
                          float(model.to_si(x=np.nanmax(micro[:, 0])).x)],
-        "sentences": sentences, "seconds": times, "wall_s": round(wall, 1),
+        "sentences": report.sentences, "seconds": report.times, "wall_s": round(wall, 1),
     }
     if sw is not None:
         summary["sweep"] = {"jumps_up": _jumps(sw, "up"), "jumps_down": _jumps(sw, "down"),
@@ -348,33 +453,39 @@ def run(args) -> int:
     if tr is not None:
         summary["dendrogram_events"] = json.loads(tr.attrs["events"])
     if res is not None:
+        worst, dp, se, k1, k1se = _fitted_tooth(res)
         summary["fit_damaged_tooth"] = {"worst_pinion_tooth": worst, "converged": bool(res.converged),
                                         "delta_p_um": float(dp[worst] * 1e6),
                                         "se_um": float(se[worst] * 1e6),
                                         "kappa1": float(k1), "kappa1_se": float(k1se)}
-    summary = json.loads(json.dumps(summary, default=float))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return json.loads(json.dumps(summary, default=float))
+
+
+def _summary_text(case, mo, report, wall):
+    """summary.txt: the case's numbers, a sentence per result and the seconds per stage."""
+    import numpy as np
+
+    from gearjax import plot
+
+    contact = np.asarray(mo.contact)
     head = [
-        f"gearjax demo — preset '{args.preset}' (showcase of the sweep, basins and dendrogram: "
+        f"gearjax demo — preset '{case.preset}' (showcase of the sweep, basins and dendrogram: "
         f"'{SHOWCASE}')",
-        f"  combination period r       : {r} meshes",
-        f"  mesh frequency             : omega_m = {pair.omega_m:.6g} rad/s, Omega = {float(model.Omega):.6g}",
-        f"  meshes simulated           : {n_trans} transient + {n_keep} kept",
+        f"  combination period r       : {case.model.r} meshes",
+        f"  mesh frequency             : omega_m = {case.pair.omega_m:.6g} rad/s, Omega = "
+        f"{float(case.model.Omega):.6g}",
+        f"  meshes simulated           : {case.n_trans} transient + {case.n_keep} kept",
         f"  contact fwd / lost / back  : {contact[0]:.4f} / {contact[1]:.4f} / {contact[2]:.4f}",
-        f"  impacts per mesh           : {impacts:.4f}",
-        f"  trajectory status          : {status}",
+        f"  impacts per mesh           : {float(mo.impacts):.4f}",
+        f"  trajectory status          : {_status(mo)}",
         f"  identified motion          : {plot.verdict(mo)}",
         "",
         "What the figures show:",
     ]
-    body = [f"- {s}" for s in sentences]
-    tail = ["", f"wall time: {wall:.1f} s (" + ", ".join(f"{k} {v:g} s" for k, v in times.items())
-            + ")"]
-    text = "\n".join(head + body + tail) + "\n"
-    (out / "summary.txt").write_text(text)
-    print(text)
-    print("wrote " + ", ".join(str(out / n) for n in names + ["summary.txt", "summary.json"]))
-    return 0
+    body = [f"- {s}" for s in report.sentences]
+    tail = ["", f"wall time: {wall:.1f} s ("
+            + ", ".join(f"{k} {v:g} s" for k, v in report.times.items()) + ")"]
+    return "\n".join(head + body + tail) + "\n"
 
 
 def _figure(path, size, draw, dpi=130):
