@@ -91,7 +91,8 @@ class ChunkStore:
     settings is refused (a ValueError naming it); ``directory=None`` keeps nothing. The one
     resume helper of the library (`gj.basins`) and the command line."""
 
-    def __init__(self, directory, key: str, suffix: str = ".npz", what: str = "chunks"):
+    def __init__(self, directory, key: str, suffix: str = ".npz", what: str = "chunks",
+                 instead: str = "a new directory"):
         from pathlib import Path
 
         self.dir = None if directory is None else Path(directory)
@@ -102,8 +103,9 @@ class ChunkStore:
         sfile = self.dir / "settings.json"
         if sfile.exists():
             if sfile.read_text() != key:
-                raise ValueError(f"directory {str(self.dir)!r} holds {what} written for different "
-                                 "settings; allowed: the same settings, or a new directory")
+                raise ValueError(f"directory {str(self.dir)!r} holds {what} of a run with other "
+                                 f"settings; allowed: the same settings (to resume), or {instead} "
+                                 "for different settings")
         else:
             sfile.write_text(key)
 

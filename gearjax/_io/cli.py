@@ -136,9 +136,9 @@ def _bifurcation_cmd(args) -> int:
     ics = int(args.ics)
     kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
               lyapunov=True if args.lyapunov else "aperiodic")
-    _claim_chunks(chunks_dir, args, values, chunk, kw)
-    done, todo = _finished_chunks(chunks_dir, pieces, bar)
-    interrupted = _compute_chunks(args, system, pieces, todo, kw, chunks_dir, done, bar)
+    store = _claim_chunks(chunks_dir, args, values, chunk, kw)
+    done, todo = _finished_chunks(store, pieces, bar)
+    interrupted = _compute_chunks(args, system, pieces, todo, kw, store, done, bar)
     if not done:
         return 130
     ds = xr.concat([done[j] for j in sorted(done)], dim=args.param, combine_attrs="override")
@@ -173,35 +173,34 @@ def _bifurcation_system(args):
 
 
 def _claim_chunks(chunks_dir, args, values, chunk, kw):
-    """This run's settings written to ``chunks_dir``, unless it holds another run's chunks."""
+    """The chunk store of ``chunks_dir`` for this run's settings (refused if it holds another
+    run's chunks)."""
     import gearjax as gj
 
     # the chunks of an earlier run are reused only for the same settings
     settings = json.dumps({"preset": args.preset, "param": args.param, "values": values.tolist(),
                            "chunk": chunk, "gearjax": gj.__version__, **kw}, sort_keys=True)
-    sfile = chunks_dir / "settings.json"
-    if sfile.exists() and sfile.read_text() != settings:
-        raise ValueError(f"{str(chunks_dir)!r} holds chunks of a run with other settings; allowed: "
-                         "the same settings (to resume), or another --out")
-    sfile.write_text(settings)
+    from gearjax._analyses.common import ChunkStore
+
+    return ChunkStore(chunks_dir, settings, instead="another --out")
 
 
-def _finished_chunks(chunks_dir, pieces, bar):
+def _finished_chunks(store, pieces, bar):
     """({index: chunk} of those an earlier run finished, the indices still to compute)."""
     import gearjax as gj
 
     done, todo = {}, []
     for j, vals in enumerate(pieces):
-        path = chunks_dir / f"chunk_{j:04d}.npz"
-        if path.exists():  # finished in an earlier run: keep it
-            done[j] = gj.load(path)
+        ds = store.read(j, gj.load)
+        if ds is not None:  # finished in an earlier run: keep it
+            done[j] = ds
             bar.step(len(vals))
         else:
             todo.append(j)
     return done, todo
 
 
-def _compute_chunks(args, system, pieces, todo, kw, chunks_dir, done, bar) -> bool:
+def _compute_chunks(args, system, pieces, todo, kw, store, done, bar) -> bool:
     """The chunks ``todo`` saved and put in ``done``; True where Ctrl-C interrupted them."""
     import gearjax as gj
 
@@ -219,7 +218,7 @@ def _compute_chunks(args, system, pieces, todo, kw, chunks_dir, done, bar) -> bo
         results = ((j, _bifurcation_piece(system, args.param, pieces[j], kw)) for j in todo)
     try:
         for j, ds in results:  # each chunk is written as it finishes
-            gj.save(ds, chunks_dir / f"chunk_{j:04d}.npz")
+            store.write(j, lambda tmp, ds=ds: gj.save(ds, tmp))
             done[j] = ds
             bar.step(len(pieces[j]))
     except KeyboardInterrupt:
