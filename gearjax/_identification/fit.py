@@ -559,67 +559,14 @@ def _linear_guess(x, template, free, first, spm, gauge):
     M = x.shape[0]
     T = 2 * np.pi / Om
     h = T / spm
-    # exact zero-order-hold discretisation of y' = A y + B u over one sample
-    A = np.array([[0.0, 1.0], [-1.0, -2 * zeta]])
-    from scipy.linalg import expm
-
-    E = expm(np.block([[A, np.array([[0.0], [1.0]])], [np.zeros((1, 3))]]) * h)
-    Ad, Bd = E[:2, :2], E[:2, 2]
+    Ad, Bd = _zoh(zeta, h)
     k = first + np.arange(M)
     ip, ig = k % template.Zp, k % template.Zg
-    names = []
-    # pitch-deviation columns: response of x to a unit δ on the teeth of each mesh
-    dev_fields = [f for f in ("delta_p", "delta_g") if f in free]
-    U = []
-    for f in dev_fields:
-        Z = template.Zp if f == "delta_p" else template.Zg
-        ind = np.zeros((M, Z))
-        ind[np.arange(M), ip if f == "delta_p" else ig] = 1.0 if f == "delta_p" else -1.0
-        U.append(ind)
-        names.append(f)
-    Uall = np.concatenate(U, axis=1) if U else np.zeros((M, 0))
-    # the deviations not fitted are known: their response is subtracted as data
-    known = np.zeros(M)
-    if "delta_p" not in free:
-        known += np.asarray(m.delta_p)[ip]
-    if "delta_g" not in free:
-        known -= np.asarray(m.delta_g)[ig]
-
-    from scipy.signal import lfilter, ss2tf
-
-    # x_n of y_{n+1} = Ad y_n + Bd u_n, x = y[0], zero start: a discrete transfer function
-    num, den = ss2tf(Ad, Bd[:, None], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
-
-    def respond(u_mesh):  # (M, c) inputs per mesh -> (M*spm, c) responses, zero start
-        return lfilter(num[0], den, np.repeat(u_mesh, spm, axis=0), axis=0)
-
-    resp = respond(np.concatenate([Uall, known[:, None]], axis=1))
-    G, g_known = resp[:, :-1], resp[:, -1]
-    # free response x_n = [Ad^n y0]_0 from the unknown start state (y0 = e_1, e_2): it obeys
-    # the recurrence of the denominator, so it is the impulse response of
-    # (x_0 + (x_1 + a_1 x_0) z⁻¹) / den(z)
-    impulse = np.zeros(M * spm)
-    impulse[0] = 1.0
-    free_resp = np.stack([lfilter([e[0], (Ad @ e)[0] + den[1] * e[0]], den, impulse)
-                          for e in np.eye(2)], axis=1)
-    jj = np.tile(np.arange(spm), M)
-    n_h = max(np.asarray(template.stiffness_harmonics).size, np.asarray(template.te_harmonics).size, 1)
-    harm = []
-    for n in range(1, n_h + 1):
-        harm += [np.cos(2 * np.pi * n * jj / spm), np.sin(2 * np.pi * n * jj / spm)]
-    harm = np.stack(harm, axis=1)
+    dev_fields, Uall, known = _deviation_inputs(template, m, free, ip, ig)
+    G, g_known, free_resp = _responses(Ad, Bd, Uall, known, spm)
+    harm, n_h = _harmonic_columns(template, M, spm)
     Fm_free = "Fm" in free
-    gcols = G
-    basis = None
-    if gauge in dev_fields:
-        off = 0 if gauge == "delta_p" or "delta_p" not in dev_fields else template.Zp
-        Zgau = template.Zp if gauge == "delta_p" else template.Zg
-        basis = _zero_sum_basis(Zgau)
-        full = np.eye(G.shape[1])
-        T_map = np.concatenate([full[:, :off], full[:, off:off + Zgau] @ basis, full[:, off + Zgau:]], axis=1)
-        gcols = G @ T_map
-    else:
-        T_map = np.eye(G.shape[1])
+    gcols, T_map = _gauge_columns(G, template, dev_fields, gauge)
     design = [gcols, free_resp, harm]
     rhs = x.reshape(-1) - g_known
     if Fm_free:
@@ -644,6 +591,101 @@ def _linear_guess(x, template, free, first, spm, gauge):
     Fb_hat = (coef[-1] - 1.0) if Fm_free else Fb
     if Fm_free:
         out["Fm"] = Fb_hat * template.k0 * b0
+    out.update(_harmonics_from_response(template, free, X, H, Fb_hat))
+    # second order: the stiffness ripple raises the mean deflection by
+    # F̄ Σ κ_n² Re H(nΩ) / 2 (mean of −ε w₁); the per-mesh levels put it into δ_k
+    kap = np.asarray(template.stiffness_harmonics)
+    c2 = _ripple_deflection(np.asarray(out.get("stiffness_harmonics", kap)), Fb_hat, H, n_h)
+    if not Fm_free:
+        if "delta_p" in out and gauge != "delta_p":
+            out["delta_p"] = out["delta_p"] - c2 * b0
+        elif "delta_g" in out:
+            out["delta_g"] = out["delta_g"] + c2 * b0
+    return out, float(np.sqrt(np.mean(resid**2)))
+
+
+def _zoh(zeta, h):
+    """(Ad, Bd): y' = A y + B u discretised exactly over one sample of a held input."""
+    A = np.array([[0.0, 1.0], [-1.0, -2 * zeta]])
+    from scipy.linalg import expm
+
+    E = expm(np.block([[A, np.array([[0.0], [1.0]])], [np.zeros((1, 3))]]) * h)
+    return E[:2, :2], E[:2, 2]
+
+
+def _deviation_inputs(template, m, free, ip, ig):
+    """(free deviation fields, their per-mesh input columns (M, ΣZ), the known deviations'
+    per-mesh input (M,)) in units of b0."""
+    M = ip.shape[0]
+    # pitch-deviation columns: response of x to a unit δ on the teeth of each mesh
+    dev_fields = [f for f in ("delta_p", "delta_g") if f in free]
+    U = []
+    for f in dev_fields:
+        Z = template.Zp if f == "delta_p" else template.Zg
+        ind = np.zeros((M, Z))
+        ind[np.arange(M), ip if f == "delta_p" else ig] = 1.0 if f == "delta_p" else -1.0
+        U.append(ind)
+    Uall = np.concatenate(U, axis=1) if U else np.zeros((M, 0))
+    # the deviations not fitted are known: their response is subtracted as data
+    known = np.zeros(M)
+    if "delta_p" not in free:
+        known += np.asarray(m.delta_p)[ip]
+    if "delta_g" not in free:
+        known -= np.asarray(m.delta_g)[ig]
+    return dev_fields, Uall, known
+
+
+def _responses(Ad, Bd, Uall, known, spm):
+    """(G, g_known, free_resp): the sampled responses (M·spm, ·) of x to the free deviation
+    inputs, to the known ones, and to the start state (y0 = e_1, e_2)."""
+    M = Uall.shape[0]
+    from scipy.signal import lfilter, ss2tf
+
+    # x_n of y_{n+1} = Ad y_n + Bd u_n, x = y[0], zero start: a discrete transfer function
+    num, den = ss2tf(Ad, Bd[:, None], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+
+    def respond(u_mesh):  # (M, c) inputs per mesh -> (M*spm, c) responses, zero start
+        return lfilter(num[0], den, np.repeat(u_mesh, spm, axis=0), axis=0)
+
+    resp = respond(np.concatenate([Uall, known[:, None]], axis=1))
+    G, g_known = resp[:, :-1], resp[:, -1]
+    # free response x_n = [Ad^n y0]_0 from the unknown start state (y0 = e_1, e_2): it obeys
+    # the recurrence of the denominator, so it is the impulse response of
+    # (x_0 + (x_1 + a_1 x_0) z⁻¹) / den(z)
+    impulse = np.zeros(M * spm)
+    impulse[0] = 1.0
+    free_resp = np.stack([lfilter([e[0], (Ad @ e)[0] + den[1] * e[0]], den, impulse)
+                          for e in np.eye(2)], axis=1)
+    return G, g_known, free_resp
+
+
+def _harmonic_columns(template, M, spm):
+    """(columns (M·spm, 2 n_h) of cos, sin of the mesh harmonics 1..n_h, n_h)."""
+    jj = np.tile(np.arange(spm), M)
+    n_h = max(np.asarray(template.stiffness_harmonics).size, np.asarray(template.te_harmonics).size, 1)
+    harm = []
+    for n in range(1, n_h + 1):
+        harm += [np.cos(2 * np.pi * n * jj / spm), np.sin(2 * np.pi * n * jj / spm)]
+    return np.stack(harm, axis=1), n_h
+
+
+def _gauge_columns(G, template, dev_fields, gauge):
+    """(deviation columns in the gauged coordinates, T_map back to one column per tooth)."""
+    if gauge in dev_fields:
+        off = 0 if gauge == "delta_p" or "delta_p" not in dev_fields else template.Zp
+        Zgau = template.Zp if gauge == "delta_p" else template.Zg
+        basis = _zero_sum_basis(Zgau)
+        full = np.eye(G.shape[1])
+        T_map = np.concatenate([full[:, :off], full[:, off:off + Zgau] @ basis, full[:, off + Zgau:]], axis=1)
+        return G @ T_map, T_map
+    return G, np.eye(G.shape[1])
+
+
+def _harmonics_from_response(template, free, X, H, Fb_hat):
+    """The free stiffness (or, failing that, static-error) harmonics in SI from the response
+    harmonics X, divided by the linear frequency response H."""
+    b0 = template.backlash / 2
+    out = {}
     kap = np.asarray(template.stiffness_harmonics)
     E_t = (np.asarray(template.te_harmonics) / b0) * np.exp(1j * np.asarray(template.te_phases))
     if ("stiffness_harmonics" in free or "stiffness_phases" in free) and abs(Fb_hat) > 1e-12:
@@ -665,17 +707,13 @@ def _linear_guess(x, template, free, first, spm, gauge):
             out["te_harmonics"] = np.abs(Ehat) * b0
         if "te_phases" in free:
             out["te_phases"] = np.angle(Ehat)
-    # second order: the stiffness ripple raises the mean deflection by
-    # F̄ Σ κ_n² Re H(nΩ) / 2 (mean of −ε w₁); the per-mesh levels put it into δ_k
-    kap_now = np.asarray(out.get("stiffness_harmonics", kap))
-    nk = min(kap_now.size, n_h)
-    c2 = Fb_hat * float(np.sum(kap_now[:nk] ** 2 * H[:nk].real)) / 2
-    if not Fm_free:
-        if "delta_p" in out and gauge != "delta_p":
-            out["delta_p"] = out["delta_p"] - c2 * b0
-        elif "delta_g" in out:
-            out["delta_g"] = out["delta_g"] + c2 * b0
-    return out, float(np.sqrt(np.mean(resid**2)))
+    return out
+
+
+def _ripple_deflection(kap, Fb_hat, H, n_h):
+    """The mean deflection F̄ Σ κ_n² Re H(nΩ) / 2 (units of b0) the stiffness ripple κ adds."""
+    nk = min(kap.size, n_h)
+    return Fb_hat * float(np.sum(kap[:nk] ** 2 * H[:nk].real)) / 2
 
 
 def _known_period(template, free):
@@ -724,6 +762,55 @@ def fit(record: TERecord, template: GearPair,
     **Returns:** a `gj.Fit`.
     """
     t_start = time.perf_counter()
+    free, widths = _check_arguments(record, template, free, gauge, initial, gradient,
+                                    segment_meshes, max_iterations, round_iterations, tol,
+                                    smooth_widths)
+    gauge_used = gauge if ("delta_p" in free and "delta_g" in free) else None
+    lay = _layout(record, template.replace(omega_m=record.omega_m), free, gauge_used,
+                  segment_meshes, schedule)
+    notes = []
+    first, phase_scores = record.first_mesh, None
+    if first is None:
+        first, phase_scores = _search_phase(lay, notes)
+    prob, theta, states = _starting_point(lay, first, initial, notes)
+    opt = dict(gradient=gradient, widths=widths, smooth_steps=smooth_steps, tol=tol,
+               round_iterations=round_iterations, n_obs=lay.n_obs, report=_reporter(progress))
+    prob, w, (r, val, g, N), done, history, it, evals = _run_schedule(
+        lay, first, prob, theta, states, max_iterations, opt, notes)
+    if gradient == "smooth":
+        notes.append(f"smoothed switch, widths {list(widths)} (units of b); loss_history holds "
+                     "the smoothed loss, the table and residual are from the exact switch")
+    L_used = _segment_length(prob, lay.L_final)
+    if len(lay.schedule) > 1:
+        notes.append(f"segment lengths {' -> '.join(map(str, lay.schedule))} meshes scheduled; "
+                     f"final {L_used}")
+    dof = lay.n_obs - prob.n_params - 2 * int(np.asarray(prob.reset).sum())
+    # -- the result, exact switch ---------------------------------------------------------
+    s2 = 2 * float(val) / dof
+    th, st = _split(prob, w)
+    values, se, cov, converged = _covariance(prob, th, N, g, s2, done, free, gradient=gradient,
+                                             tol=tol, n_obs=lay.n_obs, notes=notes)
+    table = _table(prob, free, values, se)
+    si = _si(prob, th)
+    fitted = lay.template.replace(**{f: np.asarray(si[f]) for f in free})
+    model_vals = _model_on_record(record, lay, prob, r)
+    cont, lost, failed = _segments_at_optimum(prob, th, st, lay, notes)
+    b0 = float(prob.scales["b"])
+    return Fit(pair=fitted, table=table, covariance=cov, loss_history=np.asarray(history),
+               t=record.t, record=record.values, model=model_vals,
+               residual=record.values - model_vals, quantity=record.quantity,
+               sigma=float(np.sqrt(s2) * b0), converged=converged,
+               gauge=(f"sum of {gauge_used} = 0 (the common offset of delta_p and delta_g is not "
+                      "observable)") if gauge_used else None,
+               first_mesh=int(first), phase_scores=phase_scores, continuity=cont,
+               contact_lost=lost, failed_segments=failed, free=free, gradient=gradient,
+               segment_meshes=L_used, iterations=it, evaluations=evals,
+               wall_s=time.perf_counter() - t_start, notes=tuple(notes))
+
+
+def _check_arguments(record, template, free, gauge, initial, gradient, segment_meshes,
+                     max_iterations, round_iterations, tol, smooth_widths):
+    """(the checked free fields, the smoothing widths as floats); raises on a bad argument."""
     if not isinstance(record, TERecord):
         raise TypeError(f"record must be a gj.TERecord (see gj.load_record), got {type(record).__name__}")
     if not isinstance(template, GearPair):
@@ -744,41 +831,73 @@ def fit(record: TERecord, template: GearPair,
     widths = tuple(float(w) for w in np.atleast_1d(smooth_widths))
     if gradient == "smooth" and (not widths or any(not w > 0 for w in widths)):
         raise ValueError(f"smooth_widths must be positive widths (units of b), got {smooth_widths!r}")
-    gauge_used = gauge if ("delta_p" in free and "delta_g" in free) else None
-    template = template.replace(omega_m=record.omega_m)
-    notes = []
-    first = record.first_mesh
+    return free, widths
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """What every stage of one fit shares: the record in whole meshes, cut into S groups of
+    L_final meshes (padded), the parameter layout and the template (omega_m the record's)."""
+
+    template: GearPair
+    free: tuple
+    gauge: str | None
+    omega_m: float
+    spm: int
+    i0: int  # first sample of the first whole mesh
+    mesh0_rel: int  # that mesh, counted from first_mesh
+    n_whole: int
+    x_all: np.ndarray  # (n_whole, spm) in units of b0
+    te_model: bool
+    m0: Model
+    h: float  # sample step, template time units
+    L_final: int
+    schedule: tuple
+    blocks: tuple
+    n_sub: int
+    scales: dict
+    basis: np.ndarray
+    S: int
+    data: np.ndarray  # (S, L_final, spm)
+    mask: np.ndarray
+    real: np.ndarray  # (S, L_final) True on meshes of the record
+    states_data: np.ndarray  # (S, L_final, 2) start states from the data at every mesh
+
+    @property
+    def n_obs(self):
+        return self.n_whole * self.spm
+
+    def problem(self, first_mesh, L):
+        """The `_Problem` with segments of L meshes, mesh ``first_mesh`` at t = 0."""
+        reset = (np.arange(self.L_final)[None, :] % L == 0) & self.real
+        ks = first_mesh + self.mesh0_rel + self.L_final * np.arange(self.S)
+        tpl = self.template
+        return _Problem(Zp=tpl.Zp, Zg=tpl.Zg, blocks=self.blocks, L=self.L_final, spm=self.spm,
+                        substeps=self.n_sub, te_model=self.te_model, tpl=_template_si(tpl),
+                        scales={k: jnp.asarray(v) for k, v in self.scales.items()},
+                        omega_m=jnp.asarray(self.omega_m), basis=jnp.asarray(self.basis),
+                        data=jnp.asarray(self.data), mask=jnp.asarray(self.mask),
+                        ks=jnp.asarray(ks), reset=jnp.asarray(reset))
+
+    def start_values(self, first_mesh):
+        """(template SI values, linear-guess SI values, the linear guess's rms misfit)."""
+        guess, rms = _linear_guess(self.x_all, self.template, self.free,
+                                   first_mesh + self.mesh0_rel, self.spm, self.gauge)
+        si_t = {k: np.asarray(v) for k, v in _template_si(self.template).items()}
+        si_l = dict(si_t)
+        si_l.update(guess)
+        return si_t, si_l, rms
+
+
+def _layout(record, template, free, gauge_used, segment_meshes, schedule):
+    """The `_Layout` of a fit of ``record``; raises when the record cannot carry the fit."""
     e_free = "te_harmonics" in free or "te_phases" in free
     spm, i0, mesh0_rel, n_whole = _mesh_layout(record, 0)  # meshes counted from first_mesh
     x_all, te_model = _data(record, template, spm, i0, n_whole, e_free)
     L_final = int(min(segment_meshes, n_whole))
-    if schedule is None:
-        schedule = [1]
-        for q in range(2, L_final + 1):
-            if L_final % q == 0 and q >= 2 * schedule[-1]:
-                schedule.append(q)
-        if schedule[-1] != L_final:
-            schedule.append(L_final)
-    schedule = tuple(schedule)
-    if (not schedule or any(isinstance(q, bool) or int(q) != q or q < 1 or L_final % int(q)
-                            for q in schedule) or list(schedule) != sorted(set(schedule))):
-        raise ValueError(f"schedule must be increasing segment lengths that divide "
-                         f"segment_meshes = {L_final}, got {schedule!r}")
-    schedule = tuple(int(q) for q in schedule)
+    schedule = _schedule(schedule, L_final)
     blocks = _blocks(free, template, gauge_used)
-    n_params = sum(b[3] for b in blocks)
-    n_obs = n_whole * spm
-    S1 = -(-n_whole // schedule[0])
-    if n_obs <= n_params + 2 * S1:
-        raise ValueError(f"record: {n_obs} samples in whole meshes for {n_params} parameters and "
-                         f"{2 * S1} segment states; use a longer record or a schedule that "
-                         "starts with longer segments")
-    # every free deviation must mesh in the record
-    short = [f"{f} ({Z} teeth)" for f, Z in (("delta_p", template.Zp), ("delta_g", template.Zg))
-             if f in free and n_whole < Z]
-    if short:
-        raise ValueError(f"record: only {n_whole} whole meshes, so some teeth never mesh; "
-                         f"free {', '.join(short)} needs at least one mesh per tooth")
+    _check_length(template, free, blocks, n_whole, spm, schedule)
     m0 = template.nondim()
     n_sub = spm * max(1, math.ceil(_engine.auto_substeps(m0) / spm))
     if "k0" in free or "m_eq" in free:
@@ -796,53 +915,76 @@ def fit(record: TERecord, template: GearPair,
     data = np.concatenate([x_all, np.zeros((pad, spm))]).reshape(S, L_final, spm)
     mask = np.concatenate([np.ones((n_whole, spm)), np.zeros((pad, spm))]).reshape(S, L_final, spm)
     real = np.arange(S * L_final).reshape(S, L_final) < n_whole
-
-    def problem(first_mesh, L):
-        reset = (np.arange(L_final)[None, :] % L == 0) & real
-        ks = first_mesh + mesh0_rel + L_final * np.arange(S)
-        return _Problem(Zp=template.Zp, Zg=template.Zg, blocks=blocks, L=L_final, spm=spm,
-                        substeps=n_sub, te_model=te_model, tpl=_template_si(template),
-                        scales={k: jnp.asarray(v) for k, v in scales.items()},
-                        omega_m=jnp.asarray(record.omega_m), basis=jnp.asarray(basis),
-                        data=jnp.asarray(data), mask=jnp.asarray(mask), ks=jnp.asarray(ks),
-                        reset=jnp.asarray(reset))
-
     states_data = np.concatenate([_segment_states(x_dte, spm, 1, n_whole, h),
                                   np.zeros((pad, 2))]).reshape(S, L_final, 2)
+    return _Layout(template=template, free=free, gauge=gauge_used, omega_m=record.omega_m,
+                   spm=spm, i0=i0, mesh0_rel=mesh0_rel, n_whole=n_whole, x_all=x_all,
+                   te_model=te_model, m0=m0, h=h, L_final=L_final, schedule=schedule,
+                   blocks=blocks, n_sub=n_sub, scales=scales, basis=basis, S=S, data=data,
+                   mask=mask, real=real, states_data=states_data)
 
-    def start_values(first_mesh):
-        guess, rms = _linear_guess(x_all, template, free, first_mesh + mesh0_rel, spm, gauge_used)
-        si_t = {k: np.asarray(v) for k, v in _template_si(template).items()}
-        si_l = dict(si_t)
-        si_l.update(guess)
-        return si_t, si_l, rms
 
-    # -- the phase of the combination cycle ---------------------------------------------
-    phase_scores = None
-    L0 = schedule[0]
-    if first is None:
-        if "delta_p" in free and "delta_g" in free:
-            raise ValueError("record.first_mesh is None, but with delta_p and delta_g both free "
-                             "the phase of the combination cycle only relabels the teeth; give "
-                             "first_mesh or fix one gear's deviations")
-        period = _known_period(template, free)
-        scores = np.array([start_values(p)[2] for p in range(period)])
-        best = np.argsort(scores)[: min(3, period)]
-        exact = []
-        for p in best:
-            prob_p = problem(int(p), L0)
-            si_t, si_l, _ = start_values(int(p))
-            exact.append(min(_exact_loss(prob_p, _pack(prob_p, si), states_data)
-                             for si in (si_t, si_l)))
-        first = int(best[int(np.argmin(exact))])
-        phase_scores = scores
-        notes.append(f"first_mesh searched over {period} phases of the known deviations: {first}")
+def _schedule(schedule, L_final):
+    """The segment lengths of the stages (a tuple of ints, increasing, dividing L_final)."""
+    if schedule is None:
+        schedule = [1]
+        for q in range(2, L_final + 1):
+            if L_final % q == 0 and q >= 2 * schedule[-1]:
+                schedule.append(q)
+        if schedule[-1] != L_final:
+            schedule.append(L_final)
+    schedule = tuple(schedule)
+    if (not schedule or any(isinstance(q, bool) or int(q) != q or q < 1 or L_final % int(q)
+                            for q in schedule) or list(schedule) != sorted(set(schedule))):
+        raise ValueError(f"schedule must be increasing segment lengths that divide "
+                         f"segment_meshes = {L_final}, got {schedule!r}")
+    return tuple(int(q) for q in schedule)
 
-    # -- starting point -----------------------------------------------------------------
-    prob = problem(first, L0)
-    si_t, si_l, _ = start_values(first)
+
+def _check_length(template, free, blocks, n_whole, spm, schedule):
+    """None; raises when the record has too few samples, or meshes, for what is free."""
+    n_params = sum(b[3] for b in blocks)
+    n_obs = n_whole * spm
+    S1 = -(-n_whole // schedule[0])
+    if n_obs <= n_params + 2 * S1:
+        raise ValueError(f"record: {n_obs} samples in whole meshes for {n_params} parameters and "
+                         f"{2 * S1} segment states; use a longer record or a schedule that "
+                         "starts with longer segments")
+    # every free deviation must mesh in the record
+    short = [f"{f} ({Z} teeth)" for f, Z in (("delta_p", template.Zp), ("delta_g", template.Zg))
+             if f in free and n_whole < Z]
+    if short:
+        raise ValueError(f"record: only {n_whole} whole meshes, so some teeth never mesh; "
+                         f"free {', '.join(short)} needs at least one mesh per tooth")
+
+
+def _search_phase(lay, notes):
+    """(first_mesh, the first-guess score of every candidate phase) for first_mesh=None."""
+    free = lay.free
+    if "delta_p" in free and "delta_g" in free:
+        raise ValueError("record.first_mesh is None, but with delta_p and delta_g both free "
+                         "the phase of the combination cycle only relabels the teeth; give "
+                         "first_mesh or fix one gear's deviations")
+    period = _known_period(lay.template, free)
+    scores = np.array([lay.start_values(p)[2] for p in range(period)])
+    best = np.argsort(scores)[: min(3, period)]
+    exact = []
+    for p in best:
+        prob_p = lay.problem(int(p), lay.schedule[0])
+        si_t, si_l, _ = lay.start_values(int(p))
+        exact.append(min(_exact_loss(prob_p, _pack(prob_p, si), lay.states_data)
+                         for si in (si_t, si_l)))
+    first = int(best[int(np.argmin(exact))])
+    notes.append(f"first_mesh searched over {period} phases of the known deviations: {first}")
+    return first, scores
+
+
+def _starting_point(lay, first, initial, notes):
+    """(the first stage's `_Problem`, the starting parameters θ, the starting states)."""
+    prob = lay.problem(first, lay.schedule[0])
+    si_t, si_l, _ = lay.start_values(first)
     th_t, th_l = _pack(prob, si_t), _pack(prob, si_l)
-    st0 = states_data
+    st0 = lay.states_data
     if initial == "auto":
         lt = _exact_loss(prob, th_t, st0)
         ll = _exact_loss(prob, th_l, st0)
@@ -852,18 +994,19 @@ def fit(record: TERecord, template: GearPair,
     else:
         initial_used = initial
     theta = jnp.asarray(th_l if initial_used == "linear" else th_t)
-    states = jnp.asarray(st0)
+    return prob, theta, jnp.asarray(st0)
 
-    # -- optimisation, segment lengths as scheduled -------------------------------------
-    report = _reporter(progress)
-    opt = dict(gradient=gradient, widths=widths, smooth_steps=smooth_steps, tol=tol,
-               round_iterations=round_iterations, n_obs=n_obs, report=report)
+
+def _run_schedule(lay, first, prob, theta, states, max_iterations, opt, notes):
+    """(prob, w, (r, loss, g, N) at w, done, loss history, iterations, Jacobian evaluations)
+    of the last stage kept of the segment-length schedule."""
+    schedule = lay.schedule
     history, it, evals = [], 0, 0
     kept = w = r = val = g = N = done = None
     for q, L in enumerate(schedule):
         if q > 0:
             # the new segments start where old ones did: their start states carry over
-            prob = problem(first, L)
+            prob = lay.problem(first, L)
             kept = (w, (r, val, g, N), schedule[q - 1], done)
         budget = max_iterations - it if q == len(schedule) - 1 else \
             max(1, (max_iterations - it) // (len(schedule) - q))
@@ -876,26 +1019,25 @@ def fit(record: TERecord, template: GearPair,
         if kept is not None and float(val) > 1.2 * float(kept[1][1]):
             # longer segments fit worse: sensitive dynamics; keep the shorter ones
             w, (r, val, g, N), L_back, done = kept
-            prob = problem(first, L_back)
-            theta, states = _split(prob, w)
+            prob = lay.problem(first, L_back)
             history.append(float(val))
             notes.append(f"{L}-mesh segments fit worse than {L_back}-mesh ones (loss "
                          f"{float(hist[-1]):.4g} against {float(val):.4g}): the dynamics are too "
                          f"sensitive for long segments; kept {L_back}-mesh segments")
             break
-    if gradient == "smooth":
-        notes.append(f"smoothed switch, widths {list(widths)} (units of b); loss_history holds "
-                     "the smoothed loss, the table and residual are from the exact switch")
-    L_used = int(np.diff(np.nonzero(np.asarray(prob.reset).reshape(-1))[0][:2])[0]) \
-        if int(np.asarray(prob.reset).sum()) > 1 else L_final
-    if len(schedule) > 1:
-        notes.append(f"segment lengths {' -> '.join(map(str, schedule))} meshes scheduled; "
-                     f"final {L_used}")
-    n_states = 2 * int(np.asarray(prob.reset).sum())
-    dof = n_obs - prob.n_params - n_states
-    # -- the result, exact switch ---------------------------------------------------------
-    val = float(val)
-    s2 = 2 * val / dof
+    return prob, w, (r, val, g, N), done, history, it, evals
+
+
+def _segment_length(prob, L_final):
+    """The segment length (meshes) of ``prob``'s layout."""
+    reset = np.asarray(prob.reset)
+    return int(np.diff(np.nonzero(reset.reshape(-1))[0][:2])[0]) \
+        if int(reset.sum()) > 1 else L_final
+
+
+def _covariance(prob, th, N, g, s2, done, free, *, gradient, tol, n_obs, notes):
+    """(values, standard errors, covariance) of the reported quantities at θ = th, and
+    whether the fit converged."""
     Nn = np.asarray(N)
     d = np.sqrt(np.maximum(np.diag(Nn), 1e-300))
     Nd = Nn / d[:, None] / d[None, :]
@@ -913,7 +1055,6 @@ def fit(record: TERecord, template: GearPair,
         converged = bool(pred <= tol * s2 + 1e-22 * n_obs)
     else:
         converged = bool(done)  # the smoothed loss is flat at the last width
-    th, st = _split(prob, w)
     P = prob.n_params
     C_th = Cw[:P, :P]
     rep = lambda t: _reported(prob, t, free)  # noqa: E731
@@ -927,41 +1068,47 @@ def fit(record: TERecord, template: GearPair,
         cov[touched, :] = np.nan
         cov[:, touched] = np.nan
     se = np.sqrt(np.where(np.isfinite(np.diag(cov)), np.maximum(np.diag(cov), 0.0), np.inf))
+    return values, se, cov, converged
+
+
+def _table(prob, free, values, se):
+    """The parameter table: a DataFrame of value, se and unit, one row per free parameter."""
     names, units = _names_units(prob, free)
     import pandas as pd
 
-    table = pd.DataFrame({"value": values, "se": se, "unit": units}, index=pd.Index(names, name="parameter"))
-    si = _si(prob, th)
-    fitted = template.replace(**{f: np.asarray(si[f]) for f in free})
+    return pd.DataFrame({"value": values, "se": se, "unit": units},
+                        index=pd.Index(names, name="parameter"))
+
+
+def _model_on_record(record, lay, prob, r):
+    """The fitted model [m] on the record's samples (NaN outside the whole meshes used)."""
     # the model on the record's own samples: data − residual
     b0 = float(prob.scales["b"])
-    out_b0 = np.asarray(prob.data - r).reshape(-1)[:n_obs]
+    out_b0 = np.asarray(prob.data - r).reshape(-1)[:lay.n_obs]
     body = out_b0 * b0
-    if record.quantity == "te" and not te_model:
-        body = body + np.tile(np.asarray(m0.te(h * np.arange(spm))), n_whole) * b0
+    if record.quantity == "te" and not lay.te_model:
+        body = body + np.tile(np.asarray(lay.m0.te(lay.h * np.arange(lay.spm))), lay.n_whole) * b0
     model_vals = np.full(len(record), np.nan)
-    model_vals[i0:i0 + n_obs] = body
-    resid = record.values - model_vals
+    model_vals[lay.i0:lay.i0 + lay.n_obs] = body
+    return model_vals
+
+
+def _segments_at_optimum(prob, th, st, lay, notes):
+    """(continuity defects [m] at the segment joins, fraction of samples out of forward
+    contact, the segments that failed to integrate) at the optimum."""
+    b0 = float(prob.scales["b"])
     _, R, bad, y_end = _predict_jit(prob, th, st)
     starts = np.nonzero(np.asarray(prob.reset).reshape(-1))[0]
     ye = np.asarray(y_end).reshape(-1, 2)
     sf = np.asarray(st).reshape(-1, 2)
     cont = np.abs(ye[starts[1:] - 1, 0] - sf[starts[1:], 0]) * b0
-    lost = float(np.mean(np.asarray(R).reshape(-1)[:n_obs] != 1))
+    lost = float(np.mean(np.asarray(R).reshape(-1)[:lay.n_obs] != 1))
     owner = np.asarray(_owner(prob))
-    bad_m = np.asarray(bad).reshape(-1)[:n_whole]
-    failed = tuple(int(np.searchsorted(starts, o)) for o in np.unique(owner[:n_whole][bad_m]))
+    bad_m = np.asarray(bad).reshape(-1)[:lay.n_whole]
+    failed = tuple(int(np.searchsorted(starts, o)) for o in np.unique(owner[:lay.n_whole][bad_m]))
     if failed:
         notes.append(f"segments {list(failed)} failed to integrate at the optimum")
-    return Fit(pair=fitted, table=table, covariance=cov, loss_history=np.asarray(history),
-               t=record.t, record=record.values, model=model_vals, residual=resid,
-               quantity=record.quantity, sigma=float(np.sqrt(s2) * b0), converged=converged,
-               gauge=(f"sum of {gauge_used} = 0 (the common offset of delta_p and delta_g is not "
-                      "observable)") if gauge_used else None,
-               first_mesh=int(first), phase_scores=phase_scores, continuity=cont,
-               contact_lost=lost, failed_segments=failed, free=free, gradient=gradient,
-               segment_meshes=L_used, iterations=it, evaluations=evals,
-               wall_s=time.perf_counter() - t_start, notes=tuple(notes))
+    return cont, lost, failed
 
 
 def _strong(tree):
