@@ -881,6 +881,7 @@ def _dense(tab: _Tables, model: Model, y0, start, n_meshes: int, spm: int, solve
     Returns ``(ys (n, spm, 2), contact (n, spm), status, y_end)``: samples after a failure
     are NaN; ``y_end`` is the state at the end of the last mesh.
     """
+    assert solver.substeps is not None  # (a resolved solver: `_resolve` chose them)
     q = solver.substeps // spm
 
     def step(carry, k):
@@ -929,6 +930,7 @@ def simulate(model: Model, y0, n_meshes: int, samples_per_mesh: int = 32, start=
         raise ValueError("simulate uses the exact switch; got solver.switch = 'smooth'")
     spm = int(samples_per_mesh)
     _check_state(y0, allow_batch=False)
+    assert solver.substeps is not None  # (`_resolve` chose them)
     n_sub = spm * max(1, math.ceil(solver.substeps / spm))
     solver = dataclasses.replace(solver, substeps=n_sub)
     y0 = _check_state(y0)

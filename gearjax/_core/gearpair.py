@@ -105,8 +105,8 @@ class GearPair(eqx.Module):
 
     def __init__(
         self,
-        Zp: int = SEED["Zp"],
-        Zg: int = SEED["Zg"],
+        Zp: int = int(SEED["Zp"]),
+        Zg: int = int(SEED["Zg"]),
         m_eq: float = SEED["m_eq"],
         k0: float = SEED["k0"],
         zeta: float = SEED["zeta"],

@@ -110,7 +110,7 @@ class AbstractSystem(eqx.Module):
     def describe(self) -> dict:
         """Attributes for result datasets: the system's name, dimension, state names and
         units, time unit and combination period."""
-        return {"system": type(self).__name__, "state_dim": int(self.dim),
+        return {"system": type(self).__name__, "state_dim": int(self.dim or 0),
                 "state_names": list(self.state_names), "state_units": list(self.state_units),
                 "time_unit": self.time_unit, "r": int(self.r)}
 

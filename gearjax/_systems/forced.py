@@ -154,6 +154,7 @@ class ForcedSystem(AbstractSystem):
 
     def parameter(self, name: str) -> float:
         self.check_parameter(name)
+        assert isinstance(self.args, dict)  # (check_parameter refuses anything else)
         return float(self.args[name])
 
     def with_parameter(self, name: str, value) -> ForcedSystem:

@@ -315,6 +315,8 @@ def sections_stacked(stacked: GearSystem, y0, n_transient: int, n_keep: int, sta
     if solver.switch != "exact":
         raise ValueError("sections_stacked runs the exact switch; got Solver(switch="
                          f"{solver.switch!r})")
+    if solver.substeps is None:
+        raise ValueError("sections_stacked needs the solver's substeps (a prepared system has them)")
     n_sub = int(solver.substeps)
     n_max = n_sub if max_substeps is None else int(max_substeps)
     if n_max < n_sub:
