@@ -301,9 +301,10 @@ def basins(ds, *, ax=None, title=None, points: bool = True):
     ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_xlim(xs[0] - dx / 2, xs[-1] + dx / 2)
     ax.set_ylim(vs[0] - dv / 2, vs[-1] + dv / 2)
-    gear = "b" in str(ds["x"].attrs.get("units", ""))
-    ax.set_xlabel("x̄ = x/b at the start of mesh %d" % ds.attrs.get("start", 0) if gear else "y[0]")
-    ax.set_ylabel("x̄' = (dx/dτ)/b" if gear else "y[1]")
+    # the axis labels the system gave the dataset (a file saved before they were kept: the
+    # coordinates' long names)
+    ax.set_xlabel(ds["x"].attrs.get("label", ds["x"].attrs.get("long_name", "x")))
+    ax.set_ylabel(ds["v"].attrs.get("label", ds["v"].attrs.get("long_name", "v")))
     if title is None:
         title = (f"basins ({ds.attrs.get('method')}, {ds.attrs.get('section')} section, "
                  f"r = {ds.attrs.get('r')}); S_b = {ds.attrs.get('basin_entropy', float('nan')):.3f}")

@@ -18,8 +18,8 @@ from .._systems.base import as_system, check_parameter, parameter_names, with_pa
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
-from .common import describe as _describe
-from .common import version as _version
+from .common import describe as _describe  # noqa: F401 (tracking, basins)
+from .common import result_attrs
 from .sections import classify
 
 __all__ = ["bifurcation", "sweep"]
@@ -27,6 +27,7 @@ __all__ = ["bifurcation", "sweep"]
 def _ics(ics, sys, rng_seed=0):
     """The initial states (B, d) of a diagram: ``ics`` random ones (the system's
     `random_states`) or the array given, checked against the system's dimension."""
+    sys = as_system(sys)
     if ics is None:
         ics = 16
     if isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
@@ -255,9 +256,8 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
             "r": ((param,), np.array([r for _, _, r in rows])),
         },
         coords={param: vals, "ic": np.arange(pts.shape[1]), "sample": np.arange(S), **coords},
-        attrs={"kind": kind, "param": param, "scale": scale, "n_transient": int(n_transient),
-               "n_keep": int(n_keep), "complete": int(complete), "system": _describe(system),
-               "units": units, "gearjax": _version()},
+        attrs=result_attrs(kind, system, complete=complete, param=param, scale=scale,
+                           n_transient=int(n_transient), n_keep=int(n_keep), units=units),
     )
     return ds
 

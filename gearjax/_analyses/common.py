@@ -125,3 +125,22 @@ class ChunkStore:
             tmp = p.with_name(p.stem + ".tmp" + self.suffix)
             save(tmp)
             tmp.replace(p)
+
+
+def result_attrs(kind: str, system, *, complete: bool = True, prepared=None, **attrs) -> dict:
+    """The attributes every result dataset carries, then the result's own ``attrs``: its
+    ``kind``, the ``system`` that computed it (`describe`: type and fields, JSON), the
+    prepared system's ``state`` (dimension, state names and units, time unit, combination
+    period: `AbstractSystem.describe`, JSON), the ``gearjax`` version and ``complete``
+    (0 for a run interrupted before its end). The one place result datasets get them.
+    ``system`` may be given already described (its JSON string), with the ``prepared``
+    system for the state."""
+    from .._systems.base import as_system
+
+    try:
+        state = json.dumps(as_system(system if prepared is None else prepared).describe())
+    except Exception:  # noqa: BLE001 (a description must never stop a run)
+        state = "{}"
+    desc = system if isinstance(system, str) else describe(system)
+    return {"kind": kind, "system": desc, "state": state, "gearjax": version(),
+            "complete": int(complete), **attrs}

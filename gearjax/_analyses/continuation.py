@@ -127,9 +127,13 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     pts, events, stop_reason = _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max,
                                       max_points, event_tol, param, progress)
     ds_out = _branch_dataset(corr, pts)
+    from .common import result_attrs
+
+    # the attrs every result has, but "system" is the system's name here (as it always was)
+    ds_out.attrs.update({k: v for k, v in result_attrs("branch", base, prepared=sys0).items()
+                         if k != "system"})
     ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
-                        events=json.dumps(events), kind="branch",
-                        system=sys0.describe()["system"])
+                        events=json.dumps(events), system=sys0.describe()["system"])
     return ds_out
 
 

@@ -28,8 +28,7 @@ from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _che
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
-from .common import describe as _describe
-from .common import version as _version
+from .common import result_attrs
 from .._core.engine import _pow2ceil
 from .._systems.base import as_system, with_value
 
@@ -358,9 +357,9 @@ def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, comp
             "unresolved_fraction": ((param,), np.array([r[3] for r in rows]))}
     ds = xr.Dataset(data, coords={param: vals, "attractor": np.arange(A), "point": np.arange(S),
                                   "ic": np.arange(B), **_ic_coords(arr)})
-    ds.attrs.update(kind="tracking", param=param, events=json.dumps(events), complete=int(complete),
-                    n_ics=int(B), settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
-                    system=_describe(system), gearjax=_version(),
-                    units="x, v and amplitude nondimensional (units of b) for a gear model")
+    ds.attrs.update(result_attrs(
+        "tracking", system, complete=complete, param=param, events=json.dumps(events),
+        n_ics=int(B), settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
+        units="x, v and amplitude nondimensional (units of b) for a gear model"))
     return ds
 

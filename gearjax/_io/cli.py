@@ -474,7 +474,7 @@ def _dendrogram_branches(args, pair, system, values, out):
     import gearjax as gj
 
     brs = []
-    model = system if isinstance(system, gj.Model) else system.nondim()
+    model = pair.nondim()  # (system is the pair or this model)
     if args.param in ("omega_m", "backlash", "k0", "m_eq"):
         raise ValueError("--branches continues in nondimensional names (Omega, Fm, zeta, "
                          f"kappa1, …); got {args.param!r}")

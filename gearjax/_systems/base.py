@@ -100,6 +100,16 @@ class AbstractSystem(eqx.Module):
         return tuple(f"y[{i}]" for i in range(self.dim or 2))
 
     @property
+    def state_labels(self) -> tuple[str, ...]:
+        """Axis labels of the state coordinates (figures)."""
+        return tuple(f"y[{i}]" for i in range(self.dim or 2))
+
+    @property
+    def step_name(self) -> str:
+        """What one step is called in labels ("mesh", "period", …)."""
+        return "step"
+
+    @property
     def bound(self) -> float:
         return 1e8
 
@@ -234,6 +244,11 @@ class AbstractSystem(eqx.Module):
     def parameter(self, name: str) -> float:
         self.check_parameter(name)
         return float(getattr(self, name))
+
+    def parameter_unit(self, name: str) -> str:
+        """The unit of parameter ``name`` ("" for a pure number). Default: ""."""
+        self.check_parameter(name)
+        return ""
 
     def with_parameter(self, name: str, value) -> AbstractSystem:
         """This system with parameter ``name`` set to ``value``."""

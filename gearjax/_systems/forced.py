@@ -117,6 +117,10 @@ class ForcedSystem(AbstractSystem):
         """One forcing period, in the unit of t."""
         return self.period
 
+    @property
+    def step_name(self) -> str:
+        return "period"
+
     def step(self, y, k):
         """The period map: one forcing period from period index k."""
         return _period_map(self, y, k)

@@ -70,6 +70,14 @@ class GearSystem(AbstractSystem):
         return ("x/b (DTE over half backlash)", "dx/dτ / b (τ = ω_n t)")
 
     @property
+    def state_labels(self) -> tuple[str, ...]:
+        return ("x̄ = x/b", "x̄' = (dx/dτ)/b")
+
+    @property
+    def step_name(self) -> str:
+        return "mesh"
+
+    @property
     def bound(self) -> float:
         return float(self.solver.bound)
 
@@ -153,6 +161,12 @@ class GearSystem(AbstractSystem):
             return 1.0
         arr = np.asarray(getattr(self.model, h))
         return float(arr[n - 1]) if n <= arr.size else 0.0
+
+    def parameter_unit(self, name: str) -> str:
+        """Units of the nondimensional names (MODEL.md §2)."""
+        _check_param(self.model, name)
+        h, n = _split(name)
+        return _MODEL_UNITS.get(h if n is not None else name, "")
 
     def with_parameter(self, name: str, value) -> GearSystem:
         return _prepare(with_parameter(self.model, name, value), self.solver)
@@ -354,6 +368,11 @@ def _stacked_sections(models, tabs, y0, start, n_transient, n_keep, n_sub, solve
 
     # several devices: the values are spread over them
     return _engine.sharded(run, (models, tabs), (y0, start, n_transient, n_sub))
+
+
+#: units of the nondimensional gear parameters (MODEL.md §2)
+_MODEL_UNITS = {"Omega": "ω_m/ω_n", "zeta": "", "Fm": "k0·b", "kappa": "k0", "phi": "rad",
+                "e": "b", "psi": "rad", "f": "k0·b", "chi": "rad", "pitch_scale": ""}
 
 
 def _model_setter(system, name):

@@ -16,7 +16,7 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
-from ..common import ChunkStore
+from ..common import ChunkStore, result_attrs
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
 from .catalogue import _Catalogue
 from .runner import _Runner, _check_choice, _check_section, _phases, _settings
@@ -422,8 +422,11 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
             "points_v": (("attractor", "point"), pv),
             **({"points": (("attractor", "point", "state"), pts)} if d > 2 else {}),
         },
-        coords={"x": ("x", xs, {"long_name": names[0], "units": units[0]}),
-                "v": ("v", vs, {"long_name": names[1], "units": units[1]}),
+        coords={"x": ("x", xs, {"long_name": names[0], "units": units[0],
+                                "label": f"{sys.state_labels[plane[0]]} at the start of "
+                                         f"{sys.step_name} {settings['settings']['start']}"}),
+                "v": ("v", vs, {"long_name": names[1], "units": units[1],
+                                "label": sys.state_labels[plane[1]]}),
                 "attractor": np.arange(A), "point": np.arange(npts),
                 **({"state": list(sys.state_names)} if d > 2 else {})},
     )
@@ -431,13 +434,12 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
         ds.attrs.update(plane=json.dumps(list(plane)), fixed=json.dumps(settings["fixed"]))
     ent = basin_entropy(basin, entropy_box) if min(basin.shape) >= entropy_box else {}
     unc = uncertainty_exponent(basin) if min(basin.shape) >= 8 else {}
-    from ..common import version as _version
-
+    ds.attrs.update(result_attrs("basins", settings["system"], complete=complete, prepared=sys))
     ds.attrs.update({
-        "kind": "basins", "method": settings["method"], "section": settings["section"],
+        "method": settings["method"], "section": settings["section"],
         "start": int(settings["settings"]["start"]), "r": int(sys.r),
         "grid_note": f"grid points are the states at the start of mesh {settings['settings']['start']}",
-        "settings": json.dumps(settings["settings"]), "system": settings["system"],
+        "settings": json.dumps(settings["settings"]),
         "diverged_fraction": float(np.mean(basin == DIVERGED_FATE)),
         "unresolved_fraction": float(np.mean(basin == UNRESOLVED_FATE)),
         "shared_cells": int(shared),
@@ -447,7 +449,7 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
         "entropy_box": int(entropy_box),
         "uncertainty_exponent": unc.get("alpha", float("nan")),
         "uncertainty_exponent_error": unc.get("alpha_error", float("nan")),
-        "complete": int(complete), "catalogue": cat.to_json(), "gearjax": _version(),
+        "catalogue": cat.to_json(),
     })
     return ds
 
@@ -535,9 +537,9 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
          "lyapunov": (("attractor",), np.array([e["lyapunov"] for e in cat.items], float)),
          **_point_vars(("attractor",), pts)},
         coords={**_ic_coords(arr), "attractor": np.arange(A), "point": np.arange(npts)},
-        attrs={"kind": "basin_fractions", "section": section, "start": int(start), "r": int(sys.r),
+        attrs={**result_attrs("basin_fractions", system, prepared=sys),
+               "section": section, "start": int(start), "r": int(sys.r),
                "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
                "unresolved_fraction": fu, "shared_cells": int(runner.shared),
-               "settings": json.dumps(dataclasses.asdict(cfg)), "system": _describe(system),
-               "catalogue": cat.to_json()})
+               "settings": json.dumps(dataclasses.asdict(cfg)), "catalogue": cat.to_json()})
     return ds
