@@ -8,8 +8,14 @@ if os.environ.get("PYTEST_XDIST_WORKER") and "GEARJAX_CPU_DEVICES" not in os.env
     os.environ["GEARJAX_CPU_DEVICES"] = "1"
 
 import jax  # noqa: E402
+from hypothesis import settings  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+# property tests draw the same examples on every run (a CI gate must not pass or fail by
+# chance; a failure found once is reproduced by the next run)
+settings.register_profile("gearjax", derandomize=True)
+settings.load_profile("gearjax")
 
 # The longest files first: `--dist loadfile` hands files to the two workers in collection
 # order, so the heaviest (the notebooks, each in its own kernel, ~4.5 min together) should

@@ -56,11 +56,13 @@ def test_multipliers_multiply_to_exp_minus_two_zeta_n_T(m, ys, n):
 @settings(max_examples=40, deadline=None)
 @given(Zp=st.integers(3, 40), Zg=st.integers(3, 40), data=st.data())
 def test_combination_period_divides_lcm_and_repeats(Zp, Zg, data):
-    pick = st.lists(st.sampled_from([0.0, 0.1, -0.05, 0.2]), min_size=1, max_size=4)
+    def pick(Z):  # at most one value per tooth (a draw longer than Z does not fit)
+        return st.lists(st.sampled_from([0.0, 0.1, -0.05, 0.2]), min_size=1, max_size=min(4, Z))
+
     dp = np.zeros(Zp)
     dg = np.zeros(Zg)
-    vals_p = data.draw(pick)
-    vals_g = data.draw(pick)
+    vals_p = data.draw(pick(Zp))
+    vals_g = data.draw(pick(Zg))
     dp[: len(vals_p)] = vals_p
     dg[: len(vals_g)] = vals_g
     r = gj.combination_period(dp, dg)
