@@ -193,3 +193,51 @@ def test_duffing_frequency_response_folds_match_scipy_and_the_middle_branch_is_u
     assert not np.any(stable[mid])
     assert np.all(br.multiplier_abs.values[mid].max(axis=1) > 1.0)
     assert np.all(stable[(P < w_lo - 1e-3)][:3])
+
+
+def test_closed_branch_is_one_lap_with_each_fold_and_grazing_once():
+    # a perfect pair's period-2 orbit on an isola: the branch through Ω = 1.55 folds at
+    # Ω ≈ 1.2591 and 1.7983 and comes back, so stop = 1.0 is never reached. Before closed
+    # branches were recognised it went round until max_points (14 laps for 500 points),
+    # each fold and grazing reported once a lap, the grazings up to 4e-6 apart.
+    z = np.zeros
+    m = gj.Model(Zp=21, Zg=26, Omega=1.55, zeta=0.05, Fm=0.1, kappa=(0.2,), e=(0.1,),
+                 delta_p=z(21), delta_g=z(26))
+    # near a point of the P-2 attractor gj.classify(m, [-1, 0]) settles on
+    orb = gj.find_periodic_orbit(m, np.array([0.8935, -0.1492]), 2)
+    assert bool(orb.converged)
+    laps = []
+    for ds, ds_max in ((0.01, 0.05), (0.007, 0.03)):  # different steps, different brackets
+        br = gj.continue_orbit(m, orb, "Omega", 1.0, ds=ds, ds_max=ds_max, max_points=200)
+        assert br.attrs["stop_reason"] == "closed branch"
+        P, Y = br.param.values, br.y.values
+        assert br.sizes["point"] < 100  # one lap (38 and 55 points)
+        # the lap ends on its first point
+        assert P[-1] == P[0] == pytest.approx(1.55) and np.array_equal(Y[-1], Y[0])
+        events = json.loads(br.attrs["events"])
+        folds = sorted(e["param"] for e in events if e["type"] == "fold")
+        assert len(folds) == 2
+        lo, hi = folds
+        assert abs(lo - 1.2591) < 1e-4 and abs(hi - 1.7983) < 1e-4
+        # the folds are the extremes of the parameter on the lap
+        assert lo - 1e-9 <= P.min() < lo + 5e-3 and hi - 5e-3 < P.max() <= hi + 1e-9
+        assert min(abs(complex(*mu) - 1) for e in events if e["type"] == "fold"
+                   for mu in e["multipliers"]) < 1e-4
+        # each grazing once: as many as changes of the impacts per period along the lap
+        graz = [e for e in events if e["type"] == "grazing"]
+        imp = br.impacts.values
+        assert len(graz) == int(np.sum(imp[1:] != imp[:-1])) >= 2
+        g = sorted(e["param"] for e in graz)
+        assert np.min(np.diff(g)) > 1e-6
+        assert {e["type"] for e in events} == {"fold", "grazing"}
+        laps.append({(e["type"], round(e["param"], 3)): np.array(e["state"] + [e["param"]])
+                     for e in events})
+    # the same events from both step sequences; grazing located to event_tol (1e-8) in the
+    # state and the parameter (folds: to event_tol in the parameter)
+    assert laps[0].keys() == laps[1].keys()
+    for key, u in laps[0].items():
+        du = np.abs(u - laps[1][key])
+        if key[0] == "grazing":
+            assert du.max() < 5e-8
+        else:
+            assert du[-1] < 1e-9 and du.max() < 1e-6

@@ -10,7 +10,8 @@ retried with half the step. The Floquet multipliers of every point are the eigen
 the monodromy M = G_y + I.
 
 Events are sign changes of test functions between consecutive points, located by
-bisection along the arclength to ``event_tol`` in the parameter:
+bisection along the arclength to ``event_tol`` in the parameter (a grazing: in the
+arclength, so in the state too):
 
 - ``fold`` (limit point): the tangent's parameter component t_p (``branch-point`` where
   [G_y | G_p] loses rank there: branches cross, e.g. at a period doubling seen in the
@@ -19,6 +20,10 @@ bisection along the arclength to ``event_tol`` in the parameter:
 - ``neimark-sacker``: Π_{i<j} (μ_i μ_j − 1) for a complex pair (never, for the damped 2-d
   gear pair: det M = exp(−2ζ n T) < 1);
 - ``grazing``: a change of the impacts per period (a new contact loss or impact).
+
+A branch that comes back to its first point with the same tangent direction (a closed
+branch, an isola) ends there after one lap, ``stop_reason = "closed branch"``, its last
+point the first one again and each event reported once.
 """
 
 from __future__ import annotations
@@ -99,7 +104,9 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
                    substeps: int | None = None, progress: bool = False, _start=None):
     """Continue the periodic orbit ``orbit`` (a `gj.PeriodicOrbit`, or a state (d,)
     already on the orbit) of ``system`` in ``param`` until ``stop`` (or ``max_points``
-    points, or a corrector failure at ``ds_min``).
+    points, or a corrector failure at ``ds_min``, or the return of a closed branch to its
+    first point: one lap, ``stop_reason = "closed branch"``, the last point a copy of the
+    first).
 
     ``param``: a nondimensional name for a `gj.Model` (``Omega``, ``zeta``, ``Fm``,
     ``kappa1``, ``e1``, …) — a `gj.GearPair` is continued as its nondimensional model — or
@@ -214,9 +221,9 @@ class _Corrector:
             row["contact"], row["impacts"] = self.stats(u)
         return row
 
-    def locate(self, kind, prev, h, event_tol):
+    def locate(self, kind, prev, h, event_tol, impacts=None):
         return _locate(kind, prev, h, self.correct, self.stats, self.base, self.setter,
-                       self.solver, self.steps_j, event_tol, self.gear)
+                       self.solver, self.steps_j, event_tol, self.gear, impacts)
 
 
 def _first_point(corr, y0, p0, stop, direction, start):
@@ -244,12 +251,14 @@ def _first_point(corr, y0, p0, stop, direction, start):
 
 def _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max, max_points, event_tol, param,
            progress):
-    """Predictor–corrector steps along the arclength until ``stop``, ``max_points`` or a
-    corrector failure at ``ds_min``: (point records, events, stop reason)."""
+    """Predictor–corrector steps along the arclength until ``stop``, ``max_points``, a
+    corrector failure at ``ds_min`` or a return to the first point (a closed branch, see
+    `_Ring`): (point records, events, stop reason)."""
     pts = [corr.record(u, J, t)]
     events = []
     h = float(ds)
     stop_reason = "max_points"
+    ring = _Ring(pts[0])
     while len(pts) < max_points:
         if (u[-1] - float(stop)) * direction >= 0:
             stop_reason = "stop reached"
@@ -264,6 +273,15 @@ def _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max, max_points, event
         t_new = _null(J_new)
         if t_new @ t < 0:
             t_new = -t_new
+        h_close = ring.closes(u, t, u_new, t_new, h)
+        if h_close is not None:
+            # the lap ends on the first point itself: the events of the rest of the step,
+            # up to the start, are new; those beyond it were found on the first step
+            row = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in pts[0].items()}
+            _events_of_step(corr, pts, row, h_close, event_tol, events)
+            pts.append(row)
+            stop_reason = "closed branch"
+            break
         row = corr.record(u_new, J_new, t_new)
         _events_of_step(corr, pts, row, h, event_tol, events)
         pts.append(row)
@@ -276,6 +294,36 @@ def _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max, max_points, event
     if progress:
         print()
     return pts, events, stop_reason
+
+
+class _Ring:
+    """The closed-branch test: the branch has come back to its first point u0, going the
+    same way. Armed once a point has been farther from u0 than 3 × the longest step so far
+    (so the first steps, and any step from there, stay clear of the test); then a step from
+    u to u_new closes the branch when the chord u → u_new passes within h/2 of u0 (h: that
+    step's length; distances in (y, p) as the tangent is normalised) ahead of u, with both
+    tangents pointing the way the first one does (t · t0 > 0: a branch coming back along
+    itself the other way is not a return)."""
+
+    def __init__(self, first):
+        self.u0, self.t0 = first["u"], first["t"]
+        self.h_max = 0.0
+        self.armed = False
+
+    def closes(self, u, t, u_new, t_new, h):
+        """None, or the arclength from u to the first point along t (the rest of the lap)."""
+        self.h_max = max(self.h_max, h)
+        if not self.armed:
+            self.armed = np.linalg.norm(u_new - self.u0) > 3.0 * self.h_max
+            return None
+        if t @ self.t0 <= 0 or t_new @ self.t0 <= 0:
+            return None
+        seg = u_new - u
+        lam = float(np.clip((self.u0 - u) @ seg / (seg @ seg), 0.0, 1.0))
+        ahead = float(t @ (self.u0 - u))
+        if lam > 0 and ahead > 0 and np.linalg.norm(u + lam * seg - self.u0) < 0.5 * h:
+            return ahead
+        return None
 
 
 def _events_of_step(corr, pts, row, h, event_tol, events):
@@ -292,7 +340,7 @@ def _events_of_step(corr, pts, row, h, event_tol, events):
         if a is not None and b is not None and a * b < 0:
             events.append(corr.locate(kind, prev, h, event_tol))
     if corr.gear and row["impacts"] != prev["impacts"]:
-        events.append(corr.locate("grazing", prev, h, event_tol))
+        events.append(corr.locate("grazing", prev, h, event_tol, row["impacts"]))
     while (len(events) >= 2 and events[-1]["type"] == events[-2]["type"]
            and abs(events[-1]["param"] - events[-2]["param"]) < 10 * event_tol):
         events.pop()  # the same event found twice in a row (a step across a crossing)
@@ -363,15 +411,34 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
     return continue_orbit(system, orbit, param, stop, _start=(u, t), **kw)
 
 
-def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_tol, gear):
-    """Bisection along the arclength from ``prev`` for the sign change of test ``kind``."""
+def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_tol, gear,
+            impacts=None):
+    """Bisection along the arclength from ``prev`` for the sign change of test ``kind``
+    (for ``grazing``: the change of the impacts per period from ``prev``'s to ``impacts``,
+    the count at arclength ``h``).
+
+    Test functions are bisected to ``event_tol`` in the parameter (a fold, where the
+    parameter is stationary, also to 1e-6 in the arclength). A grazing is bisected to
+    ``event_tol`` in the arclength, so in the state as well as in the parameter (the
+    parameter alone would stop early where the branch is nearly vertical). Its indicator
+    is the side of the smaller count: next to a grazing the orbit's new contact episode
+    is shallow and the engine's kink search may count its crossings several times (more
+    impacts, never fewer, in a band of ~1e-5 in Ω on that side), so the bisection looks
+    for where the count leaves the smaller of the two — the genuine grazing — and not for
+    the first change from ``prev``'s count, which lands anywhere in that band."""
     u_a, t_a = prev["u"], prev["t"]
     ref = prev["tests"].get(kind) if kind != "grazing" else prev["impacts"]
+    low = min(ref, impacts) if kind == "grazing" and impacts is not None else ref
     lo, hi = 0.0, h
     best = None
     for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        u, J, _ = correct(u_a + mid * t_a, t_a)
+        # a corrector that fails at the midpoint (it can, next to a grazing) is retried
+        # off-centre before the bisection gives up
+        for frac in (0.5, 0.4, 0.6, 0.25, 0.75):
+            mid = lo + frac * (hi - lo)
+            u, J, _ = correct(u_a + mid * t_a, t_a)
+            if u is not None:
+                break
         if u is None:
             break
         t = _null(J)
@@ -379,7 +446,8 @@ def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_
             t = -t
         mu, tests = _tests(J, t)
         if kind == "grazing":
-            same = stats(u)[1] == ref
+            count = stats(u)[1]
+            same = count == ref if ref == low else count != low
         else:
             same = tests[kind] is not None and tests[kind] * ref > 0
         best = (u, mu)
@@ -387,7 +455,10 @@ def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_
             lo = mid
         else:
             hi = mid
-        if abs((hi - lo) * t_a[-1]) < event_tol and (kind != "fold" or hi - lo < 1e-6):
+        if kind == "grazing":
+            if hi - lo < event_tol:
+                break
+        elif abs((hi - lo) * t_a[-1]) < event_tol and (kind != "fold" or hi - lo < 1e-6):
             break
     u, mu = best if best is not None else (u_a, prev["mu"])
     if kind == "fold":
