@@ -110,13 +110,73 @@ def _agreement(a, b):
     return float(np.mean(ma == b["basin"].values))
 
 
+def _peer(n, transient, out):
+    """pynamicalsys 1.7 on the Duffing grid: RK4 at the gearjax fixed step (64 per period),
+    DBSCAN on the stroboscopic map after ``transient`` periods (64 more sampled). Prints
+    {wall, labels (n, n)} as JSON; the labels are saved to ``out``."""
+    from pynamicalsys import ContinuousDynamicalSystem
+
+    _, xr, vr = _system("duffing")
+    X, V = np.meshgrid(np.linspace(*xr, n), np.linspace(*vr, n))
+    u = np.stack([X.ravel(), V.ravel()], 1)
+    ds = ContinuousDynamicalSystem(model="duffing")  # x'' + δx' − αx + βx³ = γ cos ωt
+    ds.integrator("rk4", time_step=2 * np.pi / 64)
+    t = time.perf_counter()
+    lab = ds.basin_of_attraction(u, 64, parameters=[0.15, 1.0, 1.0, 0.2, 1.0],
+                                 transient_time=transient * 2 * np.pi, map_type="SM",
+                                 sampling_time=2 * np.pi, eps=0.05)
+    wall = time.perf_counter() - t
+    np.save(out, np.asarray(lab).reshape(n, n))
+    print(json.dumps({"wall": wall}))
+
+
+def _peer_agreement(basin, peer):
+    """Fraction of grid points where the peer's cluster is the gearjax attractor it mostly
+    overlaps (DBSCAN's noise, −1, never agrees), and the number of peer clusters."""
+    out = np.zeros(basin.shape, bool)
+    clusters = [c for c in np.unique(peer) if c >= 0]
+    for c in clusters:
+        sel = peer == c
+        vals, counts = np.unique(basin[sel], return_counts=True)
+        out |= sel & (basin == vals[np.argmax(counts)])
+    return float(out.mean()), len(clusters)
+
+
+def _efficiency(n):
+    """The runner's rate (trajectory-meshes integrated per second of the brute-force run,
+    warm) over the engine's batch rate on the same states (warm), bistable case."""
+    import gearjax as gj
+
+    m, xr, vr = _system("gear")
+    gj.basins(m, x=(*xr, n), v=(*vr, n))  # compile
+    t = time.perf_counter()
+    ds = gj.basins(m, x=(*xr, n), v=(*vr, n))
+    wall = time.perf_counter() - t
+    work = float(ds["steps"].values.sum()) * int(ds.attrs["r"])
+    X, V = np.meshgrid(np.linspace(*xr, n), np.linspace(*vr, n))
+    y = np.stack([X.ravel(), V.ravel()], 1)[:4096]
+    k = 50
+    gj.iterate(m, y, k, last_only=True)
+    t = time.perf_counter()
+    gj.iterate(m, y, k, last_only=True)
+    rate = len(y) * k / (time.perf_counter() - t)
+    return work / wall, rate, wall
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--one", nargs=4, metavar=("CASE", "METHOD", "N", "OUT"))
     ap.add_argument("--baseline", nargs=4, metavar=("CASE", "N", "SAMPLE", "OUT"))
     ap.add_argument("--cases", default="gear,n2,duffing")
+    ap.add_argument("--peer", type=int, default=50, metavar="N",
+                    help="pynamicalsys on an N x N Duffing grid beside gearjax's (0: skip; "
+                    "about 15 s for 50, 240 s for 200)")
+    ap.add_argument("--peer-transient", type=int, default=200)
+    ap.add_argument("--peer-one", nargs=3, metavar=("N", "TRANSIENT", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.peer_one:
+        return _peer(int(args.peer_one[0]), int(args.peer_one[1]), args.peer_one[2])
     if args.one:
         return _one(args.one[0], args.one[1], int(args.one[2]), args.one[3])
     if args.baseline:
@@ -172,6 +232,31 @@ def main():
             print(f"  brute vs cell mapping: {100 * _agreement(ds, dc):.2f} % of points agree "
                   "(target >= 97 %)")
         rows.append((case, res, base))
+    if "gear" in args.cases.split(","):
+        achieved, rate, wall = _efficiency(sizes["gear"])
+        print(f"\nrunner efficiency (bistable {sizes['gear']}², brute, warm {wall:.1f} s): "
+              f"{achieved:.3g} trajectory-meshes/s integrated, engine batch rate on the same "
+              f"states {rate:.3g}/s: {100 * achieved / rate:.0f} %")
+    if args.peer:
+        _peer_comparison(args.peer, args.peer_transient, tmp)
+
+
+def _peer_comparison(n, transient, tmp):
+    import gearjax as gj
+
+    try:
+        import pynamicalsys  # noqa: F401
+    except ImportError:
+        print("\npeer: pynamicalsys not installed (pip install -e '.[bench]'); skipped")
+        return
+    ours = _run(["--one", "duffing", "brute", str(n), f"{tmp}/peer_ours.npz"])
+    peer = _run(["--peer-one", str(n), str(transient), f"{tmp}/peer.npy"])
+    basin = gj.load(f"{tmp}/peer_ours.npz")["basin"].values
+    agree, n_clusters = _peer_agreement(basin, np.load(f"{tmp}/peer.npy"))
+    print(f"\npeer, Duffing {n} x {n} (64 fixed steps per period both: RK4 there, Dopri8 here): pynamicalsys 1.7 "
+          f"(DBSCAN on the stroboscopic map after {transient} periods) {peer['wall']:.1f} s, "
+          f"{n_clusters} clusters; gearjax brute {ours['wall']:.1f} s (ratio "
+          f"{peer['wall'] / ours['wall']:.1f}x); labels agree on {100 * agree:.2f} % of points")
 
 
 if __name__ == "__main__":
