@@ -19,27 +19,14 @@ from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
 from .common import describe as _describe  # noqa: F401 (tracking, basins)
-from .common import result_attrs
+from .common import initial_states, result_attrs
 from .sections import classify
 
 __all__ = ["bifurcation", "sweep"]
 
 def _ics(ics, sys, rng_seed=0):
-    """The initial states (B, d) of a diagram: ``ics`` random ones (the system's
-    `random_states`) or the array given, checked against the system's dimension."""
-    sys = as_system(sys)
-    if ics is None:
-        ics = 16
-    if isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
-        if ics < 1:
-            raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
-        return np.asarray(sys.random_states(int(ics), rng_seed), dtype=float)
-    arr = np.asarray(ics, dtype=float)
-    d = sys.dim if sys.dim is not None else (arr.shape[-1] if arr.ndim == 2 else 2)
-    if arr.ndim != 2 or arr.shape[1] != d or len(arr) == 0:
-        raise ValueError(f"ics must be a number of random states or an array (B, {d}); got "
-                         f"shape {arr.shape}")
-    return arr
+    """The initial states (B, d) of a diagram (16 random ones by default)."""
+    return initial_states(ics, as_system(sys), default=16, rng_seed=rng_seed)
 
 
 def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n_keep: int = 64,
@@ -135,14 +122,18 @@ def _run_chunk(systems, size, shared, ic, n_transient, n_keep, scale, lyapunov):
     ``size`` by repeating the last so every chunk of a group has one compiled shape), then
     each value labelled from its own points by `classify_section`. Returns the rows. A pure
     function of its arguments: it runs the same wherever it runs (here or on a Dask worker)."""
-    from .sections import Section, classify_section
+    from .sections import Section, classify_section, poincare
 
     r = systems[0].r
     keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
-    pts, st, contact, impacts = type(systems[0]).sections_of_values(systems, size, shared, ic,
-                                                                    n_transient, keep)
-    secs = [Section(points=pts[j], scale="micro", r=r, first=int(n_transient), status=st[j],
-                    contact=contact[j], impacts=impacts[j]) for j in range(len(systems))]
+    out = type(systems[0]).sections_of_values(systems, size, shared, ic, n_transient, keep)
+    if out is None:  # no batched path: value by value
+        secs = [poincare(s_j, jnp.asarray(ic), n_transient, keep, "micro") for s_j in systems]
+    else:
+        pts, st, contact, impacts = out
+        secs = [Section(points=pts[j], scale="micro", r=r, first=int(n_transient),
+                        status=st[j], contact=contact[j], impacts=impacts[j])
+                for j in range(len(systems))]
     rows = []
     for sys_j, sec in zip(systems, secs):
         mo = classify_section(sys_j, sec, n_transient=n_transient, lyapunov=lyapunov)
@@ -228,7 +219,8 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
     per = lambda f: np.stack([np.asarray(getattr(mo, f)) for mo, _, _ in rows])  # noqa: E731
     contact = per("contact")
     dims = (param, "ic")
-    sysd = as_system(system).describe() if d != 2 else {}
+    prep = as_system(system)
+    sysd = prep.describe()
     if d == 2:  # the plane (x, v) of the gear model and of any 2-d system
         states = {"x": ((param, "ic", "sample"), pts[..., 0]),
                   "v": ((param, "ic", "sample"), pts[..., 1])}
@@ -256,7 +248,7 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
             "r": ((param,), np.array([r for _, _, r in rows])),
         },
         coords={param: vals, "ic": np.arange(pts.shape[1]), "sample": np.arange(S), **coords},
-        attrs=result_attrs(kind, system, complete=complete, param=param, scale=scale,
+        attrs=result_attrs(kind, system, complete=complete, prepared=prep, param=param, scale=scale,
                            n_transient=int(n_transient), n_keep=int(n_keep), units=units),
     )
     return ds

@@ -13,6 +13,9 @@ import sys
 
 import numpy as np
 
+from .._systems.base import as_system
+from .._systems.base import common_solver as common_solver  # (re-exported for the analyses)
+
 
 def check_values(values):
     """The parameter values as a flat float array: non-empty and finite, or a ValueError."""
@@ -57,11 +60,29 @@ class Progress:
             self.bar = None
 
 
-def common_solver(models, solver):
-    """The one solver that serves every model (`_systems.base.common_solver`)."""
-    from .._systems.base import common_solver as one
-
-    return one(models, solver)
+def initial_states(ics, sys, *, default=None, rng_seed: int = 0, finite: bool = False):
+    """The initial states (B, d) of a batch analysis: ``ics`` random ones (the system's
+    `random_states`; ``default`` of them for None) where a count is allowed (``default``
+    given), or the array given, checked against the system's dimension (2 for a system of
+    any dimension, which says another with ``dim=``) and, with ``finite``, refused if it
+    holds NaN or infinity."""
+    if ics is None and default is not None:
+        ics = default
+    counts = default is not None
+    if counts and isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
+        if ics < 1:
+            raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
+        return np.asarray(sys.random_states(int(ics), rng_seed), dtype=float)
+    arr = np.asarray(ics, dtype=float)
+    d = sys.dim if sys.dim is not None else 2
+    if arr.ndim != 2 or arr.shape[1] != d or len(arr) < 1:
+        what = "a number of random states or an array" if counts else "an array of initial states"
+        raise ValueError(f"ics must be {what} (B, {d}); got shape {arr.shape}"
+                         + ("" if sys.dim is not None else "; a system of another dimension "
+                            "says so with dim="))
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError("ics must be finite (no NaN or infinity)")
+    return arr
 
 
 def describe(system):
@@ -135,8 +156,6 @@ def result_attrs(kind: str, system, *, complete: bool = True, prepared=None, **a
     (0 for a run interrupted before its end). The one place result datasets get them.
     ``system`` may be given already described (its JSON string), with the ``prepared``
     system for the state."""
-    from .._systems.base import as_system
-
     try:
         state = json.dumps(as_system(system if prepared is None else prepared).describe())
     except Exception:  # noqa: BLE001 (a description must never stop a run)

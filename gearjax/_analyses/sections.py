@@ -480,7 +480,7 @@ def _merged_sizes(sizes, new_sizes):
 def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cluster_tol, solver,
                         lam, lam_err):
     """Relabel ``QP`` states that are slow transients toward a stable periodic orbit.
-    ``model`` is a `System`."""
+    ``model`` is an `AbstractSystem`."""
     from .stability import find_periodic_orbit, floquet, orbit_points
 
     lab = np.atleast_1d(label).astype(object).copy()

@@ -29,7 +29,7 @@ __all__ = ["Lyapunov", "PeriodicOrbit", "Floquet", "lyapunov_spectrum", "largest
 # The map, for either kind of system
 # ---------------------------------------------------------------------------------------
 def _prepare(system, solver):
-    """(the `System` wrapper, step length in time units, state dimension or None)."""
+    """(the `AbstractSystem`, step length in time units, state dimension or None)."""
     sys = as_system(system, solver)
     return sys, sys.step_time, sys.dim
 

@@ -28,9 +28,9 @@ from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _che
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
-from .common import result_attrs
+from .common import initial_states, result_attrs
 from .._core.engine import _pow2ceil
-from .._systems.base import as_system, with_value
+from .._systems.base import as_system, with_parameter
 
 __all__ = ["track_attractors"]
 
@@ -51,20 +51,7 @@ def _initial_states(sys0, ics, grid, rng_seed):
         raise ValueError("give ics or grid, not both")
     if grid is not None:
         return _grid_states(grid)
-    if ics is None:
-        ics = 256
-    if isinstance(ics, (int, np.integer)) and not isinstance(ics, bool):
-        if int(ics) < 1:
-            raise ValueError(f"ics must be >= 1 initial conditions, got {ics}")
-        return sys0.random_states(int(ics), rng_seed)
-    arr = np.asarray(ics, dtype=float)
-    d = sys0.dim if sys0.dim is not None else 2  # (a ForcedSystem of another dimension: dim=)
-    if arr.ndim != 2 or arr.shape[1] != d or len(arr) == 0:
-        raise ValueError(f"ics must be a number of random states or an array (B, {d}); got "
-                         f"shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("ics must be finite (no NaN or infinity)")
-    return arr
+    return initial_states(ics, sys0, default=256, rng_seed=rng_seed, finite=True)
 
 
 def _distance(a, b):
@@ -203,8 +190,8 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     if not isinstance(param, str):
         raise ValueError(f"param must be a string naming a parameter, got {param!r}")
     vals = _values(values)
-    with_value(system, param, float(vals[0]))  # checks the name
-    models = [with_value(system, param, float(v)) for v in vals]
+    with_parameter(system, param, float(vals[0]))  # checks the name
+    models = [with_parameter(system, param, float(v)) for v in vals]
     solver = _common_solver(models, solver)
     sys0 = as_system(models[0], solver)
     arr = _initial_states(sys0, ics, grid, rng_seed)

@@ -39,7 +39,7 @@ from .._core.engine import DIVERGED, NONFINITE, OK
 from .._core.engine import _finite_single as _finite_single
 
 __all__ = ["AbstractSystem", "as_system", "register", "parameter_names", "with_parameter",
-           "parameter_setter", "with_value", "System"]
+           "parameter_setter"]
 
 
 class AbstractSystem(eqx.Module):
@@ -208,18 +208,11 @@ class AbstractSystem(eqx.Module):
     @staticmethod
     def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
         """Σ_μ points of every system from the same states y0 (B, d) after ``n_transient``
-        steps: numpy (points (P, B, n_keep, d), NaN after a failure; status (P, B); contact
-        (P, B, 3); impacts (P, B)). Default: system by system; ``size`` (the padded chunk
-        size) and ``shared`` (see `plan_values`) serve a subclass's batched path."""
-        outs = []
-        for s in systems:
-            y, st0 = s.block(jnp.asarray(y0), jnp.asarray(0), int(n_transient))
-            pts, st, contact, impacts = s.section_points(y, jnp.asarray(int(n_transient)),
-                                                         int(n_keep), 1)
-            st = np.where(np.asarray(st0) == OK, np.asarray(st), np.asarray(st0))
-            pts = np.where((st != OK)[..., None, None], np.nan, np.asarray(pts))
-            outs.append((pts, st, np.asarray(contact), np.asarray(impacts)))
-        return tuple(np.stack(a) for a in zip(*outs))
+        steps, in one call: numpy (points (P, B, n_keep, d), NaN after a failure; status
+        (P, B); contact (P, B, 3); impacts (P, B)); ``size`` is the padded chunk size,
+        ``shared`` the argument of `plan_values`. Default None: no batched path, the
+        analysis takes the values one by one (`gj.poincare`)."""
+        return None
 
     # -- parameters ---------------------------------------------------------------------
     def parameter_names(self) -> list[str]:
@@ -290,10 +283,6 @@ def _points(system, y, first, n_keep, step):
     return jnp.moveaxis(pts, 0, 1), st
 
 
-# the old name of the interface (the one concrete class it was before issue 23)
-System = AbstractSystem
-
-
 @dataclasses.dataclass(frozen=True)
 class Setter:
     """Sets one parameter inside a traced computation: ``setter(system, p)``. A value
@@ -312,8 +301,6 @@ class Setter:
                                getattr(m, self.field).at[self.index].set(p))
         return eqx.tree_at(lambda s: s.args[self.field], m, p)
 
-
-_Setter = Setter
 
 
 # ---------------------------------------------------------------------------------------
@@ -369,51 +356,44 @@ def as_system(system, solver=None) -> AbstractSystem:
     return fam.prepare(system, solver)
 
 
-def parameter_names(system) -> list[str]:
-    """The parameter names `gj.bifurcation`, `gj.sweep`, tracking and continuation accept
-    for ``system`` (a harmonic name ``kappa<n>`` stands for kappa1, kappa2, …)."""
+def _naming(system):
+    """The family that names ``system``'s parameters, or None for an `AbstractSystem`
+    (which names its own); anything else is refused."""
     if isinstance(system, AbstractSystem):
-        return system.parameter_names()
+        return None
     fam = _family(system)
     if fam is None:
         raise _refuse(system)
-    return fam.names(system)
+    return fam
+
+
+def parameter_names(system) -> list[str]:
+    """The parameter names `gj.bifurcation`, `gj.sweep`, tracking and continuation accept
+    for ``system`` (a harmonic name ``kappa<n>`` stands for kappa1, kappa2, …)."""
+    fam = _naming(system)
+    return system.parameter_names() if fam is None else fam.names(system)
 
 
 def check_parameter(system, name) -> None:
     """A ValueError naming ``name`` and the system's own names if it is not one of them."""
-    if isinstance(system, AbstractSystem):
-        return system.check_parameter(name)
-    fam = _family(system)
-    if fam is None:
-        raise _refuse(system)
-    return fam.check(system, name)
+    fam = _naming(system)
+    return system.check_parameter(name) if fam is None else fam.check(system, name)
 
 
 def with_parameter(system, name: str, value: float):
     """``system`` with parameter ``name`` set to ``value``: for a `gj.Model` or a
     `gj.GearPair` the nondimensional model (SI names for a GearPair), for a
     `gj.ForcedSystem` a key of its args, for any other system its own naming."""
-    if isinstance(system, AbstractSystem):
-        return system.with_parameter(name, value)
-    fam = _family(system)
-    if fam is None:
-        raise _refuse(system)
-    return fam.with_value(system, name, value)
-
-
-with_value = with_parameter
+    fam = _naming(system)
+    return system.with_parameter(name, value) if fam is None else \
+        fam.with_value(system, name, value)
 
 
 def parameter_setter(system, name):
     """(system with the parameter present, traceable setter (system, p) -> system, p0), for
     analyses that trace the parameter (continuation)."""
-    if isinstance(system, AbstractSystem):
-        return system.parameter_setter(name)
-    fam = _family(system)
-    if fam is None:
-        raise _refuse(system)
-    return fam.setter(system, name)
+    fam = _naming(system)
+    return system.parameter_setter(name) if fam is None else fam.setter(system, name)
 
 
 def common_solver(systems, solver=None):

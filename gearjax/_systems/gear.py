@@ -136,8 +136,7 @@ class GearSystem(AbstractSystem):
     @staticmethod
     def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
         if systems[0].solver.switch != "exact":  # the smoothed switch: value by value
-            return AbstractSystem.sections_of_values(systems, size, shared, y0, n_transient,
-                                                     n_keep)
+            return None
         padded = list(systems) + [systems[-1]] * (size - len(systems))
         [(_, stacked)] = stack_systems(padded)
         pts, st, contact, impacts = sections_stacked(stacked, y0, n_transient, n_keep,
@@ -406,9 +405,7 @@ def _common_solver(models, solver):
     return solver
 
 
-_GEAR = Family(prepare=_prepare, names=lambda s: parameter_names(s),
-               check=lambda s, name: _check_param(s, name),
-               with_value=lambda s, name, value: with_parameter(s, name, value),
-               setter=_model_setter, solver=_common_solver)
+_GEAR = Family(prepare=_prepare, names=parameter_names, check=_check_param,
+               with_value=with_parameter, setter=_model_setter, solver=_common_solver)
 register(Model, _GEAR)
 register(GearPair, _GEAR)

@@ -1,7 +1,7 @@
 """Basins of attraction: batched brute force with early stopping, cell mapping, an attractor
 catalogue and basin metrics (MODEL.md §6).
 
-Everything reaches the system through `gearjax._systems.base.System`: *n steps of the map from
+Everything reaches the system through `gearjax._systems.base.AbstractSystem`: *n steps of the map from
 step k for a batch of states, with status*. One compiled shape serves a whole run: a
 working set of ``batch`` trajectories advances one section step per call, and finished
 trajectories are replaced from the queue of grid points (a stream, not a shrinking batch,

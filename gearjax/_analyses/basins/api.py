@@ -16,7 +16,7 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
-from ..common import ChunkStore, result_attrs
+from ..common import ChunkStore, initial_states, result_attrs
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
 from .catalogue import _Catalogue
 from .runner import _Runner, _check_choice, _check_section, _phases, _settings
@@ -506,14 +506,8 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     import xarray as xr
 
     sys = as_system(system, solver)
-    arr = np.asarray(ics, dtype=float)
-    d = sys.dim if sys.dim is not None else 2  # (a ForcedSystem of another dimension: dim=)
-    if arr.ndim != 2 or arr.shape[1] != d or len(arr) < 1:
-        raise ValueError(f"ics must be an array of initial states (B, {d}), got shape {arr.shape}"
-                         + ("" if sys.dim is not None else "; a ForcedSystem of another "
-                            "dimension says so with dim="))
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("ics must be finite (no NaN or infinity)")
+    arr = initial_states(ics, sys, finite=True)
+    d = arr.shape[1]
     if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
         raise ValueError(f"cell must be a positive number (state units), got {cell!r}")
     _check_section(sys, section, "brute")

@@ -14,7 +14,7 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import OK
 from ..sections import Section, classify_section
-from ..._systems.base import System
+from ..._systems.base import AbstractSystem
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid, _claim
 from .catalogue import _Catalogue, _merge, _settled
 
@@ -49,7 +49,7 @@ class _Runner:
     """Runs batches of initial conditions through the early-stopping brute force, sharing
     one fate grid and one catalogue."""
 
-    def __init__(self, sys: System, grid: _Grid, cfg: _Settings, catalogue=None, topo=None):
+    def __init__(self, sys: AbstractSystem, grid: _Grid, cfg: _Settings, catalogue=None, topo=None):
         self.sys, self.grid, self.cfg = sys, grid, cfg
         self.r = sys.r
         self.step = sys.section_step(cfg.section)
