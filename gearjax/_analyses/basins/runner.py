@@ -17,6 +17,7 @@ from ..sections import Section, classify_section
 from ..._systems.base import AbstractSystem
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid, _claim
 from .catalogue import _Catalogue, _merge, _settled
+from . import device
 
 
 def _check_choice(name, value, allowed):
@@ -28,6 +29,12 @@ def _check_choice(name, value, allowed):
 @eqx.filter_jit
 def _advance(sys, y, k0, n):
     return sys.block_stats(y, k0, n)
+
+
+@eqx.filter_jit
+def _points(sys, y, k0, n, step):
+    pts, st, _, _ = sys.section_points(y, k0, n, step)
+    return pts, st
 
 
 @dataclasses.dataclass
@@ -81,30 +88,21 @@ class _Runner:
 
     def _collect(self, y, k_first, n_points, step):
         """States at the start of n_points steps of ``step`` map steps each, in slices of
-        the working shape: (points (C, n_points, d), status, contact mean, impacts per step)."""
+        the working shape (one device call per slice): (points (C, n_points, d), NaN after a
+        failure, status)."""
         W = self.cfg.batch
-        out_p, out_s, out_c, out_i = [], [], [], []
+        out_p, out_s = [], []
         for a in range(0, len(y), W):
             yy = y[a:a + W]
-            pts = np.empty((len(yy), n_points, y.shape[1]))
-            st = np.zeros(len(yy), int)
-            acc = np.zeros((len(yy), 3))
-            imp = np.zeros(len(yy))
-            for j in range(n_points):
-                pts[:, j] = yy
-                safe = np.where(np.isfinite(yy), yy, 0.0)
-                yy, s1, c1, i1 = self._call(safe, k_first + j * step, step)
-                st = np.where(st == OK, s1, st)
-                acc += c1
-                imp += i1
-            bad = st != OK
-            pts[bad] = np.nan
+            pad = np.zeros((W, y.shape[1]))
+            pad[:len(yy)] = np.where(np.isfinite(yy), yy, 0.0)
+            pts, st = _points(self.sys, jnp.asarray(pad), jnp.asarray(k_first), int(n_points),
+                              int(step))
+            pts, st = np.array(pts)[:len(yy)], np.asarray(st)[:len(yy)]
+            pts[st != OK] = np.nan
             out_p.append(pts)
             out_s.append(st)
-            out_c.append(acc / n_points)
-            out_i.append(imp / (n_points * step))
-        return (np.concatenate(out_p), np.concatenate(out_s), np.concatenate(out_c),
-                np.concatenate(out_i))
+        return np.concatenate(out_p), np.concatenate(out_s)
 
     # -- the catalogue ------------------------------------------------------------------
     def _register(self, a, e):
@@ -250,115 +248,23 @@ class _Runner:
             for kk in np.unique((ks - cfg.start) % r):
                 sel = [c for c, k in zip(chaos, ks) if (k - cfg.start) % r == kk]
                 ysel = np.stack([ys[chaos.index(c)] for c in sel])
-                mp, st2, _, _ = self._collect(ysel, cfg.start + int(kk), cfg.chaos_steps, self.step)
+                mp, st2 = self._collect(ysel, cfg.start + int(kk), cfg.chaos_steps, self.step)
                 for c, m_, s_ in zip(sel, mp, st2):
                     more[c] = (m_, s_, cfg.start + int(kk))
         return more
 
     # -- the stream -----------------------------------------------------------------------
     def run(self, ics, progress=None, gidx=None, quick=None):
-        """Fates (N,) and meshes (steps) integrated (N,) of initial states ics (N, d) at
-        the start of mesh ``start``. Every call advances the working set by one step (one
-        mesh, or one period); section lookups every ``step`` calls, at the phase of the
-        combination cycle; new trajectories enter at phase 0 only, so the whole working
-        set stays in phase and one call serves it. ``quick`` (N,) marks states expected on
-        or near an attractor (seeds from a neighbouring parameter value): they become
-        candidates after one window of ``n_keep`` meshes instead of ``discover_meshes``."""
-        w = _Stream(self, ics, progress, gidx, quick)
-        while True:
-            cyc = w.calls % self.r  # mesh phase of the working set
-            if cyc == 0:
-                w.admit()
-            if not np.any(w.slot >= 0):
-                break
-            self._advance_stream(w, cyc)
-            cyc = w.calls % self.r
-            if cyc % self.step:  # not on the section
-                continue
-            cells = self._stop_known(w, (cyc // self.step) % self.P)
-            self._try_candidates(w, cells)
-        return w.fate, w.used
-
-    def _advance_stream(self, w, cyc):
-        """One map step of the working set, its history kept; failures finish as diverged."""
-        cfg, H = self.cfg, self.cfg.n_keep
-        act = w.slot >= 0
-        hpos = w.calls % H
-        w.hist[:, hpos] = w.y
-        y1, st, c1, i1 = self._call(np.where(act[:, None], w.y, 0.0), cfg.start + cyc, 1)
-        w.hist_c[:, hpos] = c1
-        w.hist_i[:, hpos] = i1
-        w.calls += 1
-        w.y = np.where(act[:, None], y1, 0.0)
-        w.meshes = w.meshes + act
-        failed = act & (st != OK)
-        if np.any(failed):
-            w.finish(np.nonzero(failed)[0], np.full(int(failed.sum()), DIVERGED_FATE))
-
-    def _stop_known(self, w, ph):
-        """Look the working set up in the fate grid at section phase ``ph``; stop the
-        trajectories with enough consecutive hits of one fate. Returns their cells."""
-        cfg, g = self.cfg, self.grid
-        n_att, n_bas = cfg.stop_after
-        act = w.slot >= 0
-        cells = g.index(w.y)
-        inside = act & (cells >= 0)
-        code = np.where(inside, self.codes[np.where(inside, ph * g.size + cells, 0)], 0)
-        acell = self.agrid.index(w.y)
-        ain = act & (acell >= 0)
-        acode = np.where(ain, self.acodes[np.where(ain, ph * self.agrid.size + acell, 0)], 0)
-        code = np.where(acode != 0, acode, code)
-        known = code > 0
-        f_now = np.where(known, (code - 1) // 2, -9)
-        is_att = known & (code % 2 == 1)
-        same = known & (f_now == w.run_f)
-        w.run_n = np.where(same, w.run_n + 1, np.where(known, 1, 0))
-        w.run_f = np.where(known, f_now, -9)
-        need = np.where(is_att, n_att, n_bas)
-        done = act & known & (w.run_n >= need)
-        if np.any(done):
-            sl = np.nonzero(done)[0]
-            w.finish(sl, f_now[sl])
-        return cells
-
-    def _try_candidates(self, w, cells):
-        """Classify the candidates: a whole window of history, unstopped for
-        discover_meshes since the last try (a quarter of that once no new states are left),
-        or out of meshes; finish those with a verdict."""
-        cfg, r, H = self.cfg, self.r, self.cfg.n_keep
-        act = w.slot >= 0
-        wait = w.disc if w.nxt < w.N else max(H, w.disc // 4)
-        over = act & (w.meshes >= w.max_m)
-        cand = (act & (w.meshes >= w.first_try)
-                & ((w.last_try == 0) | (w.meshes - w.last_try >= wait))) | over
-        if not np.any(cand):
-            return
-        sl = np.nonzero(cand)[0]
-        key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
-        _, first = np.unique(key, return_index=True)
-        pick = np.union1d(sl[np.sort(first)][:256], np.nonzero(over)[0])
-        w.last_try[pick] = w.meshes[pick]
-        # the window: the states at meshes calls − H + 1 … calls (the last is y), and
-        # the contact over the last H meshes
-        pos = np.arange(w.calls - H + 1, w.calls) % H
-        pts = np.concatenate([w.hist[pick][:, pos], w.y[pick][:, None]], axis=1)
-        cs = w.hist_c[pick].mean(axis=1)
-        im = w.hist_i[pick].mean(axis=1)
-        stp = np.zeros(len(pick), int)
-        k_first = np.full(len(pick), cfg.start + (w.calls - H + 1) % r)
-        old = (w.meshes[pick] >= 3 * w.disc) | over[pick]
-        ripe = (w.meshes[pick] >= w.max_m // 2) | over[pick]
-        f = self.confirm(pts, stp, cs, im, k_first, old, ripe)
-        ok = f != UNRESOLVED_FATE
-        # an old candidate without a verdict had λ_max computed over lyapunov_meshes:
-        # its next try waits that long (retrying every `wait` meshes only repeats it)
-        again = pick[old & ~ok]
-        w.last_try[again] += max(0, cfg.lyapunov_meshes - wait)
-        lost = over[pick] & ~ok
-        if np.any(ok):
-            w.finish(pick[ok], f[ok])
-        if np.any(lost):
-            w.finish(pick[lost], np.full(int(lost.sum()), UNRESOLVED_FATE))
+        """Fates (N,) and section steps integrated (N,) of initial states ics (N, d) at
+        the start of mesh ``start``. The working set advances one step (one mesh, or one
+        period) at a time on the device (`device.advance`, many steps per call); section
+        lookups every ``step`` steps, at the phase of the combination cycle; new
+        trajectories enter at phase 0 only, so the whole working set stays in phase.
+        ``quick`` (N,) marks states expected on or near an attractor (seeds from a
+        neighbouring parameter value): they become candidates after one window of
+        ``n_keep`` meshes instead of ``discover_meshes``. ``gidx`` (N,): the basin-grid
+        point of each state, whose fate claims interior basin cells."""
+        return _DeviceRun(self, np.asarray(ics, float), progress, gidx, quick).run()
 
 
 def _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
@@ -417,61 +323,200 @@ def _item(lab, periodic, p, r, mo, j, contact, imp, macro, reg, reg_phase):
             "reg_phase": np.asarray(reg_phase, int)}
 
 
-class _Stream:
-    """The working set of `_Runner.run`: ``batch`` slots, each holding one trajectory (its
-    state, meshes run, history window, run of consecutive fate hits) or free (slot −1);
-    the queue of initial states behind it; the fates and meshes of the finished ones."""
+#: the most initial states held on the device at once (a longer queue is split; the working
+#: set carries over from one part to the next)
+QUEUE_CHUNK = 1 << 20
+
+#: trajectory-steps per device call when no candidate stops the loop earlier (progress and
+#: Ctrl-C are seen between calls)
+CALL_WORK = 1 << 19
+
+_INT64_MAX = np.iinfo(np.int64).max
+
+
+def _pow2(n, lo=8):
+    return max(lo, 1 << max(0, int(n - 1).bit_length()))
+
+
+def _store(codes):
+    """A code store as the device reads it: (None, values) dense, or (sorted keys padded
+    with int64 max to a power of two, values) sparse."""
+    if isinstance(codes, np.ndarray):
+        return None, jnp.asarray(codes)
+    cap = _pow2(len(codes.keys) + 1)
+    keys = np.full(cap, _INT64_MAX, np.int64)
+    vals = np.zeros(cap, np.int32)
+    keys[:len(codes.keys)] = codes.keys
+    vals[:len(codes.vals)] = codes.vals
+    return jnp.asarray(keys), jnp.asarray(vals)
+
+
+class _DeviceRun:
+    """One `_Runner.run`: the device program called until every state has a fate; between
+    calls the host classifies the candidates (`_Runner.confirm`) and extends the
+    catalogue and the fate grid."""
 
     def __init__(self, runner, ics, progress, gidx, quick):
-        cfg = runner.cfg
-        self.runner, self.ics, self.progress, self.gidx, self.quick = runner, ics, progress, gidx, quick
+        self.rn, self.ics, self.progress = runner, ics, progress
+        cfg, sys = runner.cfg, runner.sys
         self.N, d = ics.shape
         W, H = cfg.batch, cfg.n_keep
-        self.fate = np.full(self.N, UNRESOLVED_FATE)
-        self.used = np.zeros(self.N, int)
-        self.nxt = 0  # the next initial condition to enter
-        self.slot = np.full(W, -1)
-        self.y = np.zeros((W, d))
-        self.meshes = np.zeros(W, int)
-        self.last_try = np.zeros(W, int)
-        self.first_try = np.zeros(W, int)
-        self.run_f = np.full(W, -9)
-        self.run_n = np.zeros(W, int)
-        self.hist = np.zeros((W, H, d))
-        self.hist_c = np.zeros((W, H, 3))
-        self.hist_i = np.zeros((W, H))
-        self.calls = 0
-        self.max_m = cfg.max_steps * runner.step
-        self.disc = cfg.discover_steps * runner.step
+        self.gidx = None if gidx is None else np.asarray(gidx, np.int64)
+        self.quick = np.zeros(self.N, bool) if quick is None else np.asarray(quick, bool)
+        topo = runner.topo if self.gidx is not None else None
+        # interior cells are claimed on the device where the codes are dense and every
+        # basin-grid point has a cell of its own; otherwise here, after each call
+        self.dev_claims = topo is not None and isinstance(runner.codes, np.ndarray) and \
+            _injective(topo[2])
+        self.host_claims = topo is not None and not self.dev_claims
+        step = runner.step
+        self.plan = device.Plan(
+            r=int(runner.r), step=int(step), start=int(cfg.start), phases=int(runner.P),
+            n_keep=int(H), disc=int(cfg.discover_steps * step), max_m=int(cfg.max_steps * step),
+            n_att=int(cfg.stop_after[0]), n_bas=int(cfg.stop_after[1]),
+            topo=tuple(int(a) for a in topo[0]) if self.dev_claims else None,
+            sparse=not isinstance(runner.codes, np.ndarray),
+            asparse=not isinstance(runner.acodes, np.ndarray))
+        G = int(np.prod(topo[0])) if self.dev_claims else 1
+        dt = jnp.result_type(float)
+        i64, i32 = np.int64, np.int32
 
-    def admit(self):
-        """Fill the free slots from the queue (at phase 0 of the combination cycle)."""
-        if self.nxt >= self.N:
-            return
-        H, disc = self.runner.cfg.n_keep, self.disc
-        free = np.nonzero(self.slot < 0)[0]
-        take = min(len(free), self.N - self.nxt)
-        if not take:
-            return
-        fs = free[:take]
-        self.slot[fs] = np.arange(self.nxt, self.nxt + take)
-        self.y[fs] = self.ics[self.nxt:self.nxt + take]
-        self.nxt += take
-        self.meshes[fs] = 0
-        self.last_try[fs] = 0
-        self.run_f[fs] = -9
-        self.run_n[fs] = 0
-        self.first_try[fs] = max(H, disc) if self.quick is None else np.where(
-            self.quick[self.slot[fs]], H, max(H, disc))
+        def full(shape, val, dtype):  # strongly typed (a weak type would recompile)
+            return jnp.asarray(np.full(shape, val, dtype))
 
-    def finish(self, sl, f):
-        """Slots ``sl`` end with fates ``f``: recorded, the slots freed."""
-        idx = self.slot[sl]
-        self.fate[idx] = f
-        self.used[idx] = self.meshes[sl] // self.runner.step
-        if self.gidx is not None:
-            self.runner.finished(self.gidx[idx], f)
-        self.slot[sl] = -1
-        if self.progress is not None:
-            self.progress.step(len(idx))
+        self.w = device.Work(
+            y=full((W, d), 0.0, dt), slot=full(W, -1, i64), meshes=full(W, 0, i64),
+            last_try=full(W, 0, i64), first_try=full(W, 0, i64), run_f=full(W, -9, i64),
+            run_n=full(W, 0, i64), hist=full((W, H, d), 0.0, dt),
+            hist_c=full((W, H, 3), 0.0, dt), hist_i=full((W, H), 0.0, dt),
+            calls=full((), 0, i64), nxt=full((), 0, i64),
+            fate=full(self.N, UNRESOLVED_FATE, i32), used=full(self.N, 0, i32),
+            codes=_store(runner.codes),
+            gfate=jnp.asarray(np.asarray(topo[1], i32)) if self.dev_claims else full(1, 0, i32),
+            mark=full(G, 0, i32), shared=full((), 0, i64), done=full((), 0, i64),
+            cand=full(W, False, bool), cells=full(W, -1, i64))
+        g, a = runner.grid, runner.agrid
+        self.q = device.Queue(
+            ics=full((1, d), 0.0, dt), quick=full(1, False, bool),
+            gidx=jnp.asarray(self.gidx) if self.dev_claims else full(1, 0, i64),
+            lo=full((), 0, i64), total=full((), self.N, i64), acodes=_store(runner.acodes),
+            cell_of=jnp.asarray(np.asarray(topo[2], i64)) if self.dev_claims else full(1, 0, i64),
+            g_lo=jnp.asarray(np.asarray(g.lo, dt)), g_h=jnp.asarray(np.asarray(g.h, dt)),
+            g_n=jnp.asarray(np.asarray(g.n, i64)), a_lo=jnp.asarray(np.asarray(a.lo, dt)),
+            a_h=jnp.asarray(np.asarray(a.h, dt)), a_n=jnp.asarray(np.asarray(a.n, i64)))
+        self.w = device.put_work(self.w)
+        self.q = device.put_shared(self.q, W)
+        self.budget = full((), max(16, CALL_WORK // W) if not self.host_claims else
+                           max(2, 8 * step), i64)
+        self.seen = np.full(self.N, UNRESOLVED_FATE) if self.host_claims else None
+        self.done = 0
 
+    def run(self):
+        N = self.N
+        if N == 0:
+            return np.zeros(0, int), np.zeros(0, int)
+        for lo in range(0, N, QUEUE_CHUNK):
+            hi = min(N, lo + QUEUE_CHUNK)
+            part = device.put_shared((jnp.asarray(self.ics[lo:hi]),
+                                      jnp.asarray(self.quick[lo:hi]),
+                                      jnp.asarray(np.int64(lo))), self.rn.cfg.batch)
+            self.q = self.q._replace(ics=part[0], quick=part[1], lo=part[2])
+            self._part(hi)
+        w = self.w
+        rn = self.rn
+        rn.shared += int(w.shared)
+        if self.dev_claims:
+            rn.codes = np.array(w.codes[1])
+            rn.topo[1][:] = np.asarray(w.gfate)
+        return np.asarray(w.fate).astype(int), np.asarray(w.used).astype(int)
+
+    def _part(self, hi):
+        """Run until the queue up to index ``hi`` has entered and, for the last part, every
+        slot has finished."""
+        rn, plan = self.rn, self.plan
+        while True:
+            self.w, n = device.advance(plan, rn.sys, self.w, self.q, self.budget)
+            self._after()
+            cand = np.asarray(self.w.cand)
+            if cand.any():
+                self._candidates(cand)
+                continue
+            if int(n) >= int(self.budget):
+                continue
+            # the working set is empty or this part of the queue has entered
+            nxt = int(self.w.nxt)
+            if nxt >= hi and (hi < self.N or not np.any(np.asarray(self.w.slot) >= 0)):
+                return
+            if not np.any(np.asarray(self.w.slot) >= 0):
+                # every slot finished between two phase-0 steps: idle to the next one
+                calls = int(self.w.calls)
+                self.w = self.w._replace(calls=self._shared(
+                    jnp.asarray(np.int64(calls + (-calls % plan.r)))))
+
+    def _shared(self, tree):
+        return device.put_shared(tree, self.rn.cfg.batch)
+
+    def _after(self):
+        """Progress, and the interior claims made here (sparse codes)."""
+        done = int(self.w.done)
+        if self.progress is not None and done > self.done:
+            self.progress.step(done - self.done)
+        self.done = done
+        if self.host_claims:
+            fate = np.asarray(self.w.fate)
+            new = np.nonzero(fate != self.seen)[0]
+            if len(new):
+                self.seen[new] = fate[new]
+                self.rn.finished(self.gidx[new], fate[new])
+                self.w = self.w._replace(codes=self._shared(_store(self.rn.codes)))
+
+    def _candidates(self, cand):
+        """`confirm` the candidates of this step (one per basin cell, at most 256, and every
+        one out of meshes); finish those with a verdict."""
+        rn, cfg, plan = self.rn, self.rn.cfg, self.plan
+        H, r = cfg.n_keep, rn.r
+        w = self.w
+        slot, meshes = np.asarray(w.slot), np.asarray(w.meshes)
+        cells, last_try = np.asarray(w.cells), np.array(w.last_try)
+        act = slot >= 0
+        over = act & (meshes >= plan.max_m)
+        sl = np.nonzero(cand)[0]
+        key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
+        _, first = np.unique(key, return_index=True)
+        pick = np.union1d(sl[np.sort(first)][:256], np.nonzero(over)[0])
+        last_try[pick] = meshes[pick]
+        padded = np.zeros(_pow2(len(pick)), np.int64)
+        padded[:len(pick)] = pick
+        pts, cs, im = (np.asarray(a)[:len(pick)] for a in device.window(w, jnp.asarray(padded), H))
+        k_first = np.full(len(pick), cfg.start + (int(w.calls) - H + 1) % r)
+        old = (meshes[pick] >= 3 * plan.disc) | over[pick]
+        ripe = (meshes[pick] >= plan.max_m // 2) | over[pick]
+        if self.dev_claims:
+            rn.codes = np.array(w.codes[1])  # the device's claims, before any of the host's
+        n_cat = len(rn.cat)
+        f = rn.confirm(pts, np.zeros(len(pick), int), cs, im, k_first, old, ripe)
+        ok = f != UNRESOLVED_FATE
+        wait = plan.disc if int(w.nxt) < self.N else max(H, plan.disc // 4)
+        # an old candidate without a verdict had λ_max computed over lyapunov_meshes: its
+        # next try waits that long (retrying every `wait` meshes only repeats it)
+        again = pick[old & ~ok]
+        last_try[again] += max(0, cfg.lyapunov_meshes - wait)
+        lost = over[pick] & ~ok
+        mask = np.zeros(len(slot), bool)
+        fv = np.full(len(slot), UNRESOLVED_FATE)
+        mask[pick[ok]] = True
+        fv[pick[ok]] = f[ok]
+        mask[pick[lost]] = True
+        if len(rn.cat) != n_cat or self.host_claims:
+            w = w._replace(codes=self._shared(_store(rn.codes)))
+            self.q = self.q._replace(acodes=self._shared(_store(rn.acodes)))
+        sl = device.put_slots((jnp.asarray(last_try), jnp.asarray(mask), jnp.asarray(fv)),
+                              cfg.batch)
+        self.w = device.settle(plan, w, self.q, *sl)
+        self._after()
+
+
+def _injective(cell_of):
+    c = np.asarray(cell_of)
+    c = c[c >= 0]
+    return len(np.unique(c)) == len(c)

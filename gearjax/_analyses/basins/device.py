@@ -1,0 +1,437 @@
+"""The device-resident part of the early-stopping brute force: one compiled program that
+advances the working set many section steps per call.
+
+Inside the program (a ``lax.while_loop``, one mesh — one step of the system — per trip):
+the step of every slot, the ring buffer of its last ``n_keep`` states, the failures, the
+fate-grid lookup at every section step (the codes live on the device), the consecutive-hit
+stop rules, the fates and steps of the finished states, the claims of interior basin cells
+of a basin grid, and the refill of free slots from the queue of initial states at phase 0
+of the combination cycle. The loop returns to the host when a slot has become a candidate
+(its window is to be classified), when the working set is empty, or when the step budget
+of the call is spent. The host then classifies the candidates, extends the catalogue and
+the fate grid, and calls again: one host round trip per candidate step, not per mesh.
+
+The rules are those of the per-mesh host loop they replace, in the same order within a
+step (admit at phase 0, step, failures, lookup and stop, candidates), so the fates are the
+same; see docs/basins.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+import numpy as np
+
+from ..._core import engine as _engine
+from ..._core.engine import OK
+
+#: the code of a cell claimed by two fates (grid.py's _SHARED)
+_SHARED = -1
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """The static rules of the program (hashable: one compilation per plan and shape)."""
+
+    r: int
+    step: int
+    start: int
+    phases: int
+    n_keep: int
+    disc: int
+    max_m: int
+    n_att: int
+    n_bas: int
+    topo: tuple | None  # (ny, nx) of a basin grid whose interior cells are claimed here
+    sparse: bool  # the basin codes are held sparsely (looked up, never claimed here)
+    asparse: bool
+
+
+class Work(NamedTuple):
+    """The carried state: the working set, the fates so far, the fate grid."""
+
+    y: jax.Array  # (W, d)
+    slot: jax.Array  # (W,) queue index, −1 free
+    meshes: jax.Array  # (W,) steps run
+    last_try: jax.Array
+    first_try: jax.Array
+    run_f: jax.Array
+    run_n: jax.Array
+    hist: jax.Array  # (W, H, d)
+    hist_c: jax.Array  # (W, H, 3)
+    hist_i: jax.Array  # (W, H)
+    calls: jax.Array  # steps of the working set so far (its phase: calls mod r)
+    nxt: jax.Array  # the next queue index to enter
+    fate: jax.Array  # (N,)
+    used: jax.Array  # (N,)
+    codes: tuple  # (keys | None, values): the basin cells' codes
+    gfate: jax.Array  # (G,) the fate of every basin-grid point so far (topo), else (1,)
+    mark: jax.Array  # (G,) scratch for de-duplicating claims
+    shared: jax.Array  # cells that became shared here
+    done: jax.Array  # states finished so far
+    cand: jax.Array  # (W,) the candidates at the step the loop stopped at
+    cells: jax.Array  # (W,) their basin-grid cells (−1 outside)
+
+
+class Queue(NamedTuple):
+    """What the program reads and never writes."""
+
+    ics: jax.Array  # (Q, d) initial states of queue indices lo … lo + Q − 1
+    quick: jax.Array  # (Q,) bool
+    gidx: jax.Array  # (N,) basin-grid point of every queue index (topo), else (1,)
+    lo: jax.Array  # the first queue index held
+    total: jax.Array  # queue indices in all (N)
+    acodes: tuple  # (keys | None, values): the attractor cells' codes
+    cell_of: jax.Array  # (G,) the basin cell of each basin-grid point (topo), else (1,)
+    g_lo: jax.Array
+    g_h: jax.Array
+    g_n: jax.Array
+    a_lo: jax.Array
+    a_h: jax.Array
+    a_n: jax.Array
+
+
+def index(y, lo, h, n):
+    """Flat cell index of states (…, d) (the first coordinate fastest), −1 outside or non-
+    finite: `_Grid.index` on the device, the same arithmetic."""
+    flat = jnp.zeros(y.shape[:-1], jnp.int64)
+    ok = jnp.ones(y.shape[:-1], bool)
+    stride = jnp.asarray(1, jnp.int64)
+    for k in range(y.shape[-1]):
+        f = jnp.floor((y[..., k] - lo[k]) / h[k] + 0.5)
+        ok = ok & jnp.isfinite(f) & (f >= 0) & (f < n[k])
+        flat = flat + jnp.where(ok, f, 0).astype(jnp.int64) * stride
+        stride = stride * n[k].astype(jnp.int64)
+    return jnp.where(ok, flat, -1)
+
+
+def lookup(store, flat):
+    """Codes at flat indices (−1: none, reads 0) of a dense (None, values) or sparse
+    (sorted keys, values) store."""
+    keys, vals = store
+    ok = flat >= 0
+    if keys is None:
+        return jnp.where(ok, vals[jnp.where(ok, flat, 0)], 0)
+    pos = jnp.searchsorted(keys, flat)
+    posc = jnp.minimum(pos, keys.shape[0] - 1)
+    hit = ok & (keys[posc] == flat)
+    return jnp.where(hit, vals[posc], 0)
+
+
+def _gather(x, ax):
+    """The whole working set's ``x`` (slot order) from every device's part."""
+    return x if ax is None else lax.all_gather(x, ax, tiled=True)
+
+
+def _total(x, ax):
+    s = jnp.sum(x)
+    return s if ax is None else lax.psum(s, ax)
+
+
+def _record(plan: Plan, w: Work, q: Queue, idx, fa, ua, n):
+    """Write the fates ``fa`` and steps ``ua`` of queue indices ``idx`` (N: none), lists of
+    the whole working set in slot order (so every device writes the same), claim the
+    interior basin cells around their grid points; ``n`` of them finished."""
+    N = w.fate.shape[0]
+    fate = w.fate.at[idx].set(fa.astype(w.fate.dtype), mode="drop")
+    used = w.used.at[idx].set(ua.astype(w.used.dtype), mode="drop")
+    w = w._replace(fate=fate, used=used, done=w.done + n)
+    if plan.topo is not None:
+        g = jnp.where(idx < N, q.gidx[jnp.clip(idx, 0, N - 1)], -1)
+        w = _claim_around(plan, w, q, g, fa)
+    return w
+
+
+def _finish(plan: Plan, w: Work, q: Queue, mask, f, ax=None):
+    """Slots ``mask`` end with fates ``f``: recorded (`_record`), the slots freed."""
+    N = w.fate.shape[0]
+    idx = _gather(jnp.where(mask, w.slot, N), ax)
+    fa = _gather(f.astype(w.fate.dtype), ax)
+    ua = _gather((w.meshes // plan.step).astype(w.used.dtype), ax)
+    w = _record(plan, w, q, idx, fa, ua, _total(mask, ax))
+    return w._replace(slot=jnp.where(mask, -1, w.slot))
+
+
+def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
+    """`_Runner.finished` on the device: record fates ``f`` of basin-grid points ``g``
+    (−1: none), then claim as basin cells those of them and of their four neighbours whose
+    fate is known and equal to every neighbour's. The basin cells of distinct grid points
+    are distinct, so the claims of one call never conflict with each other."""
+    ny, nx = plan.topo
+    G = ny * nx
+    gfate = w.gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(w.gfate.dtype), mode="drop")
+    j, i = g // nx, g % nx
+
+    def nb(dj, di):
+        jj, ii = j + dj, i + di
+        inside = (g >= 0) & (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx)
+        return jnp.where(inside, jj * nx + ii, -1)
+
+    c = jnp.concatenate([g, nb(0, 1), nb(0, -1), nb(1, 0), nb(-1, 0)])
+    pos = jnp.arange(c.shape[0], dtype=w.mark.dtype)
+    mark = w.mark.at[jnp.where(c >= 0, c, G)].set(pos, mode="drop")
+    cc = jnp.where(c >= 0, c, 0)
+    rep = (c >= 0) & (mark[cc] == pos)  # one entry per grid point
+    fc = gfate[cc]
+    ok = rep & (fc >= 0)
+    cj, ci = cc // nx, cc % nx
+    for dj, di in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        jj, ii = cj + dj, ci + di
+        inside = (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx)
+        nbf = gfate[jnp.where(inside, jj * nx + ii, 0)]
+        ok = ok & (~inside | (nbf == fc))
+    flat = jnp.where(ok, q.cell_of[cc], -1)
+    ok = ok & (flat >= 0)
+    keys, vals = w.codes
+    cur = vals[jnp.where(ok, flat, 0)]
+    cur_fate = jnp.where(cur > 0, (cur - 1) // 2, -1)
+    cur_att = (cur > 0) & (cur % 2 == 1)
+    conflict = (cur == _SHARED) | ((cur > 0) & (cur_fate != fc))
+    new = jnp.where(cur_att, 1 + 2 * fc, 2 + 2 * fc)
+    new = jnp.where(conflict, _SHARED, new).astype(vals.dtype)
+    shared = w.shared + jnp.sum(ok & conflict & (cur != _SHARED))
+    vals = vals.at[jnp.where(ok, flat, vals.shape[0])].set(new, mode="drop")
+    return w._replace(gfate=gfate, mark=mark, codes=(keys, vals), shared=shared)
+
+
+def _admit(plan: Plan, w: Work, q: Queue, before, may=True):
+    """Fill the free slots from the queue in slot order across the devices (``before``:
+    the free slots of the devices before this one), if ``may``. Returns (w, states
+    taken on this device)."""
+    free = w.slot < 0
+    qi = w.nxt + before + jnp.cumsum(free) - 1
+    take = may & free & (qi < q.lo + q.ics.shape[0])
+    rel = jnp.clip(qi - q.lo, 0, q.ics.shape[0] - 1)
+    H = plan.n_keep
+    first = jnp.where(q.quick[rel], H, max(H, plan.disc))
+    w = w._replace(
+        slot=jnp.where(take, qi, w.slot),
+        y=jnp.where(take[:, None], q.ics[rel], w.y),
+        meshes=jnp.where(take, 0, w.meshes), last_try=jnp.where(take, 0, w.last_try),
+        run_f=jnp.where(take, -9, w.run_f), run_n=jnp.where(take, 0, w.run_n),
+        first_try=jnp.where(take, first, w.first_try))
+    return w
+
+
+def _taken(w, q, n_free, may):
+    """Queue states entering when ``n_free`` slots are free in all."""
+    return jnp.where(may, jnp.clip(q.lo + q.ics.shape[0] - w.nxt, 0, n_free), 0)
+
+
+def _one_step(plan: Plan, sys, w: Work, q: Queue, ax=None):
+    """One step of the working set, its lookup and stop rules at a section step, the
+    candidates; then (unless there are candidates) the refill for the next step. One
+    collective per step with several devices: the finished slots and three counts of
+    every device, from which each writes the same records and takes the same decisions.
+    Returns (w, whether to go on: no candidates and an active slot)."""
+    H = plan.n_keep
+    N = w.fate.shape[0]
+    act = w.slot >= 0
+    cyc = w.calls % plan.r
+    hpos = w.calls % H
+    hist = lax.dynamic_update_index_in_dim(w.hist, w.y, hpos, axis=1)
+    y1, st, c1, i1 = sys.block_stats(jnp.where(act[:, None], w.y, 0.0), plan.start + cyc, 1)
+    hist_c = lax.dynamic_update_index_in_dim(w.hist_c, c1.astype(w.hist_c.dtype), hpos, axis=1)
+    hist_i = lax.dynamic_update_index_in_dim(w.hist_i, i1.astype(w.hist_i.dtype), hpos, axis=1)
+    w = w._replace(hist=hist, hist_c=hist_c, hist_i=hist_i, calls=w.calls + 1,
+                   y=jnp.where(act[:, None], y1, 0.0), meshes=w.meshes + act)
+    failed = act & (st != OK)  # finished as diverged
+    # the section: lookup, consecutive hits, stop
+    cyc = w.calls % plan.r
+    on = cyc % plan.step == 0
+    ph = (cyc // plan.step) % plan.phases
+    act = act & ~failed
+    cells = index(w.y, q.g_lo, q.g_h, q.g_n)
+    size = jnp.prod(q.g_n.astype(jnp.int64))
+    inside = act & (cells >= 0)
+    code = jnp.where(inside, lookup(w.codes, jnp.where(inside, ph * size + cells, -1)), 0)
+    acell = index(w.y, q.a_lo, q.a_h, q.a_n)
+    asize = jnp.prod(q.a_n.astype(jnp.int64))
+    ain = act & (acell >= 0)
+    acode = jnp.where(ain, lookup(q.acodes, jnp.where(ain, ph * asize + acell, -1)), 0)
+    code = jnp.where(acode != 0, acode, code)
+    known = code > 0
+    f_now = jnp.where(known, (code - 1) // 2, -9)
+    is_att = known & (code % 2 == 1)
+    same = known & (f_now == w.run_f)
+    run_n = jnp.where(same, w.run_n + 1, jnp.where(known, 1, 0))
+    w = w._replace(run_n=jnp.where(on, run_n, w.run_n),
+                   run_f=jnp.where(on, jnp.where(known, f_now, -9), w.run_f))
+    need = jnp.where(is_att, plan.n_att, plan.n_bas)
+    stop = on & act & known & (w.run_n >= need)
+    fin = failed | stop
+    slot = jnp.where(fin, -1, w.slot)
+    # candidates: a whole window unstopped since the last try, or out of meshes
+    act = slot >= 0
+    wait = jnp.where(w.nxt < q.total, plan.disc, max(H, plan.disc // 4))
+    over = act & (w.meshes >= plan.max_m)
+    cand = on & ((act & (w.meshes >= w.first_try)
+                  & ((w.last_try == 0) | (w.meshes - w.last_try >= wait))) | over)
+    # the one exchange: (queue index, fate, steps) of the finished slots, and the counts
+    mine = jnp.stack([jnp.where(fin, w.slot, N), jnp.where(failed, -1, f_now).astype(w.slot.dtype),
+                      (w.meshes // plan.step).astype(w.slot.dtype)], 1)
+    counts = jnp.stack([jnp.sum(cand), jnp.sum(act), jnp.sum(~act)]).astype(w.slot.dtype)
+    rows = jnp.concatenate([mine, counts[None]])
+    every = rows[None] if ax is None else lax.all_gather(rows, ax)  # (D, W/D + 1, 3)
+    lists = every[:, :-1].reshape(-1, 3)
+    n_cand, n_act, n_free = (jnp.sum(every[:, -1, k]) for k in range(3))
+    w = _record(plan, w, q, lists[:, 0], lists[:, 1], lists[:, 2], jnp.sum(lists[:, 0] < N))
+    w = w._replace(slot=slot, cand=cand, cells=jnp.where(on, cells, -1))
+    # the refill for the next step, at phase 0 and only when the host has nothing to see
+    may = (n_cand == 0) & (w.calls % plan.r == 0)
+    me = 0 if ax is None else lax.axis_index(ax)
+    frees = every[:, -1, 2]
+    before = jnp.sum(jnp.where(jnp.arange(frees.shape[0]) < me, frees, 0))
+    w = _admit(plan, w, q, before, may)
+    taken = _taken(w, q, n_free, may)
+    w = w._replace(nxt=w.nxt + taken)
+    return w, (n_cand == 0) & (n_act + taken > 0)
+
+
+def _admit_now(plan: Plan, w: Work, q: Queue, ax=None):
+    """The refill at the start of a call (after the host's verdicts), at phase 0."""
+    free = w.slot < 0
+    may = w.calls % plan.r == 0
+    if ax is None:
+        before, n_free = jnp.zeros((), w.slot.dtype), jnp.sum(free)
+    else:
+        counts = lax.all_gather(jnp.sum(free), ax)
+        before = jnp.sum(jnp.where(jnp.arange(counts.shape[0]) < lax.axis_index(ax), counts, 0))
+        n_free = jnp.sum(counts)
+    w = _admit(plan, w, q, before, may)
+    return w._replace(nxt=w.nxt + _taken(w, q, n_free, may))
+
+
+#: the fields of `Work` with one entry per slot (split over the devices); the others are
+#: replicated
+_PER_SLOT = ("y", "slot", "meshes", "last_try", "first_try", "run_f", "run_n", "hist", "hist_c",
+             "hist_i", "cand", "cells")
+
+
+def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, ax=None):
+    w = _admit_now(plan, w, q, ax)
+    w = w._replace(cand=jnp.zeros_like(w.cand))
+    go = _total(w.slot >= 0, ax) > 0
+
+    def cond(c):
+        w, n, go = c
+        return (n < budget) & go
+
+    def body(c):
+        w, n, _ = c
+        w, go = _one_step(plan, sys, w, q, ax)
+        return w, n + 1, go
+
+    w, n, _ = lax.while_loop(cond, body, (w, jnp.zeros((), budget.dtype), go))
+    return w, n
+
+
+def split_over(W: int) -> int:
+    """The devices the working set of W slots is split over: all of `devices` when they
+    divide W (one device otherwise, or inside a caller's shard_map)."""
+    D = len(_engine.devices())
+    return D if D > 1 and W % D == 0 and not _engine._inside_manual_mesh() else 1
+
+
+def _mesh(W):
+    from jax.sharding import Mesh
+
+    return None if split_over(W) == 1 else Mesh(np.array(_engine.devices()), ("batch",))
+
+
+def _work_specs(w: Work):
+    from jax.sharding import PartitionSpec as P
+
+    spec = w._replace(**{k: (P("batch") if k in _PER_SLOT else P()) for k in w._fields})
+    return spec._replace(codes=tuple(None if c is None else P() for c in w.codes))
+
+
+def _put(tree, mesh, spec):
+    from jax.sharding import NamedSharding
+
+    return jax.tree_util.tree_map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), tree,
+                                  spec)
+
+
+def put_work(w: Work) -> Work:
+    """The working set placed as `advance` returns it (its slots split over the devices),
+    so that every call finds the same placement (a new one would compile again)."""
+    mesh = _mesh(w.slot.shape[0])
+    return w if mesh is None else _put(w, mesh, _work_specs(w))
+
+
+def put_shared(tree, W: int):
+    """Host-made arrays read by every device (the queue, a code store), replicated."""
+    from jax.sharding import PartitionSpec as P
+
+    mesh = _mesh(W)
+    return tree if mesh is None else _put(tree, mesh, jax.tree_util.tree_map(lambda _: P(), tree))
+
+
+def put_slots(tree, W: int):
+    """Host-made arrays with one entry per slot, split like the working set's."""
+    from jax.sharding import PartitionSpec as P
+
+    mesh = _mesh(W)
+    return tree if mesh is None else _put(tree, mesh,
+                                          jax.tree_util.tree_map(lambda _: P("batch"), tree))
+
+
+def _spmd(fn, w: Work, shared, slots):
+    """``fn(w, shared, slots, ax)`` on every device's share of the slots (ax = the mesh
+    axis), or on the whole working set with one device (ax = None). Returns (w, extra)."""
+    mesh = _mesh(w.slot.shape[0])
+    if mesh is None:
+        return fn(w, shared, slots, None)
+    from jax.sharding import PartitionSpec as P
+
+    wspec = _work_specs(w)
+    rep = jax.tree_util.tree_map(lambda _: P(), shared)
+    per = jax.tree_util.tree_map(lambda _: P("batch"), slots)
+    f = jax.shard_map(lambda w, sh, sl: fn(w, sh, sl, "batch"), mesh=mesh,
+                      in_specs=(wspec, rep, per), out_specs=(wspec, P()), check_vma=False)
+    return f(w, shared, slots)
+
+
+@eqx.filter_jit
+def advance(plan: Plan, sys, w: Work, q: Queue, budget):
+    """Up to ``budget`` steps of the working set: stops early at a step with candidates
+    (``w.cand``) or when no slot is active and the queue (this part of it) is used up.
+    Returns (w, steps run). With several devices every device runs the loop on its share
+    of the slots (the engine's batch split as in `engine.sharded`); the fates, the fate
+    grid and the loop's decisions are the same on all of them, and equal to the one-device
+    run."""
+    dyn, static = eqx.partition(sys, eqx.is_array)
+
+    def fn(w, sh, _, ax):
+        dyn, q, b = sh
+        return _local_advance(plan, eqx.combine(dyn, static), w, q, b, ax)
+
+    return _spmd(fn, w, (dyn, q, budget), ())
+
+
+@eqx.filter_jit
+def settle(plan: Plan, w: Work, q: Queue, last_try, mask, f):
+    """The host's verdicts on candidates: new ``last_try`` of every slot, and the slots
+    ``mask`` finished with fates ``f``."""
+    def fn(w, q, sl, ax):
+        last_try, mask, f = sl
+        w = w._replace(last_try=last_try, cand=jnp.zeros_like(w.cand))
+        return _finish(plan, w, q, mask, f, ax), jnp.zeros((), w.calls.dtype)
+
+    return _spmd(fn, w, q, (last_try, mask, f))[0]
+
+
+@eqx.filter_jit
+def window(w: Work, pick, H):
+    """The candidates' windows: the states at steps calls − H + 1 … calls (the last is the
+    current state), contact fractions and impacts averaged over the ring buffer."""
+    pos = (w.calls - H + 1 + jnp.arange(H - 1)) % H
+    pts = jnp.concatenate([w.hist[pick][:, pos], w.y[pick][:, None]], axis=1)
+    return pts, w.hist_c[pick].mean(axis=1), w.hist_i[pick].mean(axis=1)
