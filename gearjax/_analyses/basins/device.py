@@ -158,14 +158,35 @@ def _finish(plan: Plan, w: Work, q: Queue, mask, f, ax=None):
     return w._replace(slot=jnp.where(mask, -1, w.slot))
 
 
+#: finished slots per step up to which the claims run on a compacted list
+_FEW = 128
+
+
 def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
     """`_Runner.finished` on the device: record fates ``f`` of basin-grid points ``g``
     (−1: none), then claim as basin cells those of them and of their four neighbours whose
     fate is known and equal to every neighbour's. The basin cells of distinct grid points
-    are distinct, so the claims of one call never conflict with each other."""
+    are distinct, so the claims of one call never conflict with each other. Nothing to do
+    at a step where no grid point finished; a few of them: a compacted list."""
+    K = min(_FEW, g.shape[0])
+    n = jnp.sum(g >= 0)
+
+    def few(ops):
+        sel = jnp.nonzero(g >= 0, size=K, fill_value=0)[0]
+        return _claims(plan, ops, q, jnp.where(jnp.arange(K) < n, g[sel], -1), f[sel])
+
+    ops = (w.gfate, w.mark, w.codes[1], w.shared)
+    branch = jnp.where(n == 0, 0, jnp.where(n <= K, 1, 2))
+    gfate, mark, vals, shared = lax.switch(
+        branch, [lambda ops: ops, few, lambda ops: _claims(plan, ops, q, g, f)], ops)
+    return w._replace(gfate=gfate, mark=mark, codes=(w.codes[0], vals), shared=shared)
+
+
+def _claims(plan: Plan, ops, q: Queue, g, f):
+    gfate, mark, vals, shared = ops
     ny, nx = plan.topo
     G = ny * nx
-    gfate = w.gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(w.gfate.dtype), mode="drop")
+    gfate = gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(gfate.dtype), mode="drop")
     j, i = g // nx, g % nx
 
     def nb(dj, di):
@@ -174,8 +195,8 @@ def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
         return jnp.where(inside, jj * nx + ii, -1)
 
     c = jnp.concatenate([g, nb(0, 1), nb(0, -1), nb(1, 0), nb(-1, 0)])
-    pos = jnp.arange(c.shape[0], dtype=w.mark.dtype)
-    mark = w.mark.at[jnp.where(c >= 0, c, G)].set(pos, mode="drop")
+    pos = jnp.arange(c.shape[0], dtype=mark.dtype)
+    mark = mark.at[jnp.where(c >= 0, c, G)].set(pos, mode="drop")
     cc = jnp.where(c >= 0, c, 0)
     rep = (c >= 0) & (mark[cc] == pos)  # one entry per grid point
     fc = gfate[cc]
@@ -188,16 +209,15 @@ def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
         ok = ok & (~inside | (nbf == fc))
     flat = jnp.where(ok, q.cell_of[cc], -1)
     ok = ok & (flat >= 0)
-    keys, vals = w.codes
     cur = vals[jnp.where(ok, flat, 0)]
     cur_fate = jnp.where(cur > 0, (cur - 1) // 2, -1)
     cur_att = (cur > 0) & (cur % 2 == 1)
     conflict = (cur == _SHARED) | ((cur > 0) & (cur_fate != fc))
     new = jnp.where(cur_att, 1 + 2 * fc, 2 + 2 * fc)
     new = jnp.where(conflict, _SHARED, new).astype(vals.dtype)
-    shared = w.shared + jnp.sum(ok & conflict & (cur != _SHARED))
+    shared = shared + jnp.sum(ok & conflict & (cur != _SHARED))
     vals = vals.at[jnp.where(ok, flat, vals.shape[0])].set(new, mode="drop")
-    return w._replace(gfate=gfate, mark=mark, codes=(keys, vals), shared=shared)
+    return gfate, mark, vals, shared
 
 
 def _admit(plan: Plan, w: Work, q: Queue, before, may=True):
@@ -314,7 +334,9 @@ _PER_SLOT = ("y", "slot", "meshes", "last_try", "first_try", "run_f", "run_n", "
              "hist_i", "cand", "cells")
 
 
-def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, ax=None):
+def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, verdict, ax=None):
+    last_try, mask, f = verdict  # the host's verdicts on the last call's candidates
+    w = _finish(plan, w._replace(last_try=last_try), q, mask, f, ax)
     w = _admit_now(plan, w, q, ax)
     w = w._replace(cand=jnp.zeros_like(w.cand))
     go = _total(w.slot >= 0, ax) > 0
@@ -400,32 +422,21 @@ def _spmd(fn, w: Work, shared, slots):
 
 
 @eqx.filter_jit
-def advance(plan: Plan, sys, w: Work, q: Queue, budget):
-    """Up to ``budget`` steps of the working set: stops early at a step with candidates
-    (``w.cand``) or when no slot is active and the queue (this part of it) is used up.
-    Returns (w, steps run). With several devices every device runs the loop on its share
-    of the slots (the engine's batch split as in `engine.sharded`); the fates, the fate
-    grid and the loop's decisions are the same on all of them, and equal to the one-device
-    run."""
+def advance(plan: Plan, sys, w: Work, q: Queue, budget, verdict):
+    """The host's ``verdict`` on the last call's candidates applied — (new ``last_try`` of
+    every slot, the slots finished, their fates) — then up to ``budget`` steps of the
+    working set: stops early at a step with candidates (``w.cand``) or when no slot is
+    active and the queue (this part of it) is used up. Returns (w, steps run). With
+    several devices every device runs the loop on its share of the slots (the engine's
+    batch split as in `engine.sharded`); the fates, the fate grid and the loop's decisions
+    are the same on all of them, and equal to the one-device run."""
     dyn, static = eqx.partition(sys, eqx.is_array)
 
-    def fn(w, sh, _, ax):
+    def fn(w, sh, verdict, ax):
         dyn, q, b = sh
-        return _local_advance(plan, eqx.combine(dyn, static), w, q, b, ax)
+        return _local_advance(plan, eqx.combine(dyn, static), w, q, b, verdict, ax)
 
-    return _spmd(fn, w, (dyn, q, budget), ())
-
-
-@eqx.filter_jit
-def settle(plan: Plan, w: Work, q: Queue, last_try, mask, f):
-    """The host's verdicts on candidates: new ``last_try`` of every slot, and the slots
-    ``mask`` finished with fates ``f``."""
-    def fn(w, q, sl, ax):
-        last_try, mask, f = sl
-        w = w._replace(last_try=last_try, cand=jnp.zeros_like(w.cand))
-        return _finish(plan, w, q, mask, f, ax), jnp.zeros((), w.calls.dtype)
-
-    return _spmd(fn, w, q, (last_try, mask, f))[0]
+    return _spmd(fn, w, (dyn, q, budget), verdict)
 
 
 @eqx.filter_jit

@@ -409,6 +409,7 @@ class _DeviceRun:
         self.budget = full((), max(16, CALL_WORK // W) if not self.host_claims else
                            max(2, 8 * step), i64)
         self.seen = np.full(self.N, UNRESOLVED_FATE) if self.host_claims else None
+        self.verdict = None  # the host's verdicts, applied at the start of the next call
         self.done = 0
 
     def run(self):
@@ -435,7 +436,12 @@ class _DeviceRun:
         slot has finished."""
         rn, plan = self.rn, self.plan
         while True:
-            self.w, n = device.advance(plan, rn.sys, self.w, self.q, self.budget)
+            if self.verdict is None:
+                W = rn.cfg.batch
+                self.verdict = device.put_slots(
+                    (self.w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
+            self.w, n = device.advance(plan, rn.sys, self.w, self.q, self.budget, self.verdict)
+            self.verdict = None
             self._after()
             cand = np.asarray(self.w.cand)
             if cand.any():
@@ -510,10 +516,9 @@ class _DeviceRun:
         if len(rn.cat) != n_cat or self.host_claims:
             w = w._replace(codes=self._shared(_store(rn.codes)))
             self.q = self.q._replace(acodes=self._shared(_store(rn.acodes)))
-        sl = device.put_slots((jnp.asarray(last_try), jnp.asarray(mask), jnp.asarray(fv)),
-                              cfg.batch)
-        self.w = device.settle(plan, w, self.q, *sl)
-        self._after()
+        self.w = w
+        self.verdict = device.put_slots((jnp.asarray(last_try), jnp.asarray(mask),
+                                         jnp.asarray(fv)), cfg.batch)
 
 
 def _injective(cell_of):
