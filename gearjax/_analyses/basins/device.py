@@ -68,8 +68,8 @@ class Work(NamedTuple):
     hist_i: jax.Array  # (W, H)
     calls: jax.Array  # steps of the working set so far (its phase: calls mod r)
     nxt: jax.Array  # the next queue index to enter
-    fate: jax.Array  # (N,)
-    used: jax.Array  # (N,)
+    fate: jax.Array  # (N,) padded (to few compiled shapes)
+    used: jax.Array  # (N,) padded
     codes: tuple  # (keys | None, values): the basin cells' codes
     gfate: jax.Array  # (G,) the fate of every basin-grid point so far (topo), else (1,)
     mark: jax.Array  # (G,) scratch for de-duplicating claims
@@ -86,6 +86,7 @@ class Queue(NamedTuple):
     quick: jax.Array  # (Q,) bool
     gidx: jax.Array  # (N,) basin-grid point of every queue index (topo), else (1,)
     lo: jax.Array  # the first queue index held
+    hi: jax.Array  # one past the last (the rows of ``ics`` beyond are padding)
     total: jax.Array  # queue indices in all (N)
     acodes: tuple  # (keys | None, values): the attractor cells' codes
     cell_of: jax.Array  # (G,) the basin cell of each basin-grid point (topo), else (1,)
@@ -226,7 +227,7 @@ def _admit(plan: Plan, w: Work, q: Queue, before, may=True):
     taken on this device)."""
     free = w.slot < 0
     qi = w.nxt + before + jnp.cumsum(free) - 1
-    take = may & free & (qi < q.lo + q.ics.shape[0])
+    take = may & free & (qi < q.hi)
     rel = jnp.clip(qi - q.lo, 0, q.ics.shape[0] - 1)
     H = plan.n_keep
     first = jnp.where(q.quick[rel], H, max(H, plan.disc))
@@ -241,7 +242,7 @@ def _admit(plan: Plan, w: Work, q: Queue, before, may=True):
 
 def _taken(w, q, n_free, may):
     """Queue states entering when ``n_free`` slots are free in all."""
-    return jnp.where(may, jnp.clip(q.lo + q.ics.shape[0] - w.nxt, 0, n_free), 0)
+    return jnp.where(may, jnp.clip(q.hi - w.nxt, 0, n_free), 0)
 
 
 def _one_step(plan: Plan, sys, w: Work, q: Queue, ax=None):
@@ -362,9 +363,15 @@ def split_over(W: int) -> int:
 
 
 def _mesh(W):
+    """The mesh the program runs on: the devices it is split over — or, where several
+    devices exist but the working set is not split, the first alone (inside a shard_map,
+    so that the engine does not split the batch again within the loop); None with one
+    device or inside a caller's shard_map."""
     from jax.sharding import Mesh
 
-    return None if split_over(W) == 1 else Mesh(np.array(_engine.devices()), ("batch",))
+    if len(_engine.devices()) == 1 or _engine._inside_manual_mesh():
+        return None
+    return Mesh(np.array(_engine.devices()[:split_over(W)]), ("batch",))
 
 
 def _work_specs(w: Work):

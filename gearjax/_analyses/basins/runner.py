@@ -73,6 +73,7 @@ class _Runner:
         self.topo = topo
         self.cat = catalogue if catalogue is not None else _Catalogue()
         self.shared = 0
+        self.calls = self.steps = 0  # device calls and steps of the working set, all runs
         for a, e in enumerate(self.cat.items):
             self._register(a, e)
 
@@ -360,6 +361,7 @@ class _DeviceRun:
         self.rn, self.ics, self.progress = runner, ics, progress
         cfg, sys = runner.cfg, runner.sys
         self.N, d = ics.shape
+        self.Np = _pow2(self.N, 256)  # the device's records, padded: few compiled shapes
         W, H = cfg.batch, cfg.n_keep
         self.gidx = None if gidx is None else np.asarray(gidx, np.int64)
         self.quick = np.zeros(self.N, bool) if quick is None else np.asarray(quick, bool)
@@ -390,7 +392,7 @@ class _DeviceRun:
             run_n=full(W, 0, i64), hist=full((W, H, d), 0.0, dt),
             hist_c=full((W, H, 3), 0.0, dt), hist_i=full((W, H), 0.0, dt),
             calls=full((), 0, i64), nxt=full((), 0, i64),
-            fate=full(self.N, UNRESOLVED_FATE, i32), used=full(self.N, 0, i32),
+            fate=full(self.Np, UNRESOLVED_FATE, i32), used=full(self.Np, 0, i32),
             codes=_store(runner.codes),
             gfate=jnp.asarray(np.asarray(topo[1], i32)) if self.dev_claims else full(1, 0, i32),
             mark=full(G, 0, i32), shared=full((), 0, i64), done=full((), 0, i64),
@@ -398,18 +400,23 @@ class _DeviceRun:
         g, a = runner.grid, runner.agrid
         self.q = device.Queue(
             ics=full((1, d), 0.0, dt), quick=full(1, False, bool),
-            gidx=jnp.asarray(self.gidx) if self.dev_claims else full(1, 0, i64),
-            lo=full((), 0, i64), total=full((), self.N, i64), acodes=_store(runner.acodes),
+            gidx=jnp.asarray(np.pad(self.gidx, (0, self.Np - self.N))) if self.dev_claims
+            else full(1, 0, i64),
+            lo=full((), 0, i64), hi=full((), 0, i64), total=full((), self.N, i64), acodes=_store(runner.acodes),
             cell_of=jnp.asarray(np.asarray(topo[2], i64)) if self.dev_claims else full(1, 0, i64),
             g_lo=jnp.asarray(np.asarray(g.lo, dt)), g_h=jnp.asarray(np.asarray(g.h, dt)),
             g_n=jnp.asarray(np.asarray(g.n, i64)), a_lo=jnp.asarray(np.asarray(a.lo, dt)),
             a_h=jnp.asarray(np.asarray(a.h, dt)), a_n=jnp.asarray(np.asarray(a.n, i64)))
         self.w = device.put_work(self.w)
+        # the system's arrays placed once as the program reads them (not copied every call)
+        dyn, static = eqx.partition(sys, eqx.is_array)
+        self.sys = eqx.combine(device.put_shared(dyn, W), static)
         self.q = device.put_shared(self.q, W)
         self.budget = full((), max(16, CALL_WORK // W) if not self.host_claims else
                            max(2, 8 * step), i64)
         self.seen = np.full(self.N, UNRESOLVED_FATE) if self.host_claims else None
         self.verdict = None  # the host's verdicts, applied at the start of the next call
+        self.stats = [0, 0]  # device calls, steps
         self.done = 0
 
     def run(self):
@@ -418,18 +425,22 @@ class _DeviceRun:
             return np.zeros(0, int), np.zeros(0, int)
         for lo in range(0, N, QUEUE_CHUNK):
             hi = min(N, lo + QUEUE_CHUNK)
-            part = device.put_shared((jnp.asarray(self.ics[lo:hi]),
-                                      jnp.asarray(self.quick[lo:hi]),
-                                      jnp.asarray(np.int64(lo))), self.rn.cfg.batch)
-            self.q = self.q._replace(ics=part[0], quick=part[1], lo=part[2])
+            rows = _pow2(hi - lo, 256)
+            part = device.put_shared((jnp.asarray(np.pad(self.ics[lo:hi], ((0, rows - hi + lo), (0, 0)))),
+                                      jnp.asarray(np.pad(self.quick[lo:hi], (0, rows - hi + lo))),
+                                      jnp.asarray(np.int64(lo)), jnp.asarray(np.int64(hi))),
+                                     self.rn.cfg.batch)
+            self.q = self.q._replace(ics=part[0], quick=part[1], lo=part[2], hi=part[3])
             self._part(hi)
         w = self.w
         rn = self.rn
         rn.shared += int(w.shared)
+        rn.calls += self.stats[0]
+        rn.steps += self.stats[1]
         if self.dev_claims:
             rn.codes = np.array(w.codes[1])
             rn.topo[1][:] = np.asarray(w.gfate)
-        return np.asarray(w.fate).astype(int), np.asarray(w.used).astype(int)
+        return (np.asarray(w.fate)[:N].astype(int), np.asarray(w.used)[:N].astype(int))
 
     def _part(self, hi):
         """Run until the queue up to index ``hi`` has entered and, for the last part, every
@@ -440,8 +451,10 @@ class _DeviceRun:
                 W = rn.cfg.batch
                 self.verdict = device.put_slots(
                     (self.w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
-            self.w, n = device.advance(plan, rn.sys, self.w, self.q, self.budget, self.verdict)
+            self.w, n = device.advance(plan, self.sys, self.w, self.q, self.budget, self.verdict)
             self.verdict = None
+            self.stats[0] += 1
+            self.stats[1] += int(n)
             self._after()
             cand = np.asarray(self.w.cand)
             if cand.any():
@@ -469,7 +482,7 @@ class _DeviceRun:
             self.progress.step(done - self.done)
         self.done = done
         if self.host_claims:
-            fate = np.asarray(self.w.fate)
+            fate = np.asarray(self.w.fate)[:self.N]
             new = np.nonzero(fate != self.seen)[0]
             if len(new):
                 self.seen[new] = fate[new]
@@ -490,7 +503,10 @@ class _DeviceRun:
         key = np.where(cells[sl] >= 0, cells[sl], -2 - np.arange(len(sl)))
         _, first = np.unique(key, return_index=True)
         pick = np.union1d(sl[np.sort(first)][:256], np.nonzero(over)[0])
-        last_try[pick] = meshes[pick]
+        # the candidates of one cell are tried together: its representative's verdict
+        # stands for them (they stop on its attractor's cells, or wait as it does)
+        tried = np.union1d(sl[np.isin(key, key[np.sort(first)][:256])], pick)
+        last_try[tried] = meshes[tried]
         padded = np.zeros(_pow2(len(pick)), np.int64)
         padded[:len(pick)] = pick
         pts, cs, im = (np.asarray(a)[:len(pick)] for a in device.window(w, jnp.asarray(padded), H))
