@@ -163,3 +163,16 @@ def result_attrs(kind: str, system, *, complete: bool = True, prepared=None, **a
     desc = system if isinstance(system, str) else describe(system)
     return {"kind": kind, "system": desc, "state": state, "gearjax": version(),
             "complete": int(complete), **attrs}
+
+
+def check_step_tol(step_tol):
+    """``step_tol``: None or a positive finite number (the automatic fixed step's target)."""
+    import math
+
+    if step_tol is None:
+        return None
+    if isinstance(step_tol, bool) or not isinstance(step_tol, (int, float, np.floating)) or \
+            not math.isfinite(float(step_tol)) or not step_tol > 0:
+        raise ValueError(f"step_tol must be None (the system's own solver) or a positive number "
+                         f"(relative accuracy of the period map), got {step_tol!r}")
+    return float(step_tol)

@@ -28,7 +28,7 @@ from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _che
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
-from .common import initial_states, result_attrs
+from .common import check_step_tol, initial_states, result_attrs
 from .._core.engine import _pow2ceil
 from .._systems.base import as_system, with_parameter
 
@@ -44,6 +44,22 @@ def _grid_states(grid):
     vlo, vhi, nv = _axis("grid v", grid[1])
     X, V = np.meshgrid(np.linspace(xlo, xhi, nx), np.linspace(vlo, vhi, nv))
     return np.stack([X.ravel(), V.ravel()], 1)
+
+
+def _fixed_step_of_values(systems, arr, step_tol):
+    """The automatic fixed step (`auto_fixed_step`) for the systems of every value: chosen
+    at the first and the last value, the larger step count for all. (systems, note)."""
+    from .._systems.forced import auto_fixed_step, _with_steps
+
+    check_step_tol(step_tol)
+    first, note = auto_fixed_step(systems[0], arr, step_tol)
+    if first is systems[0]:
+        return systems, note
+    last, note_l = auto_fixed_step(systems[-1], arr, step_tol)
+    if last is systems[-1]:  # the target not met at the last value: adaptive for all
+        return systems, note_l
+    N = max(first.steps_per_period, last.steps_per_period)
+    return [_with_steps(s, N) for s in systems], (note if N == first.steps_per_period else note_l)
 
 
 def _initial_states(sys0, ics, grid, rng_seed):
@@ -116,7 +132,7 @@ def _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts):
     cat = _Catalogue.from_json(cat_json)
     if not len(seed_pts):
         return cat.items
-    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg, cat)
+    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg, cat, capacity=len(arr))
     seed_pts = np.asarray(seed_pts).reshape(len(seed_pts), -1)
     runner.run(seed_pts, quick=np.ones(len(seed_pts), bool))
     return runner.cat.items
@@ -147,7 +163,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
                      max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
                      n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
                      chaos_steps: int = 256, lyapunov_meshes: int = 512, rng_seed: int = 0,
-                     progress: bool = False, client=None):
+                     progress: bool = False, client=None, step_tol: float | None = 1e-9):
     """Find the attractors of ``system`` at every value of ``param`` and follow them across
     the values: births, deaths, coexistence and basin fractions.
 
@@ -166,6 +182,10 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
       divided by max(1, the extent of the two sets) (state units, b for a gear model).
     - the rest: as for `gj.basin_fractions` (the finding of attractors at one value), and
       ``amplitude_meshes``: the window of the DTE amplitude of non-periodic attractors.
+    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
+      accuracy target of the automatic fixed step (chosen at the first and the last value,
+      the larger count serving all; see `gj.basins`; None: the adaptive solver). The
+      choice is in the attrs (``integrator``).
     - ``client``: a ``dask.distributed.Client``: the first wave of every value runs on the
       cluster's workers (see below), with the same results as a local run.
 
@@ -204,6 +224,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
 
         check_client(client)
     systems = [as_system(m, solver) for m in models]
+    systems, integrator = _fixed_step_of_values(systems, arr, step_tol)
     track = _Tracker(vals, len(arr), seeds, match_distance, amplitude_meshes)
     bar = _Progress(len(vals), f"track {param}", progress)
     complete = True
@@ -346,6 +367,7 @@ def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, comp
                                   "ic": np.arange(B), **_ic_coords(arr)})
     ds.attrs.update(result_attrs(
         "tracking", system, complete=complete, param=param, events=json.dumps(events),
+        **({"integrator": integrator} if integrator else {}),
         n_ics=int(B), settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
         units="x, v and amplitude nondimensional (units of b) for a gear model"))
     return ds

@@ -802,6 +802,16 @@ def _iterate_one(model, y0, start, n, last_only, solver):
     return f(dyn, y0, start, jnp.asarray(0) if n_static is not None else n)
 
 
+def _one_mesh(tab: _Tables, model: Model, y, k, solver: Solver):
+    """One mesh of a batch (B, 2) from mesh k with tables made once elsewhere (a loop of
+    many calls builds them outside the loop): (y_next, NaN after a failure; status;
+    contact fractions (B, 3); impacts (B,)) — the numbers of `_iterate` with n = 1."""
+    bs = y.shape[:-1]
+    y1, _, acc, imp, ovf = _mesh_exact(tab, model, y, k, jnp.full(bs, FORWARD), solver.max_kinks)
+    status = _update_status(jnp.full(bs, OK), y1, ovf, solver.bound)
+    return jnp.where((status == OK)[..., None], y1, jnp.nan), status, acc / model.T, imp
+
+
 def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None, n_sub=None):
     """``n_skip`` meshes (may be traced) and then ``n_keep`` recorded ones, for a batch of
     states (B, 2), exact switch, in *one* loop (one copy of the mesh step to compile, where

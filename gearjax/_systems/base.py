@@ -158,6 +158,14 @@ class AbstractSystem(eqx.Module):
         y1, st, _, _ = self.block_stats(y, k0, n)
         return y1, st
 
+    def stepper(self):
+        """``(prep, fn)`` for a loop of many single steps of a batch (the basins' device
+        program): ``prep`` is computed once before the loop, ``fn(prep, y, k)`` is one step
+        of states (B, d) from step index k with the results of ``block_stats(y, k, 1)``.
+        Default: nothing to prepare, ``block_stats``. A subclass whose step needs tables
+        (the gear engine's) builds them in ``prep``."""
+        return None, lambda _, y, k: self.block_stats(y, k, 1)
+
     def block_stats(self, y, k0, n):
         """`block` plus contact fractions (…, 3) and impacts (…) over the n steps (NaN and
         0 for a system without contact states). Default: ``step`` in a loop per state."""

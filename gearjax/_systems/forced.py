@@ -184,12 +184,13 @@ def _solve(system, t0, t1, y0, event=None):
         adjoint=diffrax.ForwardMode(), event=event)
 
 
-def _fixed_period(system, y, t0):
+def _fixed_period(system, y, t0, N=None):
     """N fixed steps of Dopri8 (diffrax's tableau) over one period: a plain loop, without
     the step-size and output machinery of an adaptive solve, which dominates the cost of a
-    cheap field under vmap (about 50x)."""
+    cheap field under vmap (about 50x). ``N``: the system's ``steps_per_period``, or a
+    traced count (one compiled program for every N: the automatic choice's search)."""
     tab = diffrax.Dopri8.tableau
-    N = system.steps_per_period
+    N = system.steps_per_period if N is None else N
     h = system.period / N
     c = [float(ci) for ci in tab.c]
     a = [[float(x) for x in row] for row in tab.a_lower]
@@ -258,3 +259,96 @@ def _period_map(system: ForcedSystem, y, k):
     t, y1, n, bad = lax.while_loop(cond, body, (t0, y, jnp.asarray(0), jnp.asarray(False)))
     status = jnp.where(bad, NONFINITE, jnp.where(t < t1, EVENT_OVERFLOW, OK))
     return y1, status
+
+
+# ---------------------------------------------------------------------------------------
+# The automatic fixed step
+# ---------------------------------------------------------------------------------------
+#: the step counts tried, each twice the last
+_AUTO_FIRST, _AUTO_LAST = 8, 2048
+
+
+@eqx.filter_jit
+def _fixed_maps(system, y, t0, N):
+    """The period map of states y (B, d) from t0 with N and with 2N fixed steps (N traced)."""
+    one = jax.vmap(lambda yy: (_fixed_period(system, yy, t0, N), _fixed_period(system, yy, t0, 2 * N)))
+    return one(y)
+
+
+@eqx.filter_jit
+def _adaptive_maps(system, y, t0):
+    return jax.vmap(lambda yy: _period_map(system, yy, jnp.zeros((), int))[0])(y)
+
+
+def _with_steps(system, N):
+    """The system with ``steps_per_period = N`` (a static field: a new instance)."""
+    import dataclasses
+
+    return dataclasses.replace(system, steps_per_period=int(N))
+
+
+def auto_fixed_step(system, states, tol: float | None = 1e-9, periods: int = 4,
+                    sample: int = 64):
+    """The fastest accurate integrator for a batch analysis of a `ForcedSystem`: for a
+    smooth field without ``steps_per_period``, the smallest N (8, 16, …, 2048) of fixed
+    Dopri8 steps per period whose period map differs from that of 2N steps by at most
+    ``tol`` · max(1, |y|) (step doubling: the difference estimates N's error, which falls
+    as N⁻⁸) on up to ``sample`` of the ``states`` and their images over ``periods``
+    periods; then checked against the adaptive solver (rtol 1e-10) on a few of them.
+
+    Returns (system, note): the system with ``steps_per_period = N`` and a note saying so,
+    or the system unchanged and a note why — switches given (a fixed step would cross a
+    kink), ``steps_per_period`` set already, ``tol`` None (off), or the target not met
+    (the adaptive solver is kept, never a step count that misses the target). Any other
+    system comes back unchanged with note None."""
+    if not isinstance(system, ForcedSystem):
+        return system, None
+    if tol is None:
+        return system, "adaptive (automatic fixed step off: step_tol=None)"
+    if system.steps_per_period is not None:
+        return system, f"fixed, {system.steps_per_period} Dopri8 steps per period (the system's own)"
+    if system.switches:
+        return system, (f"adaptive (Dopri8, rtol {system.rtol:g}, events): {len(system.switches)} "
+                        "switching surface(s), which a fixed step would cross")
+    import numpy as np
+
+    y = np.asarray(states, float).reshape(-1, np.shape(states)[-1])
+    y = y[np.all(np.isfinite(y), axis=1)]
+    if not len(y):
+        return system, "adaptive (no finite state to choose a fixed step from)"
+    pick = np.random.default_rng(0).choice(len(y), min(sample, len(y)), replace=False)
+    y = jnp.asarray(y[np.sort(pick)])
+    t0 = jnp.zeros((), y.dtype)
+    N, worst = _AUTO_FIRST, np.inf
+    while N <= _AUTO_LAST:
+        yy, worst = y, 0.0
+        for j in range(periods):
+            a, b = _fixed_maps(system, yy, t0 + j * system.period, jnp.asarray(N))
+            a, b = np.asarray(a), np.asarray(b)
+            ok = np.all(np.isfinite(a), 1) & np.all(np.isfinite(b), 1) & \
+                (np.max(np.abs(b), 1) < system.bound)
+            if np.any(ok):
+                err = np.max(np.abs(a[ok] - b[ok]), 1) / np.maximum(1.0, np.max(np.abs(b[ok]), 1))
+                worst = max(worst, float(err.max()))
+            yy = jnp.asarray(np.where(ok[:, None], b, np.asarray(yy)))
+        if worst <= tol:
+            break
+        N *= 2
+    if N > _AUTO_LAST:
+        return system, (f"adaptive (Dopri8, rtol {system.rtol:g}): no fixed step count up to "
+                        f"{_AUTO_LAST} per period met step_tol {tol:g} (the difference of "
+                        f"{_AUTO_LAST // 2} and {_AUTO_LAST} steps was {worst:.2g})")
+    fixed = _with_steps(system, N)
+    # the adaptive solver as an independent check, on a few states
+    few = y[:8]
+    ref = np.asarray(_adaptive_maps(system, few, t0))
+    got = np.asarray(_fixed_maps(fixed, few, t0, jnp.asarray(N))[0])
+    ok = np.all(np.isfinite(ref), 1) & np.all(np.isfinite(got), 1)
+    dev = float(np.max(np.abs(ref[ok] - got[ok]) / np.maximum(1.0, np.abs(ref[ok])))) if ok.any() \
+        else 0.0
+    if dev > max(100 * tol, 1e3 * system.rtol):
+        return system, (f"adaptive (Dopri8, rtol {system.rtol:g}): {N} fixed steps per period "
+                        f"passed step doubling but differ from the adaptive solver by {dev:.2g}")
+    return fixed, (f"fixed, {N} Dopri8 steps per period (chosen automatically: step doubling "
+                   f"{worst:.2g} <= step_tol {tol:g} on {len(y)} states over {periods} periods; "
+                   f"{dev:.2g} from the adaptive solver)")

@@ -109,6 +109,15 @@ class GearSystem(AbstractSystem):
                               True, self.solver)
         return it.y, it.status, it.contact, it.impacts
 
+    def stepper(self):
+        """The engine's coefficient tables once, then one exact mesh per call (the numbers
+        of ``block_stats(y, k, 1)``); the smoothed switch: the default."""
+        if self.solver.switch != "exact":
+            return super().stepper()
+        model, solver = self.model, self.solver
+        tab = _engine._tables(model, solver.substeps)
+        return tab, lambda tab, y, k: _engine._one_mesh(tab, model, y, k, solver)
+
     def section_points(self, y, first, n_keep: int, step: int):
         y = jnp.where(jnp.isfinite(y), y, 0.0)
         if step == 1:

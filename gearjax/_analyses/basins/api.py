@@ -16,7 +16,8 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
-from ..common import ChunkStore, initial_states, result_attrs
+from ..common import ChunkStore, check_step_tol, initial_states, result_attrs
+from ..._systems.forced import auto_fixed_step
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
 from .catalogue import _Catalogue
 from .runner import _Runner, _check_choice, _check_section, _phases, _settings
@@ -58,7 +59,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
            margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
            entropy_box: int = 5, cell_steps: int | None = None, attractor_cell: float = 0.01,
            directory=None, chunk: int | None = None, progress: bool = False, client=None,
-           plane=(0, 1), fixed=None):
+           plane=(0, 1), fixed=None, step_tol: float | None = 1e-9):
     """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``
     — or on a 2-d slice of a d-dimensional state space.
 
@@ -100,6 +101,13 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     - ``client``: a ``dask.distributed.Client`` (brute force only): the chunks after the
       first run on the cluster's workers, with the same results as here (see
       docs/scaling.md).
+    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
+      accuracy target of the automatic fixed step: the smallest count of fixed Dopri8
+      steps per period (8, 16, … 2048) whose period map agrees with twice as many steps to
+      ``step_tol`` · max(1, |y|) on a sample of the grid states and their images, checked
+      against the adaptive solver; where none does, or the field has switches, the
+      adaptive solver is kept. The choice is in the attrs (``integrator``). None: the
+      system's own solver.
 
     **Returns:** an ``xarray.Dataset``: ``basin`` (v, x), the attractor index of each grid
     point (−1 diverged, −2 unresolved); ``steps`` (v, x), section steps integrated; per
@@ -118,6 +126,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     sys = as_system(system, solver)
     d = 2 if sys.dim is None else int(sys.dim)
     plane, base = _slice(sys, d, plane, fixed)
+    check_step_tol(step_tol)
     _check_basins(sys, d, method, section, margin, client)
     xs = np.linspace(*x)
     vs = np.linspace(*v)
@@ -133,6 +142,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     X, V = np.meshgrid(xs, vs)
     ics = np.repeat(base[None], X.size, axis=0)
     ics[:, plane[0]], ics[:, plane[1]] = X.ravel(), V.ravel()
+    sys, integrator = auto_fixed_step(sys, ics, step_tol)
     shape = (len(vs), len(xs))
     settings = {"method": method, "section": section, "x": list(x), "v": list(v),
                 **({"plane": list(plane), "fixed": base.tolist()} if d > 2 else {}),
@@ -155,6 +165,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
                   cat, settings, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
+    if integrator:
+        ds.attrs["integrator"] = integrator
     ds.attrs["wall_time_s"] = wall
     return ds
 
@@ -493,10 +505,12 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
                     solver: Solver | None = None, batch: int | None = None,
                     max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
                     n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
-                    chaos_steps: int = 256, lyapunov_meshes: int = 512):
+                    chaos_steps: int = 256, lyapunov_meshes: int = 512,
+                    step_tol: float | None = 1e-9):
     """Monte Carlo basin fractions from arbitrary initial states ``ics`` (B, 2) at the start
     of mesh ``start``, by the same early-stopping brute force as `basins` (fate grid of
-    ``cell``-sized cells over the states' bounding box, doubled).
+    ``cell``-sized cells over the states' bounding box, doubled). ``step_tol``: the
+    automatic fixed step of a smooth `gj.ForcedSystem`, as in `basins`.
 
     **Returns:** an ``xarray.Dataset``: ``fate`` (ic) (attractor index, −1 diverged, −2
     unresolved), per attractor ``label``, ``fraction`` and ``fraction_error`` (the
@@ -508,6 +522,7 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     sys = as_system(system, solver)
     arr = initial_states(ics, sys, finite=True)
     d = arr.shape[1]
+    sys, integrator = auto_fixed_step(sys, arr, check_step_tol(step_tol))
     if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
         raise ValueError(f"cell must be a positive number (state units), got {cell!r}")
     _check_section(sys, section, "brute")
@@ -535,5 +550,6 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
                "section": section, "start": int(start), "r": int(sys.r),
                "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
                "unresolved_fraction": fu, "shared_cells": int(runner.shared),
-               "settings": json.dumps(dataclasses.asdict(cfg)), "catalogue": cat.to_json()})
+               "settings": json.dumps(dataclasses.asdict(cfg)), "catalogue": cat.to_json(),
+               **({"integrator": integrator} if integrator else {})})
     return ds

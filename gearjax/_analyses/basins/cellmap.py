@@ -98,13 +98,8 @@ def _cell_map(runner: _Runner, xs, vs, cell_steps):
 
 
 def _map_states(runner, states, k0, step):
-    out_y, out_s = [], []
-    W = runner.cfg.batch
-    for a in range(0, len(states), W):
-        y1, st, _, _ = runner._call(states[a:a + W], k0, step)
-        out_y.append(y1)
-        out_s.append(st)
-    return np.concatenate(out_y), np.concatenate(out_s)
+    """Images of states over ``step`` steps, in the runner's device program."""
+    return runner.map_states(states, k0, step)
 
 
 def _run_at_phase(runner, states, ph):

@@ -88,6 +88,7 @@ class Queue(NamedTuple):
     lo: jax.Array  # the first queue index held
     hi: jax.Array  # one past the last (the rows of ``ics`` beyond are padding)
     total: jax.Array  # queue indices in all (N)
+    mode: jax.Array  # 0: the brute force; 1: only step the working set (cell mapping's images)
     acodes: tuple  # (keys | None, values): the attractor cells' codes
     cell_of: jax.Array  # (G,) the basin cell of each basin-grid point (topo), else (1,)
     g_lo: jax.Array
@@ -245,7 +246,7 @@ def _taken(w, q, n_free, may):
     return jnp.where(may, jnp.clip(q.hi - w.nxt, 0, n_free), 0)
 
 
-def _one_step(plan: Plan, sys, w: Work, q: Queue, ax=None):
+def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None):
     """One step of the working set, its lookup and stop rules at a section step, the
     candidates; then (unless there are candidates) the refill for the next step. One
     collective per step with several devices: the finished slots and three counts of
@@ -257,7 +258,8 @@ def _one_step(plan: Plan, sys, w: Work, q: Queue, ax=None):
     cyc = w.calls % plan.r
     hpos = w.calls % H
     hist = lax.dynamic_update_index_in_dim(w.hist, w.y, hpos, axis=1)
-    y1, st, c1, i1 = sys.block_stats(jnp.where(act[:, None], w.y, 0.0), plan.start + cyc, 1)
+    prep, step = stepper
+    y1, st, c1, i1 = step(prep, jnp.where(act[:, None], w.y, 0.0), plan.start + cyc)
     hist_c = lax.dynamic_update_index_in_dim(w.hist_c, c1.astype(w.hist_c.dtype), hpos, axis=1)
     hist_i = lax.dynamic_update_index_in_dim(w.hist_i, i1.astype(w.hist_i.dtype), hpos, axis=1)
     w = w._replace(hist=hist, hist_c=hist_c, hist_i=hist_i, calls=w.calls + 1,
@@ -285,14 +287,15 @@ def _one_step(plan: Plan, sys, w: Work, q: Queue, ax=None):
     w = w._replace(run_n=jnp.where(on, run_n, w.run_n),
                    run_f=jnp.where(on, jnp.where(known, f_now, -9), w.run_f))
     need = jnp.where(is_att, plan.n_att, plan.n_bas)
-    stop = on & act & known & (w.run_n >= need)
+    look = q.mode == 0
+    stop = look & on & act & known & (w.run_n >= need)
     fin = failed | stop
     slot = jnp.where(fin, -1, w.slot)
     # candidates: a whole window unstopped since the last try, or out of meshes
     act = slot >= 0
     wait = jnp.where(w.nxt < q.total, plan.disc, max(H, plan.disc // 4))
     over = act & (w.meshes >= plan.max_m)
-    cand = on & ((act & (w.meshes >= w.first_try)
+    cand = look & on & ((act & (w.meshes >= w.first_try)
                   & ((w.last_try == 0) | (w.meshes - w.last_try >= wait))) | over)
     # the one exchange: (queue index, fate, steps) of the finished slots, and the counts
     mine = jnp.stack([jnp.where(fin, w.slot, N), jnp.where(failed, -1, f_now).astype(w.slot.dtype),
@@ -341,6 +344,7 @@ def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, verdict, ax=None)
     w = _admit_now(plan, w, q, ax)
     w = w._replace(cand=jnp.zeros_like(w.cand))
     go = _total(w.slot >= 0, ax) > 0
+    stepper = sys.stepper()  # its tables made once, before the loop
 
     def cond(c):
         w, n, go = c
@@ -348,7 +352,7 @@ def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, verdict, ax=None)
 
     def body(c):
         w, n, _ = c
-        w, go = _one_step(plan, sys, w, q, ax)
+        w, go = _one_step(plan, stepper, w, q, ax)
         return w, n + 1, go
 
     w, n, _ = lax.while_loop(cond, body, (w, jnp.zeros((), budget.dtype), go))

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._core import validate as _validate
-from ..._core.engine import OK
+from ..._core.engine import DIVERGED, OK
 from ..sections import Section, classify_section
 from ..._systems.base import AbstractSystem
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid, _claim
@@ -56,8 +56,13 @@ class _Runner:
     """Runs batches of initial conditions through the early-stopping brute force, sharing
     one fate grid and one catalogue."""
 
-    def __init__(self, sys: AbstractSystem, grid: _Grid, cfg: _Settings, catalogue=None, topo=None):
+    def __init__(self, sys: AbstractSystem, grid: _Grid, cfg: _Settings, catalogue=None, topo=None,
+                 capacity=None):
         self.sys, self.grid, self.cfg = sys, grid, cfg
+        # the states one run holds at most, for the device's record shapes (one compiled
+        # program for every run of this runner: a basin grid's chunks, redo, cell map)
+        self.capacity = capacity if capacity is not None else (
+            math.prod(topo[0]) if topo is not None else 0)
         self.r = sys.r
         self.step = sys.section_step(cfg.section)
         self.P = grid.phases
@@ -104,6 +109,13 @@ class _Runner:
             out_p.append(pts)
             out_s.append(st)
         return np.concatenate(out_p), np.concatenate(out_s)
+
+    def map_states(self, states, k0, n):
+        """States (M, d) at step index k0 mapped ``n`` steps: (states, status), NaN and
+        DIVERGED for a failed one. Runs in the device program of `run` (its stepping mode:
+        no lookups, no stops), so cell mapping compiles no engine program of its own."""
+        return _DeviceRun(self, np.zeros((0, self.grid.lo.__len__())), None, None, None).map(
+            np.asarray(states, float), int(k0), int(n))
 
     # -- the catalogue ------------------------------------------------------------------
     def _register(self, a, e):
@@ -361,16 +373,20 @@ class _DeviceRun:
         self.rn, self.ics, self.progress = runner, ics, progress
         cfg, sys = runner.cfg, runner.sys
         self.N, d = ics.shape
-        self.Np = _pow2(self.N, 256)  # the device's records, padded: few compiled shapes
+        # the device's records, padded: one compiled shape for every run of the runner
+        self.Np = _pow2(max(self.N, runner.capacity), 256)
         W, H = cfg.batch, cfg.n_keep
         self.gidx = None if gidx is None else np.asarray(gidx, np.int64)
         self.quick = np.zeros(self.N, bool) if quick is None else np.asarray(quick, bool)
-        topo = runner.topo if self.gidx is not None else None
+        topo = runner.topo
         # interior cells are claimed on the device where the codes are dense and every
-        # basin-grid point has a cell of its own; otherwise here, after each call
+        # basin-grid point has a cell of its own; otherwise here, after each call. A run
+        # without grid points (gidx None) claims nothing, in the same program.
+        if topo is not None and not hasattr(runner, "_injective"):
+            runner._injective = _injective(topo[2])
         self.dev_claims = topo is not None and isinstance(runner.codes, np.ndarray) and \
-            _injective(topo[2])
-        self.host_claims = topo is not None and not self.dev_claims
+            runner._injective
+        self.host_claims = topo is not None and not self.dev_claims and self.gidx is not None
         step = runner.step
         self.plan = device.Plan(
             r=int(runner.r), step=int(step), start=int(cfg.start), phases=int(runner.P),
@@ -399,10 +415,14 @@ class _DeviceRun:
             cand=full(W, False, bool), cells=full(W, -1, i64))
         g, a = runner.grid, runner.agrid
         self.q = device.Queue(
-            ics=full((1, d), 0.0, dt), quick=full(1, False, bool),
-            gidx=jnp.asarray(np.pad(self.gidx, (0, self.Np - self.N))) if self.dev_claims
+            ics=full((min(QUEUE_CHUNK, self.Np), d), 0.0, dt),
+            quick=full(min(QUEUE_CHUNK, self.Np), False, bool),
+            gidx=jnp.asarray(np.pad(self.gidx if self.gidx is not None else
+                                    np.full(self.N, -1, np.int64), (0, self.Np - self.N),
+                                    constant_values=-1)) if self.dev_claims
             else full(1, 0, i64),
-            lo=full((), 0, i64), hi=full((), 0, i64), total=full((), self.N, i64), acodes=_store(runner.acodes),
+            lo=full((), 0, i64), hi=full((), 0, i64), total=full((), self.N, i64),
+            mode=full((), 0, i64), acodes=_store(runner.acodes),
             cell_of=jnp.asarray(np.asarray(topo[2], i64)) if self.dev_claims else full(1, 0, i64),
             g_lo=jnp.asarray(np.asarray(g.lo, dt)), g_h=jnp.asarray(np.asarray(g.h, dt)),
             g_n=jnp.asarray(np.asarray(g.n, i64)), a_lo=jnp.asarray(np.asarray(a.lo, dt)),
@@ -412,8 +432,8 @@ class _DeviceRun:
         dyn, static = eqx.partition(sys, eqx.is_array)
         self.sys = eqx.combine(device.put_shared(dyn, W), static)
         self.q = device.put_shared(self.q, W)
-        self.budget = full((), max(16, CALL_WORK // W) if not self.host_claims else
-                           max(2, 8 * step), i64)
+        self.budget = self._shared(full((), max(16, CALL_WORK // W) if not self.host_claims else
+                           max(2, 8 * step), i64))
         self.seen = np.full(self.N, UNRESOLVED_FATE) if self.host_claims else None
         self.verdict = None  # the host's verdicts, applied at the start of the next call
         self.stats = [0, 0]  # device calls, steps
@@ -425,7 +445,7 @@ class _DeviceRun:
             return np.zeros(0, int), np.zeros(0, int)
         for lo in range(0, N, QUEUE_CHUNK):
             hi = min(N, lo + QUEUE_CHUNK)
-            rows = _pow2(hi - lo, 256)
+            rows = min(QUEUE_CHUNK, self.Np)
             part = device.put_shared((jnp.asarray(np.pad(self.ics[lo:hi], ((0, rows - hi + lo), (0, 0)))),
                                       jnp.asarray(np.pad(self.quick[lo:hi], (0, rows - hi + lo))),
                                       jnp.asarray(np.int64(lo)), jnp.asarray(np.int64(hi))),
@@ -441,6 +461,31 @@ class _DeviceRun:
             rn.codes = np.array(w.codes[1])
             rn.topo[1][:] = np.asarray(w.gfate)
         return (np.asarray(w.fate)[:N].astype(int), np.asarray(w.used)[:N].astype(int))
+
+    def map(self, states, k0, n):
+        """`_Runner.map_states` in slices of the working shape."""
+        rn, plan = self.rn, self.plan
+        W = rn.cfg.batch
+        q = self.q._replace(mode=self._shared(jnp.asarray(np.int64(1))))
+        budget = self._shared(jnp.asarray(np.int64(n)))
+        calls = self._shared(jnp.asarray(np.int64((k0 - plan.start) % plan.r)))
+        out_y, out_s = [], []
+        for a in range(0, len(states), W):
+            part = states[a:a + W]
+            y = np.zeros((W, part.shape[1]))
+            y[:len(part)] = part
+            slot = np.full(W, -1, np.int64)
+            slot[:len(part)] = np.arange(len(part))
+            w = self.w._replace(y=device.put_slots(jnp.asarray(y), W),
+                                slot=device.put_slots(jnp.asarray(slot), W), calls=calls)
+            verdict = device.put_slots((w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
+            w, _ = device.advance(plan, self.sys, w, q, budget, verdict)
+            ok = np.asarray(w.slot)[:len(part)] >= 0
+            y1 = np.array(w.y)[:len(part)]
+            y1[~ok] = np.nan
+            out_y.append(y1)
+            out_s.append(np.where(ok, OK, DIVERGED))
+        return np.concatenate(out_y), np.concatenate(out_s)
 
     def _part(self, hi):
         """Run until the queue up to index ``hi`` has entered and, for the last part, every
