@@ -244,7 +244,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     return _dataset(xr, system, param, vals[: len(track.rows)], arr, track.rows, track.events,
                     track.next_gid, cfg,
                     dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
-                         amplitude_meshes=int(amplitude_meshes)), complete)
+                         amplitude_meshes=int(amplitude_meshes)), complete, integrator)
 
 
 def _check_tracking(seeds, match_distance, cell):
@@ -326,7 +326,8 @@ class _Tracker:
         self.prev_label = {g: r["label"] for g, r in row.items()}
 
 
-def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, complete):
+def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, complete,
+             integrator=None):
     import dataclasses
 
     P, A = len(vals), n_att

@@ -63,16 +63,15 @@ class Work(NamedTuple):
     first_try: jax.Array
     run_f: jax.Array
     run_n: jax.Array
-    hist: jax.Array  # (W, H, d)
-    hist_c: jax.Array  # (W, H, 3)
-    hist_i: jax.Array  # (W, H)
+    hist: jax.Array  # (H, W, d): the ring buffer, step-major (one contiguous write a step)
+    hist_c: jax.Array  # (H, W, 3)
+    hist_i: jax.Array  # (H, W)
     calls: jax.Array  # steps of the working set so far (its phase: calls mod r)
     nxt: jax.Array  # the next queue index to enter
     fate: jax.Array  # (N,) padded (to few compiled shapes)
     used: jax.Array  # (N,) padded
     codes: tuple  # (keys | None, values): the basin cells' codes
     gfate: jax.Array  # (G,) the fate of every basin-grid point so far (topo), else (1,)
-    mark: jax.Array  # (G,) scratch for de-duplicating claims
     shared: jax.Array  # cells that became shared here
     done: jax.Array  # states finished so far
     cand: jax.Array  # (W,) the candidates at the step the loop stopped at
@@ -168,27 +167,45 @@ def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
     """`_Runner.finished` on the device: record fates ``f`` of basin-grid points ``g``
     (−1: none), then claim as basin cells those of them and of their four neighbours whose
     fate is known and equal to every neighbour's. The basin cells of distinct grid points
-    are distinct, so the claims of one call never conflict with each other. Nothing to do
-    at a step where no grid point finished; a few of them: a compacted list."""
+    are distinct, so the claims of one call never conflict with each other. The list of
+    claims is made only at a step where a grid point finished (compacted when few); the
+    large arrays are read in the branches and written outside them (a conditional that
+    writes them would copy them at every step)."""
+    ny, nx = plan.topo
+    G = ny * nx
+    gfate = w.gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(w.gfate.dtype), mode="drop")
+    vals = w.codes[1]
+    L = 5 * g.shape[0]
     K = min(_FEW, g.shape[0])
     n = jnp.sum(g >= 0)
 
-    def few(ops):
+    def pad(out):
+        flat, new, dsh = out
+        m = L - flat.shape[0]
+        return (jnp.concatenate([flat, jnp.full(m, -1, flat.dtype)]),
+                jnp.concatenate([new, jnp.zeros(m, new.dtype)]), dsh)
+
+    def none(_):
+        return jnp.full(L, -1, jnp.int64), jnp.zeros(L, vals.dtype), jnp.zeros((), w.shared.dtype)
+
+    def few(_):
         sel = jnp.nonzero(g >= 0, size=K, fill_value=0)[0]
-        return _claims(plan, ops, q, jnp.where(jnp.arange(K) < n, g[sel], -1), f[sel])
+        return pad(_claim_list(plan, gfate, vals, q, jnp.where(jnp.arange(K) < n, g[sel], -1),
+                               w.shared.dtype))
 
-    ops = (w.gfate, w.mark, w.codes[1], w.shared)
+    def full(_):
+        return _claim_list(plan, gfate, vals, q, g, w.shared.dtype)
+
     branch = jnp.where(n == 0, 0, jnp.where(n <= K, 1, 2))
-    gfate, mark, vals, shared = lax.switch(
-        branch, [lambda ops: ops, few, lambda ops: _claims(plan, ops, q, g, f)], ops)
-    return w._replace(gfate=gfate, mark=mark, codes=(w.codes[0], vals), shared=shared)
+    flat, new, dsh = lax.switch(branch, [none, few, full], None)
+    vals = vals.at[jnp.where(flat >= 0, flat, vals.shape[0])].set(new, mode="drop")
+    return w._replace(gfate=gfate, codes=(w.codes[0], vals), shared=w.shared + dsh)
 
 
-def _claims(plan: Plan, ops, q: Queue, g, f):
-    gfate, mark, vals, shared = ops
+def _claim_list(plan: Plan, gfate, vals, q: Queue, g, count_dtype):
+    """The claims around grid points ``g`` (−1: none), with their fates already in
+    ``gfate``: (code indices, −1 none; new codes; cells newly shared)."""
     ny, nx = plan.topo
-    G = ny * nx
-    gfate = gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(gfate.dtype), mode="drop")
     j, i = g // nx, g % nx
 
     def nb(dj, di):
@@ -196,11 +213,9 @@ def _claims(plan: Plan, ops, q: Queue, g, f):
         inside = (g >= 0) & (jj >= 0) & (jj < ny) & (ii >= 0) & (ii < nx)
         return jnp.where(inside, jj * nx + ii, -1)
 
-    c = jnp.concatenate([g, nb(0, 1), nb(0, -1), nb(1, 0), nb(-1, 0)])
-    pos = jnp.arange(c.shape[0], dtype=mark.dtype)
-    mark = mark.at[jnp.where(c >= 0, c, G)].set(pos, mode="drop")
-    cc = jnp.where(c >= 0, c, 0)
-    rep = (c >= 0) & (mark[cc] == pos)  # one entry per grid point
+    c = jnp.sort(jnp.concatenate([g, nb(0, 1), nb(0, -1), nb(1, 0), nb(-1, 0)]))
+    rep = (c >= 0) & (c != jnp.concatenate([jnp.full(1, -2, c.dtype), c[:-1]]))  # once each
+    cc = jnp.where(rep, c, 0)
     fc = gfate[cc]
     ok = rep & (fc >= 0)
     cj, ci = cc // nx, cc % nx
@@ -217,9 +232,8 @@ def _claims(plan: Plan, ops, q: Queue, g, f):
     conflict = (cur == _SHARED) | ((cur > 0) & (cur_fate != fc))
     new = jnp.where(cur_att, 1 + 2 * fc, 2 + 2 * fc)
     new = jnp.where(conflict, _SHARED, new).astype(vals.dtype)
-    shared = shared + jnp.sum(ok & conflict & (cur != _SHARED))
-    vals = vals.at[jnp.where(ok, flat, vals.shape[0])].set(new, mode="drop")
-    return gfate, mark, vals, shared
+    dsh = jnp.sum(ok & conflict & (cur != _SHARED)).astype(count_dtype)
+    return jnp.where(ok, flat, -1).astype(jnp.int64), new, dsh
 
 
 def _admit(plan: Plan, w: Work, q: Queue, before, may=True):
@@ -257,11 +271,11 @@ def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None):
     act = w.slot >= 0
     cyc = w.calls % plan.r
     hpos = w.calls % H
-    hist = lax.dynamic_update_index_in_dim(w.hist, w.y, hpos, axis=1)
+    hist = lax.dynamic_update_index_in_dim(w.hist, w.y, hpos, axis=0)
     prep, step = stepper
     y1, st, c1, i1 = step(prep, jnp.where(act[:, None], w.y, 0.0), plan.start + cyc)
-    hist_c = lax.dynamic_update_index_in_dim(w.hist_c, c1.astype(w.hist_c.dtype), hpos, axis=1)
-    hist_i = lax.dynamic_update_index_in_dim(w.hist_i, i1.astype(w.hist_i.dtype), hpos, axis=1)
+    hist_c = lax.dynamic_update_index_in_dim(w.hist_c, c1.astype(w.hist_c.dtype), hpos, axis=0)
+    hist_i = lax.dynamic_update_index_in_dim(w.hist_i, i1.astype(w.hist_i.dtype), hpos, axis=0)
     w = w._replace(hist=hist, hist_c=hist_c, hist_i=hist_i, calls=w.calls + 1,
                    y=jnp.where(act[:, None], y1, 0.0), meshes=w.meshes + act)
     failed = act & (st != OK)  # finished as diverged
@@ -382,6 +396,7 @@ def _work_specs(w: Work):
     from jax.sharding import PartitionSpec as P
 
     spec = w._replace(**{k: (P("batch") if k in _PER_SLOT else P()) for k in w._fields})
+    spec = spec._replace(hist=P(None, "batch"), hist_c=P(None, "batch"), hist_i=P(None, "batch"))
     return spec._replace(codes=tuple(None if c is None else P() for c in w.codes))
 
 
@@ -455,5 +470,5 @@ def window(w: Work, pick, H):
     """The candidates' windows: the states at steps calls − H + 1 … calls (the last is the
     current state), contact fractions and impacts averaged over the ring buffer."""
     pos = (w.calls - H + 1 + jnp.arange(H - 1)) % H
-    pts = jnp.concatenate([w.hist[pick][:, pos], w.y[pick][:, None]], axis=1)
-    return pts, w.hist_c[pick].mean(axis=1), w.hist_i[pick].mean(axis=1)
+    pts = jnp.concatenate([jnp.swapaxes(w.hist[:, pick][pos], 0, 1), w.y[pick][:, None]], axis=1)
+    return pts, w.hist_c[:, pick].mean(axis=0), w.hist_i[:, pick].mean(axis=0)

@@ -395,7 +395,6 @@ class _DeviceRun:
             topo=tuple(int(a) for a in topo[0]) if self.dev_claims else None,
             sparse=not isinstance(runner.codes, np.ndarray),
             asparse=not isinstance(runner.acodes, np.ndarray))
-        G = int(np.prod(topo[0])) if self.dev_claims else 1
         dt = jnp.result_type(float)
         i64, i32 = np.int64, np.int32
 
@@ -405,13 +404,13 @@ class _DeviceRun:
         self.w = device.Work(
             y=full((W, d), 0.0, dt), slot=full(W, -1, i64), meshes=full(W, 0, i64),
             last_try=full(W, 0, i64), first_try=full(W, 0, i64), run_f=full(W, -9, i64),
-            run_n=full(W, 0, i64), hist=full((W, H, d), 0.0, dt),
-            hist_c=full((W, H, 3), 0.0, dt), hist_i=full((W, H), 0.0, dt),
+            run_n=full(W, 0, i64), hist=full((H, W, d), 0.0, dt),
+            hist_c=full((H, W, 3), 0.0, dt), hist_i=full((H, W), 0.0, dt),
             calls=full((), 0, i64), nxt=full((), 0, i64),
             fate=full(self.Np, UNRESOLVED_FATE, i32), used=full(self.Np, 0, i32),
             codes=_store(runner.codes),
             gfate=jnp.asarray(np.asarray(topo[1], i32)) if self.dev_claims else full(1, 0, i32),
-            mark=full(G, 0, i32), shared=full((), 0, i64), done=full((), 0, i64),
+            shared=full((), 0, i64), done=full((), 0, i64),
             cand=full(W, False, bool), cells=full(W, -1, i64))
         g, a = runner.grid, runner.agrid
         self.q = device.Queue(
