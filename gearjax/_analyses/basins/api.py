@@ -165,6 +165,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
                   cat, settings, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
+    ds.attrs.update(_device_attrs())
     if integrator:
         ds.attrs["integrator"] = integrator
     ds.attrs["wall_time_s"] = wall
@@ -466,6 +467,18 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     return ds
 
 
+def _device_attrs(runner=None):
+    """What the device program did (its calls and steps, where one runner did all), the
+    queue's split."""
+    from .runner import QUEUE_CHUNK
+
+    calls = {} if runner is None else {"device_calls": int(runner.calls),
+                                       "device_steps": int(runner.steps)}
+    return {**calls, "queue_chunk": int(QUEUE_CHUNK),
+            "queue_note": f"initial states held on the device {QUEUE_CHUNK} at a time (a longer "
+                          "queue is split; the working set carries over)"}
+
+
 def _point_vars(dims, pts):
     """Attractor points (…, point, d) as dataset variables: ``points_x``/``points_v`` for a
     2-d state (the plane of the gear model), ``points`` (…, point, state) otherwise."""
@@ -551,5 +564,6 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
                "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
                "unresolved_fraction": fu, "shared_cells": int(runner.shared),
                "settings": json.dumps(dataclasses.asdict(cfg)), "catalogue": cat.to_json(),
+               **_device_attrs(runner),
                **({"integrator": integrator} if integrator else {})})
     return ds
