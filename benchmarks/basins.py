@@ -31,6 +31,16 @@ def _system(case):
 
     import gearjax as gj
 
+    if case == "duffing_auto":  # written the natural way: no steps_per_period
+        def duff(t, y, a):
+            return jnp.stack([y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * jnp.cos(t)])
+
+        return gj.ForcedSystem(duff, 2 * np.pi, None, name="duffing"), (-2.2, 2.2), (-2.2, 2.2)
+    if case == "duffing5":  # five attractors: x'' + 0.08 x' + x³ = 0.2 cos t
+        def duff5(t, y, a):
+            return jnp.stack([y[1], -0.08 * y[1] - y[0] ** 3 + 0.2 * jnp.cos(t)])
+
+        return gj.ForcedSystem(duff5, 2 * np.pi, None, name="duffing5"), (-3.0, 3.0), (-3.0, 3.0)
     if case == "gear":
         return gj.presets.bistable().nondim(), (-2.0, 4.0), (-2.0, 2.0)
     if case == "n2":
@@ -44,14 +54,34 @@ def _system(case):
 
 
 def _one(case, method, n, out):
+    """One case in this (fresh) process: the first call (cold: the benchmark runs it with
+    an empty compilation cache) and a second one (warm)."""
     import gearjax as gj
 
     sysm, xr, vr = _system(case)
+    if case == "duffing5":  # basin_fractions of n random states
+        rng = np.random.default_rng(0)
+        ics = np.stack([rng.uniform(*xr, n), rng.uniform(*vr, n)], 1)
+        t = time.perf_counter()
+        ds = gj.basin_fractions(sysm, ics)
+        wall = time.perf_counter() - t
+        print(json.dumps({"wall": wall, "labels": ds["label"].values.tolist(),
+                          "fractions": ds["fraction"].values.tolist(),
+                          "integrator": ds.attrs.get("integrator", ""),
+                          "unresolved": ds.attrs["unresolved_fraction"],
+                          "steps": float(ds["steps"].values.mean())}))
+        return
     t = time.perf_counter()
     ds = gj.basins(sysm, x=(*xr, n), v=(*vr, n), method=method)
     wall = time.perf_counter() - t
+    warm = None
+    if case in ("gear", "duffing_auto"):
+        t = time.perf_counter()
+        gj.basins(sysm, x=(*xr, n), v=(*vr, n), method=method)
+        warm = time.perf_counter() - t
     gj.save(ds, out)
-    print(json.dumps({"wall": wall, "labels": ds["label"].values.tolist(),
+    print(json.dumps({"wall": wall, "warm": warm, "labels": ds["label"].values.tolist(),
+                      "integrator": ds.attrs.get("integrator", ""),
                       "fractions": ds["fraction"].values.tolist(),
                       "steps": float(ds["steps"].values.mean()),
                       "boundary": ds.attrs.get("boundary_fraction"),
@@ -81,8 +111,15 @@ def _baseline(case, n, sample, out):
     print(json.dumps({"compile": t_compile, "extrapolated": t_compile + t_run * n * n / sample}))
 
 
-def _run(args):
-    p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True)
+def _run(args, old=None):
+    """A fresh process with an empty compilation cache (every figure is cold); ``old``: a
+    checkout whose gearjax runs instead (the baseline runner)."""
+    import os
+
+    env = dict(os.environ, GEARJAX_COMPILATION_CACHE="0")
+    if old:
+        env["PYTHONPATH"] = old
+    p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True, env=env)
     if p.returncode:
         print(p.stderr[-3000:])
         raise SystemExit(p.returncode)
@@ -168,7 +205,11 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--one", nargs=4, metavar=("CASE", "METHOD", "N", "OUT"))
     ap.add_argument("--baseline", nargs=4, metavar=("CASE", "N", "SAMPLE", "OUT"))
-    ap.add_argument("--cases", default="gear,n2,duffing")
+    ap.add_argument("--cases", default="gear,n2,duffing,duffing_auto,duffing5")
+    ap.add_argument("--old", metavar="DIR", help="a checkout of the baseline (e.g. `git worktree "
+                    "add /tmp/old 690828d`, the per-mesh runner): its times and labels beside")
+    ap.add_argument("--old-fractions", action="store_true",
+                    help="run the baseline on the 10^5-state fractions too (about 3 minutes)")
     ap.add_argument("--peer", type=int, default=50, metavar="N",
                     help="pynamicalsys on an N x N Duffing grid beside gearjax's (0: skip; "
                     "about 15 s for 50, 240 s for 200)")
@@ -189,56 +230,103 @@ def main():
     import gearjax as gj
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64; each figure in a fresh "
-          "process, compilation included")
-    sizes = {"gear": 200, "n2": 512, "duffing": 200}
+          "process with an empty compilation cache (cold), warm = a second call there")
+    sizes = {"gear": 200, "n2": 512, "duffing": 200, "duffing_auto": 200, "duffing5": 100_000}
     if args.quick:
-        sizes = {"gear": 100, "n2": 128, "duffing": 100}
-    targets = {("gear", "brute"): 15, ("gear", "cell"): 5, ("n2", "brute"): 120,
-               ("n2", "cell"): 30, ("duffing", "brute"): 30}
+        sizes = {"gear": 100, "n2": 128, "duffing": 100, "duffing_auto": 100, "duffing5": 10_000}
+    # issue 24's targets (2-core CPU)
+    targets = {("gear", "brute"): (6, 2.5), ("gear", "cell"): (4, 1.5), ("n2", "brute"): (30, None),
+               ("n2", "cell"): (15, None), ("duffing", "brute"): (None, None),
+               ("duffing_auto", "brute"): (10, None), ("duffing5", "fractions"): (30, None)}
     tmp = tempfile.mkdtemp()
-    rows = []
     for case in args.cases.split(","):
         n = sizes[case]
-        methods = ["brute", "cell"] if case != "duffing" else ["brute"]
-        res = {}
-        for m in methods:
-            res[m] = _run(["--one", case, m, str(n), f"{tmp}/{case}_{m}.npz"])
+        methods = {"gear": ["brute", "cell"], "n2": ["brute", "cell"]}.get(case, ["brute"])
+        if case == "duffing5":
+            r = _run(["--one", case, "fractions", str(n), f"{tmp}/{case}.npz"])
+            old = _run(["--one", case, "fractions", str(n), f"{tmp}/{case}_old.npz"], args.old) \
+                if args.old and args.old_fractions else None
+            print(f"\nduffing5 (x'' + 0.08x' + x³ = 0.2 cos t): basin_fractions of {n} random "
+                  f"states in [-3, 3]²: {r['wall']:.1f} s cold (target <= 30 s)"
+                  + (f", baseline runner {old['wall']:.1f} s ({old['wall'] / r['wall']:.1f}x)" if old
+                     else ", baseline runner (issue 24, measured before the change) 176 s")
+                  + f"; {r['integrator']}")
+            print("  " + ", ".join(f"{lab} {100 * f:.2f} %" for lab, f in zip(r["labels"], r["fractions"]))
+                  + f"; unresolved {100 * r['unresolved']:.2f} %, mean steps {r['steps']:.1f}")
+            continue
+        res = {m: _run(["--one", case, m, str(n), f"{tmp}/{case}_{m}.npz"]) for m in methods}
+        olds = {}
+        if args.old and case != "duffing_auto":
+            olds = {m: _run(["--one", case, m, str(n), f"{tmp}/{case}_{m}_old.npz"], args.old)
+                    for m in methods}
         base = _run(["--baseline", case, str(n), "1024" if case != "n2" else "512",
-                     f"{tmp}/{case}_base.npz"])
+                     f"{tmp}/{case}_base.npz"]) if case != "duffing_auto" else None
         ds = gj.load(f"{tmp}/{case}_brute.npz")
-        z = np.load(f"{tmp}/{case}_base.npz")
-        lab_b = ds["label"].values[ds["basin"].values]
-        lab_b = np.where(ds["basin"].values < 0, "diverged/unresolved", lab_b)
-        ij = z["ij"]
-        ref = z["label"]
-        settled = ~np.isin(ref, ["aperiodic", "QP", "diverged"])
-        agree_cls = float(np.mean(lab_b[ij[:, 0], ij[:, 1]][settled] == ref[settled]))
         print(f"\n{case}: {n} x {n} grid; attractors (brute) "
               + ", ".join(f"{lab} {100 * f:.1f} %" for lab, f in zip(res["brute"]["labels"],
                                                                    res["brute"]["fractions"])))
         for m in methods:
             r = res[m]
+            cold_t, warm_t = targets[(case, m)]
             extra = f", boundary cells redone {100 * r['boundary']:.1f} %" if m == "cell" else ""
-            print(f"  {m:5s} {r['wall']:7.1f} s  (target <= {targets[(case, m)]} s)  ratio vs "
-                  f"baseline {base['extrapolated'] / r['wall']:6.1f}x; mean section steps "
-                  f"{r['steps']:.1f}, unresolved {100 * r['unresolved']:.2f} %, shared cells "
-                  f"{r['shared']}{extra}")
-        print(f"  baseline: gj.classify on every point (extrapolated from a sample, compile "
-              f"{base['compile']:.1f} s) {base['extrapolated']:7.1f} s")
-        print(f"  brute vs classify on {int(settled.sum())} sampled points with a period: "
-              f"{100 * agree_cls:.2f} % same label")
+            line = f"  {m:5s} {r['wall']:6.1f} s cold" + (f" (target <= {cold_t} s)" if cold_t else "")
+            if r.get("warm") is not None:
+                line += f", {r['warm']:.2f} s warm" + (f" (target <= {warm_t} s)" if warm_t else "")
+            if m in olds:
+                o = olds[m]
+                line += (f"; baseline runner {o['wall']:.1f} s cold ({o['wall'] / r['wall']:.1f}x)"
+                         + (f", {o['warm']:.2f} s warm ({o['warm'] / r['warm']:.1f}x)"
+                            if o.get("warm") and r.get("warm") else ""))
+            print(line + f"; mean section steps {r['steps']:.1f}, unresolved "
+                  f"{100 * r['unresolved']:.2f} %, shared cells {r['shared']}{extra}")
+            if m in olds:
+                print(f"        labels equal to the baseline runner's on "
+                      f"{100 * _agreement(gj.load(f'{tmp}/{case}_{m}_old.npz'), gj.load(f'{tmp}/{case}_{m}.npz')):.3f} % "
+                      "of points")
+        if r.get("integrator"):
+            print(f"  integrator: {res['brute']['integrator']}")
+        if case == "duffing_auto":
+            fixed = _run(["--one", "duffing", "brute", str(n), f"{tmp}/duffing_fixed.npz"])
+            fa, fb = sorted(res["brute"]["fractions"]), sorted(fixed["fractions"])
+            print(f"  fractions {fa} against the fixed 64 steps' {fb}: largest difference "
+                  f"{max(abs(x - y) for x, y in zip(fa, fb)) if len(fa) == len(fb) else float('nan'):.4f}"
+                  " (target <= 0.005); baseline (issue 24, adaptive solver): 88-121 s")
+            continue
+        z = np.load(f"{tmp}/{case}_base.npz")
+        lab_b = ds["label"].values[ds["basin"].values]
+        lab_b = np.where(ds["basin"].values < 0, "diverged/unresolved", lab_b)
+        ij, ref = z["ij"], z["label"]
+        settled = ~np.isin(ref, ["aperiodic", "QP", "diverged"])
+        agree_cls = float(np.mean(lab_b[ij[:, 0], ij[:, 1]][settled] == ref[settled]))
+        print(f"  gj.classify on every point (extrapolated from a sample, compile "
+              f"{base['compile']:.1f} s) {base['extrapolated']:7.1f} s: "
+              f"{base['extrapolated'] / res['brute']['wall']:.1f}x the brute force; on "
+              f"{int(settled.sum())} sampled points with a period {100 * agree_cls:.2f} % same label")
         if "cell" in res:
             dc = gj.load(f"{tmp}/{case}_cell.npz")
-            print(f"  brute vs cell mapping: {100 * _agreement(ds, dc):.2f} % of points agree "
-                  "(target >= 97 %)")
-        rows.append((case, res, base))
+            print(f"  brute vs cell mapping: {100 * _agreement(ds, dc):.2f} % of points agree")
+        if case == "gear" and n == 200:
+            saved = _saved_agreement(ds)
+            print(f"  labels equal to those saved from the per-mesh runner (before issue 24): "
+                  f"{100 * saved:.3f} % of points (target >= 99.9 %)")
     if "gear" in args.cases.split(","):
         achieved, rate, wall = _efficiency(sizes["gear"])
-        print(f"\nrunner efficiency (bistable {sizes['gear']}², brute, warm {wall:.1f} s): "
+        print(f"\nrunner efficiency (bistable {sizes['gear']}², brute, warm {wall:.2f} s): "
               f"{achieved:.3g} trajectory-meshes/s integrated, engine batch rate on the same "
-              f"states {rate:.3g}/s: {100 * achieved / rate:.0f} %")
+              f"states {rate:.3g}/s: {100 * achieved / rate:.0f} % (target >= 50 %)")
     if args.peer:
         _peer_comparison(args.peer, args.peer_transient, tmp)
+
+
+def _saved_agreement(ds):
+    """Label agreement with the per-mesh runner's labels saved in benchmarks/data."""
+    import pathlib
+
+    z = np.load(pathlib.Path(__file__).parent / "data" / "old_runner_bistable200.npz")
+    new = np.where(ds["basin"].values >= 0,
+                   ds["label"].values[np.clip(ds["basin"].values, 0, None)], "none")
+    old = np.where(z["basin"] >= 0, z["label"][np.clip(z["basin"], 0, None)], "none")
+    return float(np.mean(new == old))
 
 
 def _peer_comparison(n, transient, tmp):

@@ -1,5 +1,7 @@
-"""GPU benchmark (run by hand, where a GPU is present): the engine and a bifurcation
-diagram in float64 and in float32, and what float32 costs in accuracy.
+"""GPU benchmark (run by hand, where a GPU is present): the engine, a bifurcation diagram
+and the basins' device-resident runner (brute-force basins of the bistable pair, and
+`gj.basin_fractions` of a five-attractor Duffing from random states) in float64 and in
+float32, and what float32 costs in accuracy (map differences, labels that change).
 
     python benchmarks/gpu.py            # also: python benchmarks/engine.py --gpu
     python benchmarks/gpu.py --quick
@@ -49,10 +51,30 @@ def _worker(quick):
     t = time.perf_counter()
     ds = gj.bifurcation(p2, "Omega", vals, ics=16, n_transient=300, n_keep=64)
     t_bif = time.perf_counter() - t
+    # the runner: no host round trip per step (one device call per candidate step)
+    n = 100 if quick else 400
+    bm = gj.presets.bistable().nondim()
+    t = time.perf_counter()
+    bs = gj.basins(bm, x=(-2.0, 4.0, n), v=(-2.0, 2.0, n), batch=4096 if not quick else 1024)
+    t_bas = time.perf_counter() - t
+    lab = bs["label"].values[np.clip(bs["basin"].values, 0, None)]
+
+    def duff(t, y, a):
+        return jnp.stack([y[1], -0.08 * y[1] - y[0] ** 3 + 0.2 * jnp.cos(t)])
+
+    fs = gj.ForcedSystem(duff, 2 * np.pi, None, name="duffing5")
+    k = 10_000 if quick else 200_000
+    ics = np.stack([rng.uniform(-3, 3, k), rng.uniform(-3, 3, k)], 1)
+    t = time.perf_counter()
+    fr = gj.basin_fractions(fs, ics, batch=4096)
+    t_fr = time.perf_counter() - t
     return {"platform": jax.devices()[0].platform, "device": str(jax.devices()[0]),
             "dtype": str(dtype), "rate": B * N / float(np.median(ts)), "compile": compile_s,
             "one": one.tolist(), "ten": ten.tolist(), "bifurcation_s": t_bif,
-            "labels": ds["label"].values.astype(str).tolist()}
+            "labels": ds["label"].values.astype(str).tolist(),
+            "basins_s": t_bas, "basins_n": n, "basin_labels": lab.astype(str).tolist(),
+            "fractions_s": t_fr, "fractions_n": k, "integrator": fr.attrs.get("integrator", ""),
+            "fractions": sorted(fr["fraction"].values.tolist(), reverse=True)}
 
 
 def main():
@@ -89,6 +111,13 @@ def main():
     print(f"float32 accuracy loss against float64: {e1:.2e} after one mesh, {e10:.2e} after 10 "
           f"meshes (units of b; the float64 engine is ~1e-12)")
     print(f"bifurcation labels differing in float32: {int(lab.sum())} of {lab.size}")
+    bl = np.array(a["basin_labels"]) != np.array(b["basin_labels"])
+    print(f"runner: bistable basins {a['basins_n']}² brute {a['basins_s']:.1f} s (float64), "
+          f"{b['basins_s']:.1f} s (float32); labels differing in float32 {100 * bl.mean():.2f} %")
+    print(f"runner: basin_fractions of {a['fractions_n']} Duffing states {a['fractions_s']:.1f} s "
+          f"(float64), {b['fractions_s']:.1f} s (float32); fractions "
+          f"{[round(f, 4) for f in a['fractions']]} vs {[round(f, 4) for f in b['fractions']]}; "
+          f"{a['integrator']}")
     return 0
 
 
