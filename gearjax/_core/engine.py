@@ -696,12 +696,15 @@ def _iterate(model, y0, start, n, last_only, solver):
     return _iterate_impl(model, y0, start, n, last_only, solver)
 
 
-def _iterate_impl(model, y0, start, n, last_only, solver):
+def _iterate_impl(model, y0, start, n, last_only, solver, tab=None):
+    """`_iterate`'s body; ``tab``: the coefficient tables made elsewhere (once, before a
+    loop of many calls), else here."""
     _TRACES["iterate"] += 1
     dtype = y0.dtype
     bs = y0.shape[:-1]  # () for one state, (B,) for a batch sharing the model
     exact = solver.switch == "exact"
-    tab = _tables(model, solver.substeps) if exact else None
+    if exact and tab is None:
+        tab = _tables(model, solver.substeps)
 
     def step(carry, k):
         y, R_prev, status, acc_tot, imp_tot = carry
@@ -800,16 +803,6 @@ def _iterate_one(model, y0, start, n, last_only, solver):
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return f(dyn, y0, start, jnp.asarray(0) if n_static is not None else n)
-
-
-def _one_mesh(tab: _Tables, model: Model, y, k, solver: Solver):
-    """One mesh of a batch (B, 2) from mesh k with tables made once elsewhere (a loop of
-    many calls builds them outside the loop): (y_next, NaN after a failure; status;
-    contact fractions (B, 3); impacts (B,)) — the numbers of `_iterate` with n = 1."""
-    bs = y.shape[:-1]
-    y1, _, acc, imp, ovf = _mesh_exact(tab, model, y, k, jnp.full(bs, FORWARD), solver.max_kinks)
-    status = _update_status(jnp.full(bs, OK), y1, ovf, solver.bound)
-    return jnp.where((status == OK)[..., None], y1, jnp.nan), status, acc / model.T, imp
 
 
 def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None, n_sub=None):

@@ -159,12 +159,12 @@ class AbstractSystem(eqx.Module):
         return y1, st
 
     def stepper(self):
-        """``(prep, fn)`` for a loop of many single steps of a batch (the basins' device
-        program): ``prep`` is computed once before the loop, ``fn(prep, y, k)`` is one step
-        of states (B, d) from step index k with the results of ``block_stats(y, k, 1)``.
-        Default: nothing to prepare, ``block_stats``. A subclass whose step needs tables
-        (the gear engine's) builds them in ``prep``."""
-        return None, lambda _, y, k: self.block_stats(y, k, 1)
+        """``(prep, fn)`` for a loop of many calls of a batch's steps (the basins' device
+        program): ``prep`` is computed once before the loop, ``fn(prep, y, k, n)`` is n
+        steps (n traced) of states (B, d) from step index k with the results of
+        ``block_stats(y, k, n)``. Default: nothing to prepare, ``block_stats``. A subclass
+        whose step needs tables (the gear engine's) builds them in ``prep``."""
+        return None, lambda _, y, k, n: self.block_stats(y, k, n)
 
     def block_stats(self, y, k0, n):
         """`block` plus contact fractions (…, 3) and impacts (…) over the n steps (NaN and

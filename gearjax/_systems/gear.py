@@ -110,13 +110,18 @@ class GearSystem(AbstractSystem):
         return it.y, it.status, it.contact, it.impacts
 
     def stepper(self):
-        """The engine's coefficient tables once, then one exact mesh per call (the numbers
-        of ``block_stats(y, k, 1)``); the smoothed switch: the default."""
+        """The engine's coefficient tables once, then the engine's batch path with them
+        (the numbers of ``block_stats``); the smoothed switch: the default."""
         if self.solver.switch != "exact":
             return super().stepper()
         model, solver = self.model, self.solver
         tab = _engine._tables(model, solver.substeps)
-        return tab, lambda tab, y, k: _engine._one_mesh(tab, model, y, k, solver)
+
+        def fn(tab, y, k, n):
+            it = _engine._iterate_impl(model, y, k, n, True, solver, tab=tab)
+            return it.y, it.status, it.contact, it.impacts
+
+        return tab, fn
 
     def section_points(self, y, first, n_keep: int, step: int):
         y = jnp.where(jnp.isfinite(y), y, 0.0)

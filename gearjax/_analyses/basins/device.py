@@ -260,12 +260,13 @@ def _taken(w, q, n_free, may):
     return jnp.where(may, jnp.clip(q.hi - w.nxt, 0, n_free), 0)
 
 
-def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None):
+def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None, n_steps=1):
     """One step of the working set, its lookup and stop rules at a section step, the
     candidates; then (unless there are candidates) the refill for the next step. One
     collective per step with several devices: the finished slots and three counts of
     every device, from which each writes the same records and takes the same decisions.
-    Returns (w, whether to go on: no candidates and an active slot)."""
+    Returns (w, whether to go on: no candidates and an active slot). ``n_steps`` (traced,
+    the stepping mode's whole budget; else 1): steps in one engine call."""
     H = plan.n_keep
     N = w.fate.shape[0]
     act = w.slot >= 0
@@ -273,11 +274,11 @@ def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None):
     hpos = w.calls % H
     hist = lax.dynamic_update_index_in_dim(w.hist, w.y, hpos, axis=0)
     prep, step = stepper
-    y1, st, c1, i1 = step(prep, jnp.where(act[:, None], w.y, 0.0), plan.start + cyc)
+    y1, st, c1, i1 = step(prep, jnp.where(act[:, None], w.y, 0.0), plan.start + cyc, n_steps)
     hist_c = lax.dynamic_update_index_in_dim(w.hist_c, c1.astype(w.hist_c.dtype), hpos, axis=0)
     hist_i = lax.dynamic_update_index_in_dim(w.hist_i, i1.astype(w.hist_i.dtype), hpos, axis=0)
-    w = w._replace(hist=hist, hist_c=hist_c, hist_i=hist_i, calls=w.calls + 1,
-                   y=jnp.where(act[:, None], y1, 0.0), meshes=w.meshes + act)
+    w = w._replace(hist=hist, hist_c=hist_c, hist_i=hist_i, calls=w.calls + n_steps,
+                   y=jnp.where(act[:, None], y1, 0.0), meshes=w.meshes + act * n_steps)
     failed = act & (st != OK)  # finished as diverged
     # the section: lookup, consecutive hits, stop
     cyc = w.calls % plan.r
@@ -364,10 +365,13 @@ def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, verdict, ax=None)
         w, n, go = c
         return (n < budget) & go
 
+    # the stepping mode (cell mapping's images): the whole budget in one engine call
+    n_steps = jnp.where(q.mode == 1, budget, 1).astype(budget.dtype)
+
     def body(c):
         w, n, _ = c
-        w, go = _one_step(plan, stepper, w, q, ax)
-        return w, n + 1, go
+        w, go = _one_step(plan, stepper, w, q, ax, n_steps)
+        return w, n + n_steps, go
 
     w, n, _ = lax.while_loop(cond, body, (w, jnp.zeros((), budget.dtype), go))
     return w, n
