@@ -40,8 +40,8 @@ def dendrogram():
     for v in vals:
         gj.basin_fractions(m.replace(Omega=float(v)), ics, solver=solver)
     base = time.perf_counter() - t0
-    print(f"dendrogram: 100 values x 256 states in {wall:.1f} s incl. compile ({wall / 120:.2f} of the "
-          f"120 s target); baseline (basin_fractions value by value, compiled already) {base:.1f} s, "
+    print(f"dendrogram: 100 values x 256 states in {wall:.1f} s incl. compile ({wall / 50:.2f} of the "
+          f"50 s target of issue 24); baseline (basin_fractions value by value, compiled already) {base:.1f} s, "
           f"ratio {wall / base:.2f}; {tr.sizes['attractor']} attractors, "
           + ", ".join(f"{e['type']} {e.get('label', e.get('to'))} at {e['param']:.4f}" for e in ev))
 
