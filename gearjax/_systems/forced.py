@@ -312,12 +312,12 @@ def auto_fixed_step(system, states, tol: float | None = 1e-9, periods: int = 4,
                         "switching surface(s), which a fixed step would cross")
     import numpy as np
 
-    y = np.asarray(states, float).reshape(-1, np.shape(states)[-1])
-    y = y[np.all(np.isfinite(y), axis=1)]
-    if not len(y):
+    given = np.asarray(states, float).reshape(-1, np.shape(states)[-1])
+    given = given[np.all(np.isfinite(given), axis=1)]
+    if not len(given):
         return system, "adaptive (no finite state to choose a fixed step from)"
-    pick = np.random.default_rng(0).choice(len(y), min(sample, len(y)), replace=False)
-    y = jnp.asarray(y[np.sort(pick)])
+    pick = np.random.default_rng(0).choice(len(given), min(sample, len(given)), replace=False)
+    y = jnp.asarray(given[np.sort(pick)])
     t0 = jnp.zeros((), y.dtype)
     N, worst = _AUTO_FIRST, np.inf
     while N <= _AUTO_LAST:
@@ -330,7 +330,7 @@ def auto_fixed_step(system, states, tol: float | None = 1e-9, periods: int = 4,
             if np.any(ok):
                 err = np.max(np.abs(a[ok] - b[ok]), 1) / np.maximum(1.0, np.max(np.abs(b[ok]), 1))
                 worst = max(worst, float(err.max()))
-            yy = jnp.asarray(np.where(ok[:, None], b, np.asarray(yy)))
+            yy = jnp.asarray(np.where(ok[:, None], b, np.asarray(yy)))  # type: ignore[assignment]
         if worst <= tol:
             break
         N *= 2
