@@ -1,5 +1,7 @@
-"""The early-stopping brute force: a stream of trajectories through one working shape,
-looked up in the fate grid after every section step, candidates classified and catalogued.
+"""The early-stopping brute force, host side: settings, the catalogue's verdicts on
+candidates (`_Runner.confirm`), and the loop of device calls (`_DeviceRun`) around the
+device-resident program of `device.py`, which steps the working set, looks it up in the fate
+grid and stops and refills it; the host sees the batch only at candidate steps.
 """
 
 from __future__ import annotations
@@ -24,11 +26,6 @@ def _check_choice(name, value, allowed):
     if value not in allowed:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
     return value
-
-
-@eqx.filter_jit
-def _advance(sys, y, k0, n):
-    return sys.block_stats(y, k0, n)
 
 
 @eqx.filter_jit
@@ -83,15 +80,6 @@ class _Runner:
             self._register(a, e)
 
     # -- engine calls at the one working shape --------------------------------------------
-    def _call(self, y, k0, n):
-        W = self.cfg.batch
-        B = len(y)
-        pad = np.zeros((W, y.shape[1]))
-        pad[:B] = y
-        y1, st, contact, imp = _advance(self.sys, jnp.asarray(pad), jnp.asarray(k0), jnp.asarray(n))
-        return (np.asarray(y1)[:B], np.asarray(st)[:B], np.asarray(contact)[:B],
-                np.asarray(imp)[:B])
-
     def _collect(self, y, k_first, n_points, step):
         """States at the start of n_points steps of ``step`` map steps each, in slices of
         the working shape (one device call per slice): (points (C, n_points, d), NaN after a
