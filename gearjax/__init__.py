@@ -127,6 +127,8 @@ from ._analyses.sections import analyse_points as analyse_points  # noqa: E402
 from ._analyses.sections import classify as classify  # noqa: E402
 from ._analyses.sections import poincare as poincare  # noqa: E402
 from ._core.gearpair import stiffness_from_contact_ratio as stiffness_from_contact_ratio  # noqa: E402
+from ._core.geometry import GearGeometry as GearGeometry  # noqa: E402
+from ._core.geometry import iso6336_stiffness as iso6336_stiffness  # noqa: E402
 from ._core.model import SI as SI  # noqa: E402
 from ._core.model import Model as Model  # noqa: E402
 from ._core.pitch import combination_period as combination_period  # noqa: E402

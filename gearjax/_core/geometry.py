@@ -1,0 +1,364 @@
+"""A spur gear pair by its drawing: module, numbers of teeth, pressure angle, profile shifts,
+face width, basic rack, thickness allowances, material and bodies (issue 25, part 1).
+
+Derived quantities follow the involute-gear relations of ISO 21771 (DIN 3960) for external
+spur gears (helix angle 0): pitch, base, tip and root radii, the working pressure angle from
+the profile shifts (inv α_w = inv α + 2 (x₁ + x₂) tan α / (z₁ + z₂)) or from a given centre
+distance, the tip shortening that keeps the standard bottom clearance, the length of the
+path of contact and the transverse contact ratio ε_α, the circumferential backlash at the
+working pitch circle from the tooth-thickness allowances and the centre-distance deviation,
+and the mass moments of inertia of the gear bodies (discs at the root circle, with a bore)
+with the equivalent mass m_eq = I₁ I₂ / (I₁ r_b2² + I₂ r_b1²) of MODEL.md §1.
+
+The mesh stiffness of ISO 6336-1 method B (c′, c_γα) is `iso6336_stiffness`. All lengths are
+in metres, angles in radians unless a name says degrees, E in Pa, density in kg/m³.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+from . import validate as v
+
+__all__ = ["GearGeometry", "iso6336_stiffness", "inv", "inv_inverse"]
+
+
+def inv(a: float) -> float:
+    """The involute function tan a − a."""
+    return math.tan(a) - a
+
+
+def inv_inverse(y: float) -> float:
+    """The angle a in [0, π/2) with inv a = y ≥ 0 (Newton from Cheng's start, to 1e-15)."""
+    if not y >= 0 or not math.isfinite(y):
+        raise ValueError(f"the involute function's value must be a finite number >= 0, got {y!r}")
+    if y == 0:
+        return 0.0
+    a = (3 * y) ** (1 / 3) if y < 0.5 else math.atan(y + math.pi / 2) * 0.999
+    for _ in range(60):
+        f = inv(a) - y
+        d = math.tan(a) ** 2
+        step = f / d
+        a -= step
+        a = min(max(a, 1e-12), math.pi / 2 - 1e-12)
+        if abs(step) < 1e-16 * max(1.0, a):
+            break
+    return a
+
+
+def _positive(name, value, unit):
+    return v.positive(name, value, unit)
+
+
+def _real(name, value):
+    return float(v.finite_array(name, value, ndim=0))
+
+
+@dataclasses.dataclass(frozen=True)
+class GearGeometry:
+    """The drawing of an external spur gear pair (pinion 1, gear 2).
+
+    **Fields** (SI): ``module`` m (m); ``teeth`` (z₁, z₂); ``pressure_angle_deg`` α (default
+    20); ``face_width`` b (m); ``profile_shift`` (x₁, x₂) (default 0, 0); the basic rack's
+    ``addendum_factor`` h*_a (1.0), ``dedendum_factor`` h*_f (1.25) and
+    ``root_radius_factor`` ρ*_f (0.38); ``center_distance`` a_w (m; default None: the
+    distance at which the shifted pair meshes without backlash, from the shifts) — given, it
+    sets the working pressure angle and, with the shifts, the backlash; the
+    ``thickness_allowance`` (A_s1, A_s2) (m, ≥ 0: the reductions of the circular tooth
+    thickness at the reference circle that make the backlash); material
+    ``youngs_modulus`` (2.06e11 Pa), ``poisson`` (0.3), ``density`` (7850 kg/m³); gear
+    bodies: ``bore`` (d_bore1, d_bore2) (m, default 0: solid discs).
+
+    Refused by name, with the limit passed: non-positive or non-finite dimensions, fewer
+    than 5 teeth, a pressure angle outside (10°, 35°); undercut (x below
+    h*_a − z sin²α / 2, the generating rack's limit), pointed teeth (tip thickness ≤ 0),
+    interference (the path of contact starting below a base circle), a transverse contact
+    ratio below 1, a centre distance at which the teeth would overlap (negative backlash), a
+    bore at or beyond the root circle.
+    """
+
+    module: float
+    teeth: tuple
+    face_width: float
+    pressure_angle_deg: float = 20.0
+    profile_shift: tuple = (0.0, 0.0)
+    addendum_factor: float = 1.0
+    dedendum_factor: float = 1.25
+    root_radius_factor: float = 0.38
+    center_distance: float | None = None
+    thickness_allowance: tuple = (0.0, 0.0)
+    youngs_modulus: float = 2.06e11
+    poisson: float = 0.3
+    density: float = 7850.0
+    bore: tuple = (0.0, 0.0)
+
+    def __post_init__(self):
+        set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731
+        set_("module", _positive("module", self.module, "m"))
+        set_("face_width", _positive("face_width", self.face_width, "m"))
+        z = self.teeth
+        if not (isinstance(z, (tuple, list)) and len(z) == 2):
+            raise ValueError(f"teeth must be two integers (pinion, gear), got {z!r}")
+        set_("teeth", (v.teeth("teeth[0]", z[0]), v.teeth("teeth[1]", z[1])))
+        for k, zk in enumerate(self.teeth):
+            if zk < 5:
+                raise ValueError(f"teeth[{k}] must be >= 5 for an involute spur gear, got {zk}")
+        a = _real("pressure_angle_deg", self.pressure_angle_deg)
+        if not 10.0 < a < 35.0:
+            raise ValueError(f"pressure_angle_deg must be in (10, 35) degrees, got {a!r}")
+        set_("pressure_angle_deg", a)
+        set_("profile_shift", self._pair("profile_shift", self.profile_shift, None))
+        set_("thickness_allowance", self._pair("thickness_allowance", self.thickness_allowance, 0.0))
+        set_("bore", self._pair("bore", self.bore, 0.0))
+        for name in ("addendum_factor", "dedendum_factor"):
+            set_(name, _positive(name, getattr(self, name), ""))
+        set_("root_radius_factor", v.nonnegative("root_radius_factor", self.root_radius_factor))
+        if self.dedendum_factor <= self.addendum_factor:
+            raise ValueError(f"dedendum_factor must exceed addendum_factor (bottom clearance > 0), got "
+                             f"{self.dedendum_factor!r} <= {self.addendum_factor!r}")
+        if self.center_distance is not None:
+            set_("center_distance", _positive("center_distance", self.center_distance, "m"))
+        set_("youngs_modulus", _positive("youngs_modulus", self.youngs_modulus, "Pa"))
+        nu = _real("poisson", self.poisson)
+        if not 0.0 <= nu < 0.5:
+            raise ValueError(f"poisson must be in [0, 0.5), got {nu!r}")
+        set_("poisson", nu)
+        set_("density", _positive("density", self.density, "kg/m^3"))
+        self._check_meshing()
+
+    @staticmethod
+    def _pair(name, value, lower):
+        if not (isinstance(value, (tuple, list)) and len(value) == 2):
+            raise ValueError(f"{name} must be two numbers (pinion, gear), got {value!r}")
+        out = tuple(_real(f"{name}[{k}]", value[k]) for k in range(2))
+        if lower is not None:
+            for k, val in enumerate(out):
+                if val < lower:
+                    raise ValueError(f"{name}[{k}] must be >= {lower}, got {val!r}")
+        return out
+
+    # -- derived ----------------------------------------------------------------------
+    @property
+    def alpha(self) -> float:
+        """The reference pressure angle α (rad)."""
+        return math.radians(self.pressure_angle_deg)
+
+    @property
+    def pitch_radius(self) -> tuple:
+        """Reference radii r = m z / 2."""
+        return tuple(self.module * z / 2 for z in self.teeth)
+
+    @property
+    def base_radius(self) -> tuple:
+        """Base radii r_b = r cos α."""
+        return tuple(r * math.cos(self.alpha) for r in self.pitch_radius)
+
+    @property
+    def reference_center_distance(self) -> float:
+        """a = m (z₁ + z₂) / 2."""
+        return self.module * sum(self.teeth) / 2
+
+    @property
+    def zero_backlash_pressure_angle(self) -> float:
+        """α_w of the shifted pair meshing without backlash: inv α_w = inv α +
+        2 (x₁ + x₂) tan α / (z₁ + z₂)."""
+        x = sum(self.profile_shift)
+        return inv_inverse(inv(self.alpha) + 2 * x * math.tan(self.alpha) / sum(self.teeth))
+
+    @property
+    def working_pressure_angle(self) -> float:
+        """α_w at the working centre distance: cos α_w = a cos α / a_w."""
+        if self.center_distance is None:
+            return self.zero_backlash_pressure_angle
+        c = self.reference_center_distance * math.cos(self.alpha) / self.center_distance
+        return math.acos(c)
+
+    @property
+    def working_center_distance(self) -> float:
+        """a_w: the given one, or the zero-backlash distance a cos α / cos α_w."""
+        if self.center_distance is not None:
+            return self.center_distance
+        return self.reference_center_distance * math.cos(self.alpha) / \
+            math.cos(self.zero_backlash_pressure_angle)
+
+    @property
+    def tip_shortening(self) -> float:
+        """k m: the tip reduction that keeps the standard bottom clearance of a shifted pair,
+        m (x₁ + x₂) − (a_w,0 − a) at the zero-backlash distance (≥ 0)."""
+        a0 = self.reference_center_distance * math.cos(self.alpha) / \
+            math.cos(self.zero_backlash_pressure_angle)
+        return max(0.0, self.module * sum(self.profile_shift) - (a0 - self.reference_center_distance))
+
+    @property
+    def tip_radius(self) -> tuple:
+        """r_a = r + m (h*_a + x) − k m."""
+        m, k = self.module, self.tip_shortening
+        return tuple(r + m * (self.addendum_factor + x) - k
+                     for r, x in zip(self.pitch_radius, self.profile_shift))
+
+    @property
+    def root_radius(self) -> tuple:
+        """r_f = r − m (h*_f − x)."""
+        m = self.module
+        return tuple(r - m * (self.dedendum_factor - x) for r, x in zip(self.pitch_radius,
+                                                                         self.profile_shift))
+
+    @property
+    def base_pitch(self) -> float:
+        """p_b = π m cos α."""
+        return math.pi * self.module * math.cos(self.alpha)
+
+    @property
+    def path_of_contact(self) -> float:
+        """g_α = √(r_a1² − r_b1²) + √(r_a2² − r_b2²) − a_w sin α_w."""
+        (ra1, ra2), (rb1, rb2) = self.tip_radius, self.base_radius
+        return (math.sqrt(ra1 ** 2 - rb1 ** 2) + math.sqrt(ra2 ** 2 - rb2 ** 2)
+                - self.working_center_distance * math.sin(self.working_pressure_angle))
+
+    @property
+    def contact_ratio(self) -> float:
+        """The transverse contact ratio ε_α = g_α / p_b."""
+        return self.path_of_contact / self.base_pitch
+
+    @property
+    def tip_thickness(self) -> tuple:
+        """Circular tooth thickness at the tip circle, s_a = d_a (s / d + inv α − inv α_a),
+        with s the reference thickness π m / 2 + 2 x m tan α − A_s."""
+        out = []
+        for r, ra, rb, x, As in zip(self.pitch_radius, self.tip_radius, self.base_radius,
+                                    self.profile_shift, self.thickness_allowance):
+            s = math.pi * self.module / 2 + 2 * x * self.module * math.tan(self.alpha) - As
+            aa = math.acos(rb / ra)
+            out.append(2 * ra * (s / (2 * r) + inv(self.alpha) - inv(aa)))
+        return tuple(out)
+
+    @property
+    def backlash(self) -> float:
+        """Circumferential backlash at the working pitch circle (m): the working circular
+        pitch less the two tooth thicknesses there, j_t = 2 r_w1 (z₁ + z₂)/z₁ (inv α_w −
+        inv α_w,0) (a centre distance beyond the zero-backlash one) + (A_s1 + A_s2) cos α /
+        cos α_w (the thickness allowances)."""
+        aw = self.working_pressure_angle
+        a0 = self.zero_backlash_pressure_angle
+        rw1 = self.working_center_distance * self.teeth[0] / sum(self.teeth)
+        geometric = 2 * rw1 * sum(self.teeth) / self.teeth[0] * (inv(aw) - inv(a0))
+        thickness = sum(self.thickness_allowance) * math.cos(self.alpha) / math.cos(aw)
+        return geometric + thickness
+
+    @property
+    def normal_backlash(self) -> float:
+        """Backlash along the line of action, j_n = j_t cos α_w: the model's gap 2b."""
+        return self.backlash * math.cos(self.working_pressure_angle)
+
+    @property
+    def inertia(self) -> tuple:
+        """Mass moments of inertia (kg m²) of the bodies: discs of the root radius with the
+        bore, ρ b π (r_f⁴ − r_i⁴) / 2 (the teeth add a few per cent; see docs)."""
+        return tuple(self.density * self.face_width * math.pi * (rf ** 4 - (d / 2) ** 4) / 2
+                     for rf, d in zip(self.root_radius, self.bore))
+
+    @property
+    def m_eq(self) -> float:
+        """The equivalent mass (kg) of the relative motion along the line of action,
+        I₁ I₂ / (I₁ r_b2² + I₂ r_b1²) (MODEL.md §1)."""
+        (I1, I2), (rb1, rb2) = self.inertia, self.base_radius
+        return I1 * I2 / (I1 * rb2 ** 2 + I2 * rb1 ** 2)
+
+    # -- checks -----------------------------------------------------------------------
+    def _check_meshing(self):
+        a, ha = self.alpha, self.addendum_factor
+        for k, (z, x) in enumerate(zip(self.teeth, self.profile_shift)):
+            x_min = ha - z * math.sin(a) ** 2 / 2
+            if x < x_min - 1e-12:
+                raise ValueError(f"profile_shift[{k}] = {x!r} undercuts gear {k} (z = {z}): the "
+                                 f"generating rack's limit is x >= h*_a − z sin²α / 2 = {x_min:.4f}")
+        for k, (d, rf) in enumerate(zip(self.bore, self.root_radius)):
+            if d / 2 >= rf:
+                raise ValueError(f"bore[{k}] = {d!r} m must be below the root diameter "
+                                 f"{2 * rf:.6g} m")
+        if self.center_distance is not None:
+            aw0 = self.reference_center_distance * math.cos(a) / \
+                math.cos(self.zero_backlash_pressure_angle)
+            if self.center_distance < aw0 - 1e-12 * aw0:
+                raise ValueError(f"center_distance = {self.center_distance!r} m is below the "
+                                 f"zero-backlash distance {aw0:.9g} m of these profile shifts: the "
+                                 "teeth would overlap")
+        for k, sa in enumerate(self.tip_thickness):
+            if sa <= 0:
+                raise ValueError(f"gear {k} has pointed teeth: the tip thickness is {sa:.3g} m "
+                                 f"(profile_shift[{k}] = {self.profile_shift[k]!r} too large for "
+                                 f"z = {self.teeth[k]}; allowed: tip thickness > 0)")
+        (rb1, rb2), (ra1, ra2) = self.base_radius, self.tip_radius
+        aw, awc = self.working_pressure_angle, self.working_center_distance
+        line = awc * math.sin(aw)
+        for k, (ra_other, rb_other) in enumerate(((ra2, rb2), (ra1, rb1))):
+            start = line - math.sqrt(ra_other ** 2 - rb_other ** 2)
+            if start < -1e-12 * awc:
+                raise ValueError(f"interference: the tip of gear {1 - k} reaches below the base "
+                                 f"circle of gear {k} (the path of contact starts {start:.3g} m "
+                                 "before the interference point; allowed: >= 0)")
+        eps = self.contact_ratio
+        if eps < 1.0:
+            raise ValueError(f"the transverse contact ratio is {eps:.4f} < 1: the pair does not "
+                             "mesh continuously (allowed: >= 1)")
+
+    # -- files ------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        return {k: (list(val) if isinstance(val, tuple) else val) for k, val in d.items()}
+
+    def to_json(self) -> str:
+        return json.dumps({"gear_geometry": self.to_dict()}, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GearGeometry":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown GearGeometry fields {sorted(unknown)}; allowed: {sorted(names)}")
+        return cls(**{k: (tuple(val) if isinstance(val, list) else val) for k, val in d.items()})
+
+    @classmethod
+    def from_json(cls, text: str) -> "GearGeometry":
+        d = json.loads(text)
+        return cls.from_dict(d.get("gear_geometry", d))
+
+
+# ISO 6336-1:2006, method B, eq. (102)-(104): q' = C1 + C2/zn1 + C3/zn2 + C4 x1 + C5 x1/zn1
+# + C6 x2 + C7 x2/zn2 + C8 x1² + C9 x2² (mm·µm/N), c'_th = 1/q'
+_ISO_C = (0.04723, 0.15551, 0.25791, -0.00635, -0.11654, -0.00193, -0.24188, 0.00529, 0.00182)
+
+
+def iso6336_stiffness(g: GearGeometry, load_per_width: float | None = None,
+                      rim_factor: float = 1.0, body_factor: float = 0.8) -> dict:
+    """The single-tooth stiffness c′ and the mesh stiffness c_γα of ISO 6336-1 method B for
+    a spur pair of steel (E = 206 GPa; other materials scale by E / 206 GPa).
+
+    c′_th = 1 / q′ with q′ of eq. (102) (the constants C1–C9, profile shifts x and numbers
+    of teeth z_n = z for spur gears); c′ = c′_th C_M C_R C_B cos β (β = 0) with the
+    theoretical-to-actual factor C_M = ``body_factor`` (0.8), the gear-blank factor C_R =
+    ``rim_factor`` (1 for solid discs), the basic-rack factor
+    C_B = [1 + 0.5 (1.2 − h_fP/m)] [1 − 0.02 (20° − α_n)]; below a line load
+    F_t K_A / b of 100 N/mm ``load_per_width`` (N/mm) scales c′ by (F_t K_A / b / 100)^0.25.
+    c_γα = c′ (0.75 ε_α + 0.25).
+
+    **Returns:** {"c_th", "c_single", "c_mesh"} in N/(mm·µm) (stiffness per unit face width),
+    and "k_single", "k_mesh" in N/m for the face width of ``g``.
+    """
+    C = _ISO_C
+    (z1, z2), (x1, x2) = g.teeth, g.profile_shift
+    q = (C[0] + C[1] / z1 + C[2] / z2 + C[3] * x1 + C[4] * x1 / z1 + C[5] * x2 + C[6] * x2 / z2
+         + C[7] * x1 ** 2 + C[8] * x2 ** 2)
+    c_th = 1.0 / q
+    CB = (1 + 0.5 * (1.2 - g.dedendum_factor)) * (1 - 0.02 * (20.0 - g.pressure_angle_deg))
+    c1 = c_th * float(body_factor) * float(rim_factor) * CB * g.youngs_modulus / 2.06e11
+    if load_per_width is not None:
+        w = _positive("load_per_width", load_per_width, "N/mm")
+        if w < 100.0:
+            c1 *= (w / 100.0) ** 0.25
+    cg = c1 * (0.75 * g.contact_ratio + 0.25)
+    width_mm = g.face_width * 1e3
+    return {"c_th": c_th, "c_single": c1, "c_mesh": cg,
+            "k_single": c1 * width_mm * 1e6, "k_mesh": cg * width_mm * 1e6}

@@ -1,0 +1,107 @@
+"""Gear geometry (issue 25, part 1): derived quantities against published and closed-form
+values, ISO 6336-1 method B stiffness, the JSON round trip, and the geometry that cannot
+mesh refused by name."""
+
+import math
+
+import pytest
+
+import gearjax as gj
+from gearjax._core.geometry import inv, inv_inverse
+
+
+def test_shifted_pair_against_the_published_example():
+    # KHK Gears, "Gear Technical Reference", table of positive-shifted spur gears: m = 3,
+    # z = 12/24, x = 0.6/0.36, alpha = 20 deg: inv aw = 0.034316, aw = 26.0886 deg,
+    # centre distance 56.4999 mm, tip diameters 44.840/79.400, root 32.100/66.660 mm
+    g = gj.GearGeometry(module=3e-3, teeth=(12, 24), face_width=0.02, profile_shift=(0.6, 0.36))
+    assert abs(inv(g.working_pressure_angle) - 0.034316) < 5e-7
+    assert abs(math.degrees(g.working_pressure_angle) - 26.0886) < 5e-5
+    assert abs(g.working_center_distance * 1e3 - 56.4999) < 5e-4
+    assert [round(2e3 * r, 3) for r in g.tip_radius] == [44.840, 79.400]
+    assert [round(2e3 * r, 3) for r in g.root_radius] == [32.100, 66.660]
+    # zero backlash at the distance the shifts make, and no tip reduction below zero
+    assert abs(g.backlash) < 1e-15 and g.tip_shortening > 0
+
+
+def test_standard_pair_closed_forms():
+    g = gj.GearGeometry(module=1e-3, teeth=(20, 20), face_width=0.01)
+    # ISO 21771: eps_alpha of a standard 20/20 pair, 20 deg, h_a* = 1: 1.5568
+    assert abs(g.contact_ratio - 1.5568) < 1e-4
+    assert g.working_pressure_angle == pytest.approx(math.radians(20.0), abs=1e-12)
+    assert g.working_center_distance == pytest.approx(0.020, rel=1e-12)
+    assert g.base_radius[0] == pytest.approx(0.010 * math.cos(math.radians(20)), rel=1e-15)
+    # tooth thickness at the tip of a standard 20-tooth gear: 0.7000 m (published tables
+    # of s_a/m for z = 20: 0.70)
+    assert abs(g.tip_thickness[0] / 1e-3 - 0.70) < 0.01
+    # the involute function and its inverse
+    for a in (0.1, 0.35, 0.6, 1.0):
+        assert inv_inverse(inv(a)) == pytest.approx(a, abs=1e-13)
+
+
+def test_backlash_from_allowances_and_centre_distance():
+    base = dict(module=2e-3, teeth=(21, 26), face_width=0.02)
+    g = gj.GearGeometry(**base, thickness_allowance=(20e-6, 30e-6))
+    # at the reference distance (alpha_w = alpha) the allowances add up
+    assert g.backlash == pytest.approx(50e-6, rel=1e-12)
+    assert g.normal_backlash == pytest.approx(50e-6 * math.cos(math.radians(20)), rel=1e-12)
+    # a centre distance 1 µm beyond the reference one: j_n = 2 Δa sin(alpha) to first order
+    h = gj.GearGeometry(**base, center_distance=0.047 + 1e-6)
+    assert h.normal_backlash == pytest.approx(2e-6 * math.sin(math.radians(20)), rel=1e-3)
+
+
+def test_equivalent_mass_of_solid_discs():
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02)
+    I1, I2 = g.inertia
+    rf1 = 0.021 - 2.5e-3
+    assert I1 == pytest.approx(7850 * 0.02 * math.pi * rf1 ** 4 / 2, rel=1e-12)
+    rb1, rb2 = g.base_radius
+    assert g.m_eq == pytest.approx(1 / (rb1 ** 2 / I1 + rb2 ** 2 / I2), rel=1e-12)
+
+
+def test_iso6336_method_b():
+    g = gj.GearGeometry(module=4e-3, teeth=(40, 80), face_width=0.04)
+    s = gj.iso6336_stiffness(g)
+    q = 0.04723 + 0.15551 / 40 + 0.25791 / 80  # eq. (102) for x = 0
+    assert s["c_th"] == pytest.approx(1 / q, rel=1e-12)
+    assert s["c_single"] == pytest.approx(1 / q * 0.8 * 0.975, rel=1e-12)  # C_B for h_fP = 1.25 m
+    assert s["c_mesh"] == pytest.approx(s["c_single"] * (0.75 * g.contact_ratio + 0.25), rel=1e-12)
+    # the standard's approximate single stiffness of solid steel spur gears, c' ≈ 14 N/(mm µm)
+    assert abs(s["c_single"] - 14.0) < 1.0
+    assert s["k_mesh"] == pytest.approx(s["c_mesh"] * 40 * 1e6, rel=1e-12)
+    light = gj.iso6336_stiffness(g, load_per_width=50.0)
+    assert light["c_single"] == pytest.approx(s["c_single"] * 0.5 ** 0.25, rel=1e-12)
+
+
+def test_json_round_trip():
+    g = gj.GearGeometry(module=3e-3, teeth=(12, 24), face_width=0.02, profile_shift=(0.6, 0.36),
+                        thickness_allowance=(1e-5, 2e-5), bore=(0.01, 0.02))
+    back = gj.GearGeometry.from_json(g.to_json())
+    assert back == g and back.m_eq == g.m_eq
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(module=-1e-3), "module must be"),
+    (dict(module=float("nan")), "module"),
+    (dict(teeth=(4, 30)), r"teeth\[0\] must be >= 5"),
+    (dict(teeth=(20,)), "teeth must be two integers"),
+    (dict(pressure_angle_deg=40.0), r"pressure_angle_deg must be in \(10, 35\)"),
+    (dict(teeth=(12, 30)), r"profile_shift\[0\] = 0.0 undercuts gear 0 \(z = 12\).*0\.2981"),
+    (dict(teeth=(12, 30), profile_shift=(1.2, 0.0)), "pointed teeth"),
+    (dict(center_distance=0.040), "below the zero-backlash distance"),
+    (dict(bore=(0.05, 0.0)), r"bore\[0\]"),
+    (dict(poisson=0.6), r"poisson must be in \[0, 0.5\)"),
+    (dict(thickness_allowance=(-1e-6, 0.0)), r"thickness_allowance\[0\] must be >= 0"),
+    (dict(dedendum_factor=0.9), "dedendum_factor must exceed"),
+])
+def test_geometry_that_cannot_mesh_is_refused(kw, match):
+    base = dict(module=2e-3, teeth=(21, 26), face_width=0.02)
+    with pytest.raises(ValueError, match=match):
+        gj.GearGeometry(**{**base, **kw})
+
+
+def test_contact_ratio_below_one_is_refused():
+    # a stub tooth (h_a* = 0.5) on small gears: eps_alpha < 1
+    with pytest.raises(ValueError, match="contact ratio is 0.8"):
+        gj.GearGeometry(module=2e-3, teeth=(20, 20), face_width=0.02, addendum_factor=0.5,
+                        dedendum_factor=0.75)
