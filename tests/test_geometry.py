@@ -4,6 +4,8 @@ mesh refused by name."""
 
 import math
 
+import numpy as np
+
 import pytest
 
 import gearjax as gj
@@ -105,3 +107,43 @@ def test_contact_ratio_below_one_is_refused():
     with pytest.raises(ValueError, match="contact ratio is 0.8"):
         gj.GearGeometry(module=2e-3, teeth=(20, 20), face_width=0.02, addendum_factor=0.5,
                         dedendum_factor=0.75)
+
+
+from gearjax._core.geometry import mesh_stiffness_waveform, stiffness_harmonics  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def waveform():
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02, bore=(0.01, 0.012))
+    return g, *mesh_stiffness_waveform(g, n=2048)
+
+
+def test_double_pair_share_is_the_contact_ratio_minus_one(waveform):
+    g, t, k, pairs = waveform
+    assert set(pairs.tolist()) == {1, 2}
+    assert abs(np.mean(pairs == 2) - (g.contact_ratio - 1)) <= 1.0 / len(t)
+    # double contact first (a new pair enters at t = 0), and stiffer than single contact
+    assert np.all(pairs[t < g.contact_ratio - 1 - 1e-3] == 2)
+    assert k[pairs == 2].min() > k[pairs == 1].max()
+
+
+def test_mean_stiffness_in_the_range_of_steel_spur_gears(waveform):
+    g, t, k, pairs = waveform
+    per_width = k.mean() / (g.face_width * 1e3) / 1e6  # N/(mm µm)
+    iso = gj.iso6336_stiffness(g)["c_mesh"]
+    # steel spur gears: c_γα of 10–25 N/(mm µm); ISO 6336-1 method B within a quarter
+    assert 10.0 < per_width < 25.0 and abs(per_width / iso - 1) < 0.25
+
+
+def test_fourier_series_to_its_stated_bound(waveform):
+    g, t, k, pairs = waveform
+    for tol in (0.1, 0.05, 0.02):
+        k0, kappa, phi, err = stiffness_harmonics(t, k, tol=tol)
+        assert err <= tol and k0 == pytest.approx(k.mean(), rel=1e-12)
+        series = k0 * (1 + np.sum(kappa[:, None] * np.cos(2 * np.pi * np.arange(1, len(kappa) + 1)[:, None]
+                                                           * t[None] + phi[:, None]), axis=0))
+        assert np.sqrt(np.mean((series - k) ** 2)) / k0 == pytest.approx(err, rel=1e-9)
+        # the fewest: one harmonic less misses the bound
+        assert stiffness_harmonics(t, k, n_harmonics=len(kappa) - 1)[3] > tol if len(kappa) > 1 else True
+    # the fundamental's phase: the centre of the double-contact zone, as the rectangular wave
+    assert phi[0] == pytest.approx(-math.pi * (g.contact_ratio - 1), abs=0.05)

@@ -362,3 +362,134 @@ def iso6336_stiffness(g: GearGeometry, load_per_width: float | None = None,
     width_mm = g.face_width * 1e3
     return {"c_th": c_th, "c_single": c1, "c_mesh": cg,
             "k_single": c1 * width_mm * 1e6, "k_mesh": cg * width_mm * 1e6}
+
+
+# ---------------------------------------------------------------------------------------
+# The potential-energy method
+# ---------------------------------------------------------------------------------------
+# Sainsot, Velex and Duverger (2004), "Contribution of gear body to tooth deflections — a
+# new bidimensional analytical formula", J. Mech. Des. 126(4), 748–752: the fillet-
+# foundation compliance cos²α_m/(E L) [L* (u_f/S_f)² + M* (u_f/S_f) + P* (1 + Q* tan²α_m)],
+# each X* = A/θ_f² + B h² + C h/θ_f + D/θ_f + E h + F with h = r_f / r_int
+_SAINSOT = {
+    "L": (-5.574e-5, -1.9986e-3, -2.3015e-4, 4.7702e-3, 0.0271, 6.8045),
+    "M": (60.111e-5, 28.100e-3, -83.431e-4, -9.9256e-3, 0.1624, 0.9086),
+    "P": (-50.952e-5, 185.50e-3, 0.0538e-4, 53.300e-3, 0.2895, 0.9236),
+    "Q": (-6.2042e-5, 9.0889e-3, -4.0964e-4, 7.8297e-3, -0.1472, 0.6904),
+}
+#: the fit's range of h = r_f / r_int (Sainsot et al.); a solid body is taken at its top
+_H_MAX = 6.8
+
+
+def _half_angle_at_base(g: GearGeometry, k: int) -> float:
+    """α₂: half the tooth's angular thickness at the base circle, s/(2r) + inv α with the
+    reference thickness s = π m / 2 + 2 x m tan α − A_s."""
+    r = g.pitch_radius[k]
+    s = math.pi * g.module / 2 + 2 * g.profile_shift[k] * g.module * math.tan(g.alpha) \
+        - g.thickness_allowance[k]
+    return s / (2 * r) + inv(g.alpha)
+
+
+def tooth_compliance(g: GearGeometry, k: int, rho):
+    """E·L × the compliance of one tooth of gear ``k`` (bending, shear, axial compression of
+    the tooth as a cantilever from the base circle, Yang & Lin / Tian, and the fillet
+    foundation of Sainsot et al.) loaded along the line of action at roll distances ``rho``
+    (m, from the base circle's tangency point): dimensionless, an array like ``rho``."""
+    import numpy as np
+
+    rb, rf = g.base_radius[k], g.root_radius[k]
+    a2 = _half_angle_at_base(g, k)
+    rho = np.atleast_1d(np.asarray(rho, float))
+    a1 = rho / rb - a2  # the load angle α₁: roll angle less α₂
+    nu = g.poisson
+    # Gauss–Legendre over α ∈ [−α₁, α₂] (smooth integrands), 48 nodes
+    xg, wg = np.polynomial.legendre.leggauss(48)
+    lo, hi = -a1[:, None], a2
+    al = 0.5 * (hi - lo) * xg[None, :] + 0.5 * (hi + lo)
+    w = 0.5 * (hi - lo) * wg[None, :]
+    arm = (a2 - al) * np.cos(al)
+    sec = np.sin(al) + (a2 - al) * np.cos(al)
+    c1, s1 = np.cos(a1)[:, None], np.sin(a1)[:, None]
+    bend = 1.0 + c1 * ((a2 - al) * np.sin(al) - np.cos(al))
+    f = (3 * bend ** 2 * arm / (2 * sec ** 3) + 1.2 * (1 + nu) * arm * c1 ** 2 / sec
+         + arm * s1 ** 2 / (2 * sec))
+    tooth = np.sum(w * f, axis=1)
+    # the fillet foundation
+    r_int = g.bore[k] / 2 if g.bore[k] > 0 else rf / _H_MAX
+    h = min(rf / r_int, _H_MAX)
+    theta = math.asin(min(rb * math.sin(a2) / rf, 1.0))
+    X = {n: A / theta ** 2 + B * h ** 2 + C * h / theta + D / theta + E * h + F
+         for n, (A, B, C, D, E, F) in _SAINSOT.items()}
+    u = rb / np.cos(a1) - rf * math.cos(theta)
+    ratio = u / (2 * rf * theta)
+    fillet = np.cos(a1) ** 2 * (X["L"] * ratio ** 2 + X["M"] * ratio
+                                + X["P"] * (1 + X["Q"] * np.tan(a1) ** 2))
+    return tooth + fillet
+
+
+def mesh_stiffness_waveform(g: GearGeometry, n: int = 1024):
+    """The mesh stiffness over one mesh cycle by the potential-energy method: t = 0, 1/n, …
+    (fractions of the mesh period; t = 0 when a new pair enters at the start of the path of
+    contact, so double contact is t < ε_α − 1, the convention of `stiffness_from_contact_ratio`).
+
+    Each pair's stiffness is E b / (Hertz + tooth₁ + tooth₂) with the Hertzian compliance
+    4 (1 − ν²)/π (Yang & Lin) and the teeth's of `tooth_compliance`; the pairs in contact
+    are a base pitch apart along the line of action. **Returns** (t (n,), k (n,) in N/m,
+    pairs in contact (n,))."""
+    import numpy as np
+
+    t = np.arange(n) / n
+    aw, awc = g.working_pressure_angle, g.working_center_distance
+    line = awc * math.sin(aw)
+    (ra1, ra2), (rb1, rb2) = g.tip_radius, g.base_radius
+    start = line - math.sqrt(ra2 ** 2 - rb2 ** 2)
+    end = math.sqrt(ra1 ** 2 - rb1 ** 2)
+    pb = g.base_pitch
+    hertz = 4 * (1 - g.poisson ** 2) / math.pi
+    k = np.zeros(n)
+    pairs = np.zeros(n, int)
+    for j in range(3):
+        rho1 = start + (t + j) * pb
+        on = rho1 <= end * (1 + 1e-12)
+        if not on.any():
+            continue
+        r1 = rho1[on]
+        comp = hertz + tooth_compliance(g, 0, r1) + tooth_compliance(g, 1, line - r1)
+        k[on] += g.youngs_modulus * g.face_width / comp
+        pairs[on] += 1
+    return t, k, pairs
+
+
+def stiffness_harmonics(t, k, n_harmonics: int | None = None, tol: float | None = 0.05):
+    """Mean and harmonics of a waveform k(t) sampled over one mesh period, k = k0 [1 + Σ κ_n
+    cos(2π n t + φ_n)] (κ_n ≥ 0): ``n_harmonics`` of them, or the fewest whose series is
+    within ``tol`` · k0 of the waveform in the root mean square over the period (the
+    maximum error of a truncated series next to a jump stays at the Gibbs 9 % of the jump
+    whatever the count, so a pointwise bound cannot be met; the RMS error falls as N^-1/2).
+    **Returns** (k0, kappa (N,), phi (N,), the RMS deviation / k0)."""
+    import numpy as np
+
+    k = np.asarray(k, float)
+    n = len(k)
+    c = np.fft.rfft(k) / n
+    k0 = float(c[0].real)
+    tt = np.asarray(t, float)
+
+    def rms(N):  # Parseval: the power of the harmonics left out
+        return float(np.sqrt(2 * np.sum(np.abs(c[N + 1:]) ** 2)) / k0)
+
+    if n_harmonics is None:
+        if tol is None or not tol > 0:
+            raise ValueError(f"tol must be a positive number when n_harmonics is None, got {tol!r}")
+        N = 1
+        while N < n // 2 - 1 and rms(N) > tol:
+            N += 1
+    else:
+        N = v.count("n_harmonics", n_harmonics, 1)
+        if N >= n // 2:
+            raise ValueError(f"n_harmonics must be < {n // 2} for {n} samples, got {N}")
+    series = np.full(n, k0)
+    for h in range(1, N + 1):
+        series += 2 * np.abs(c[h]) * np.cos(2 * np.pi * h * tt + np.angle(c[h]))
+    err = float(np.sqrt(np.mean((series - k) ** 2)) / k0)
+    return k0, 2 * np.abs(c[1:N + 1]) / k0, np.angle(c[1:N + 1]), err
