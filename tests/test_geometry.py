@@ -147,3 +147,48 @@ def test_fourier_series_to_its_stated_bound(waveform):
         assert stiffness_harmonics(t, k, n_harmonics=len(kappa) - 1)[3] > tol if len(kappa) > 1 else True
     # the fundamental's phase: the centre of the double-contact zone, as the rectangular wave
     assert phi[0] == pytest.approx(-math.pi * (g.contact_ratio - 1), abs=0.05)
+
+
+from gearjax._core.geometry import pitch_from_grade, pitch_tolerances  # noqa: E402
+
+
+@pytest.mark.parametrize("m, z, grade", [(2e-3, 21, 5), (2e-3, 21, 8), (5e-3, 60, 6), (1e-3, 100, 4)])
+def test_pitch_tolerances_are_the_standards_formulas(m, z, grade):
+    g = gj.GearGeometry(module=m, teeth=(z, z + 7), face_width=0.02)
+    tol = pitch_tolerances(g, grade)
+    d, mm = m * z * 1e3, m * 1e3
+    step = math.sqrt(2) ** (grade - 5)
+    fp = (0.001 * d + 0.4 * mm + 5) * step
+    Fp = (0.002 * d + 0.55 * math.sqrt(d) + 0.7 * mm + 12) * step
+    # the standard's rounding: whole µm above 10 µm, 0.5 µm from 5 to 10, 0.1 µm below 5
+    for got, raw in ((tol["f_pT"], fp), (tol["F_pT"], Fp)):
+        unit = 1.0 if raw > 10 else (0.5 if raw >= 5 else 0.1)
+        assert abs(got * 1e6 - raw) <= unit / 2 + 1e-9
+        assert abs(got * 1e6 / unit - round(got * 1e6 / unit)) < 1e-9
+
+
+def test_pitch_tolerances_published_value():
+    # grade 5, m = 2 mm, d = 42 mm: f_pT = (0.042 + 0.8 + 5) = 5.842 -> 6.0 µm (rounded to 0.5)
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02)
+    assert pitch_tolerances(g, 5)["f_pT"] == pytest.approx(6.0e-6)
+    # F_pT = 0.084 + 0.55 * sqrt(42) + 1.4 + 12 = 17.05 -> 17 µm
+    assert pitch_tolerances(g, 5)["F_pT"] == pytest.approx(17e-6)
+
+
+def test_deviation_sets_respect_their_tolerances():
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02)
+    for grade in (4, 6, 8):
+        tol = pitch_tolerances(g, grade, gear=1)
+        for seed in range(20):
+            e = pitch_from_grade(g, grade, gear=1, seed=seed) / math.cos(g.alpha)
+            assert len(e) == 26
+            fp = np.diff(np.concatenate([e, e[:1]]))
+            assert np.max(np.abs(fp)) <= tol["f_pT"] and np.ptp(e) <= tol["F_pT"]
+    # a finer class: smaller deviations
+    fine = np.ptp(pitch_from_grade(g, 3, seed=1))
+    coarse = np.ptp(pitch_from_grade(g, 9, seed=1))
+    assert fine < coarse
+    with pytest.raises(ValueError, match="grade must be an ISO 1328-1:2013 flank tolerance class"):
+        pitch_tolerances(g, 12)
+    with pytest.raises(ValueError, match="ISO 1328-1:2013 covers 0.5 <= module"):
+        pitch_tolerances(gj.GearGeometry(module=0.3e-3, teeth=(21, 26), face_width=0.01), 5)

@@ -493,3 +493,77 @@ def stiffness_harmonics(t, k, n_harmonics: int | None = None, tol: float | None 
         series += 2 * np.abs(c[h]) * np.cos(2 * np.pi * h * tt + np.angle(c[h]))
     err = float(np.sqrt(np.mean((series - k) ** 2)) / k0)
     return k0, 2 * np.abs(c[1:N + 1]) / k0, np.angle(c[1:N + 1]), err
+
+
+# ---------------------------------------------------------------------------------------
+# Accuracy grades: ISO 1328-1:2013
+# ---------------------------------------------------------------------------------------
+def _iso1328_round(x_um: float) -> float:
+    """ISO 1328-1:2013 rounding of a tolerance (µm): above 10 µm to the whole µm, from 5 to
+    10 µm to 0.5 µm, below 5 µm to 0.1 µm."""
+    if x_um > 10.0:
+        return float(round(x_um))
+    if x_um >= 5.0:
+        return round(x_um * 2) / 2
+    return round(x_um, 1)
+
+
+def pitch_tolerances(g: GearGeometry, grade: int, gear: int = 0) -> dict:
+    """The single-pitch tolerance f_pT and the total cumulative pitch tolerance F_pT of
+    ISO 1328-1:2013 (flank tolerance class ``grade`` 1–11) for gear ``gear`` (0 pinion, 1
+    wheel) of ``g``: f_pT = (0.001 d + 0.4 m + 5) √2^(A−5) and F_pT = (0.002 d + 0.55 √d +
+    0.7 m + 12) √2^(A−5) µm with d (reference diameter) and m in mm, rounded as the standard
+    rounds. The standard's range: 5 ≤ z ≤ 1000, 5 ≤ d ≤ 15000 mm, 0.5 ≤ m ≤ 70 mm.
+    **Returns** {"f_pT", "F_pT"} in metres."""
+    if isinstance(grade, bool) or not isinstance(grade, int) or not 1 <= grade <= 11:
+        raise ValueError(f"grade must be an ISO 1328-1:2013 flank tolerance class, an integer "
+                         f"1 to 11, got {grade!r}")
+    if gear not in (0, 1):
+        raise ValueError(f"gear must be 0 (pinion) or 1 (wheel), got {gear!r}")
+    d = 2 * g.pitch_radius[gear] * 1e3
+    m = g.module * 1e3
+    z = g.teeth[gear]
+    for name, val, lo, hi in (("teeth", z, 5, 1000), ("reference diameter (mm)", d, 5.0, 15000.0),
+                              ("module (mm)", m, 0.5, 70.0)):
+        if not lo <= val <= hi:
+            raise ValueError(f"ISO 1328-1:2013 covers {lo} <= {name} <= {hi}; gear {gear} has "
+                             f"{val:.6g}")
+    step = math.sqrt(2.0) ** (grade - 5)
+    f_pT = _iso1328_round((0.001 * d + 0.4 * m + 5.0) * step)
+    F_pT = _iso1328_round((0.002 * d + 0.55 * math.sqrt(d) + 0.7 * m + 12.0) * step)
+    return {"f_pT": f_pT * 1e-6, "F_pT": F_pT * 1e-6}
+
+
+def pitch_from_grade(g: GearGeometry, grade: int, gear: int = 0, seed: int = 0,
+                     share: float = 0.7):
+    """Per-tooth position deviations (m, along the line of action: the arc deviation at the
+    reference circle × cos α) of one manufactured gear of accuracy class ``grade``: the
+    input of `gj.GearPair`'s ``delta_p`` / ``delta_g``.
+
+    The assumed distribution (a machined gear's pitch errors are a run-out part and a
+    spacing part): tooth positions e_i = E sin(2π i / z + ψ) + Σ_{j<i} ε_j with a random
+    phase ψ, the run-out amplitude E uniform in [0, ``share`` · F_pT / 2], and single-pitch
+    spacing errors ε_j iid normal with σ = ``share`` · f_pT / 3, made cyclic (their mean
+    removed, so the deviations close around the wheel). A set whose single-pitch
+    deviations exceed f_pT or whose total cumulative deviation exceeds F_pT is drawn again
+    (rejection: every set returned lies within the class's tolerances).
+    """
+    import numpy as np
+
+    tol = pitch_tolerances(g, grade, gear)
+    if not (isinstance(share, (int, float)) and 0 < share <= 1):
+        raise ValueError(f"share must be a number in (0, 1], got {share!r}")
+    z = g.teeth[gear]
+    rng = np.random.default_rng(seed)
+    i = np.arange(z)
+    for _ in range(1000):
+        E = rng.uniform(0, share * tol["F_pT"] / 2)
+        psi = rng.uniform(0, 2 * np.pi)
+        eps = rng.normal(0, share * tol["f_pT"] / 3, z)
+        eps -= eps.mean()
+        e = E * np.sin(2 * np.pi * i / z + psi) + np.concatenate([[0.0], np.cumsum(eps[:-1])])
+        e -= e.mean()
+        fp = np.diff(np.concatenate([e, e[:1]]))  # single-pitch deviations, cyclic
+        if np.max(np.abs(fp)) <= tol["f_pT"] and np.ptp(e) <= tol["F_pT"]:
+            return e * math.cos(g.alpha)
+    raise RuntimeError("no deviation set within the tolerances in 1000 draws; lower share")
