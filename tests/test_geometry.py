@@ -192,3 +192,34 @@ def test_deviation_sets_respect_their_tolerances():
         pitch_tolerances(g, 12)
     with pytest.raises(ValueError, match="ISO 1328-1:2013 covers 0.5 <= module"):
         pitch_tolerances(gj.GearGeometry(module=0.3e-3, teeth=(21, 26), face_width=0.01), 5)
+
+
+def test_gear_pair_from_geometry_runs_through_the_analyses(tmp_path):
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
+                        thickness_allowance=(20e-6, 20e-6), bore=(0.01, 0.012))
+    pair = gj.GearPair.from_geometry(g, torque=40.0, speed=1000.0, damping_ratio=0.05)
+    t, k, _ = mesh_stiffness_waveform(g)
+    assert pair.k0 == pytest.approx(k.mean(), rel=1e-12)
+    assert pair.m_eq == pytest.approx(g.m_eq, rel=1e-15)
+    assert pair.backlash == pytest.approx(g.normal_backlash, rel=1e-15)
+    assert pair.Fm == pytest.approx(40.0 / g.base_radius[0], rel=1e-15)
+    assert pair.omega_m == pytest.approx(21 * 1000.0) and pair.r == 1
+    # the drawing is recorded, in the JSON too; a field it determines drops it
+    back = gj.GearPair.from_json(pair.to_json(tmp_path / "pair.json"))
+    assert gj.GearGeometry.from_json(back.geometry) == g
+    assert pair.replace(zeta=0.08).geometry == pair.geometry and pair.replace(k0=1e8).geometry is None
+    graded = gj.GearPair.from_geometry(g, torque=40.0, speed=1000.0, grade=6)
+    assert graded.r == 546 and np.ptp(graded.delta_p) > 0
+    with pytest.raises(ValueError, match="no backlash"):
+        gj.GearPair.from_geometry(gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02),
+                                  torque=40.0, speed=1000.0)
+    # its model through the existing tools: a diagram over Ω and a small basin map
+    m = pair.nondim()
+    ds = gj.bifurcation(m, "Omega", [1.2, 1.6, 2.0], ics=4, n_transient=200, n_keep=16,
+                        lyapunov=False)
+    assert ds.sizes["Omega"] == 3 and np.all(np.isfinite(ds["x"].values[..., 0]))
+    bs = gj.basins(m.replace(Omega=1.6), x=(-1.0, 3.0, 10), v=(-1.5, 1.5, 8), batch=256,
+                   max_meshes=600)
+    assert bs["fraction"].sum() + bs.attrs["unresolved_fraction"] + bs.attrs["diverged_fraction"] \
+        == pytest.approx(1.0)
+    assert bs.attrs["unresolved_fraction"] < 0.5

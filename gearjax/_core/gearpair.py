@@ -102,6 +102,8 @@ class GearPair(eqx.Module):
     force_phases: np.ndarray
     delta_p: np.ndarray
     delta_g: np.ndarray
+    #: the drawing this pair was built from (`GearGeometry` JSON), or None
+    geometry: str | None = eqx.field(static=True, default=None)
 
     def __init__(
         self,
@@ -121,6 +123,7 @@ class GearPair(eqx.Module):
         force_phases=None,
         delta_p=None,
         delta_g=None,
+        geometry=None,
     ):
         self.Zp = v.teeth("Zp", Zp)
         self.Zg = v.teeth("Zg", Zg)
@@ -146,6 +149,16 @@ class GearPair(eqx.Module):
             delta_g = _pitch.sinusoid(self.Zg, SEED["delta_g_amp"])
         self.delta_p = v.per_tooth("delta_p", delta_p, self.Zp, "Zp")
         self.delta_g = v.per_tooth("delta_g", delta_g, self.Zg, "Zg")
+        if geometry is not None and not isinstance(geometry, str):
+            from .geometry import GearGeometry
+
+            if isinstance(geometry, dict):
+                geometry = GearGeometry.from_dict(geometry.get("gear_geometry", geometry))
+            if not isinstance(geometry, GearGeometry):
+                raise ValueError(f"geometry must be a GearGeometry (or its JSON), got "
+                                 f"{type(geometry).__name__}")
+            geometry = geometry.to_json()
+        self.geometry = geometry
 
     @classmethod
     def from_torsional(
@@ -189,6 +202,46 @@ class GearPair(eqx.Module):
         k0, kappa, phi = stiffness_from_contact_ratio(contact_ratio, k_single, k_double, n_harmonics)
         return cls(k0=k0, stiffness_harmonics=kappa, stiffness_phases=phi, **fields)
 
+    @classmethod
+    def from_geometry(cls, geometry, torque: float, speed: float, damping_ratio: float = 0.05, *,
+                      n_harmonics: int | None = None, tol: float = 0.05, grade: int | None = None,
+                      seed: int = 0, samples: int = 1024) -> "GearPair":
+        """The dynamic model of a gear pair given by its drawing (`gj.GearGeometry`).
+
+        ``torque`` [N m] on the pinion, ``speed`` [rad/s] of the pinion, ``damping_ratio`` ζ.
+        Derived: m_eq from the bodies' inertias; k0, κ_n, φ_n from the potential-energy
+        mesh stiffness over the mesh cycle (`mesh_stiffness_waveform`), ``n_harmonics`` of
+        them or the fewest within ``tol`` RMS (`stiffness_harmonics`); the backlash 2b =
+        the normal backlash of the drawing (it must be > 0: thickness allowances or a centre
+        distance beyond the zero-backlash one); F_m = torque / r_b1; ω_m = z₁ · speed; the
+        pitch deviations of a manufactured pair of ISO 1328-1 class ``grade`` (one set per
+        gear, seeds ``seed`` and ``seed + 1``; None: perfect gears). No static-transmission-
+        error harmonics: the stiffness variation enters through k(t), and the model's own
+        static solution is the loaded transmission error (an unmodified involute has no
+        unloaded one). The drawing is recorded (``geometry``, also in the JSON).
+        """
+        from . import geometry as _geo
+
+        if not isinstance(geometry, _geo.GearGeometry):
+            raise ValueError(f"geometry must be a gj.GearGeometry, got {type(geometry).__name__}")
+        if not geometry.normal_backlash > 0:
+            raise ValueError("the drawing has no backlash (normal backlash 0): give "
+                             "thickness_allowance or a center_distance beyond the zero-backlash one")
+        T = float(v.finite_array("torque", torque, ndim=0))
+        w = v.positive("speed", speed, "rad/s (pinion)")
+        t, k, _ = _geo.mesh_stiffness_waveform(geometry, int(samples))
+        k0, kappa, phi, _ = _geo.stiffness_harmonics(t, k, n_harmonics, tol)
+        dp = dg = None
+        if grade is not None:
+            dp = _geo.pitch_from_grade(geometry, grade, 0, seed)
+            dg = _geo.pitch_from_grade(geometry, grade, 1, seed + 1)
+        z1, z2 = geometry.teeth
+        return cls(Zp=z1, Zg=z2, m_eq=geometry.m_eq, k0=k0, zeta=damping_ratio,
+                   backlash=geometry.normal_backlash, Fm=T / geometry.base_radius[0],
+                   omega_m=z1 * w, stiffness_harmonics=kappa, stiffness_phases=phi,
+                   delta_p=dp if dp is not None else np.zeros(z1),
+                   delta_g=dg if dg is not None else np.zeros(z2), geometry=geometry)
+
     @property
     def omega_n(self) -> float:
         """Natural frequency sqrt(k0 / m_eq) [rad/s]."""
@@ -210,6 +263,9 @@ class GearPair(eqx.Module):
         if unknown:
             raise ValueError(f"unknown GearPair field(s) {sorted(unknown)}; allowed: {names}")
         kw = {n: getattr(self, n) for n in names}
+        # the drawing stays with the pair while no field it determines changes
+        drawn = {"Zp", "Zg", "m_eq", "k0", "backlash", "stiffness_harmonics", "stiffness_phases"}
+        kw["geometry"] = None if drawn & set(fields) else self.geometry
         if ("Zp" in fields) and "delta_p" not in fields:
             kw["delta_p"] = None
         if ("Zg" in fields) and "delta_g" not in fields:
@@ -228,6 +284,10 @@ class GearPair(eqx.Module):
             val = getattr(self, n)
             out[n] = np.asarray(val).tolist() if np.ndim(val) else (int(val) if n in ("Zp", "Zg")
                                                                     else float(val))
+        if self.geometry is not None:
+            import json
+
+            out["geometry"] = json.loads(self.geometry)["gear_geometry"]
         return out
 
     def to_json(self, path=None) -> str:
@@ -265,7 +325,7 @@ class GearPair(eqx.Module):
         units = data.pop("units", "SI")
         if kind != "GearPair" or units != "SI":
             raise ValueError(f"from_json: expected a GearPair in SI units, got {kind!r} in {units!r}")
-        unknown = sorted(set(data) - set(cls._FIELDS))
+        unknown = sorted(set(data) - set(cls._FIELDS) - {"geometry"})
         if unknown:
             raise ValueError(f"from_json: unknown GearPair field(s) {unknown}; allowed: "
                              f"{list(cls._FIELDS)}")

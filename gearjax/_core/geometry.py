@@ -318,7 +318,8 @@ class GearGeometry:
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"unknown GearGeometry fields {sorted(unknown)}; allowed: {sorted(names)}")
-        return cls(**{k: (tuple(val) if isinstance(val, list) else val) for k, val in d.items()})
+        kw: dict = {k: (tuple(val) if isinstance(val, list) else val) for k, val in d.items()}
+        return cls(**kw)
 
     @classmethod
     def from_json(cls, text: str) -> "GearGeometry":
