@@ -12,7 +12,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
-           "bifurcation", "basins", "fit", "branches", "dendrogram"]
+           "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -555,3 +555,31 @@ def _sweep_arrows(ax, track, sweep, variable):
                         arrowprops=dict(arrowstyle="->", color=colour, lw=1.3))
             if k == 0:
                 ax.plot([], [], color=colour, lw=1.3, label=f"run-{d} jump")
+
+
+def mesh_stiffness(geometry, *, n_harmonics=None, tol: float = 0.05, ax=None, samples: int = 1024):
+    """The potential-energy mesh stiffness k(θ) of a `gj.GearGeometry` over one mesh cycle,
+    its single- and double-pair zones shaded, and the truncated Fourier series the model
+    uses over it (``n_harmonics``, or the fewest within ``tol`` RMS). Units: N/(mm·µm) per
+    unit face width against the mesh cycle."""
+    from ._core.geometry import mesh_stiffness_waveform, stiffness_harmonics
+
+    t, k, pairs = mesh_stiffness_waveform(geometry, samples)
+    k0, kappa, phi, err = stiffness_harmonics(t, k, n_harmonics, tol)
+    ax = _ax(ax)
+    scale = 1.0 / (geometry.face_width * 1e3 * 1e6)
+    series = np.full(len(t), k0)
+    for h, (a, p) in enumerate(zip(kappa, phi), start=1):
+        series += k0 * a * np.cos(2 * np.pi * h * t + p)
+    double = pairs == 2
+    ax.fill_between(t, 0, 1, where=double, transform=ax.get_xaxis_transform(), color="0.9",
+                    label="two pairs in contact")
+    ax.plot(t, k * scale, color="k", lw=1.5, label="potential-energy method")
+    ax.plot(t, series * scale, color="tab:red", lw=1.0,
+            label=f"{len(kappa)} harmonics (RMS error {100 * err:.1f} %)")
+    ax.axhline(k0 * scale, color="tab:blue", lw=0.8, ls="--", label="mean k0")
+    ax.set_xlabel("mesh cycle (t / T_m, a new pair enters at 0)")
+    ax.set_ylabel("mesh stiffness per width [N/(mm·µm)]")
+    ax.set_xlim(0, 1)
+    ax.legend(loc="upper right", fontsize=8)
+    return ax

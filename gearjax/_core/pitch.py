@@ -13,7 +13,7 @@ import numpy as np
 
 from . import validate as v
 
-__all__ = ["sinusoid", "grouped", "random", "damaged_tooth", "zero"]
+__all__ = ["sinusoid", "grouped", "random", "damaged_tooth", "zero", "from_grade"]
 
 
 def zero(Z: int) -> np.ndarray:
@@ -102,3 +102,12 @@ def combination_period(delta_p, delta_g, rtol: float = 1e-9, atol: float = 0.0) 
         if np.all(np.abs(np.roll(d, -r) - d) <= tol):
             return r
     return L  # unreachable: r = L always works
+
+
+def from_grade(geometry, grade: int, gear: int = 0, seed: int = 0, share: float = 0.7):
+    """Per-tooth deviations [m, along the line of action] of one manufactured gear of a
+    `gj.GearGeometry` within the ISO 1328-1:2013 tolerances of class ``grade``: see
+    `gearjax._core.geometry.pitch_from_grade` for the assumed distribution."""
+    from .geometry import pitch_from_grade
+
+    return pitch_from_grade(geometry, grade, gear, seed, share)
