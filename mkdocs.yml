@@ -14,6 +14,7 @@ nav:
       - Stability: stability.md
       - Bifurcation and sweeps: bifurcation.md
       - Basins: basins.md
+      - From the drawing (geometry): geometry.md
       - Continuation and dendrogram: continuation.md
       - Identification: identification.md
       - Scaling out: scaling.md
