@@ -140,8 +140,11 @@ def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
 
     import numpy as np
 
-    args = ["bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "12",
-            "--ics", "4", "--n-transient", "200", "--n-keep", "16", "--chunk", "1"]
+    # 24 one-value chunks of 3000 transient meshes each: the run lasts well beyond its first
+    # chunk even with every program in the compilation cache (with 12 of 200 meshes a warm
+    # run could finish between the first chunk and the signal)
+    args = ["bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "24",
+            "--ics", "4", "--n-transient", "3000", "--n-keep", "16", "--chunk", "1"]
     cmd = [sys.executable, "-c", "import sys; from gearjax._io.cli import main; sys.exit(main(sys.argv[1:]))",
            *args]
     env = {**os.environ, "GEARJAX_CPU_DEVICES": "1"}
@@ -155,10 +158,10 @@ def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
     _, err = proc.communicate(timeout=300)
     kept = sorted(chunks.glob("chunk_*.npz"))
     assert proc.returncode == 130, err[-2000:]
-    assert "interrupted: keeping" in err and 1 <= len(kept) < 12
+    assert "interrupted: keeping" in err and 1 <= len(kept) < 24
     stamps = {p.name: p.stat().st_mtime_ns for p in kept}
     assert _cli.main(args + ["--out", str(out)]) == 0  # the same command again
-    assert len(list(chunks.glob("chunk_*.npz"))) == 12
+    assert len(list(chunks.glob("chunk_*.npz"))) == 24
     assert {p.name: p.stat().st_mtime_ns for p in kept} == stamps  # reused, not recomputed
     whole = tmp_path / "whole"
     assert _cli.main(args + ["--out", str(whole)]) == 0
@@ -168,7 +171,7 @@ def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
     assert a.attrs["complete"] == 1
     # other settings into the same folder are refused, not mixed in
     capsys.readouterr()
-    assert _cli.main(args[:-8] + ["--ics", "8", "--n-transient", "200", "--n-keep", "16",
+    assert _cli.main(args[:-8] + ["--ics", "8", "--n-transient", "3000", "--n-keep", "16",
                                   "--chunk", "1", "--out", str(out)]) == 2
     assert "other settings" in capsys.readouterr().err
 
