@@ -223,3 +223,41 @@ def test_gear_pair_from_geometry_runs_through_the_analyses(tmp_path):
     assert bs["fraction"].sum() + bs.attrs["unresolved_fraction"] + bs.attrs["diverged_fraction"] \
         == pytest.approx(1.0)
     assert bs.attrs["unresolved_fraction"] < 0.5
+
+
+def test_loaded_transmission_error_and_tip_relief():
+    from gearjax._core.geometry import loaded_transmission_error, tooth_compliance
+
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02, bore=(0.01, 0.012),
+                        thickness_allowance=(2e-5, 2e-5))
+    F = 2000.0
+    t, k, pairs = mesh_stiffness_waveform(g)
+    _, d0 = loaded_transmission_error(g, F)
+    np.testing.assert_allclose(d0, F / k, rtol=1e-12)  # unmodified involutes: springs in parallel
+    Ca, La = 6e-6, (g.contact_ratio - 1) * g.base_pitch
+    _, d = loaded_transmission_error(g, F, (Ca, La))
+    assert np.all(np.isfinite(d)) and np.ptp(d) < np.ptp(d0)  # relief smooths the hand-over
+    # the force balance, solved independently by bisection at a few phases
+    line = g.working_center_distance * math.sin(g.working_pressure_angle)
+    start = line - math.sqrt(g.tip_radius[1] ** 2 - g.base_radius[1] ** 2)
+    end = math.sqrt(g.tip_radius[0] ** 2 - g.base_radius[0] ** 2)
+    hertz = 4 * (1 - g.poisson ** 2) / math.pi
+    for i in (0, 100, 300, 700, 1000):
+        springs = []
+        for j in range(3):
+            rho = start + (t[i] + j) * g.base_pitch
+            if rho <= end:
+                c = hertz + tooth_compliance(g, 0, rho)[0] + tooth_compliance(g, 1, line - rho)[0]
+                e = Ca * (min(max((rho - (end - La)) / La, 0), 1) + min(max((start + La - rho) / La, 0), 1))
+                springs.append((g.youngs_modulus * g.face_width / c, e))
+        lo, hi = 0.0, 1e-3
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            load = sum(kj * max(0.0, mid - ej) for kj, ej in springs)
+            lo, hi = (mid, hi) if load < F else (lo, mid)
+        assert d[i] == pytest.approx(0.5 * (lo + hi), rel=1e-9)
+    pair = gj.GearPair.from_geometry(g, torque=40.0, speed=1000.0, tip_relief=(Ca, La))
+    assert len(pair.te_harmonics) == len(pair.stiffness_harmonics) and pair.te_harmonics.max() > 0
+    assert len(gj.GearPair.from_geometry(g, torque=40.0, speed=1000.0).te_harmonics) == 0
+    with pytest.raises(ValueError, match="tip_relief must have a depth"):
+        loaded_transmission_error(g, F, (1e-6, 1.0))

@@ -205,7 +205,7 @@ class GearPair(eqx.Module):
     @classmethod
     def from_geometry(cls, geometry, torque: float, speed: float, damping_ratio: float = 0.05, *,
                       n_harmonics: int | None = None, tol: float = 0.05, grade: int | None = None,
-                      seed: int = 0, samples: int = 1024) -> "GearPair":
+                      seed: int = 0, samples: int = 1024, tip_relief=None) -> "GearPair":
         """The dynamic model of a gear pair given by its drawing (`gj.GearGeometry`).
 
         ``torque`` [N m] on the pinion, ``speed`` [rad/s] of the pinion, ``damping_ratio`` ζ.
@@ -215,10 +215,14 @@ class GearPair(eqx.Module):
         the normal backlash of the drawing (it must be > 0: thickness allowances or a centre
         distance beyond the zero-backlash one); F_m = torque / r_b1; ω_m = z₁ · speed; the
         pitch deviations of a manufactured pair of ISO 1328-1 class ``grade`` (one set per
-        gear, seeds ``seed`` and ``seed + 1``; None: perfect gears). No static-transmission-
-        error harmonics: the stiffness variation enters through k(t), and the model's own
-        static solution is the loaded transmission error (an unmodified involute has no
-        unloaded one). The drawing is recorded (``geometry``, also in the JSON).
+        gear, seeds ``seed`` and ``seed + 1``; None: perfect gears). The static transmission
+        error: none for unmodified involutes (the stiffness variation enters through k(t),
+        and the model's static solution F_m / k(t) is then the loaded transmission error);
+        with ``tip_relief`` = (C_a, L_a) [m], e(t) = δ(t) − F_m / k(t) with δ the loaded
+        transmission error of `loaded_transmission_error` (the pairs sharing the load with
+        their relief), so that the model's static solution e + F_m / k is δ (its mean, a
+        constant offset, and the harmonics beyond those of k dropped). The drawing is
+        recorded (``geometry``, also in the JSON).
         """
         from . import geometry as _geo
 
@@ -231,6 +235,14 @@ class GearPair(eqx.Module):
         w = v.positive("speed", speed, "rad/s (pinion)")
         t, k, _ = _geo.mesh_stiffness_waveform(geometry, int(samples))
         k0, kappa, phi, _ = _geo.stiffness_harmonics(t, k, n_harmonics, tol)
+        te: object = ()
+        te_phi = None
+        if tip_relief is not None:
+            _, delta = _geo.loaded_transmission_error(geometry, T / geometry.base_radius[0],
+                                                      tip_relief, int(samples))
+            c = np.fft.rfft(delta - (T / geometry.base_radius[0]) / k) / len(k)
+            te = 2 * np.abs(c[1:len(kappa) + 1])
+            te_phi = np.angle(c[1:len(kappa) + 1])
         dp = dg = None
         if grade is not None:
             dp = _geo.pitch_from_grade(geometry, grade, 0, seed)
@@ -239,7 +251,7 @@ class GearPair(eqx.Module):
         return cls(Zp=z1, Zg=z2, m_eq=geometry.m_eq, k0=k0, zeta=damping_ratio,
                    backlash=geometry.normal_backlash, Fm=T / geometry.base_radius[0],
                    omega_m=z1 * w, stiffness_harmonics=kappa, stiffness_phases=phi,
-                   delta_p=dp if dp is not None else np.zeros(z1),
+                   te_harmonics=te, te_phases=te_phi, delta_p=dp if dp is not None else np.zeros(z1),
                    delta_g=dg if dg is not None else np.zeros(z2), geometry=geometry)
 
     @property

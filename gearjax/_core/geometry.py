@@ -568,3 +568,60 @@ def pitch_from_grade(g: GearGeometry, grade: int, gear: int = 0, seed: int = 0,
         if np.max(np.abs(fp)) <= tol["f_pT"] and np.ptp(e) <= tol["F_pT"]:
             return e * math.cos(g.alpha)
     raise RuntimeError("no deviation set within the tolerances in 1000 draws; lower share")
+
+
+# ---------------------------------------------------------------------------------------
+# Loaded transmission error, tip relief
+# ---------------------------------------------------------------------------------------
+def loaded_transmission_error(g: GearGeometry, force: float, tip_relief=None, n: int = 1024):
+    """The loaded static transmission error δ(t) [m, along the line of action] over one mesh
+    cycle under the normal force ``force`` [N]: the approach δ at which the pairs in contact,
+    each a spring of the potential-energy stiffness k_j with an unloaded separation e_j,
+    carry the force, Σ_j k_j max(0, δ − e_j) = F (a pair whose separation exceeds δ carries
+    nothing). ``tip_relief`` = (C_a, L_a) [m]: a linear tip relief of depth C_a over a length
+    L_a of the path of contact at the tip of both gears (e_j grows from 0 to C_a towards a
+    tip); None: unmodified involutes, where δ = F / k(t). **Returns** (t, δ)."""
+    import numpy as np
+
+    F = _positive("force", force, "N")
+    if tip_relief is not None:
+        try:
+            Ca, La = (float(v.finite_array(f"tip_relief[{i}]", tip_relief[i], ndim=0))
+                      for i in range(2))
+        except (TypeError, IndexError):
+            raise ValueError(f"tip_relief must be (depth C_a, length L_a) in m, got {tip_relief!r}") \
+                from None
+        if not (Ca >= 0 and 0 < La <= g.path_of_contact / 2):
+            raise ValueError(f"tip_relief must have a depth C_a >= 0 and a length 0 < L_a <= half "
+                             f"the path of contact ({g.path_of_contact / 2:.4g} m), got {tip_relief!r}")
+    t = np.arange(n) / n
+    aw, awc = g.working_pressure_angle, g.working_center_distance
+    line = awc * math.sin(aw)
+    (ra1, ra2), (rb1, rb2) = g.tip_radius, g.base_radius
+    start, end = line - math.sqrt(ra2 ** 2 - rb2 ** 2), math.sqrt(ra1 ** 2 - rb1 ** 2)
+    hertz = 4 * (1 - g.poisson ** 2) / math.pi
+    ks, es = [], []
+    for j in range(3):
+        rho = start + (t + j) * g.base_pitch
+        on = rho <= end * (1 + 1e-12)
+        kj = np.zeros(n)
+        r1 = np.where(on, rho, start)
+        comp = hertz + tooth_compliance(g, 0, r1) + tooth_compliance(g, 1, line - r1)
+        kj[on] = (g.youngs_modulus * g.face_width / comp)[on]
+        ej = np.zeros(n)
+        if tip_relief is not None:
+            ej = Ca * (np.clip((rho - (end - La)) / La, 0, 1) + np.clip((start + La - rho) / La, 0, 1))
+        ks.append(kj)
+        es.append(np.where(on, ej, np.inf))
+    K, E = np.stack(ks, 1), np.stack(es, 1)
+    order = np.argsort(E, axis=1)
+    K, E = np.take_along_axis(K, order, 1), np.take_along_axis(E, order, 1)
+    delta = np.full(n, np.nan)
+    for m in range(1, 4):  # the m pairs of smallest separation carry the load
+        kk = np.where(np.isfinite(E[:, :m]), K[:, :m], 0.0)
+        ek = np.where(np.isfinite(E[:, :m]), E[:, :m], 0.0)
+        d = (F + np.sum(kk * ek, 1)) / np.maximum(np.sum(kk, 1), 1e-300)
+        nxt = E[:, m] if m < 3 else np.full(n, np.inf)
+        ok = np.isnan(delta) & (np.sum(kk, 1) > 0) & (d >= E[:, m - 1] - 1e-18) & (d <= nxt)
+        delta = np.where(ok, d, delta)
+    return t, delta
