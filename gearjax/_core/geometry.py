@@ -48,10 +48,6 @@ def inv_inverse(y: float) -> float:
     return a
 
 
-def _positive(name, value, unit):
-    return v.positive(name, value, unit)
-
-
 def _real(name, value):
     return float(v.finite_array(name, value, ndim=0))
 
@@ -96,8 +92,8 @@ class GearGeometry:
 
     def __post_init__(self):
         set_ = lambda k, val: object.__setattr__(self, k, val)  # noqa: E731
-        set_("module", _positive("module", self.module, "m"))
-        set_("face_width", _positive("face_width", self.face_width, "m"))
+        set_("module", v.positive("module", self.module, "m"))
+        set_("face_width", v.positive("face_width", self.face_width, "m"))
         z = self.teeth
         if not (isinstance(z, (tuple, list)) and len(z) == 2):
             raise ValueError(f"teeth must be two integers (pinion, gear), got {z!r}")
@@ -113,19 +109,19 @@ class GearGeometry:
         set_("thickness_allowance", self._pair("thickness_allowance", self.thickness_allowance, 0.0))
         set_("bore", self._pair("bore", self.bore, 0.0))
         for name in ("addendum_factor", "dedendum_factor"):
-            set_(name, _positive(name, getattr(self, name), ""))
+            set_(name, v.positive(name, getattr(self, name), ""))
         set_("root_radius_factor", v.nonnegative("root_radius_factor", self.root_radius_factor))
         if self.dedendum_factor <= self.addendum_factor:
             raise ValueError(f"dedendum_factor must exceed addendum_factor (bottom clearance > 0), got "
                              f"{self.dedendum_factor!r} <= {self.addendum_factor!r}")
         if self.center_distance is not None:
-            set_("center_distance", _positive("center_distance", self.center_distance, "m"))
-        set_("youngs_modulus", _positive("youngs_modulus", self.youngs_modulus, "Pa"))
+            set_("center_distance", v.positive("center_distance", self.center_distance, "m"))
+        set_("youngs_modulus", v.positive("youngs_modulus", self.youngs_modulus, "Pa"))
         nu = _real("poisson", self.poisson)
         if not 0.0 <= nu < 0.5:
             raise ValueError(f"poisson must be in [0, 0.5), got {nu!r}")
         set_("poisson", nu)
-        set_("density", _positive("density", self.density, "kg/m^3"))
+        set_("density", v.positive("density", self.density, "kg/m^3"))
         self._check_meshing()
 
     @staticmethod
@@ -213,9 +209,8 @@ class GearGeometry:
     @property
     def path_of_contact(self) -> float:
         """g_α = √(r_a1² − r_b1²) + √(r_a2² − r_b2²) − a_w sin α_w."""
-        (ra1, ra2), (rb1, rb2) = self.tip_radius, self.base_radius
-        return (math.sqrt(ra1 ** 2 - rb1 ** 2) + math.sqrt(ra2 ** 2 - rb2 ** 2)
-                - self.working_center_distance * math.sin(self.working_pressure_angle))
+        _, start, end = _path_ends(self)
+        return end - start
 
     @property
     def contact_ratio(self) -> float:
@@ -356,7 +351,7 @@ def iso6336_stiffness(g: GearGeometry, load_per_width: float | None = None,
     CB = (1 + 0.5 * (1.2 - g.dedendum_factor)) * (1 - 0.02 * (20.0 - g.pressure_angle_deg))
     c1 = c_th * float(body_factor) * float(rim_factor) * CB * g.youngs_modulus / 2.06e11
     if load_per_width is not None:
-        w = _positive("load_per_width", load_per_width, "N/mm")
+        w = v.positive("load_per_width", load_per_width, "N/mm")
         if w < 100.0:
             c1 *= (w / 100.0) ** 0.25
     cg = c1 * (0.75 * g.contact_ratio + 0.25)
@@ -437,28 +432,33 @@ def mesh_stiffness_waveform(g: GearGeometry, n: int = 1024):
     4 (1 − ν²)/π (Yang & Lin) and the teeth's of `tooth_compliance`; the pairs in contact
     are a base pitch apart along the line of action. **Returns** (t (n,), k (n,) in N/m,
     pairs in contact (n,))."""
+    t, _, k, on, _ = _pairs(g, n)
+    return t, k.sum(axis=1), on.sum(axis=1)
+
+
+def _path_ends(g: GearGeometry):
+    """(T₁T₂ = a_w sin α_w, the start and the end of the path of contact) as roll distances
+    on gear 1's base circle (from its tangency point T₁)."""
+    line = g.working_center_distance * math.sin(g.working_pressure_angle)
+    (ra1, ra2), (rb1, rb2) = g.tip_radius, g.base_radius
+    return line, line - math.sqrt(ra2 ** 2 - rb2 ** 2), math.sqrt(ra1 ** 2 - rb1 ** 2)
+
+
+def _pairs(g: GearGeometry, n: int):
+    """The (at most three) tooth pairs over one mesh cycle t = 0, 1/n, …: their roll
+    distances on gear 1 (n, 3), potential-energy stiffnesses (n, 3) [N/m, 0 out of
+    contact], whether in contact (n, 3), and `_path_ends`."""
     import numpy as np
 
     t = np.arange(n) / n
-    aw, awc = g.working_pressure_angle, g.working_center_distance
-    line = awc * math.sin(aw)
-    (ra1, ra2), (rb1, rb2) = g.tip_radius, g.base_radius
-    start = line - math.sqrt(ra2 ** 2 - rb2 ** 2)
-    end = math.sqrt(ra1 ** 2 - rb1 ** 2)
-    pb = g.base_pitch
+    line, start, end = _path_ends(g)
+    rho = start + (t[:, None] + np.arange(3)[None]) * g.base_pitch
+    on = rho <= end * (1 + 1e-12)
     hertz = 4 * (1 - g.poisson ** 2) / math.pi
-    k = np.zeros(n)
-    pairs = np.zeros(n, int)
-    for j in range(3):
-        rho1 = start + (t + j) * pb
-        on = rho1 <= end * (1 + 1e-12)
-        if not on.any():
-            continue
-        r1 = rho1[on]
-        comp = hertz + tooth_compliance(g, 0, r1) + tooth_compliance(g, 1, line - r1)
-        k[on] += g.youngs_modulus * g.face_width / comp
-        pairs[on] += 1
-    return t, k, pairs
+    r1 = np.where(on, rho, start).ravel()
+    comp = hertz + tooth_compliance(g, 0, r1) + tooth_compliance(g, 1, line - r1)
+    k = np.where(on, (g.youngs_modulus * g.face_width / comp).reshape(on.shape), 0.0)
+    return t, rho, k, on, (line, start, end)
 
 
 def stiffness_harmonics(t, k, n_harmonics: int | None = None, tol: float | None = 0.05):
@@ -583,7 +583,7 @@ def loaded_transmission_error(g: GearGeometry, force: float, tip_relief=None, n:
     tip); None: unmodified involutes, where δ = F / k(t). **Returns** (t, δ)."""
     import numpy as np
 
-    F = _positive("force", force, "N")
+    F = v.positive("force", force, "N")
     if tip_relief is not None:
         try:
             Ca, La = (float(v.finite_array(f"tip_relief[{i}]", tip_relief[i], ndim=0))
@@ -594,26 +594,11 @@ def loaded_transmission_error(g: GearGeometry, force: float, tip_relief=None, n:
         if not (Ca >= 0 and 0 < La <= g.path_of_contact / 2):
             raise ValueError(f"tip_relief must have a depth C_a >= 0 and a length 0 < L_a <= half "
                              f"the path of contact ({g.path_of_contact / 2:.4g} m), got {tip_relief!r}")
-    t = np.arange(n) / n
-    aw, awc = g.working_pressure_angle, g.working_center_distance
-    line = awc * math.sin(aw)
-    (ra1, ra2), (rb1, rb2) = g.tip_radius, g.base_radius
-    start, end = line - math.sqrt(ra2 ** 2 - rb2 ** 2), math.sqrt(ra1 ** 2 - rb1 ** 2)
-    hertz = 4 * (1 - g.poisson ** 2) / math.pi
-    ks, es = [], []
-    for j in range(3):
-        rho = start + (t + j) * g.base_pitch
-        on = rho <= end * (1 + 1e-12)
-        kj = np.zeros(n)
-        r1 = np.where(on, rho, start)
-        comp = hertz + tooth_compliance(g, 0, r1) + tooth_compliance(g, 1, line - r1)
-        kj[on] = (g.youngs_modulus * g.face_width / comp)[on]
-        ej = np.zeros(n)
-        if tip_relief is not None:
-            ej = Ca * (np.clip((rho - (end - La)) / La, 0, 1) + np.clip((start + La - rho) / La, 0, 1))
-        ks.append(kj)
-        es.append(np.where(on, ej, np.inf))
-    K, E = np.stack(ks, 1), np.stack(es, 1)
+    t, rho, K, on, (_, start, end) = _pairs(g, n)
+    E = np.zeros_like(rho)
+    if tip_relief is not None:
+        E = Ca * (np.clip((rho - (end - La)) / La, 0, 1) + np.clip((start + La - rho) / La, 0, 1))
+    E = np.where(on, E, np.inf)
     order = np.argsort(E, axis=1)
     K, E = np.take_along_axis(K, order, 1), np.take_along_axis(E, order, 1)
     delta = np.full(n, np.nan)

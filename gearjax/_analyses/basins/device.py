@@ -49,8 +49,6 @@ class Plan:
     n_att: int
     n_bas: int
     topo: tuple | None  # (ny, nx) of a basin grid whose interior cells are claimed here
-    sparse: bool  # the basin codes are held sparsely (looked up, never claimed here)
-    asparse: bool
 
 
 class Work(NamedTuple):
@@ -236,10 +234,17 @@ def _claim_list(plan: Plan, gfate, vals, q: Queue, g, count_dtype):
     return jnp.where(ok, flat, -1).astype(jnp.int64), new, dsh
 
 
+def _before(frees, ax):
+    """The free slots of the devices before this one, from every device's count ``frees``
+    (D,): admission runs in slot order across the devices."""
+    if ax is None:
+        return jnp.zeros((), frees.dtype)
+    return jnp.sum(jnp.where(jnp.arange(frees.shape[0]) < lax.axis_index(ax), frees, 0))
+
+
 def _admit(plan: Plan, w: Work, q: Queue, before, may=True):
     """Fill the free slots from the queue in slot order across the devices (``before``:
-    the free slots of the devices before this one), if ``may``. Returns (w, states
-    taken on this device)."""
+    the free slots of the devices before this one), if ``may``."""
     free = w.slot < 0
     qi = w.nxt + before + jnp.cumsum(free) - 1
     take = may & free & (qi < q.hi)
@@ -324,10 +329,7 @@ def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None, n_steps=1):
     w = w._replace(slot=slot, cand=cand, cells=jnp.where(on, cells, -1))
     # the refill for the next step, at phase 0 and only when the host has nothing to see
     may = (n_cand == 0) & (w.calls % plan.r == 0)
-    me = 0 if ax is None else lax.axis_index(ax)
-    frees = every[:, -1, 2]
-    before = jnp.sum(jnp.where(jnp.arange(frees.shape[0]) < me, frees, 0))
-    w = _admit(plan, w, q, before, may)
+    w = _admit(plan, w, q, _before(every[:, -1, 2], ax), may)
     taken = _taken(w, q, n_free, may)
     w = w._replace(nxt=w.nxt + taken)
     return w, (n_cand == 0) & (n_act + taken > 0)
@@ -335,16 +337,11 @@ def _one_step(plan: Plan, stepper, w: Work, q: Queue, ax=None, n_steps=1):
 
 def _admit_now(plan: Plan, w: Work, q: Queue, ax=None):
     """The refill at the start of a call (after the host's verdicts), at phase 0."""
-    free = w.slot < 0
+    n = jnp.sum(w.slot < 0)
+    frees = n[None] if ax is None else lax.all_gather(n, ax)
     may = w.calls % plan.r == 0
-    if ax is None:
-        before, n_free = jnp.zeros((), w.slot.dtype), jnp.sum(free)
-    else:
-        counts = lax.all_gather(jnp.sum(free), ax)
-        before = jnp.sum(jnp.where(jnp.arange(counts.shape[0]) < lax.axis_index(ax), counts, 0))
-        n_free = jnp.sum(counts)
-    w = _admit(plan, w, q, before, may)
-    return w._replace(nxt=w.nxt + _taken(w, q, n_free, may))
+    w = _admit(plan, w, q, _before(frees, ax), may)
+    return w._replace(nxt=w.nxt + _taken(w, q, jnp.sum(frees), may))
 
 
 #: the fields of `Work` with one entry per slot (split over the devices); the others are
@@ -418,21 +415,21 @@ def put_work(w: Work) -> Work:
     return w if mesh is None else _put(w, mesh, _work_specs(w))
 
 
-def put_shared(tree, W: int):
-    """Host-made arrays read by every device (the queue, a code store), replicated."""
+def _put_all(tree, W: int, *axes):
     from jax.sharding import PartitionSpec as P
 
     mesh = _mesh(W)
-    return tree if mesh is None else _put(tree, mesh, jax.tree_util.tree_map(lambda _: P(), tree))
+    return tree if mesh is None else _put(tree, mesh, jax.tree_util.tree_map(lambda _: P(*axes), tree))
+
+
+def put_shared(tree, W: int):
+    """Host-made arrays read by every device (the queue, a code store), replicated."""
+    return _put_all(tree, W)
 
 
 def put_slots(tree, W: int):
     """Host-made arrays with one entry per slot, split like the working set's."""
-    from jax.sharding import PartitionSpec as P
-
-    mesh = _mesh(W)
-    return tree if mesh is None else _put(tree, mesh,
-                                          jax.tree_util.tree_map(lambda _: P("batch"), tree))
+    return _put_all(tree, W, "batch")
 
 
 def _spmd(fn, w: Work, shared, slots):

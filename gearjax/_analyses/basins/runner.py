@@ -73,6 +73,9 @@ class _Runner:
         self.acodes = self.agrid.codes()
         # the basin grid: (ny, nx), the fate of every grid point so far, the cell of each
         self.topo = topo
+        # every basin-grid point has a basin cell of its own (the device's claims need it)
+        self.own_cells = topo is not None and _injective(topo[2])
+        self._mapper = None  # the device run of map_states
         self.cat = catalogue if catalogue is not None else _Catalogue()
         self.shared = 0
         self.calls = self.steps = 0  # device calls and steps of the working set, all runs
@@ -102,8 +105,9 @@ class _Runner:
         """States (M, d) at step index k0 mapped ``n`` steps: (states, status), NaN and
         DIVERGED for a failed one. Runs in the device program of `run` (its stepping mode:
         no lookups, no stops), so cell mapping compiles no engine program of its own."""
-        return _DeviceRun(self, np.zeros((0, self.grid.lo.__len__())), None, None, None).map(
-            np.asarray(states, float), int(k0), int(n))
+        if self._mapper is None:  # its arrays placed once for every map of this runner
+            self._mapper = _DeviceRun(self, np.zeros((0, len(self.grid.lo))), None, None, None)
+        return self._mapper.map(np.asarray(states, float), int(k0), int(n))
 
     # -- the catalogue ------------------------------------------------------------------
     def _register(self, a, e):
@@ -370,19 +374,15 @@ class _DeviceRun:
         # interior cells are claimed on the device where the codes are dense and every
         # basin-grid point has a cell of its own; otherwise here, after each call. A run
         # without grid points (gidx None) claims nothing, in the same program.
-        if topo is not None and not hasattr(runner, "_injective"):
-            runner._injective = _injective(topo[2])
         self.dev_claims = topo is not None and isinstance(runner.codes, np.ndarray) and \
-            runner._injective
+            runner.own_cells
         self.host_claims = topo is not None and not self.dev_claims and self.gidx is not None
         step = runner.step
         self.plan = device.Plan(
             r=int(runner.r), step=int(step), start=int(cfg.start), phases=int(runner.P),
             n_keep=int(H), disc=int(cfg.discover_steps * step), max_m=int(cfg.max_steps * step),
             n_att=int(cfg.stop_after[0]), n_bas=int(cfg.stop_after[1]),
-            topo=tuple(int(a) for a in topo[0]) if self.dev_claims else None,
-            sparse=not isinstance(runner.codes, np.ndarray),
-            asparse=not isinstance(runner.acodes, np.ndarray))
+            topo=tuple(int(a) for a in topo[0]) if self.dev_claims else None)
         dt = jnp.result_type(float)
         i64, i32 = np.int64, np.int32
 
@@ -465,8 +465,7 @@ class _DeviceRun:
             slot[:len(part)] = np.arange(len(part))
             w = self.w._replace(y=device.put_slots(jnp.asarray(y), W),
                                 slot=device.put_slots(jnp.asarray(slot), W), calls=calls)
-            verdict = device.put_slots((w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
-            w, _ = device.advance(plan, self.sys, w, q, budget, verdict)
+            w, _ = device.advance(plan, self.sys, w, q, budget, self._no_verdict(w))
             ok = np.asarray(w.slot)[:len(part)] >= 0
             y1 = np.array(w.y)[:len(part)]
             y1[~ok] = np.nan
@@ -477,13 +476,10 @@ class _DeviceRun:
     def _part(self, hi):
         """Run until the queue up to index ``hi`` has entered and, for the last part, every
         slot has finished."""
-        rn, plan = self.rn, self.plan
+        plan = self.plan
         while True:
-            if self.verdict is None:
-                W = rn.cfg.batch
-                self.verdict = device.put_slots(
-                    (self.w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
-            self.w, n = device.advance(plan, self.sys, self.w, self.q, self.budget, self.verdict)
+            verdict = self.verdict if self.verdict is not None else self._no_verdict(self.w)
+            self.w, n = device.advance(plan, self.sys, self.w, self.q, self.budget, verdict)
             self.verdict = None
             self.stats[0] += 1
             self.stats[1] += int(n)
@@ -506,6 +502,11 @@ class _DeviceRun:
 
     def _shared(self, tree):
         return device.put_shared(tree, self.rn.cfg.batch)
+
+    def _no_verdict(self, w):
+        """The verdict of a call after no candidates: last_try as it is, nothing finished."""
+        W = self.rn.cfg.batch
+        return device.put_slots((w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
 
     def _after(self):
         """Progress, and the interior claims made here (sparse codes)."""
