@@ -116,7 +116,10 @@ def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(clus
     lc, client = cluster
     m = gj.presets.perfect_p2().nondim()
     monkeypatch.setattr(gj._analyses.bifurcation, "BATCH_TRAJECTORIES", 8)  # 2 values per chunk: 3 chunks
-    kw = dict(ics=ICS, n_transient=40, n_keep=16, lyapunov=False)
+    # 3000 transient meshes: a chunk runs long enough for the killer's 50 ms poll to find
+    # its worker busy even with every program compiled (with 40 the whole run could finish
+    # between two polls, and the kill never happened)
+    kw = dict(ics=ICS, n_transient=3000, n_keep=16, lyapunov=False)
     local = gj.bifurcation(m, "Omega", VALS, **kw)
     remote = gj.bifurcation(m, "Omega", VALS, client=client, **kw)
     for name in ("x", "v", "label", "contact_lost", "status"):
