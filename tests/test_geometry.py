@@ -261,3 +261,32 @@ def test_loaded_transmission_error_and_tip_relief():
     assert len(gj.GearPair.from_geometry(g, torque=40.0, speed=1000.0).te_harmonics) == 0
     with pytest.raises(ValueError, match="tip_relief must have a depth"):
         loaded_transmission_error(g, F, (1e-6, 1.0))
+
+
+def test_grade_statistics_r_and_tolerances_over_sets():
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02)
+    L = math.lcm(21, 26)
+    exact = gj.pitch.grade_statistics(g, 6, n_sets=8)
+    # independent per-tooth deviations: the pattern closes only after lcm(z1, z2) meshes
+    assert np.all(exact["r"] == L)
+    assert np.all(exact["f_p"] <= exact["f_pT"]) and np.all(exact["F_p"] <= exact["F_pT"])
+    # the sets are the ones from_grade draws (seeds 2j, 2j+1) and the RMS is of their δ_k
+    dp, dg = gj.pitch.from_grade(g, 6, 0, seed=6), gj.pitch.from_grade(g, 6, 1, seed=7)
+    d = np.asarray(gj.mesh_errors(dp, dg, L))
+    assert exact["rms"][3] == pytest.approx(np.sqrt(np.mean(d**2)), rel=1e-12)
+    assert exact["F_p"][3, 1] == pytest.approx(np.ptp(dg), rel=1e-12)
+    # a resolution above the wheel's deviations (and below the pinion's): r = z1
+    s = gj.pitch.grade_statistics(g, 6, n_sets=1, seed=3)
+    res = 1.01 * s["F_p"][0, 1]
+    got = gj.pitch.grade_statistics(g, 6, n_sets=1, seed=3, resolution=res)["r"][0]
+    assert 21 % got == 0  # shifting by z1 moves δ_k by the wheel's deviations only
+    # finer classes: smaller deviations, and at a fixed resolution a shorter effective r
+    rms = [gj.pitch.grade_statistics(g, A, n_sets=10)["rms"].mean() for A in (3, 6, 9)]
+    assert rms[0] < rms[1] < rms[2]
+    short = [np.mean(gj.pitch.grade_statistics(g, A, n_sets=20, resolution=1e-6)["r"] < L)
+             for A in (1, 6)]
+    assert short[0] > short[1] == 0
+    with pytest.raises(ValueError, match="n_sets must be an integer >= 1"):
+        gj.pitch.grade_statistics(g, 6, n_sets=0)
+    with pytest.raises(ValueError, match="resolution must be >= 0"):
+        gj.pitch.grade_statistics(g, 6, resolution=-1e-6)

@@ -13,7 +13,8 @@ import numpy as np
 
 from . import validate as v
 
-__all__ = ["sinusoid", "grouped", "random", "damaged_tooth", "zero", "from_grade"]
+__all__ = ["sinusoid", "grouped", "random", "damaged_tooth", "zero", "from_grade",
+           "grade_statistics"]
 
 
 def zero(Z: int) -> np.ndarray:
@@ -111,3 +112,45 @@ def from_grade(geometry, grade: int, gear: int = 0, seed: int = 0, share: float 
     from .geometry import pitch_from_grade
 
     return pitch_from_grade(geometry, grade, gear, seed, share)
+
+
+def grade_statistics(geometry, grade: int, n_sets: int = 100, seed: int = 0,
+                     resolution: float = 0.0, share: float = 0.7) -> dict:
+    """Statistics over ``n_sets`` manufactured gear sets of one accuracy class: pinion and
+    wheel deviations drawn by `from_grade` (set j uses seeds 2j and 2j+1), and for each set
+    its combination period r at a measurement ``resolution`` [m] (two composite errors closer
+    than it count as equal, `combination_period`'s ``atol``), the largest single-pitch
+    deviation and the total cumulative deviation of each gear [m, along the line of action]
+    and the RMS of the composite per-mesh error δ_k [m].
+
+    With every tooth deviating independently r = lcm(z₁, z₂) for every set at zero
+    resolution: a class changes the size of the deviations, not the pattern's period. The
+    effective r at a resolution shrinks as the class gets finer (the seed's "tighter
+    tolerances reduce r"): once the wheel's deviations lie within the resolution, the
+    pattern repeats after z₁ meshes. **Returns** a dict of numpy arrays over the sets ("r",
+    "f_p" (n_sets, 2), "F_p" (n_sets, 2), "rms") and the class's tolerances ("f_pT",
+    "F_pT", each (2,), along the line of action)."""
+    n_sets = v.count("n_sets", n_sets, 1)
+    res = v.nonnegative("resolution", resolution)
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    from .geometry import pitch_tolerances
+
+    cos = math.cos(geometry.alpha)
+    tol = [pitch_tolerances(geometry, grade, gear) for gear in (0, 1)]
+    r = np.zeros(n_sets, dtype=np.int64)
+    f_p = np.zeros((n_sets, 2))
+    F_p = np.zeros((n_sets, 2))
+    rms = np.zeros(n_sets)
+    for j in range(n_sets):
+        sets = [from_grade(geometry, grade, gear, 2 * (int(seed) + j) + gear, share)
+                for gear in (0, 1)]
+        for gear, e in enumerate(sets):
+            f_p[j, gear] = np.max(np.abs(np.diff(np.concatenate([e, e[:1]]))))
+            F_p[j, gear] = np.ptp(e)
+        L = math.lcm(*geometry.teeth)
+        rms[j] = float(np.sqrt(np.mean(np.asarray(mesh_errors(sets[0], sets[1], L)) ** 2)))
+        r[j] = combination_period(sets[0], sets[1], rtol=0.0, atol=res)
+    return {"r": r, "f_p": f_p, "F_p": F_p, "rms": rms,
+            "f_pT": np.array([t["f_pT"] * cos for t in tol]),
+            "F_pT": np.array([t["F_pT"] * cos for t in tol])}
