@@ -304,6 +304,7 @@ class _Tracker:
         """Record value i: its catalogue ``items`` and the fixed states' fates."""
         vals = self.vals
         ids = self._identities(i, items)
+        self.last_ids = ids  # {catalogue index: gid} of the value just added
         amp = _swings(sys, items, cfg.start, self.amplitude_meshes) if items else []
         row = {}
         for a, e in enumerate(items):

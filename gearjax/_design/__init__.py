@@ -1,0 +1,5 @@
+"""Design and diagnosis tools built on the analyses: safe operating zones over two
+parameters (`operating_map`) and the effect of accuracy grades (`tolerance_study`)."""
+
+from .operating import operating_map as operating_map  # noqa: F401
+from .operating import assess_map as assess_map  # noqa: F401

@@ -1,0 +1,508 @@
+"""Safe operating zones: the attractors of a gear pair over two parameters (speed and load),
+the basin stability of the desired (smooth) motion and the severity of the worst one.
+
+At every point of the (p1, p2) grid the attractors are found from one fixed set of initial
+states by the basins' early-stopping brute force on the device-resident runner (the same
+catalogue, classification and fractions as `gj.basin_fractions`), and followed along p1
+row by row with the tracking's seeds and matching (`gj.track_attractors`: a row is a
+run-up over p1 at one value of p2). The rows are independent of each other — the unit of
+work that runs on a Dask worker and the unit that is kept on disk for a resume. Attractor
+identities are then joined across rows by the same matching at every p1 (closest pairs
+first); two identities are joined only if they never coexist at one point, so a branch
+keeps one number over the map.
+
+The *basin stability* of an attractor is its basin fraction over the fixed states (Menck
+et al., Nature Physics 9, 2013): the probability that a random state of the sampled region
+ends on it. The safe mask and the desired attractor are decided afterwards from the
+stored attractors (`assess_map`), so new thresholds need no new run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import warnings
+
+import numpy as np
+
+from .._analyses.basins import _check_section, _ic_coords, _point_vars, _settings
+from .._analyses.common import (ChunkStore, Progress, check_values, common_solver, describe,
+                                result_attrs)
+from .._analyses.tracking import (_check_tracking, _fixed_step_of_values, _initial_states,
+                                  _match, _Tracker, _value_fates, _with_seeds)
+from .._core.engine import _pow2ceil
+from .._systems.base import as_system, with_parameter
+
+__all__ = ["operating_map", "assess_map"]
+
+#: the thresholds `assess_map` knows, with what each bounds
+THRESHOLDS = {
+    "basin_stability": "the smallest basin stability of the desired attractor",
+    "amplitude": "the largest DTE amplitude of the desired attractor (state units)",
+    "impacts": "the most back-side impacts per mesh of the desired attractor",
+    "worst_amplitude": "the largest DTE amplitude of any attractor at the point",
+    "worst_impacts": "the most back-side impacts per mesh of any attractor at the point",
+}
+_CONTACT_THRESHOLDS = ("impacts", "worst_impacts")
+
+
+def _at(system, p1, v1, p2, v2):
+    """``system`` at (p1 = v1, p2 = v2): for a `gj.GearPair` the SI fields are set on the
+    pair before it is made nondimensional, so that a field the scaling depends on (k0,
+    m_eq) and one it scales (ω_m) combine correctly."""
+    from .._core.gearpair import GearPair
+    from .._systems.gear import _PAIR_SCALARS
+
+    if isinstance(system, GearPair):
+        if p1 in _PAIR_SCALARS:
+            return with_parameter(system.replace(**{p1: float(v1)}), p2, v2)
+        if p2 in _PAIR_SCALARS:
+            return with_parameter(system.replace(**{p2: float(v2)}), p1, v1)
+    return with_parameter(with_parameter(system, p1, v1), p2, v2)
+
+
+def _contact(sys, items, start, meshes):
+    """Contact fractions (A, 3) (in contact, contact lost, back side) and back-side impacts
+    per mesh (A,) of each catalogue entry over a window of at least one period (periodic
+    entries), ``meshes`` meshes and one combination cycle, from its first Σ_M point. NaN for
+    a system without contact states."""
+    A = len(items)
+    contact, impacts = np.full((A, 3), np.nan), np.full(A, np.nan)
+    if not A or not sys.has_contact:
+        return contact, impacts
+    groups = {}
+    for a, e in enumerate(items):
+        p = int(e["micro_period"]) if e["periodic"] else 0
+        groups.setdefault(_pow2ceil(max(int(meshes), p, sys.r)), []).append(a)
+    for W, idx in groups.items():
+        y = np.stack([np.atleast_2d(np.asarray(items[a]["macro"]))[0] for a in idx])
+        pad = np.zeros((8 * max(1, -(-len(idx) // 8)), y.shape[1]))
+        pad[: len(idx)] = y
+        _, _, c, imp = sys.section_points(pad, start, W, 1)
+        contact[idx] = np.asarray(c)[: len(idx)]
+        impacts[idx] = np.asarray(imp)[: len(idx)]
+    return contact, impacts
+
+
+def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, bar=None):
+    """One row of the map: the systems of every p1 value at one p2 value, their attractors
+    found from the states ``arr`` and tracked along p1. Returns (fates (P1, B) in row-local
+    identities, diverged (P1,), unresolved (P1,), the attractors as JSON: per p1 value a
+    list of entries with their row-local ``gid``). A pure function of its arguments: the
+    same here or on a Dask worker, and independent of every other row."""
+    track = _Tracker(np.arange(len(systems), dtype=float), len(arr), seeds, match_distance,
+                     amplitude_meshes)
+    out = []
+    for i, sys in enumerate(systems):
+        fate, cat_json = _value_fates(sys, arr, cfg, cell)
+        items = _with_seeds(sys, arr, cfg, cell, cat_json, track.seed_points())
+        track.add(i, sys, cfg, items, fate)
+        contact, impacts = _contact(sys, items, cfg.start, amplitude_meshes)
+        row = track.rows[-1][0]
+        point = []
+        for a, g in sorted(track.last_ids.items(), key=lambda t: t[1]):
+            e = row[g]
+            point.append({"gid": int(g), **{k: v for k, v in e.items() if k != "points"},
+                          "contact": [float(c) for c in contact[a]], "impacts": float(impacts[a]),
+                          "points": np.asarray(e["points"], float).tolist()})
+        out.append(point)
+        if bar is not None:
+            bar.step()
+    fates = np.stack([r[1] for r in track.rows]).astype(np.int32)
+    return (fates, np.array([r[2] for r in track.rows]), np.array([r[3] for r in track.rows]),
+            json.dumps(out))
+
+
+def _read_row(p):
+    with np.load(p, allow_pickle=False) as z:
+        return z["fate"], z["diverged"], z["unresolved"], str(z["attractors"])
+
+
+class _Joined:
+    """Union-find over the row-local identities (row j, gid) with their points of presence:
+    two identities are joined only if they are never present at the same point."""
+
+    def __init__(self):
+        self.parent, self.cols = {}, {}
+
+    def add(self, node, col):
+        self.parent.setdefault(node, node)
+        self.cols.setdefault(node, set()).add((node[0], col))
+
+    def root(self, n):
+        while self.parent[n] != n:
+            self.parent[n] = self.parent[self.parent[n]]
+            n = self.parent[n]
+        return n
+
+    def join(self, a, b):
+        ra, rb = self.root(a), self.root(b)
+        if ra == rb or self.cols[ra] & self.cols[rb]:
+            return
+        ra, rb = min(ra, rb), max(ra, rb)
+        self.parent[rb] = ra
+        self.cols[ra] |= self.cols.pop(rb)
+
+
+def _join_rows(rows, P1, match_distance):
+    """Global identities for the row-local ones: {(row, gid): global index}, numbered in
+    order of first appearance (row by row, p1 by p1). Rows that are missing (an interrupted
+    run) join nothing."""
+    uf = _Joined()
+    for j, rj in rows.items():
+        for i in range(P1):
+            for e in rj[i]:
+                uf.add((j, e["gid"]), i)
+    for j in sorted(rows):
+        if j - 1 not in rows:
+            continue
+        for i in range(P1):
+            prev = {(j - 1, e["gid"]): np.asarray(e["points"], float) for e in rows[j - 1][i]}
+            items = [{"macro": e["points"]} for e in rows[j][i]]
+            for a, node in _match(prev, items, match_distance).items():
+                uf.join(node, (j, rows[j][i][a]["gid"]))
+    gid = {}
+    for j in sorted(rows):
+        for i in range(P1):
+            for e in rows[j][i]:
+                r = uf.root((j, e["gid"]))
+                gid.setdefault(r, len(gid))
+    return {n: gid[uf.root(n)] for n in uf.parent}
+
+
+def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth",
+                  thresholds: dict | None = None, seeds: int = 4, match_distance: float = 0.3,
+                  section: str = "macro", start: int = 0, solver=None,
+                  amplitude_meshes: int = 64, max_meshes: int = 3000, discover_meshes: int = 100,
+                  stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
+                  cell: float = 0.02, chaos_steps: int = 256, lyapunov_meshes: int = 512,
+                  rng_seed: int = 0, progress: bool = False, client=None, directory=None,
+                  step_tol: float | None = 1e-9):
+    """The attractor map of ``system`` over two parameters: which motions exist where, how
+    much of the state space each takes, the basin stability of the desired (smooth) motion
+    and a safe mask.
+
+    **Arguments:**
+    - ``system``: a `gj.GearPair` (SI parameter names, e.g. ``omega_m`` and ``Fm``), a
+      `gj.Model` (``Omega``, ``Fm``) or any system (its own parameter names).
+    - ``params``: ``{p1: values, p2: values}`` (two names, in this order the dims of the
+      result). Each row of the map runs over p1 at one value of p2, the attractors tracked
+      along p1 (give p1 the speed: a row is then a run-up).
+    - ``ics`` (the number of random states, default 256, around the static deflection; or
+      an array (B, d)) or ``grid=((x_lo, x_hi, nx), (v_lo, v_hi, nv))``: the fixed states
+      every point starts from; the basin fractions are fractions of them.
+    - ``desired`` and ``thresholds``: which attractor is wanted and what makes a point safe
+      (see `assess_map`, which applies them; they are not part of the stored run).
+    - ``seeds``, ``match_distance``: as for `gj.track_attractors` (the matching also joins
+      the rows); the rest as for `gj.basin_fractions`; ``amplitude_meshes``: the window of
+      the amplitude and contact statistics of each attractor.
+    - ``client``: a ``dask.distributed.Client``: the rows run on its workers, with the same
+      map bit for bit (a worker that dies is replaced and its rows rerun).
+    - ``directory``: each finished row is kept there (``chunk_NNNN.npz``) and a rerun with
+      the same settings reads the finished rows back instead of recomputing them.
+
+    **Returns:** an ``xarray.Dataset`` with dims (p1, p2, attractor), the attractor a global
+    identity over the map: ``present``, ``label``, ``fraction`` and ``fraction_error``
+    (binomial), ``amplitude`` (DTE half peak-to-peak), ``contact_loss`` and
+    ``back_contact`` (fractions of the time), ``impacts`` (back-side impacts per mesh),
+    ``lyapunov``, ``micro_period``, ``macro_period``, ``n_clusters``, the Σ_M points; per
+    (p1, p2) ``n_attractors``, ``chaos``, ``diverged_fraction``, ``unresolved_fraction``,
+    ``computed`` (False for rows an interrupted run did not finish) and what `assess_map` adds
+    (``desired``, ``basin_stability`` ± ``basin_stability_error``, ``worst``,
+    ``worst_amplitude``, ``worst_impacts``, ``safe``); per (p1, p2, ic) the ``fate``.
+    Interrupting (Ctrl-C) returns the finished rows with ``attrs["complete"] = 0``.
+    """
+    import xarray as xr
+
+    (p1, v1), (p2, v2) = _check_params(params)
+    for name in (p1, p2):
+        with_parameter(system, name, float((v1 if name == p1 else v2)[0]))  # checks the name
+    models = [[_at(system, p1, a, p2, b) for a in v1] for b in v2]
+    flat = [m for row in models for m in row]
+    solver = common_solver(flat, solver)
+    systems = [as_system(m, solver) for m in flat]
+    sys0 = systems[0]
+    arr = _initial_states(sys0, ics, grid, rng_seed)
+    seeds = _check_tracking(seeds, match_distance, cell)
+    _check_section(sys0, section, "brute")
+    _check_assess(sys0.has_contact, type(sys0).__name__, desired, thresholds)
+    cfg = _settings(sys0, section, start, None, len(arr) + 8 * seeds, max_meshes,
+                    discover_meshes, stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
+    systems, integrator = _fixed_step_of_values(systems, arr, step_tol)
+    P1, P2 = len(v1), len(v2)
+    rows_sys = [systems[j * P1:(j + 1) * P1] for j in range(P2)]
+    extra = dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
+                 amplitude_meshes=int(amplitude_meshes))
+    store = None
+    if directory is not None:
+        import dataclasses
+
+        key = {"params": {p1: v1.tolist(), p2: v2.tolist()}, "settings": dataclasses.asdict(cfg),
+               **extra, "ics": hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest(),
+               "system": hashlib.sha256(describe(system).encode()).hexdigest()}
+        store = ChunkStore(directory, json.dumps(key, sort_keys=True), what="map rows")
+    if client is not None:
+        from .._core.distributed import check_client
+
+        check_client(client)
+    bar = Progress(P1 * P2, f"map {p1} x {p2}", progress)
+    rows, complete = {}, True
+    try:
+        todo = []
+        for j in range(P2):
+            got = None if store is None else store.read(j, _read_row)
+            if got is None:
+                todo.append(j)
+            else:
+                rows[j] = got
+                bar.step(P1)
+        args = (arr, cfg, float(cell), seeds, float(match_distance), int(amplitude_meshes))
+        if client is None:
+            gen = ((j, _row(rows_sys[j], *args, bar)) for j in todo)
+        else:
+            from .._core.distributed import as_completed_chunks
+
+            gen = as_completed_chunks(client, _row, [(rows_sys[j],) for j in todo], args,
+                                      keys=todo)
+        for j, res in gen:
+            if store is not None:
+                store.write(j, lambda tmp, res=res: np.savez(
+                    tmp, fate=res[0], diverged=res[1], unresolved=res[2],
+                    attractors=np.asarray(res[3])))
+            rows[j] = res
+            if client is not None:
+                bar.step(P1)
+    except KeyboardInterrupt:
+        complete = False
+        warnings.warn(f"operating_map interrupted: returning the {len(rows)} finished rows of "
+                      f"{P2}" + (" (kept in the directory)" if store is not None else ""),
+                      stacklevel=2)
+        if not rows:
+            raise
+    finally:
+        bar.close()
+    ds = _dataset(xr, system, sys0, p1, v1, p2, v2, arr, rows, float(match_distance), cfg,
+                  extra, complete, integrator)
+    return assess_map(ds, desired=desired, thresholds=thresholds)
+
+
+def _check_params(params):
+    if not isinstance(params, dict) or len(params) != 2:
+        raise ValueError(f"params must be a dict of two parameter names with their values, "
+                         f"{{p1: values, p2: values}}, got {params!r}")
+    (p1, v1), (p2, v2) = params.items()
+    for name in (p1, p2):
+        if not isinstance(name, str):
+            raise ValueError(f"params keys must be parameter names (strings), got {name!r}")
+    if p1 == p2:
+        raise ValueError(f"params must name two different parameters, got {p1!r} twice")
+    out = []
+    for name, vals in ((p1, v1), (p2, v2)):
+        try:
+            out.append((name, check_values(vals)))
+        except ValueError as e:
+            raise ValueError(f"params[{name!r}]: {e}") from None
+    return out
+
+
+def _dataset(xr, system, sys0, p1, v1, p2, v2, arr, raw, match_distance, cfg, extra, complete,
+             integrator):
+    import dataclasses
+
+    P1, P2, B = len(v1), len(v2), len(arr)
+    rows = {j: json.loads(r[3]) for j, r in raw.items()}
+    gid = _join_rows(rows, P1, match_distance)
+    A = max(gid.values(), default=-1) + 1
+    S = max([len(e["points"]) for rj in rows.values() for pt in rj for e in pt] + [1])
+    D = arr.shape[1]
+    shape = (P1, P2, A)
+    f = {k: np.full(shape, np.nan) for k in ("fraction", "fraction_error", "amplitude",
+                                              "contact_loss", "back_contact", "impacts",
+                                              "lyapunov")}
+    ints = {k: np.full(shape, -1, int) for k in ("micro_period", "macro_period", "n_clusters",
+                                                  "n_points")}
+    present = np.zeros(shape, bool)
+    label = np.full(shape, "", dtype=object)
+    pts_all = np.full(shape + (S, D), np.nan)
+    fate = np.full((P1, P2, B), -2, np.int32)
+    computed = np.zeros((P1, P2), bool)
+    dv = np.full((P1, P2), np.nan)
+    un = np.full((P1, P2), np.nan)
+    for j, rj in rows.items():
+        fj, dj, uj, _ = raw[j]
+        computed[:, j] = True
+        dv[:, j], un[:, j] = dj, uj
+        for i in range(P1):
+            lut = {}
+            for e in rj[i]:
+                g = gid[(j, e["gid"])]
+                lut[e["gid"]] = g
+                present[i, j, g] = True
+                label[i, j, g] = e["label"]
+                fr = e["fraction"]
+                f["fraction"][i, j, g] = fr
+                f["fraction_error"][i, j, g] = math.sqrt(fr * (1 - fr) / B)
+                f["amplitude"][i, j, g] = e["amplitude"]
+                f["contact_loss"][i, j, g], f["back_contact"][i, j, g] = e["contact"][1:3]
+                f["impacts"][i, j, g] = e["impacts"]
+                f["lyapunov"][i, j, g] = e["lyapunov"]
+                for k in ("micro_period", "macro_period", "n_clusters"):
+                    ints[k][i, j, g] = e[k]
+                p = np.asarray(e["points"], float).reshape(-1, D)
+                ints["n_points"][i, j, g] = len(p)
+                pts_all[i, j, g, : len(p)] = p
+            row_fate = np.asarray(fj[i])
+            table = np.array([lut.get(k, -2) for k in range(max(lut, default=-1) + 1)] + [-2])
+            fate[i, j] = np.where(row_fate >= 0, table[np.clip(row_fate, 0, len(table) - 1)],
+                                  row_fate)
+    dims = (p1, p2, "attractor")
+    lab = label.astype(str)
+    data = {"present": (dims, present), "label": (dims, lab),
+            **{k: (dims, v) for k, v in f.items()}, **{k: (dims, v) for k, v in ints.items()},
+            **_point_vars(dims, pts_all),
+            "n_attractors": ((p1, p2), present.sum(-1).astype(np.int32)),
+            "chaos": ((p1, p2), np.any(lab == "chaos", axis=-1)),
+            "computed": ((p1, p2), computed),
+            "diverged_fraction": ((p1, p2), dv), "unresolved_fraction": ((p1, p2), un),
+            "fate": ((p1, p2, "ic"), fate)}
+    ds = xr.Dataset(data, coords={p1: v1, p2: v2, "attractor": np.arange(A),
+                                  "point": np.arange(S), "ic": np.arange(B), **_ic_coords(arr)})
+    ds.attrs.update(result_attrs(
+        "operating_map", system, prepared=sys0, complete=complete, p1=p1, p2=p2, n_ics=int(B),
+        has_contact=int(bool(sys0.has_contact)),
+        settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
+        **({"integrator": integrator} if integrator else {}),
+        units="x, v and amplitude nondimensional (units of b) for a gear model"))
+    return ds
+
+
+# ---------------------------------------------------------------------------------------
+# the desired attractor and the safe mask
+# ---------------------------------------------------------------------------------------
+def _check_assess(has_contact, what, desired, thresholds):
+    if not (desired == "smooth" or callable(desired)):
+        raise ValueError(f"desired must be 'smooth' or a callable (attractor statistics -> "
+                         f"bool), got {desired!r}")
+    th = {"basin_stability": 0.9} if thresholds is None else thresholds
+    if not isinstance(th, dict):
+        raise ValueError(f"thresholds must be a dict with keys among {sorted(THRESHOLDS)}, "
+                         f"got {thresholds!r}")
+    out = {}
+    for k, val in th.items():
+        if k not in THRESHOLDS:
+            raise ValueError(f"unknown threshold {k!r}; allowed: "
+                             + "; ".join(f"{n} ({d})" for n, d in THRESHOLDS.items()))
+        if val is None:
+            continue
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) \
+                or val < 0 or (k == "basin_stability" and val > 1):
+            allowed = "a number in [0, 1]" if k == "basin_stability" else "a number >= 0"
+            raise ValueError(f"thresholds[{k!r}] must be {allowed} ({THRESHOLDS[k]}), got {val!r}")
+        if k in _CONTACT_THRESHOLDS and not has_contact:
+            raise ValueError(f"thresholds[{k!r}] cannot apply: {what} has no "
+                             "contact states (impacts are defined for gear models only)")
+        out[k] = float(val)
+    return out
+
+
+def _stats(ds, i, j, a):
+    """The statistics of attractor a at point (i, j) that a ``desired`` callable sees."""
+    keys = ("label", "fraction", "amplitude", "contact_loss", "back_contact", "impacts",
+            "lyapunov", "micro_period", "macro_period", "n_clusters")
+    out = {}
+    for k in keys:
+        v = ds[k].values[i, j, a]
+        out[k] = str(v) if k == "label" else (int(v) if k.endswith(("period", "clusters"))
+                                              else float(v))
+    return out
+
+
+def assess_map(ds, *, desired="smooth", thresholds: dict | None = None):
+    """The desired attractor, its basin stability and the safe mask of an `operating_map`
+    result, decided from its stored attractors (a new decision needs no new run).
+
+    - ``desired="smooth"``: at each point, the smallest-amplitude attractor without contact
+      loss (no loss of contact and no back-side contact over its window; for a system
+      without contact states, the smallest-amplitude attractor). A callable receives each
+      attractor's statistics (a dict: label, fraction, amplitude, contact_loss,
+      back_contact, impacts, lyapunov, micro_period, macro_period, n_clusters) and returns
+      True for an acceptable one; the smallest-amplitude acceptable attractor is the
+      desired one. A point where no attractor qualifies has ``desired = −1``, basin
+      stability 0 and is not safe ("no desired attractor", counted in
+      ``attrs["no_desired"]``).
+    - ``thresholds`` (default ``{"basin_stability": 0.9}``): a point is safe when it has a
+      desired attractor and every threshold given holds: ``basin_stability`` (its smallest
+      basin stability), ``amplitude``, ``impacts`` (the largest of the desired attractor),
+      ``worst_amplitude``, ``worst_impacts`` (the largest over every attractor at the
+      point). Points of rows not computed are never safe.
+
+    **Returns** a copy of ``ds`` with ``desired``, ``basin_stability``,
+    ``basin_stability_error``, ``worst`` (the attractor of largest amplitude),
+    ``worst_amplitude``, ``worst_impacts`` and ``safe`` over (p1, p2); the thresholds in
+    ``attrs["thresholds"]``.
+    """
+    p1, p2 = ds.attrs["p1"], ds.attrs["p2"]
+    contact = bool(ds.attrs["has_contact"])
+    th = _check_assess(contact, "this system", desired, thresholds)
+    present = ds["present"].values
+    P1, P2, A = present.shape
+    amp = np.where(present, ds["amplitude"].values, np.nan)
+    imp = np.where(present, ds["impacts"].values, np.nan)
+    want = np.full((P1, P2), -1, np.int32)
+    for i, j in zip(*np.nonzero(present.any(-1))):
+        ok = []
+        for a in np.flatnonzero(present[i, j]):
+            s = _stats(ds, i, j, a)
+            if desired == "smooth":
+                good = (not contact) or (s["contact_loss"] == 0 and s["back_contact"] == 0)
+            else:
+                good = bool(desired(s))
+            if good:
+                ok.append(a)
+        if ok:
+            want[i, j] = min(ok, key=lambda a: (amp[i, j, a], a))
+    has = want >= 0
+
+    def of_desired(v, empty):
+        out = np.full((P1, P2), empty)
+        i, j = np.nonzero(has)
+        out[i, j] = v[i, j, want[i, j]]
+        return out
+
+    bs = of_desired(np.nan_to_num(ds["fraction"].values), 0.0)
+    B = int(ds.attrs["n_ics"])
+    bse = np.sqrt(bs * (1 - bs) / B)
+    any_att = present.any(-1)
+    worst = np.full((P1, P2), -1, np.int32)
+    w_amp, w_imp = np.full((P1, P2), np.nan), np.full((P1, P2), np.nan)
+    for i, j in zip(*np.nonzero(any_att)):
+        on = np.flatnonzero(present[i, j])
+        worst[i, j] = on[np.argmax(np.nan_to_num(amp[i, j, on], nan=np.inf))]
+        w_amp[i, j] = np.max(np.nan_to_num(amp[i, j, on], nan=np.inf))
+        w_imp[i, j] = np.max(imp[i, j, on]) if contact else np.nan
+    safe = has & ds["computed"].values
+    if "basin_stability" in th:
+        safe &= bs >= th["basin_stability"]
+    if "amplitude" in th:
+        safe &= of_desired(np.nan_to_num(amp, nan=np.inf), np.inf) <= th["amplitude"]
+    if "impacts" in th:
+        safe &= of_desired(np.nan_to_num(imp, nan=np.inf), np.inf) <= th["impacts"]
+    if "worst_amplitude" in th:
+        safe &= np.nan_to_num(w_amp, nan=np.inf) <= th["worst_amplitude"]
+    if "worst_impacts" in th:
+        safe &= np.nan_to_num(w_imp, nan=np.inf) <= th["worst_impacts"]
+    out = ds.copy()
+    dims = (p1, p2)
+    out["desired"] = (dims, want)
+    out["basin_stability"] = (dims, bs)
+    out["basin_stability_error"] = (dims, bse)
+    out["worst"] = (dims, worst)
+    out["worst_amplitude"] = (dims, w_amp)
+    out["worst_impacts"] = (dims, w_imp)
+    out["safe"] = (dims, safe)
+    out.attrs["thresholds"] = json.dumps(th)
+    out.attrs["desired_rule"] = desired if isinstance(desired, str) else \
+        getattr(desired, "__name__", "callable")
+    out.attrs["no_desired"] = int(np.sum(~has & ds["computed"].values))
+    return out
