@@ -16,6 +16,7 @@ nav:
       - Basins: basins.md
       - From the drawing (geometry): geometry.md
       - Continuation and dendrogram: continuation.md
+      - Safe operating zones (design): design.md
       - Identification: identification.md
       - Scaling out: scaling.md
   - Architecture: architecture.md
@@ -29,6 +30,7 @@ nav:
       - Bifurcation and files: api/bifurcation.md
       - Basins: api/basins.md
       - Continuation and tracking: api/continuation.md
+      - Design: api/design.md
       - Identification: api/identification.md
       - Figures (gj.plot): api/plot.md
       - Command line: api/cli.md

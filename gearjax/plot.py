@@ -12,7 +12,8 @@ import numpy as np
 import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
-           "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness"]
+           "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
+           "operating_map", "tolerance"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -582,4 +583,104 @@ def mesh_stiffness(geometry, *, n_harmonics=None, tol: float = 0.05, ax=None, sa
     ax.set_ylabel("mesh stiffness per width [N/(mm·µm)]")
     ax.set_xlim(0, 1)
     ax.legend(loc="upper right", fontsize=8)
+    return ax
+
+
+_PARAM_LABELS = {"Model": {"Omega": "Ω = ω_m / ω_n", "Fm": "load F̄_m = F_m / (k0 b)",
+                           "zeta": "damping ratio ζ"},
+                 "GearPair": {"omega_m": "mesh frequency ω_m [rad/s]",
+                              "Fm": "mean mesh force F_m [N]", "zeta": "damping ratio ζ"}}
+
+
+def _param_label(ds, name):
+    import json
+
+    try:
+        kind = json.loads(ds.attrs["system"])["type"]
+    except (KeyError, ValueError, TypeError):
+        kind = ""
+    return _PARAM_LABELS.get(kind, {}).get(name, name)
+
+
+def operating_map(ds, *, ax=None, curves=(), title=None, colorbar: bool = True):
+    """The safe-zone chart of a `gj.operating_map` result: the basin stability of the
+    desired (smooth) motion as a filled contour over (p1, p2), the multi-stable regions
+    hatched by their number of attractors (/ two, // three, xx four or more), chaos marked
+    (red ×), points without a desired attractor marked (grey ·), and the safe region
+    outlined (white). ``curves``: lines to overlay, each ``(p1_values, p2_values, label)``
+    — the fold and period-doubling curves from `gj.continue_orbit`, for instance. Rows an
+    interrupted run did not finish are left blank."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 4.8), constrained_layout=True)
+    p1, p2 = ds.attrs["p1"], ds.attrs["p2"]
+    x, y = np.asarray(ds[p1].values, float), np.asarray(ds[p2].values, float)
+    done = np.asarray(ds["computed"].values).T
+    bs = np.where(done, np.asarray(ds["basin_stability"].values, float).T, np.nan)
+    n = np.where(done, np.asarray(ds["n_attractors"].values, float).T, np.nan)
+    X, Y = np.meshgrid(x, y)
+    levels = np.linspace(0, 1, 11)
+    if len(x) > 1 and len(y) > 1:
+        cs = ax.contourf(X, Y, bs, levels=levels, cmap="viridis", vmin=0, vmax=1)
+        if np.nanmax(n, initial=0) > 1:
+            ax.contourf(X, Y, n, levels=[1.5, 2.5, 3.5, np.inf], colors="none",
+                        hatches=["/", "//", "xx"])
+        if np.any(ds["safe"].values):
+            ax.contour(X, Y, np.where(done, ds["safe"].values.T, False).astype(float), levels=[0.5],
+                       colors="white", linewidths=2)
+    else:
+        cs = ax.pcolormesh(X, Y, bs, cmap="viridis", vmin=0, vmax=1, shading="nearest")
+        multi = n > 1
+        ax.scatter(X[multi], Y[multi], marker="s", facecolors="none", edgecolors="k", s=30,
+                   label="multi-stable")
+    chaos = np.asarray(ds["chaos"].values).T & done
+    if chaos.any():
+        ax.scatter(X[chaos], Y[chaos], marker="x", color="tab:red", s=18, label="chaos")
+    none = (np.asarray(ds["desired"].values).T < 0) & done
+    if none.any():
+        ax.scatter(X[none], Y[none], marker=".", color="0.6", s=6, label="no desired attractor")
+    for cx, cy, lab in curves:
+        ax.plot(cx, cy, lw=1.5, label=lab)
+    if colorbar:
+        plt.colorbar(cs, ax=ax, label="basin stability of the desired motion")
+    ax.set_xlabel(_param_label(ds, p1))
+    ax.set_ylabel(_param_label(ds, p2))
+    th = ds.attrs.get("thresholds", "{}")
+    ax.set_title(title if title is not None else f"safe zone (white outline): thresholds {th}",
+                 fontsize=9)
+    if chaos.any() or none.any() or len(curves) or not (len(x) > 1 and len(y) > 1):
+        ax.legend(loc="upper right", fontsize=7, frameon=True)
+    return ax
+
+
+def tolerance(ds, *, point: int = 0, ax=None, title=None):
+    """A `gj.tolerance_study` at one operating point: the mean basin stability of the
+    smooth motion against the accuracy grade (± its standard error over the sets), every
+    set's value (grey dots), the worst set (red ×) and the probability that the smooth
+    period-1 motion is the only attractor (right axis, dashed)."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4), constrained_layout=True)
+    grades = [str(g) for g in ds["grade"].values]
+    x = np.arange(len(grades))
+    bs = np.asarray(ds["basin_stability"].values[:, :, point], float)
+    fin = np.asarray(ds["finished"].values)
+    for i in range(len(grades)):
+        ys = bs[i][fin[i]]
+        ax.scatter(np.full(len(ys), x[i]) + np.linspace(-0.15, 0.15, max(len(ys), 1))[:len(ys)], ys,
+                   s=6, color="0.6", zorder=1)
+    ax.errorbar(x, ds["mean_basin_stability"].values[:, point],
+                yerr=np.nan_to_num(ds["mean_basin_stability_error"].values[:, point]), fmt="o-",
+                color="tab:blue", capsize=3, label="mean over the sets ± SE", zorder=3)
+    ax.scatter(x, ds["worst_basin_stability"].values[:, point], marker="x", color="tab:red",
+               zorder=4, label="worst set")
+    ax.set_xticks(x, grades)
+    ax.set_xlabel("ISO 1328-1 accuracy class")
+    ax.set_ylabel("basin stability of the smooth motion")
+    ax.set_ylim(-0.03, 1.03)
+    ax2 = ax.twinx()
+    ax2.plot(x, ds["p_smooth_only"].values[:, point], "s--", color="tab:green", ms=4)
+    ax2.set_ylabel("P(smooth period-1 is the only attractor)", color="tab:green")
+    ax2.set_ylim(-0.03, 1.03)
+    ax.legend(loc="lower left", fontsize=7, frameon=False)
+    ax.set_title(title if title is not None else
+                 f"{ds.sizes['set']} sets per class, {ds.attrs['n_ics']} states each", fontsize=9)
     return ax

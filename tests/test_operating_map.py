@@ -197,3 +197,39 @@ def test_coexistence_on_a_line_agrees_with_the_folds_of_continuation():
     lo, hi = vals[both].min(), vals[both].max()
     assert lo - step <= fold <= lo + 1e-9
     assert hi <= doubling <= hi + step + 1e-9
+
+
+def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
+    import subprocess
+    import sys
+
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
+                        thickness_allowance=(20e-6, 20e-6))
+    (tmp_path / "drawing.json").write_text(g.to_json())
+    cmd = [sys.executable, "-c", "from gearjax._io.cli import run; run()", "map"]
+    base = ["--p1", "Omega", "1.5", "1.8", "3", "--p2", "Fm", "0.5", "0.6", "2", "--ics", "16"]
+    out = tmp_path / "preset"
+    p = subprocess.run(cmd + base + ["--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "safe points:" in p.stdout and (out / "map.png").stat().st_size > 10_000
+    ds = gj.load(out / "map.npz")
+    assert ds["fate"].shape == (3, 2, 16) and ds.attrs["complete"] == 1
+    assert len(list((out / "rows").glob("chunk_*.npz"))) == 2
+    # the same map from the library, bit for bit
+    lib = gj.operating_map(gj.presets.neighboring_p2().nondim(),
+                           {"Omega": np.linspace(1.5, 1.8, 3), "Fm": np.linspace(0.5, 0.6, 2)}, ics=16)
+    np.testing.assert_array_equal(ds["fate"].values, lib["fate"].values)
+    # from a drawing, in SI names (speed in rad/s of the mesh, load in N)
+    geo = ["--geometry", str(tmp_path / "drawing.json"), "--torque", "20", "--speed", "500",
+           "--p1", "omega_m", "8000", "9000", "2", "--p2", "Fm", "800", "1000", "1", "--ics", "8",
+           "--out", str(tmp_path / "geo")]
+    p = subprocess.run(cmd + geo, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "the drawing drawing.json" in p.stdout
+    # bad input: named, exit 2
+    p = subprocess.run(cmd + ["--p1", "Omega", "a", "2", "3", "--out", str(tmp_path / "bad")],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "--p1 Omega a 2 3: LO and HI must be numbers" in p.stderr
+    p = subprocess.run(cmd + ["--geometry", str(tmp_path / "drawing.json"), "--out", str(tmp_path / "bad")],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "--geometry needs --torque" in p.stderr

@@ -272,11 +272,15 @@ class _Tracker:
         self.prev = {}  # gid -> macro points at the previous value
         self.prev_label = {}
         self.next_gid = 0
+        self.swings = _swings  # (system, items, start, meshes) -> the amplitude of each item
 
-    def seed_points(self):
-        """Up to ``seeds`` section points of every attractor alive at the previous value."""
+    def seed_points(self, skip=()):
+        """Up to ``seeds`` section points of every attractor alive at the previous value
+        (but those in ``skip``)."""
         out = []
-        for pts in self.prev.values():
+        for g, pts in self.prev.items():
+            if g in skip:
+                continue
             take = np.unique(np.linspace(0, len(pts) - 1, min(self.seeds, len(pts))).astype(int))
             out.extend(pts[take])
         return out
@@ -305,7 +309,7 @@ class _Tracker:
         vals = self.vals
         ids = self._identities(i, items)
         self.last_ids = ids  # {catalogue index: gid} of the value just added
-        amp = _swings(sys, items, cfg.start, self.amplitude_meshes) if items else []
+        amp = self.swings(sys, items, cfg.start, self.amplitude_meshes) if items else []
         row = {}
         for a, e in enumerate(items):
             g = ids[a]

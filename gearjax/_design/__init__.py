@@ -3,3 +3,4 @@ parameters (`operating_map`) and the effect of accuracy grades (`tolerance_study
 
 from .operating import operating_map as operating_map  # noqa: F401
 from .operating import assess_map as assess_map  # noqa: F401
+from .tolerance import tolerance_study as tolerance_study  # noqa: F401

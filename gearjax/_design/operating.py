@@ -26,12 +26,12 @@ import warnings
 
 import numpy as np
 
-from .._analyses.basins import _check_section, _ic_coords, _point_vars, _settings
+from .._analyses.basins import _Catalogue, _check_section, _ic_coords, _point_vars, _settings
 from .._analyses.common import (ChunkStore, Progress, check_values, common_solver, describe,
                                 result_attrs)
 from .._analyses.tracking import (_check_tracking, _fixed_step_of_values, _initial_states,
                                   _match, _Tracker, _value_fates, _with_seeds)
-from .._core.engine import _pow2ceil
+from .._core import validate as _validate
 from .._systems.base import as_system, with_parameter
 
 __all__ = ["operating_map", "assess_map"]
@@ -62,30 +62,32 @@ def _at(system, p1, v1, p2, v2):
     return with_parameter(with_parameter(system, p1, v1), p2, v2)
 
 
-def _contact(sys, items, start, meshes):
-    """Contact fractions (A, 3) (in contact, contact lost, back side) and back-side impacts
-    per mesh (A,) of each catalogue entry over a window of at least one period (periodic
-    entries), ``meshes`` meshes and one combination cycle, from its first Σ_M point. NaN for
-    a system without contact states."""
+def _attractor_stats(sys, items, start, meshes, spm):
+    """Per catalogue entry, from its first Σ_M point: the DTE amplitude (half the
+    peak-to-peak of x̄, ``spm`` samples per mesh), the contact fractions (A, 3) (in
+    contact, contact lost, back side) and the back-side impacts per mesh (A,), over whole
+    periods (the micro period repeated to at least 16 meshes) for a periodic entry and over
+    ``meshes`` meshes otherwise. Contact NaN for a system without contact states."""
     A = len(items)
+    amp = np.full(A, np.nan)
     contact, impacts = np.full((A, 3), np.nan), np.full(A, np.nan)
-    if not A or not sys.has_contact:
-        return contact, impacts
     groups = {}
     for a, e in enumerate(items):
         p = int(e["micro_period"]) if e["periodic"] else 0
-        groups.setdefault(_pow2ceil(max(int(meshes), p, sys.r)), []).append(a)
+        groups.setdefault(p * -(-16 // p) if p else int(meshes), []).append(a)
     for W, idx in groups.items():
         y = np.stack([np.atleast_2d(np.asarray(items[a]["macro"]))[0] for a in idx])
         pad = np.zeros((8 * max(1, -(-len(idx) // 8)), y.shape[1]))
         pad[: len(idx)] = y
-        _, _, c, imp = sys.section_points(pad, start, W, 1)
-        contact[idx] = np.asarray(c)[: len(idx)]
-        impacts[idx] = np.asarray(imp)[: len(idx)]
-    return contact, impacts
+        amp[idx] = np.asarray(sys.swing(pad, start, W, spm=spm))[: len(idx)]
+        if sys.has_contact:
+            _, _, c, imp = sys.section_points(pad, start, W, 1)
+            contact[idx] = np.asarray(c)[: len(idx)]
+            impacts[idx] = np.asarray(imp)[: len(idx)]
+    return amp, contact, impacts
 
 
-def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, bar=None):
+def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, spm, bar=None):
     """One row of the map: the systems of every p1 value at one p2 value, their attractors
     found from the states ``arr`` and tracked along p1. Returns (fates (P1, B) in row-local
     identities, diverged (P1,), unresolved (P1,), the attractors as JSON: per p1 value a
@@ -96,9 +98,14 @@ def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, bar=N
     out = []
     for i, sys in enumerate(systems):
         fate, cat_json = _value_fates(sys, arr, cfg, cell)
-        items = _with_seeds(sys, arr, cfg, cell, cat_json, track.seed_points())
+        # seeds only from the previous point's attractors that the fixed states did not
+        # find again (matched ones are found already: their seeds would add nothing)
+        found = set(_match(track.prev, _Catalogue.from_json(cat_json).items,
+                           match_distance).values()) if track.prev else set()
+        items = _with_seeds(sys, arr, cfg, cell, cat_json, track.seed_points(skip=found))
+        amp, contact, impacts = _attractor_stats(sys, items, cfg.start, amplitude_meshes, spm)
+        track.swings = lambda *_, amp=amp: amp
         track.add(i, sys, cfg, items, fate)
-        contact, impacts = _contact(sys, items, cfg.start, amplitude_meshes)
         row = track.rows[-1][0]
         point = []
         for a, g in sorted(track.last_ids.items(), key=lambda t: t[1]):
@@ -174,7 +181,7 @@ def _join_rows(rows, P1, match_distance):
 def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth",
                   thresholds: dict | None = None, seeds: int = 4, match_distance: float = 0.3,
                   section: str = "macro", start: int = 0, solver=None,
-                  amplitude_meshes: int = 64, max_meshes: int = 3000, discover_meshes: int = 100,
+                  amplitude_meshes: int = 64, amplitude_samples: int = 32, max_meshes: int = 3000, discover_meshes: int = 100,
                   stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
                   cell: float = 0.02, chaos_steps: int = 256, lyapunov_meshes: int = 512,
                   rng_seed: int = 0, progress: bool = False, client=None, directory=None,
@@ -195,8 +202,13 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     - ``desired`` and ``thresholds``: which attractor is wanted and what makes a point safe
       (see `assess_map`, which applies them; they are not part of the stored run).
     - ``seeds``, ``match_distance``: as for `gj.track_attractors` (the matching also joins
-      the rows); the rest as for `gj.basin_fractions`; ``amplitude_meshes``: the window of
-      the amplitude and contact statistics of each attractor.
+      the rows); the rest as for `gj.basin_fractions`. The amplitude and contact
+      statistics of each attractor are taken over whole periods of a periodic attractor
+      (at least 16 meshes) and over ``amplitude_meshes`` meshes of another, the amplitude
+      from ``amplitude_samples`` samples per mesh (32: within 0.5 % of the peak of a
+      motion at the mesh frequency).
+    - Seeds (points of the previous point's attractors) run only for the attractors that
+      the fixed states did not find again at the new point.
     - ``client``: a ``dask.distributed.Client``: the rows run on its workers, with the same
       map bit for bit (a worker that dies is replaced and its rows rerun).
     - ``directory``: each finished row is kept there (``chunk_NNNN.npz``) and a rerun with
@@ -232,8 +244,10 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     systems, integrator = _fixed_step_of_values(systems, arr, step_tol)
     P1, P2 = len(v1), len(v2)
     rows_sys = [systems[j * P1:(j + 1) * P1] for j in range(P2)]
+    amplitude_samples = _validate.count("amplitude_samples", amplitude_samples, 2)
+    amplitude_meshes = _validate.count("amplitude_meshes", amplitude_meshes, 1)
     extra = dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
-                 amplitude_meshes=int(amplitude_meshes))
+                 amplitude_meshes=amplitude_meshes, amplitude_samples=amplitude_samples)
     store = None
     if directory is not None:
         import dataclasses
@@ -257,7 +271,8 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
             else:
                 rows[j] = got
                 bar.step(P1)
-        args = (arr, cfg, float(cell), seeds, float(match_distance), int(amplitude_meshes))
+        args = (arr, cfg, float(cell), seeds, float(match_distance), int(amplitude_meshes),
+                int(amplitude_samples))
         if client is None:
             gen = ((j, _row(rows_sys[j], *args, bar)) for j in todo)
         else:

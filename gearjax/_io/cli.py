@@ -1,4 +1,5 @@
-"""Command line: ``gearjax demo``, ``bifurcation``, ``basins``, ``fit``, ``continue``, ``dendrogram``."""
+"""Command line: ``gearjax demo``, ``bifurcation``, ``basins``, ``fit``, ``continue``, ``dendrogram``,
+``map``."""
 
 from __future__ import annotations
 
@@ -532,6 +533,119 @@ def _dendrogram_summary(args, tr, sw, values, events):
     return lines
 
 
+_SI_ONLY = ("omega_m", "backlash", "k0", "m_eq")
+
+
+def _map_system(args):
+    """(the pair, the system the map runs on, its description): the preset or the drawing
+    (``--geometry``), then the nondimensional model, or the pair itself where a parameter
+    is an SI name (omega_m, backlash, k0, m_eq: then Fm is in N)."""
+    import gearjax as gj
+
+    if args.geometry:
+        p = Path(args.geometry)
+        if not p.is_file():
+            raise ValueError(f"--geometry {str(p)!r}: no such file")
+        g = gj.GearGeometry.from_json(p.read_text())
+        for name in ("torque", "speed"):
+            if getattr(args, name) is None:
+                raise ValueError(f"--geometry needs --{name} ({'N m on the pinion' if name == 'torque' else 'rad/s of the pinion'})")
+        pair = gj.GearPair.from_geometry(g, torque=float(args.torque), speed=float(args.speed),
+                                         damping_ratio=float(args.damping), grade=args.grade)
+        what = f"the drawing {p.name}" + (f", ISO class {args.grade}" if args.grade else "")
+    else:
+        pair = gj.presets.get(args.preset)
+        what = f"preset '{args.preset}'"
+    si = any(a[0] in _SI_ONLY for a in (args.p1, args.p2))
+    return pair, (pair if si else pair.nondim()), what
+
+
+def _axis_arg(name, val):
+    if val is None or len(val) != 4:
+        raise ValueError(f"--{name} takes NAME LO HI N, got {val!r}")
+    try:
+        lo, hi, n = float(val[1]), float(val[2]), int(float(val[3]))
+    except (TypeError, ValueError):
+        raise ValueError(f"--{name} {' '.join(map(str, val))}: LO and HI must be numbers and N an "
+                         "integer") from None
+    if n < 1:
+        raise ValueError(f"--{name}: N must be >= 1, got {n}")
+    import numpy as np
+
+    return str(val[0]), np.linspace(lo, hi, n)
+
+
+def _map_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    import gearjax as gj
+
+    _apply_config(args, {"preset", "geometry", "torque", "speed", "damping", "grade", "format",
+                         "p1", "p2", "ics", "seeds", "min_basin_stability", "max_amplitude",
+                         "max_impacts", "out", "scheduler"})
+    (n1, v1), (n2, v2) = _axis_arg("p1", args.p1), _axis_arg("p2", args.p2)
+    pair, system, what = _map_system(args)
+    th = {"basin_stability": float(args.min_basin_stability)}
+    if args.max_amplitude is not None:
+        th["amplitude"] = float(args.max_amplitude)
+    if args.max_impacts is not None:
+        th["worst_impacts"] = float(args.max_impacts)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    client = None
+    if getattr(args, "scheduler", None):
+        from gearjax._core.distributed import client_from
+
+        client = client_from(args.scheduler)
+        print(f"running the map's rows on the Dask cluster at {client.scheduler.address}",
+              file=sys.stderr)
+    try:
+        ds = gj.operating_map(system, {n1: v1, n2: v2}, ics=int(args.ics), seeds=int(args.seeds),
+                              thresholds=th, directory=out / "rows", progress=True, client=client)
+    finally:
+        if client is not None:
+            client.close()
+    data = gj.save(ds, out / f"map.{args.format}")
+    import matplotlib.pyplot as plt
+
+    from gearjax import plot
+
+    fig, ax = plt.subplots(figsize=(7.2, 5), constrained_layout=True)
+    plot.operating_map(ds, ax=ax, title=f"{what}: basin stability of the smooth motion, "
+                       f"{int(args.ics)} states per point; safe (white): {th}")
+    fig.savefig(out / "map.png", dpi=130)
+    plt.close(fig)
+    lines = _map_summary(ds, what, n1, v1, n2, v2)
+    (out / "summary.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {data}, {out}/map.png, summary.txt (finished rows kept in {out}/rows)")
+    return 0 if ds.attrs["complete"] else 130
+
+
+def _map_summary(ds, what, n1, v1, n2, v2):
+    import numpy as np
+
+    done = ds["computed"].values
+    n = ds["n_attractors"].values
+    lines = [f"gearjax map — {what}: {n1} from {v1[0]:g} to {v1[-1]:g} ({len(v1)}), {n2} from "
+             f"{v2[0]:g} to {v2[-1]:g} ({len(v2)}), {ds.attrs['n_ics']} states per point",
+             f"points computed: {int(done.sum())} of {done.size}",
+             f"attractor identities: {ds.sizes['attractor']} "
+             f"({', '.join(sorted(set(ds['label'].values.ravel()) - {''}))})",
+             f"multi-stable points: {int(np.sum((n > 1) & done))}; chaos at "
+             f"{int(np.sum(ds['chaos'].values & done))}; no smooth attractor at "
+             f"{ds.attrs['no_desired']}",
+             f"safe points: {int(ds['safe'].values.sum())} "
+             f"(thresholds {ds.attrs['thresholds']})"]
+    bs = np.where(done, ds["basin_stability"].values, np.nan)
+    if np.any(done):
+        lines.append(f"basin stability of the smooth motion: min {np.nanmin(bs):.3f}, mean "
+                     f"{np.nanmean(bs):.3f}, max {np.nanmax(bs):.3f}")
+    return lines
+
+
 def _add_format(parser, sub):
     # `gearjax CMD --help` opens with the command's line from `gearjax --help`
     parser.description = next(a.help for a in sub._choices_actions if a.dest == parser.prog.split()[-1])
@@ -687,12 +801,46 @@ def _dendrogram_parser(sub):
                    "file (.json); needs gearjax[distributed]")
 
 
+def _map_parser(sub):
+    """``gearjax map``'s options."""
+    g = sub.add_parser("map", help="safe operating zones over two parameters: data (map.npz, or "
+                       ".nc with --format nc), map.png and summary.txt; resumable")
+    _add_format(g, sub)
+    g.add_argument("--config", help=_CONFIG_HELP)
+    g.add_argument("--preset", default="neighboring_p2",
+                   help="preset name (default: neighboring_p2)")
+    g.add_argument("--geometry", help="a gear drawing instead of a preset: a gj.GearGeometry "
+                   "JSON file (GearGeometry.to_json); needs --torque and --speed")
+    g.add_argument("--torque", type=float, help="with --geometry: pinion torque [N m]")
+    g.add_argument("--speed", type=float, help="with --geometry: pinion speed [rad/s]")
+    g.add_argument("--damping", type=float, default=0.05, help="with --geometry: damping ratio")
+    g.add_argument("--grade", type=int, help="with --geometry: ISO 1328-1 class of both gears "
+                   "(pitch deviations drawn from it; default: perfect gears)")
+    g.add_argument("--p1", nargs=4, metavar=("NAME", "LO", "HI", "N"), default=["Omega", "1.2", "2.4", "25"],
+                   help="first parameter (rows run along it: give it the speed): nondimensional "
+                   "(Omega, Fm, zeta, kappa1, …) or SI (omega_m [rad/s]; then Fm is in N). "
+                   "Default Omega 1.2 2.4 25")
+    g.add_argument("--p2", nargs=4, metavar=("NAME", "LO", "HI", "N"), default=["Fm", "0.2", "2.0", "10"],
+                   help="second parameter (default Fm 0.2 2.0 10)")
+    g.add_argument("--ics", type=int, default=256, help="random initial states per point")
+    g.add_argument("--seeds", type=int, default=4, help="seeds per attractor from the previous point")
+    g.add_argument("--min-basin-stability", dest="min_basin_stability", type=float, default=0.9,
+                   help="safe: the smooth motion's basin stability at least this (default 0.9)")
+    g.add_argument("--max-amplitude", dest="max_amplitude", type=float,
+                   help="safe: the smooth motion's DTE amplitude at most this (units of b)")
+    g.add_argument("--max-impacts", dest="max_impacts", type=float,
+                   help="safe: no attractor at the point with more back-side impacts per mesh")
+    g.add_argument("--out", default="gearjax-map", help="output folder (rows kept in OUT/rows)")
+    g.add_argument("--scheduler", help="run the rows on a Dask cluster: the scheduler's address "
+                   "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
+
+
 def _parser():
     """(The ``gearjax`` parser, its subparsers' action: ``sub.choices`` has one per command)."""
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_demo_parser, _bifurcation_parser, _basins_parser, _fit_parser, _continue_parser,
-                _dendrogram_parser):  # the order of `gearjax --help`
+                _dendrogram_parser, _map_parser):  # the order of `gearjax --help`
         add(sub)
     return parser, sub
 
@@ -716,6 +864,8 @@ def main(argv=None) -> int:
             return _continue_cmd(args)
         if args.command == "dendrogram":
             return _dendrogram_cmd(args)
+        if args.command == "map":
+            return _map_cmd(args)
         if args.command == "fit":
             return _fit_cmd(args)
         if args.command == "basins":
