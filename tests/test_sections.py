@@ -281,3 +281,22 @@ def test_slow_transient_is_not_called_quasi_periodic():
     step_late = np.abs(np.asarray(gj.mesh_map(m, late, 0)) - np.asarray(late)).max()
     step_now = np.abs(raw.points[i, -1] - raw.points[i, -2]).max()
     assert step_late < 0.5 * step_now  # still shrinking: an approach, not a torus
+
+
+def test_large_cluster_sets_kd_path_equals_prims_tree():
+    # sets of more than 256 points (neighbouring motions of long combination cycles) go
+    # through the KD-tree path; on sets Prim's vectorised tree also takes (p <= 256) both
+    # give the same clusters, numbered alike, the same sizes and diameter
+    from gearjax._analyses.sections import _clusters, _clusters_kd
+
+    rng = np.random.default_rng(7)
+    for _ in range(25):
+        p, nc = int(rng.integers(20, 256)), int(rng.integers(1, 12))
+        x = rng.uniform(-3, 3, (nc, 2))[rng.integers(0, nc, p)] + rng.normal(size=(p, 2)) * rng.uniform(0.005, 0.08)
+        thr = float(rng.uniform(0.05, 0.4))
+        ids, count, sizes, diam = _clusters(x[None], np.array([thr]))
+        kd = _clusters_kd(x, thr)
+        np.testing.assert_array_equal(ids[0], kd[0])
+        assert count[0] == kd[1]
+        np.testing.assert_array_equal(sizes[0], kd[2])
+        assert diam[0] == pytest.approx(kd[3], rel=1e-12, abs=1e-15)

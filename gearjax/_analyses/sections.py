@@ -225,8 +225,14 @@ def _candidates(r: int, W: int, max_period: int | None) -> list[int]:
 def _clusters(pts, thr):
     """Single-linkage clusters at distance ``thr`` (G,) of point sets (G, p, 2), by Prim's
     minimum spanning tree (vectorised over G). Returns cluster ids (G, p), cluster counts
-    (G,), sizes (G, p) in descending order (zero-padded) and the largest cluster diameter (G,)."""
+    (G,), sizes (G, p) in descending order (zero-padded) and the largest cluster diameter (G,).
+    Large sets (p > 256) go one by one through `_clusters_kd` (the same clusters, numbered
+    alike, in O(p log p) instead of O(p²) memory and time)."""
     G, p, _ = pts.shape
+    if p > 256:
+        out = [_clusters_kd(pts[k], float(thr[k])) for k in range(G)]
+        return (np.stack([o[0] for o in out]), np.array([o[1] for o in out]),
+                np.stack([o[2] for o in out]), np.array([o[3] for o in out]))
     d = np.sqrt(((pts[:, :, None, :] - pts[:, None, :, :]) ** 2).sum(-1))
     g = np.arange(G)
     ids = np.zeros((G, p), int)
@@ -251,6 +257,44 @@ def _clusters(pts, thr):
     same = ids[:, :, None] == ids[:, None, :]
     diameter = np.max(np.where(same, d, 0.0), axis=(1, 2))
     return ids, count, sizes, diameter
+
+
+def _clusters_kd(x, thr):
+    """`_clusters` of one point set (p, d): the connected components of the graph joining
+    points at most ``thr`` apart (single linkage at ``thr``), numbered as Prim's tree from
+    point 0 meets them — it finishes a component before it crosses an edge longer than
+    ``thr``, and enters next the component nearest to those it has."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    from scipy.spatial.distance import pdist
+
+    p = len(x)
+    tree = cKDTree(x)
+    pairs = tree.query_pairs(thr, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(p, p))
+    n, comp = connected_components(graph, directed=False)
+    ids = np.full(p, -1)
+    order = np.empty(n, int)
+    dist = np.full(p, np.inf)  # each point's distance to the components entered so far
+    nxt = comp[0]
+    for k in range(n):
+        order[k] = nxt
+        members = np.flatnonzero(comp == nxt)
+        ids[members] = k
+        if k == n - 1:
+            break
+        dist = np.minimum(dist, cKDTree(x[members]).query(x)[0])
+        dist[ids >= 0] = np.inf
+        nxt = comp[int(np.argmin(dist))]
+    counts = np.bincount(ids, minlength=p)
+    sizes = -np.sort(-counts)
+    diameter = 0.0
+    for k in range(n):
+        m = x[ids == k]
+        if len(m) > 1:
+            diameter = max(diameter, float(pdist(m).max()))
+    return ids, n, sizes, diameter
 
 
 def analyse_points(points, r: int, *, tol: float = 1e-6, cluster_tol: float = 0.1,
@@ -294,7 +338,7 @@ def analyse_points(points, r: int, *, tol: float = 1e-6, cluster_tol: float = 0.
     sizes = np.zeros((B, width), int)
     for p in found:
         sel = np.nonzero(period == p)[0]
-        chunk = max(1, int(2e7 // (p * p)))
+        chunk = max(1, int(2.5e6 // (p * p)))  # (chunk, p, p) distances: kept in cache
         for a in range(0, len(sel), chunk):
             idx = sel[a:a + chunk]
             ids, count, sz, diam = _clusters(safe[idx, :p], cluster_tol * scale[idx])

@@ -32,6 +32,7 @@ from .._analyses.common import (ChunkStore, Progress, check_values, common_solve
 from .._analyses.tracking import (_check_tracking, _fixed_step_of_values, _initial_states,
                                   _match, _Tracker, _value_fates, _with_seeds)
 from .._core import validate as _validate
+from .._core.engine import _pow2ceil
 from .._systems.base import as_system, with_parameter
 
 __all__ = ["operating_map", "assess_map"]
@@ -77,11 +78,20 @@ def _attractor_stats(sys, items, start, meshes, spm):
         groups.setdefault(p * -(-16 // p) if p else int(meshes), []).append(a)
     for W, idx in groups.items():
         y = np.stack([np.atleast_2d(np.asarray(items[a]["macro"]))[0] for a in idx])
-        pad = np.zeros((8 * max(1, -(-len(idx) // 8)), y.shape[1]))
+        pad = np.zeros((_pow2ceil(len(idx)), y.shape[1]))  # few shapes, little padding
         pad[: len(idx)] = y
-        amp[idx] = np.asarray(sys.swing(pad, start, W, spm=spm))[: len(idx)]
+        # the states at every step of the window, then every step sampled at once
+        pts, _, c, imp = sys.section_points(pad, start, W, 1)
+        starts = np.asarray(pts)[: len(idx)].reshape(-1, y.shape[1])
+        N = len(starts)
+        flat = np.zeros((_pow2ceil(N), y.shape[1]))
+        flat[:N] = np.where(np.isfinite(starts), starts, 0.0)
+        ks = np.zeros(len(flat), np.int64)
+        ks[:N] = np.tile(start + np.arange(W), len(idx))
+        hi, lo = (np.asarray(v)[:N].reshape(len(idx), W) for v in sys.step_extremes(flat, ks, spm))
+        bad = ~np.all(np.isfinite(starts.reshape(len(idx), W, -1)), axis=(1, 2))
+        amp[idx] = np.where(bad, np.nan, 0.5 * (hi.max(1) - lo.min(1)))
         if sys.has_contact:
-            _, _, c, imp = sys.section_points(pad, start, W, 1)
             contact[idx] = np.asarray(c)[: len(idx)]
             impacts[idx] = np.asarray(imp)[: len(idx)]
     return amp, contact, impacts

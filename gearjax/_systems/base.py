@@ -201,6 +201,17 @@ class AbstractSystem(eqx.Module):
         x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
         return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
 
+    def step_extremes(self, y, k, spm: int = 32):
+        """The largest and smallest first state component over one step from each state
+        ``y`` (N, d) at its own step ``k`` (N,): (max (N,), min (N,)), NaN for a step that
+        fails. Steps are independent, so a long window is one batch of its step-start
+        states (`swing` is the sequential form). Default: the step's two ends (a subclass
+        that can sample within a step overrides it)."""
+        y1, st = jax.vmap(lambda yy, kk: _steps(self, yy, kk, 1))(y, jnp.asarray(k))
+        a = jnp.where(st == OK, y[:, 0], jnp.nan)
+        b = jnp.where(st == OK, y1[:, 0], jnp.nan)
+        return jnp.maximum(a, b), jnp.minimum(a, b)
+
     # -- several parameter values in one call -------------------------------------------
     #: the name of the program whose lowering starts the tangent program's compilation in
     #: the background during a diagram (`_stability.prewarm_tangents`); None: no prewarm

@@ -137,6 +137,11 @@ class GearSystem(AbstractSystem):
         switch), units of b."""
         return _gear_swing(self.model, y, jnp.asarray(k0), int(n), int(spm), self.solver)
 
+    def step_extremes(self, y, k, spm: int = 32):
+        """The DTE's largest and smallest value over one mesh from each state at its own
+        mesh ``k``, sampled spm times per mesh (exact switch), units of b."""
+        return _gear_extremes(self.model, y, jnp.asarray(k), int(spm), self.solver)
+
     # several values per engine call: grouped by structure and substeps (`stack_systems`),
     # the tables padded to the range's largest substep count (one compiled program)
     prewarm_after: ClassVar[str | None] = "_stacked_sections"
@@ -278,6 +283,16 @@ def _macro_points(model, y0, start, n_keep, r, solver):
     (_, status, acc, imp), pts = lax.scan(cycle, carry0, jnp.arange(n_keep))
     pts = jnp.moveaxis(pts, 0, len(bs))
     return pts, status, acc / n_keep, imp / (n_keep * r)
+
+
+@eqx.filter_jit
+def _gear_extremes(model, y, k, spm, solver):
+    sub = spm * max(1, -(-solver.substeps // spm))
+    solver = dataclasses.replace(solver, substeps=sub)
+    tab = _engine._tables(model, sub)
+    ys = jax.vmap(lambda y0, k0: _engine._dense(tab, model, y0, k0, 1, spm, solver)[0])(y, k)
+    x = ys[..., 0].reshape(y.shape[0], -1)
+    return jnp.max(x, axis=-1), jnp.min(x, axis=-1)
 
 
 @eqx.filter_jit
