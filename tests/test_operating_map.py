@@ -233,3 +233,30 @@ def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
     p = subprocess.run(cmd + ["--geometry", str(tmp_path / "drawing.json"), "--out", str(tmp_path / "bad")],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "--geometry needs --torque" in p.stderr
+
+
+def test_attractor_amplitude_is_the_sequential_swing(small):
+    # the map's amplitudes come from every mesh of the window sampled at once; the
+    # sequential dense swing over the same window gives the same number
+    from gearjax._analyses.basins import _Catalogue, basin_fractions
+    from gearjax._systems.base import as_system
+
+    m = M.replace(Omega=1.7, Fm=0.5)
+    s = as_system(m)
+    bf = basin_fractions(m, ICS)
+    items = _Catalogue.from_json(bf.attrs["catalogue"]).items
+    amp, contact, impacts = _op._attractor_stats(s, items, 0, 64, 32)
+    for a, e in enumerate(items):
+        p = int(e["micro_period"])
+        W = p * -(-16 // p) if e["periodic"] else 64
+        y = np.atleast_2d(np.asarray(e["macro"]))[:1]
+        assert amp[a] == pytest.approx(float(np.asarray(s.swing(y, 0, W, 32))[0]), rel=1e-9)
+        _, _, c, imp = s.section_points(y, 0, W, 1)
+        np.testing.assert_allclose(contact[a], np.asarray(c)[0], rtol=0, atol=1e-15)
+    # the default of a system without in-step sampling: the ends of each step
+    toy = _toy()
+    y = np.array([[1.0, 0.0], [0.5, 0.2]])
+    hi, lo = toy.step_extremes(y, np.array([0, 3]))
+    ends = np.asarray(toy.block_stats(y, 0, 1)[0])[:, 0]
+    np.testing.assert_allclose(np.asarray(hi), np.maximum(y[:, 0], ends), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(lo), np.minimum(y[:, 0], ends), rtol=1e-12)

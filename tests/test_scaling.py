@@ -227,3 +227,21 @@ def test_cli_dendrogram_scheduler_gives_the_local_tracking(cluster, tmp_path, ca
     for name in ("present", "label", "fraction", "fate"):
         np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
     assert a.attrs["events"] == b.attrs["events"]
+
+
+def test_operating_map_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, tmp_path):
+    # one task per row of the map; a worker killed while it runs a row: Dask reruns the
+    # row elsewhere and the map is the local one bit for bit; its rows resume a local run
+    lc, client = cluster
+    m = gj.presets.neighboring_p2().nondim()
+    params = {"Omega": [1.6, 1.7, 1.8], "Fm": [0.5, 0.55, 0.6]}
+    kw = dict(ics=24, max_meshes=800, lyapunov_meshes=64, chaos_steps=64)
+    local = gj.operating_map(m, params, **kw)
+    remote = _with_a_worker_killed(client, lambda: gj.operating_map(
+        m, params, client=client, directory=tmp_path / "rows", **kw))
+    assert remote.attrs["complete"] == 1
+    for name in local.data_vars:
+        np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
+    assert {"N-1", "N-2"} <= set(local["label"].values.ravel())
+    again = gj.operating_map(m, params, directory=tmp_path / "rows", **kw)  # read back
+    np.testing.assert_array_equal(again["fate"].values, local["fate"].values)
