@@ -198,7 +198,7 @@ def test_the_package_has_no_import_cycles():
     front = mods.pop("")  # the package's front door imports everything; nothing imports it
     assert len(front) > 15
     assert all("" not in d for d in mods.values()), {m: d for m, d in mods.items() if "" in d}
-    layers = ["_core", "_systems", "_analyses", "_identification", "_io"]
+    layers = ["_core", "_systems", "_analyses", "_identification", "_design", "_io"]
     rank = {m: next((i for i, n in enumerate(layers) if m.startswith(n)), len(layers))
             for m in mods}
     for m, deps in mods.items():  # a layer imports only from the layers below it (or its own)
