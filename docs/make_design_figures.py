@@ -1,7 +1,7 @@
 """The figures and numbers of docs/design.md and docs/report_seed.md §5 (run by hand, about
 10 minutes on the 2-core CPU):
 
-    python docs/make_design_figures.py
+    python docs/make_design_figures.py [map_n2] [map_seed] [tolerance]
 
 - figures/design_map_n2.png: `neighboring_p2` (r = 21) over Ω × F̄_m, 30 × 16, 128 states;
 - figures/design_map_seed.png: the seed-like pair (preset `seed` with κ₁ = 0.3, r = 546)
@@ -127,7 +127,8 @@ def tolerance():
 
 
 if __name__ == "__main__":
+    import sys
+
     FIG.mkdir(exist_ok=True)
-    map_n2()
-    map_seed()
-    tolerance()
+    for name in sys.argv[1:] or ["map_n2", "map_seed", "tolerance"]:  # or a selection
+        globals()[name]()

@@ -665,8 +665,8 @@ def tolerance(ds, *, point: int = 0, ax=None, title=None):
     fin = np.asarray(ds["finished"].values)
     for i in range(len(grades)):
         ys = bs[i][fin[i]]
-        ax.scatter(np.full(len(ys), x[i]) + np.linspace(-0.15, 0.15, max(len(ys), 1))[:len(ys)], ys,
-                   s=6, color="0.6", zorder=1)
+        dx = np.linspace(-0.15, 0.15, len(ys)) if len(ys) > 1 else np.zeros(len(ys))
+        ax.scatter(x[i] + dx, ys, s=6, color="0.6", zorder=1)
     ax.errorbar(x, ds["mean_basin_stability"].values[:, point],
                 yerr=np.nan_to_num(ds["mean_basin_stability_error"].values[:, point]), fmt="o-",
                 color="tab:blue", capsize=3, label="mean over the sets ± SE", zorder=3)
@@ -680,7 +680,7 @@ def tolerance(ds, *, point: int = 0, ax=None, title=None):
     ax2.plot(x, ds["p_smooth_only"].values[:, point], "s--", color="tab:green", ms=4)
     ax2.set_ylabel("P(smooth period-1 is the only attractor)", color="tab:green")
     ax2.set_ylim(-0.03, 1.03)
-    ax.legend(loc="lower left", fontsize=7, frameon=False)
+    ax.legend(loc="upper right", fontsize=7, frameon=False)
     ax.set_title(title if title is not None else
                  f"{ds.sizes['set']} sets per class, {ds.attrs['n_ics']} states each", fontsize=9)
     return ax
