@@ -79,7 +79,8 @@ def _manual_bs(ds, rule):
 
 def test_safe_mask_follows_the_thresholds(small):
     ds, _ = small
-    smooth = lambda d, i, j, a: d["contact_loss"].values[i, j, a] == 0 and d["back_contact"].values[i, j, a] == 0  # noqa: E731
+    smooth = lambda d, i, j, a: (d["macro_period"].values[i, j, a] >= 1 and d["contact_loss"].values[i, j, a] == 0  # noqa: E731
+                                 and d["back_contact"].values[i, j, a] == 0)
     pick, bs = _manual_bs(ds, smooth)
     np.testing.assert_array_equal(ds["desired"].values, pick)
     np.testing.assert_array_equal(ds["basin_stability"].values, bs)
@@ -203,9 +204,8 @@ def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
     import subprocess
     import sys
 
-    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
-                        thickness_allowance=(20e-6, 20e-6))
-    (tmp_path / "drawing.json").write_text(g.to_json())
+    (tmp_path / "drawing.json").write_text(gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
+                                                           thickness_allowance=(20e-6, 20e-6)).to_json())
     cmd = [sys.executable, "-c", "from gearjax._io.cli import run; run()", "map"]
     base = ["--p1", "Omega", "1.5", "1.8", "3", "--p2", "Fm", "0.5", "0.6", "2", "--ics", "16"]
     out = tmp_path / "preset"
@@ -219,13 +219,6 @@ def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
     lib = gj.operating_map(gj.presets.neighboring_p2().nondim(),
                            {"Omega": np.linspace(1.5, 1.8, 3), "Fm": np.linspace(0.5, 0.6, 2)}, ics=16)
     np.testing.assert_array_equal(ds["fate"].values, lib["fate"].values)
-    # from a drawing, in SI names (speed in rad/s of the mesh, load in N)
-    geo = ["--geometry", str(tmp_path / "drawing.json"), "--torque", "20", "--speed", "500",
-           "--p1", "omega_m", "8000", "9000", "2", "--p2", "Fm", "800", "1000", "1", "--ics", "8",
-           "--out", str(tmp_path / "geo")]
-    p = subprocess.run(cmd + geo, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
-    assert "the drawing drawing.json" in p.stdout
     # bad input: named, exit 2
     p = subprocess.run(cmd + ["--p1", "Omega", "a", "2", "3", "--out", str(tmp_path / "bad")],
                        capture_output=True, text=True, timeout=600)
@@ -260,3 +253,19 @@ def test_attractor_amplitude_is_the_sequential_swing(small):
     ends = np.asarray(toy.block_stats(y, 0, 1)[0])[:, 0]
     np.testing.assert_allclose(np.asarray(hi), np.maximum(y[:, 0], ends), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(lo), np.minimum(y[:, 0], ends), rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_cli_map_from_a_drawing(tmp_path):
+    from gearjax._io import cli as _cli
+
+    g = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
+                        thickness_allowance=(20e-6, 20e-6))
+    (tmp_path / "drawing.json").write_text(g.to_json())
+    # SI names: the mesh frequency in rad/s, the load in N
+    geo = ["map", "--geometry", str(tmp_path / "drawing.json"), "--torque", "20", "--speed", "500",
+           "--p1", "omega_m", "8000", "9000", "2", "--p2", "Fm", "800", "1000", "1", "--ics", "8",
+           "--out", str(tmp_path / "geo")]
+    assert _cli.main(geo) == 0
+    ds = gj.load(tmp_path / "geo" / "map.npz")
+    assert json.loads(ds.attrs["system"])["type"] == "GearPair" and ds["fate"].shape == (2, 1, 8)

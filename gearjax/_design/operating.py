@@ -447,9 +447,10 @@ def assess_map(ds, *, desired="smooth", thresholds: dict | None = None):
     """The desired attractor, its basin stability and the safe mask of an `operating_map`
     result, decided from its stored attractors (a new decision needs no new run).
 
-    - ``desired="smooth"``: at each point, the smallest-amplitude attractor without contact
-      loss (no loss of contact and no back-side contact over its window; for a system
-      without contact states, the smallest-amplitude attractor). A callable receives each
+    - ``desired="smooth"`` (MODEL.md §7): at each point, the smallest-amplitude attractor
+      that is periodic on Σ_M and keeps contact (no loss of contact and no back-side
+      contact over its window; for a system without contact states, the smallest-amplitude
+      periodic attractor). A callable receives each
       attractor's statistics (a dict: label, fraction, amplitude, contact_loss,
       back_contact, impacts, lyapunov, micro_period, macro_period, n_clusters) and returns
       True for an acceptable one; the smallest-amplitude acceptable attractor is the
@@ -479,8 +480,9 @@ def assess_map(ds, *, desired="smooth", thresholds: dict | None = None):
         ok = []
         for a in np.flatnonzero(present[i, j]):
             s = _stats(ds, i, j, a)
-            if desired == "smooth":
-                good = (not contact) or (s["contact_loss"] == 0 and s["back_contact"] == 0)
+            if desired == "smooth":  # MODEL.md §7: periodic on Σ_M, no contact loss
+                good = s["macro_period"] >= 1 and ((not contact) or (
+                    s["contact_loss"] == 0 and s["back_contact"] == 0))
             else:
                 good = bool(desired(s))
             if good:

@@ -254,7 +254,8 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
 def _desired(entries, desired, contact):
     ok = []
     for a, e in enumerate(entries):
-        good = (not contact or (e["contact_loss"] == 0 and e["back_contact"] == 0)) \
+        good = (e["macro_period"] >= 1 and (not contact or (
+            e["contact_loss"] == 0 and e["back_contact"] == 0))) \
             if desired == "smooth" else bool(desired(dict(e)))
         if good:
             ok.append(a)
