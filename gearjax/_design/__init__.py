@@ -4,3 +4,5 @@ parameters (`operating_map`) and the effect of accuracy grades (`tolerance_study
 from .operating import operating_map as operating_map  # noqa: F401
 from .operating import assess_map as assess_map  # noqa: F401
 from .tolerance import tolerance_study as tolerance_study  # noqa: F401
+from .transients import recovery_time as recovery_time  # noqa: F401
+from .transients import shock_robustness as shock_robustness  # noqa: F401

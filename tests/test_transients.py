@@ -1,0 +1,180 @@
+"""Shocks (issue 27): the minimal fatal shock against a known basin boundary and against an
+independent event-located solver, recovery times against the closed form of a linear
+system, bad input."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gearjax as gj
+
+C = 0.4
+
+
+# The constructed system of test_basins: in X = x − c v², X' = X − X³, v' = −v; attractors
+# (±1, 0), basins split exactly along the parabola x = c v².
+def _toy(t, y, a):
+    c, s = a
+    X = y[0] - c * y[1] ** 2
+    dv = -y[1]
+    return jnp.stack([s * (X - X ** 3) + 2 * c * y[1] * dv, dv])
+
+
+TOY = gj.ForcedSystem(_toy, 1.0, (jnp.asarray(C), jnp.asarray(1.0)), steps_per_period=8, name="toy")
+KW = dict(discover_meshes=12, max_meshes=400)
+
+
+@pytest.fixture(scope="module")
+def toy_attractors():
+    X, V = np.meshgrid(np.linspace(-1.5, 1.5, 8), np.linspace(-1.2, 1.2, 8))
+    bf = gj.basin_fractions(TOY, np.stack([X.ravel(), V.ravel()], 1), **KW)
+    return bf, int(np.argmax(bf["points_x"].values[:, 0]))
+
+
+def _boundary_distance(theta):
+    # from (1, 0) along (cos θ, sin θ): the first s with 1 + s cos θ − c (s sin θ)² = 0
+    sn, cs = math.sin(theta), math.cos(theta)
+    if abs(sn) < 1e-12:
+        return -1 / cs if cs < 0 else math.inf
+    return (cs + math.sqrt(cs ** 2 + 4 * C * sn ** 2)) / (2 * C * sn ** 2)
+
+
+def test_fatal_shock_is_the_distance_to_the_known_boundary(toy_attractors):
+    bf, plus = toy_attractors
+    ds = gj.shock_robustness(TOY, bf, plus, directions="all", n_directions=16, max_shock=3.0,
+                             tol=1e-6)
+    th = 2 * np.pi * np.arange(16) / 16
+    exact = np.array([_boundary_distance(t) for t in th])
+    got = ds["shock"].values[0]
+    inside = exact <= 3.0
+    np.testing.assert_allclose(got[inside], exact[inside], atol=2e-6)
+    assert np.all(np.isnan(got[~inside]))  # no fatal shock up to max_shock
+    assert np.all(ds["destination"].values[0, inside] == 1 - plus)  # the other attractor
+    assert np.all(ds["destination"].values[0, ~inside] == -3)
+    # the minimal fatal shock: straight back across the boundary, size 1
+    assert ds.attrs["mfs"] == pytest.approx(1.0, abs=2e-6)
+    np.testing.assert_allclose(eval(ds.attrs["mfs_direction"]), [-1.0, 0.0], atol=1e-12)
+    # torque shocks (±v): 1/sqrt(c) either way
+    tq = gj.shock_robustness(TOY, bf, plus, max_shock=3.0, tol=1e-6)
+    np.testing.assert_allclose(tq["shock"].values[0], 1 / math.sqrt(C), atol=2e-6)
+    assert list(tq["direction"].values) == ["+v", "-v"]
+
+
+def test_first_crossing_not_some_crossing(toy_attractors):
+    # from (−1, 0) along θ = 20°: X(s) = −1 + s cos θ − c s² sin² θ turns positive at
+    # s = 1.126 (the other basin) and negative again at s = 18.96: the line's far end is in
+    # the attractor's own basin, so a bisection over [0, max_shock] alone would see no
+    # crossing; the scan brackets the first one
+    bf, plus = toy_attractors
+    th = math.radians(20.0)
+    e = np.array([[math.cos(th), math.sin(th)]])
+    ds = gj.shock_robustness(TOY, bf, 1 - plus, directions=e, max_shock=20.0, n_scan=64,
+                             tol=1e-7)
+    A, B = C * math.sin(th) ** 2, math.cos(th)
+    first = (B - math.sqrt(B * B - 4 * A)) / (2 * A)
+    assert 1.1 < first < 1.2
+    assert ds["shock"].values[0, 0] == pytest.approx(first, abs=1e-6)
+    assert ds["destination"].values[0, 0] == plus
+
+
+def _linear(zeta, w):
+    def f(t, y, a):
+        return jnp.stack([y[1], -2 * zeta * y[1] - y[0] + 0.5 * jnp.cos(w * t)])
+
+    return gj.ForcedSystem(f, 2 * np.pi / w, None, steps_per_period=64, name="linear")
+
+
+def test_recovery_time_of_a_linear_system_is_its_closed_form():
+    zeta, w, eps = 0.05, 1.3, 0.01
+    lin = _linear(zeta, w)
+    bf = gj.basin_fractions(lin, np.array([[0.0, 0.0], [1.0, 0.5], [-1.0, 0.2]]))
+    assert list(bf["label"].values) == ["P-1"]
+    T = 2 * np.pi / w
+    shocks = [0.5, 1.0, 2.0]
+    ds = gj.recovery_time(lin, bf, shocks, directions="all", n_directions=8, eps=eps,
+                          max_meshes=80)
+    assert ds["recovered"].values.all() and np.all(ds["destination"].values == 0)
+    # the deviation from the orbit is the free damped oscillator's, δ(t) = exp(A t) δ0:
+    # its norm at every period from the matrix exponential (independent of the tool)
+    from scipy.linalg import expm
+
+    A = np.array([[0.0, 1.0], [-1.0, -2 * zeta]])
+    Phi = expm(A * T)
+    E = ds["direction_vector"].values
+    for i, s in enumerate(shocks):
+        for j in range(len(E)):
+            d, n = s * E[j], 0
+            while np.linalg.norm(d) >= eps:
+                d, n = Phi @ d, n + 1
+            assert ds["meshes"].values[i, 0, j] == n, (s, j)
+        # and the closed form of the decay, log(shock/ε)/ζ: within one period, plus the
+        # swing of the Euclidean norm about its envelope e^{−ζt} (a factor 1 ± ζ: ±1 in τ)
+        t_exact = math.log(s / eps) / zeta
+        t = ds["time"].values[i, 0]
+        assert np.all((t >= t_exact - 1.0 / (1 - zeta)) & (t <= t_exact + T + 1.0 / (1 - zeta))), (s, t, t_exact)
+        assert ds["median_meshes"].values[i] == pytest.approx(np.median(ds["meshes"].values[i]))
+    # bigger shocks take longer: log(2)/ζ = 13.9 more per doubling, within a period
+    dm = np.diff(ds["median_meshes"].values) * T
+    np.testing.assert_allclose(dm, math.log(2) / zeta, atol=T)
+
+
+def test_a_shock_it_does_not_survive_reports_where_it_goes(toy_attractors):
+    bf, plus = toy_attractors
+    ds = gj.recovery_time(TOY, bf, [0.5, 1.2], which=plus, directions=np.array([[-1.0, 0.0]]),
+                          eps=1e-3, max_meshes=40)
+    assert ds["recovered"].values[0, 0, 0] and not ds["recovered"].values[1, 0, 0]
+    assert ds["destination"].values[1, 0, 0] == 1 - plus and ds["meshes"].values[1, 0, 0] == -1
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(which=5), "which must be an attractor index 0..1"),
+    (dict(which="P-1"), "2 attractor"),
+    (dict(directions=np.ones((3, 3))), r"directions must have shape \(m, 2\)"),
+    (dict(directions=np.zeros((1, 2))), "directions must be finite and non-zero"),
+    (dict(directions="up"), "directions must be 'torque', 'all' or an array"),
+    (dict(max_shock=-1.0), "max_shock must be"),
+    (dict(phases=[3]), "phases must be mesh phases 0..0"),
+])
+def test_bad_input_is_named(toy_attractors, kw, msg):
+    bf, _ = toy_attractors
+    with pytest.raises(ValueError, match=msg):
+        gj.shock_robustness(TOY, bf, **kw)
+
+
+def test_an_attractor_of_another_system_is_refused(toy_attractors):
+    bf, _ = toy_attractors
+    other = gj.ForcedSystem(_toy, 1.0, (jnp.asarray(0.5), jnp.asarray(1.0)), steps_per_period=8,
+                            name="toy")
+    with pytest.raises(ValueError, match="computed for another system or other parameter values"):
+        gj.shock_robustness(other, bf)
+    with pytest.raises(ValueError, match="attractor must be a result of gj.basins"):
+        gj.shock_robustness(TOY, {"catalogue": "[]"})
+    with pytest.raises(ValueError, match="shocks must be shock sizes >= 0"):
+        gj.recovery_time(TOY, bf, [-1.0])
+
+
+@pytest.mark.slow
+def test_gear_fatal_shock_against_an_independent_solver():
+    # the bistable pair's P-1: its torque MFS from the tool; just below it the reference
+    # solver (event-located scipy, tests/reference.py) stays on P-1, just above it leaves
+    from reference import mesh_map_ref, params
+
+    m = gj.presets.bistable().nondim()
+    rng = np.random.default_rng(0)
+    bf = gj.basin_fractions(m, np.stack([rng.uniform(-2, 4, 128), rng.uniform(-2, 2, 128)], 1))
+    a = [i for i, lab in enumerate(bf["label"].values) if lab == "P-1"][0]
+    ds = gj.shock_robustness(m, bf, a, tol=1e-5)
+    P = params(m)
+    y_star = ds["state"].values[0]
+    for j, sign in enumerate((1.0, -1.0)):
+        s = ds["shock"].values[0, j]
+        assert np.isfinite(s)
+        ends = []
+        for size in (s - 2e-4, s + 2e-4):
+            y = y_star + np.array([0.0, sign * size])
+            for k in range(300):
+                y, _, _ = mesh_map_ref(P, y, k, rtol=1e-11, atol=1e-12)
+            ends.append(np.linalg.norm(y - y_star))
+        assert ends[0] < 1e-4 < 0.05 < ends[1]  # below: back on P-1; above: elsewhere
