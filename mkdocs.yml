@@ -17,6 +17,7 @@ nav:
       - From the drawing (geometry): geometry.md
       - Continuation and dendrogram: continuation.md
       - Safe operating zones (design): design.md
+      - Shocks and transients: transients.md
       - Identification: identification.md
       - Scaling out: scaling.md
   - Architecture: architecture.md

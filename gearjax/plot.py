@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
            "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
-           "operating_map", "tolerance"]
+           "operating_map", "tolerance", "fatal_shocks"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -684,3 +684,55 @@ def tolerance(ds, *, point: int = 0, ax=None, title=None):
     ax.set_title(title if title is not None else
                  f"{ds.sizes['set']} sets per class, {ds.attrs['n_ics']} states each", fontsize=9)
     return ax
+
+
+def fatal_shocks(ds, *, basins=None, fig=None):
+    """A `gj.shock_robustness` result: the smallest fatal shock against the mesh phase of the
+    orbit (its minimum over the directions, solid; each direction, grey dots), and — with
+    ``basins``, a `gj.basins` map of the same system — the minimal fatal shock drawn on the
+    basin map as an arrow from the orbit's state at that phase (the map's states start at
+    mesh ``basins.attrs["start"]``: the arrow is exact when that is the MFS phase modulo r).
+    Returns the figure."""
+    panels = 2 if basins is not None else 1
+    if fig is None:
+        fig = plt.figure(figsize=(6.2 * panels, 4.2), constrained_layout=True)
+    axes = fig.subplots(1, panels, squeeze=False)[0]
+    ax = axes[0]
+    ph = np.asarray(ds["phase"].values)
+    S = np.asarray(ds["shock"].values, float)
+    E = np.asarray(ds["direction_vector"].values, float)
+    if len(ph) == 1 and E.shape[1] == 2:  # one phase (r = 1, period 1): against the direction
+        ang = np.degrees(np.arctan2(E[:, 1], E[:, 0])) % 360
+        o = np.argsort(ang)
+        ax.plot(ang[o], S[0, o], "o-", color="tab:red", ms=3,
+                label="fatal shock along each direction (gaps: none up to max_shock)")
+        ax.set_xlabel("direction in (x̄, x̄') (degrees from +x̄)")
+    else:
+        for j in range(S.shape[1]):
+            ax.scatter(ph, S[:, j], s=5, color="0.65", zorder=1)
+        with np.errstate(all="ignore"):
+            best = np.where(np.isfinite(S).any(1),
+                            np.nanmin(np.where(np.isfinite(S), S, np.inf), 1), np.nan)
+        ax.plot(ph, best, "o-", color="tab:red", ms=4, zorder=2,
+                label=f"smallest over {S.shape[1]} directions")
+        ax.set_xlabel("mesh phase of the orbit (meshes)")
+    ax.set_ylabel("smallest fatal shock (units of b)")
+    ax.set_title(f"{ds.attrs['label']}: minimal fatal shock {ds.attrs['mfs']:.4g} at phase "
+                 f"{ds.attrs['mfs_phase']}", fontsize=9)
+    ax.legend(fontsize=7, frameon=False)
+    if basins is not None:
+        import json
+
+        axb = axes[1]
+        globals()["basins"](basins, ax=axb, points=True)
+        k = int(ds.attrs["mfs_phase"])
+        if k >= 0:
+            y = ds["state"].values[list(ph).index(k)]
+            e = np.asarray(json.loads(ds.attrs["mfs_direction"]), float)
+            s = float(ds.attrs["mfs"])
+            axb.annotate("", xy=(y[0] + s * e[0], y[1] + s * e[1]), xytext=(y[0], y[1]),
+                         arrowprops=dict(arrowstyle="->", color="tab:red", lw=2))
+            axb.plot([y[0]], [y[1]], "o", color="tab:red", ms=5)
+            axb.set_title(f"minimal fatal shock from phase {k}: {ds.attrs['mfs_destination_label']}"
+                          " reached", fontsize=9)
+    return fig
