@@ -8,7 +8,7 @@ Cases: the smooth attractor of `bistable` (P-1, r = 1: one phase) and of `neighb
 max_shock 4 b, 32 scan steps, tolerance 1e-4.
 Baseline in the same run: the same scan and bisection written with `gj.basin_fractions`
 (one call per scan line and bisection step and phase, the attractor told by its Σ_M point),
-timed on a sample of directions and extrapolated, plus its first call.
+timed on a sample of lines (phase, direction) and extrapolated, plus its first call.
 """
 
 from __future__ import annotations
@@ -66,24 +66,24 @@ def _baseline(name, n_dir, sample):
     t0 = time.perf_counter()
     fate_ok(orbit[:1] + 0.1, 0)
     first = time.perf_counter() - t0
+    rng = np.random.default_rng(1)
+    lines = [(int(rng.integers(p)), int(rng.integers(n_dir))) for _ in range(sample)]
     t0 = time.perf_counter()
-    pick = np.random.default_rng(1).choice(n_dir, sample, replace=False)
-    for j in pick:
+    for k, j in lines:  # one line: its scan, then the bisection of its first bracket
         e = np.array([np.cos(th[j]), np.sin(th[j])])
-        for k in range(p):
-            ok = fate_ok(orbit[k] + s[:, None] * e, k)
-            if ok.all():
-                continue
-            i = int(np.argmin(ok))
-            lo, hi = (s[i - 1] if i else 0.0), s[i]
-            while hi - lo > 1e-4:
-                mid = 0.5 * (lo + hi)
-                if fate_ok((orbit[k] + mid * e)[None], k)[0]:
-                    lo = mid
-                else:
-                    hi = mid
+        ok = fate_ok(orbit[k] + s[:, None] * e, k)
+        if ok.all():
+            continue
+        i = int(np.argmin(ok))
+        lo, hi = (s[i - 1] if i else 0.0), s[i]
+        while hi - lo > 1e-4:
+            mid = 0.5 * (lo + hi)
+            if fate_ok((orbit[k] + mid * e)[None], k)[0]:
+                lo = mid
+            else:
+                hi = mid
     per = (time.perf_counter() - t0) / sample
-    return {"first": first, "per_direction": per, "estimate": first + per * n_dir}
+    return {"first": first, "per_line": per, "estimate": first + per * n_dir * p}
 
 
 def _fresh(kind, *args):
@@ -103,7 +103,7 @@ def main():
         kind, args = a.child[0], json.loads(a.child[1])
         print(json.dumps(_tool(*args) if kind == "tool" else _baseline(*args)))
         return
-    n_dir, sample = (16, 2) if a.quick else (64, 4)
+    n_dir, sample = (16, 2) if a.quick else (64, 3)
     for name in ("bistable", "neighboring_p2"):
         got = _fresh("tool", name, n_dir)
         base = _fresh("baseline", name, n_dir, sample)
@@ -111,7 +111,7 @@ def main():
         print(f"  gj.shock_robustness     {got['time']:8.1f} s  (cold, compilation included); "
               f"MFS {got['mfs']:.4f} b -> {got['dest']}")
         print(f"  basin_fractions loop    {base['estimate']:8.1f} s  (first call {base['first']:.1f} s, "
-              f"then {base['per_direction']:.1f} s a direction over {sample} sampled)")
+              f"then {base['per_line']:.1f} s a line (phase, direction) over {sample} sampled)")
         print(f"  ratio baseline / tool   {base['estimate'] / got['time']:8.2f}")
 
 

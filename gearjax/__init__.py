@@ -122,6 +122,8 @@ from ._design import assess_map as assess_map  # noqa: E402
 from ._design import tolerance_study as tolerance_study  # noqa: E402
 from ._design import shock_robustness as shock_robustness  # noqa: E402
 from ._design import recovery_time as recovery_time  # noqa: E402
+from ._design import run_up as run_up  # noqa: E402
+from ._design import load_step as load_step  # noqa: E402
 from ._analyses.stability import find_periodic_orbit as find_periodic_orbit  # noqa: E402
 from ._analyses.stability import floquet as floquet  # noqa: E402
 from ._analyses.stability import largest_lyapunov as largest_lyapunov  # noqa: E402

@@ -178,3 +178,70 @@ def test_gear_fatal_shock_against_an_independent_solver():
                 y, _, _ = mesh_map_ref(P, y, k, rtol=1e-11, atol=1e-12)
             ends.append(np.linalg.norm(y - y_star))
         assert ends[0] < 1e-4 < 0.05 < ends[1]  # below: back on P-1; above: elsewhere
+
+
+# ---------------------------------------------------------------------------------------
+# non-stationary runs
+# ---------------------------------------------------------------------------------------
+def test_run_up_at_constant_speed_is_the_engine():
+    # a "profile" that does not change: the phase integration against the exact engine,
+    # with pitch deviations (r = 21) and contact lost in part of the mesh
+    from gearjax._core.engine import iterate
+
+    m = gj.presets.neighboring_p2().nondim()  # Ω = 2: the N-2, contact lost every other mesh
+    ds = gj.run_up(m, profile=lambda t: 2.0 + 0.0 * t, duration=100 * 2 * np.pi / 2.0 + 1e-9,
+                   n_transient=50)
+    assert ds.sizes["mesh"] == 100
+    y0 = np.array([ds["x"].values[0, 0], ds["v"].values[0, 0]])
+    ref = np.asarray(iterate(m, y0, 99, start=50).y)
+    got = np.stack([ds["x"].values[1:, 0], ds["v"].values[1:, 0]], 1)
+    assert np.max(np.abs(got - ref)) < 1e-9  # measured: 1e-11 over 100 meshes
+    assert np.all(ds["Omega"].values == 2.0)
+    tr = gj.simulate(m, y0, 3, samples_per_mesh=16, start=50)
+    np.testing.assert_allclose(ds["x"].values[:3].ravel(), np.asarray(tr.x), atol=1e-9)
+    assert ds["contact_loss"].values.max() > 0  # the N-2 region: contact is lost
+
+
+def test_a_zero_load_step_leaves_the_motion_unchanged():
+    m = gj.presets.neighboring_p2().nondim().replace(Omega=1.6)
+    same = gj.load_step(m, float(m.Fm), at_mesh=40, n_meshes=120)
+    ref = gj.simulate(m, np.asarray(gj.iterate(m, np.array([float(m.Fm) + 1.0, 0.0]), 300,
+                                               last_only=True).y).reshape(-1), 120,
+                      samples_per_mesh=16, start=300)
+    np.testing.assert_allclose(same["x"].values.ravel(), np.asarray(ref.x), rtol=0, atol=1e-12)
+    up = gj.load_step(m, 2.0 * float(m.Fm), at_mesh=40, n_meshes=120)
+    np.testing.assert_array_equal(up["x"].values[:40], same["x"].values[:40])
+    assert np.mean(up["x"].values[-20:]) > np.mean(same["x"].values[-20:]) + 0.5 * float(m.Fm)
+
+
+@pytest.mark.slow
+def test_run_up_jump_moves_to_the_sweep_as_the_rate_goes_to_zero():
+    # perfect_p2: the quasi-static run-up jumps from P-1 to P-2 at the doubling (Ω ≈ 1.89);
+    # at a finite rate the state stays near the unstable P-1 for a while (slow passage), so
+    # the jump comes later the faster the run, and its delay shrinks as sqrt(rate)
+    import json
+
+    m = gj.presets.perfect_p2().nondim()
+    step = 0.02
+    sw = gj.sweep(m, "Omega", np.arange(1.5, 2.2 + 1e-9, step), "up")
+    j0 = json.loads(sw.attrs["jumps_up"])[0]
+    rates = [1e-5, 3e-5, 1e-4]
+    jumps = [json.loads(gj.run_up(m, (1.5, 2.2), r).attrs["jumps"])[0] for r in rates]
+    assert jumps[0] < jumps[1] < jumps[2]  # faster: further up, monotonically
+    assert all(j > j0 - step for j in jumps)
+    # extrapolated to rate 0 along the slow-passage law jump = J0 + c sqrt(rate)
+    c, J0 = np.polyfit(np.sqrt(rates), jumps, 1)
+    assert c > 0 and abs(J0 - j0) <= step, (J0, j0)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(omega=(1.5, 2.2), rate=0.0), "rate must be a positive number"),
+    (dict(omega=(1.5, 2.2), rate=-1e-3), "rate must be a positive number"),
+    (dict(omega=(1.5, 1.5), rate=1e-3), "omega must be two different positive"),
+    (dict(omega=(1.5,), rate=1e-3), r"omega must be \(start, stop\)"),
+    (dict(profile=lambda t: 1.6 - 0.01 * t, duration=200.0), "profile must give a finite, positive"),
+    (dict(profile=lambda t: 1.6, duration=-1.0), "duration must be"),
+])
+def test_run_up_bad_input(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        gj.run_up(gj.presets.perfect_p2().nondim(), **kw)

@@ -6,3 +6,5 @@ from .operating import assess_map as assess_map  # noqa: F401
 from .tolerance import tolerance_study as tolerance_study  # noqa: F401
 from .transients import recovery_time as recovery_time  # noqa: F401
 from .transients import shock_robustness as shock_robustness  # noqa: F401
+from .runup import load_step as load_step  # noqa: F401
+from .runup import run_up as run_up  # noqa: F401
