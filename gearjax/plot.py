@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
            "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
-           "operating_map", "tolerance", "fatal_shocks"]
+           "operating_map", "tolerance", "fatal_shocks", "run_up"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -736,3 +736,33 @@ def fatal_shocks(ds, *, basins=None, fig=None):
             axb.set_title(f"minimal fatal shock from phase {k}: {ds.attrs['mfs_destination_label']}"
                           " reached", fontsize=9)
     return fig
+
+
+def run_up(runs, *, sweep=None, ax=None, labels=None, title=None):
+    """Run-ups (`gj.run_up` results, one or several: e.g. several rates) against the
+    instantaneous mesh frequency: x̄ at every mesh start (Σ_μ) of each run, over the
+    quasi-static `gj.sweep` (its section points, grey; its run-up direction when it has
+    both) — where each run jumps, and how far beyond the quasi-static jump."""
+    import json
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    runs = [runs] if hasattr(runs, "attrs") else list(runs)
+    if sweep is not None:
+        sw = sweep.sel(direction="up") if "direction" in sweep.dims else sweep
+        p = sw.attrs["param"]
+        xs = np.asarray(sw["x"].values)
+        P = np.broadcast_to(np.asarray(sw[p].values)[:, None], xs.shape)
+        ax.scatter(P.ravel(), xs.ravel(), s=3, color="0.6", label="quasi-static sweep", zorder=1)
+    for i, ds in enumerate(runs):
+        lab = labels[i] if labels else f"rate {ds.attrs['rate']:.3g}"
+        ax.scatter(ds["Omega"].values, ds["x"].values[:, 0], s=0.6, zorder=2 + i,
+                   label=lab)
+        for j in json.loads(ds.attrs["jumps"]):
+            ax.axvline(j, color=f"C{i}", lw=0.8, ls="--")
+    ax.set_xlabel("instantaneous Ω = ω_m / ω_n")
+    ax.set_ylabel("x̄ at each mesh start (Σ_μ)")
+    ax.legend(fontsize=7, markerscale=6, frameon=False)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax

@@ -245,3 +245,19 @@ def test_run_up_jump_moves_to_the_sweep_as_the_rate_goes_to_zero():
 def test_run_up_bad_input(kw, msg):
     with pytest.raises(ValueError, match=msg):
         gj.run_up(gj.presets.perfect_p2().nondim(), **kw)
+
+
+def test_cli_runup_in_a_subprocess_exits_0(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-c", "from gearjax._io.cli import run; run()", "runup", "--start", "1.8",
+           "--stop", "2.0", "--rates", "1e-3", "--sweep-step", "0.05", "--out", str(tmp_path / "r")]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "rate 0.001 per tau^2" in p.stdout and (tmp_path / "r" / "runup.png").stat().st_size > 5000
+    ds = gj.load(tmp_path / "r" / "runup_0.npz")
+    assert ds["Omega"].values[0] == pytest.approx(1.8) and ds["Omega"].values[-1] <= 2.0
+    p = subprocess.run(cmd[:4] + ["--rates", "0", "--out", str(tmp_path / "bad")], capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 2 and "rate must be a positive number" in p.stderr

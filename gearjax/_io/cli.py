@@ -1,5 +1,5 @@
 """Command line: ``gearjax demo``, ``bifurcation``, ``basins``, ``fit``, ``continue``, ``dendrogram``,
-``map``."""
+``map``, ``runup``."""
 
 from __future__ import annotations
 
@@ -646,6 +646,49 @@ def _map_summary(ds, what, n1, v1, n2, v2):
     return lines
 
 
+def _runup_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    import numpy as np
+
+    import gearjax as gj
+
+    _apply_config(args, {"preset", "format", "start", "stop", "rates", "sweep_step", "out"})
+    if not args.rates:
+        raise ValueError("--rates takes one or more positive rates dΩ/dτ, got none")
+    model = gj.presets.get(args.preset).nondim()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs, lines = [], [f"gearjax runup — preset '{args.preset}', Omega {args.start:g} -> {args.stop:g}"]
+    for i, rate in enumerate(args.rates):
+        ds = gj.run_up(model, (float(args.start), float(args.stop)), float(rate))
+        gj.save(ds, out / f"runup_{i}.{args.format}")
+        runs.append(ds)
+        lines.append(f"rate {float(rate):g} per tau^2: {ds.sizes['mesh']} meshes, jumps at Omega "
+                     f"{json.loads(ds.attrs['jumps'])}")
+    lo, hi = sorted((float(args.start), float(args.stop)))
+    sw = gj.sweep(model, "Omega", np.arange(lo, hi + 1e-9, float(args.sweep_step)),
+                  "up" if args.stop > args.start else "down", progress=True)
+    gj.save(sw, out / f"sweep.{args.format}")
+    d = "up" if args.stop > args.start else "down"
+    lines.append(f"quasi-static sweep ({args.sweep_step:g} apart): jumps {sw.attrs[f'jumps_{d}']}")
+    import matplotlib.pyplot as plt
+
+    from gearjax import plot
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    plot.run_up(runs, sweep=sw, ax=ax, title=f"preset '{args.preset}': run-ups at finite rates "
+                "over the quasi-static sweep")
+    fig.savefig(out / "runup.png", dpi=130)
+    plt.close(fig)
+    (out / "summary.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {out}/runup_*.{args.format}, sweep.{args.format}, runup.png, summary.txt")
+    return 0
+
+
 def _add_format(parser, sub):
     # `gearjax CMD --help` opens with the command's line from `gearjax --help`
     parser.description = next(a.help for a in sub._choices_actions if a.dest == parser.prog.split()[-1])
@@ -835,12 +878,28 @@ def _map_parser(sub):
                    "(tcp://host:8786) or its scheduler file (.json); needs gearjax[distributed]")
 
 
+def _runup_parser(sub):
+    """``gearjax runup``'s options."""
+    g = sub.add_parser("runup", help="run-ups at finite rates over the quasi-static sweep: data "
+                       "(runup_*.npz, sweep.npz), runup.png and summary.txt")
+    _add_format(g, sub)
+    g.add_argument("--config", help=_CONFIG_HELP)
+    g.add_argument("--preset", default="perfect_p2", help="preset name (default: perfect_p2)")
+    g.add_argument("--start", type=float, default=1.5, help="Omega at the start (default 1.5)")
+    g.add_argument("--stop", type=float, default=2.2, help="Omega at the end (default 2.2)")
+    g.add_argument("--rates", type=float, nargs="+", default=[1e-4, 3e-5],
+                   help="rates dΩ/dτ (default 1e-4 3e-5)")
+    g.add_argument("--sweep-step", dest="sweep_step", type=float, default=0.02,
+                   help="spacing of the quasi-static sweep (default 0.02)")
+    g.add_argument("--out", default="gearjax-runup", help="output folder")
+
+
 def _parser():
     """(The ``gearjax`` parser, its subparsers' action: ``sub.choices`` has one per command)."""
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_demo_parser, _bifurcation_parser, _basins_parser, _fit_parser, _continue_parser,
-                _dendrogram_parser, _map_parser):  # the order of `gearjax --help`
+                _dendrogram_parser, _map_parser, _runup_parser):  # the order of `gearjax --help`
         add(sub)
     return parser, sub
 
@@ -866,6 +925,8 @@ def main(argv=None) -> int:
             return _dendrogram_cmd(args)
         if args.command == "map":
             return _map_cmd(args)
+        if args.command == "runup":
+            return _runup_cmd(args)
         if args.command == "fit":
             return _fit_cmd(args)
         if args.command == "basins":
