@@ -225,12 +225,13 @@ def test_run_up_jump_moves_to_the_sweep_as_the_rate_goes_to_zero():
     step = 0.02
     sw = gj.sweep(m, "Omega", np.arange(1.5, 2.2 + 1e-9, step), "up")
     j0 = json.loads(sw.attrs["jumps_up"])[0]
-    rates = [1e-5, 3e-5, 1e-4]
+    rates = [3e-6, 1e-5, 3e-5, 1e-4]  # 68,701 to 2,061 meshes
     jumps = [json.loads(gj.run_up(m, (1.5, 2.2), r).attrs["jumps"])[0] for r in rates]
-    assert jumps[0] < jumps[1] < jumps[2]  # faster: further up, monotonically
-    assert all(j > j0 - step for j in jumps)
-    # extrapolated to rate 0 along the slow-passage law jump = J0 + c sqrt(rate)
-    c, J0 = np.polyfit(np.sqrt(rates), jumps, 1)
+    assert all(a < b for a, b in zip(jumps, jumps[1:]))  # faster: further up, monotonically
+    assert abs(jumps[0] - j0) <= step  # the slowest run jumps where the sweep does
+    # extrapolated to rate 0 along the slow-passage law jump = J0 + c sqrt(rate) (the three
+    # slowest runs, where the law holds): J0 within the sweep's spacing of its jump
+    c, J0 = np.polyfit(np.sqrt(rates[:3]), jumps[:3], 1)
     assert c > 0 and abs(J0 - j0) <= step, (J0, j0)
 
 
