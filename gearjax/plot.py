@@ -753,7 +753,8 @@ def run_up(runs, *, sweep=None, ax=None, labels=None, title=None):
         p = sw.attrs["param"]
         xs = np.asarray(sw["x"].values)
         P = np.broadcast_to(np.asarray(sw[p].values)[:, None], xs.shape)
-        ax.scatter(P.ravel(), xs.ravel(), s=3, color="0.6", label="quasi-static sweep", zorder=1)
+        ax.scatter(P.ravel(), xs.ravel(), s=14, facecolors="none", edgecolors="k", lw=0.6,
+                   label="quasi-static sweep", zorder=10)
     for i, ds in enumerate(runs):
         lab = labels[i] if labels else f"rate {ds.attrs['rate']:.3g}"
         ax.scatter(ds["Omega"].values, ds["x"].values[:, 0], s=0.6, zorder=2 + i,

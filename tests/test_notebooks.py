@@ -33,4 +33,4 @@ def test_notebook_runs_in_a_jupyter_kernel(nb, tmp_path):
 def test_every_capability_has_a_notebook():
     names = {p.stem for p in NOTEBOOKS}
     assert {"quickstart", "sections", "bifurcation", "basins", "stability", "continuation",
-            "identification", "forced", "geometry", "design"} <= names
+            "identification", "forced", "geometry", "design", "transients"} <= names

@@ -179,7 +179,10 @@ def run_up(system, omega=(1.5, 2.2), rate=None, *, profile=None, duration=None, 
     if len(win) >= 4:
         d = np.abs(np.diff(win))
         thr = max(10 * np.median(d), 0.25 * np.ptp(win), 1e-9)
-        jumps = [float(0.5 * (wom[i] + wom[i + 1])) for i in np.nonzero(d > thr)[0]]
+        big = np.nonzero(d > thr)[0]
+        # a jump spread over neighbouring windows is one jump: the largest step of each run
+        runs = np.split(big, np.nonzero(np.diff(big) > 1)[0] + 1) if len(big) else []
+        jumps = [float(0.5 * (wom[i] + wom[i + 1])) for i in (g[np.argmax(d[g])] for g in runs)]
     dims = ("mesh", "sample")
     data = {"x": (dims, x), "v": (dims, v), "tau": (dims, tau), "Omega": (("mesh",), Om),
             "amplitude": (("mesh",), amp), "x_max": (("mesh",), x.max(1)),
