@@ -262,3 +262,13 @@ def test_cli_runup_in_a_subprocess_exits_0(tmp_path):
     p = subprocess.run(cmd[:4] + ["--rates", "0", "--out", str(tmp_path / "bad")], capture_output=True,
                        text=True, timeout=600)
     assert p.returncode == 2 and "rate must be a positive number" in p.stderr
+
+
+def test_run_up_of_a_gear_pair_is_in_si_units():
+    pair = gj.presets.perfect_p2()
+    wn = float(pair.omega_n)
+    si = gj.run_up(pair, (1.8 * wn, 1.9 * wn), 1e-3 * wn ** 2)  # rad/s and rad/s²
+    nd = gj.run_up(pair.nondim(), (1.8, 1.9), 1e-3)
+    np.testing.assert_array_equal(si["x"].values, nd["x"].values)
+    np.testing.assert_allclose(si["omega_m"].values, nd["Omega"].values * wn, rtol=1e-12)
+    np.testing.assert_allclose(si["t"].values, nd["tau"].values / wn, rtol=1e-12)
