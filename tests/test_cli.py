@@ -224,3 +224,25 @@ def test_config_files_json_and_toml(tmp_path):
             (tmp_path / name).write_text("a: 1\n")
         with pytest.raises(ValueError, match=re.escape(what)):
             _cli._apply_config(_cli._parse(["basins", "--config", str(tmp_path / name)]), b_allowed)
+
+
+def test_a_chunk_interrupted_inside_its_own_call_stops_the_run(tmp_path, monkeypatch):
+    # Ctrl-C can land inside a chunk's gj.bifurcation after its values are done: the call
+    # then returns them with complete = 0 instead of raising. That is an interruption of the
+    # run (exit 130), and the incomplete chunk is not kept as finished
+    real = _cli._bifurcation_piece
+    calls = []
+
+    def piece(*a, **k):
+        ds = real(*a, **k)
+        calls.append(1)
+        if len(calls) == 2:
+            ds.attrs["complete"] = 0
+        return ds
+
+    monkeypatch.setattr(_cli, "_bifurcation_piece", piece)
+    args = ["bifurcation", "--preset", "perfect_p2", "--param", "Omega", "--start", "1.9",
+            "--stop", "2.1", "--num", "4", "--ics", "4", "--n-transient", "60", "--chunk", "1",
+            "--out", str(tmp_path / "run")]
+    assert _cli.main(args) == 130
+    assert len(list((tmp_path / "run" / "chunks").glob("chunk_*.npz"))) == 1

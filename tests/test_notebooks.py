@@ -12,7 +12,12 @@ ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"), key=lambda p: (p.stem == "identification", p.name))
 
 
-@pytest.mark.parametrize("nb", NOTEBOOKS, ids=lambda p: p.name)
+# the design tutorials run minutes of maps, studies and shocks: the slow set runs them
+_SLOW = {"design", "transients"}
+
+
+@pytest.mark.parametrize("nb", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _SLOW else p
+                                for p in NOTEBOOKS], ids=lambda p: p.name)
 def test_notebook_runs_in_a_jupyter_kernel(nb, tmp_path):
     """Each notebook, top to bottom, in a real kernel (nbclient + ipykernel), as a user runs
     it; stored without outputs."""

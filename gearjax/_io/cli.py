@@ -219,6 +219,10 @@ def _compute_chunks(args, system, pieces, todo, kw, store, done, bar) -> bool:
         results = ((j, _bifurcation_piece(system, args.param, pieces[j], kw)) for j in todo)
     try:
         for j, ds in results:  # each chunk is written as it finishes
+            if not ds.attrs.get("complete", 1):
+                # Ctrl-C inside the chunk's own call (gj.bifurcation then returns what it
+                # finished, complete = 0): an interruption of the run, not a chunk to keep
+                raise KeyboardInterrupt
             store.write(j, lambda tmp, ds=ds: gj.save(ds, tmp))
             done[j] = ds
             bar.step(len(pieces[j]))
