@@ -149,7 +149,11 @@ def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
            *args]
     env = {**os.environ, "GEARJAX_CPU_DEVICES": "1"}
     out = tmp_path / "run"
-    proc = subprocess.Popen(cmd + ["--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C as a user's shell delivers it: SIGINT at its default disposition in the child
+    # (a parent that ignores SIGINT, as a pytest-xdist worker may, would pass SIG_IGN on,
+    # and Python never turns an ignored SIGINT into KeyboardInterrupt)
+    proc = subprocess.Popen(cmd + ["--out", str(out)], env=env, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     chunks = out / "chunks"
     t0 = time.time()
     while not list(chunks.glob("chunk_*.npz")) and time.time() - t0 < 300 and proc.poll() is None:

@@ -229,6 +229,7 @@ def test_cli_dendrogram_scheduler_gives_the_local_tracking(cluster, tmp_path, ca
     assert a.attrs["events"] == b.attrs["events"]
 
 
+@pytest.mark.slow
 def test_operating_map_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, tmp_path):
     # one task per row of the map; a worker killed while it runs a row: Dask reruns the
     # row elsewhere and the map is the local one bit for bit; its rows resume a local run

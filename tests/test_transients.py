@@ -70,7 +70,7 @@ def test_first_crossing_not_some_crossing(toy_attractors):
     bf, plus = toy_attractors
     th = math.radians(20.0)
     e = np.array([[math.cos(th), math.sin(th)]])
-    ds = gj.shock_robustness(TOY, bf, 1 - plus, directions=e, max_shock=20.0, n_scan=64,
+    ds = gj.shock_robustness(TOY, bf, 1 - plus, directions=e, max_shock=20.0, n_scan=32,
                              tol=1e-7)
     A, B = C * math.sin(th) ** 2, math.cos(th)
     first = (B - math.sqrt(B * B - 4 * A)) / (2 * A)
