@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
+
+from _cold import cold_child
 
 
 def _model(name):
@@ -75,11 +73,7 @@ def _scipy(name, rate, y0, k0, n):
 
 
 def _fresh(kind, *args):
-    env = dict(os.environ)
-    env["GEARJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="gjcache_")
-    out = subprocess.run([sys.executable, __file__, "--child", kind, json.dumps(args)], env=env,
-                         capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return cold_child(__file__, kind, *args)
 
 
 def main():

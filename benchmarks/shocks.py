@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
+
+from _cold import cold_child
 
 
 def _case(name):
@@ -87,11 +85,7 @@ def _baseline(name, n_dir, sample):
 
 
 def _fresh(kind, *args):
-    env = dict(os.environ)
-    env["GEARJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="gjcache_")
-    out = subprocess.run([sys.executable, __file__, "--child", kind, json.dumps(args)], env=env,
-                         capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return cold_child(__file__, kind, *args)
 
 
 def main():

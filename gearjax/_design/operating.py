@@ -431,6 +431,13 @@ def _check_assess(has_contact, what, desired, thresholds):
     return out
 
 
+def is_smooth(stats, has_contact) -> bool:
+    """MODEL.md §7's smooth attractor: periodic on Σ_M and, for a system with contact
+    states, no contact loss and no back-side contact over its window."""
+    return stats["macro_period"] >= 1 and (not has_contact or (
+        stats["contact_loss"] == 0 and stats["back_contact"] == 0))
+
+
 def _stats(ds, i, j, a):
     """The statistics of attractor a at point (i, j) that a ``desired`` callable sees."""
     keys = ("label", "fraction", "amplitude", "contact_loss", "back_contact", "impacts",
@@ -480,9 +487,8 @@ def assess_map(ds, *, desired="smooth", thresholds: dict | None = None):
         ok = []
         for a in np.flatnonzero(present[i, j]):
             s = _stats(ds, i, j, a)
-            if desired == "smooth":  # MODEL.md §7: periodic on Σ_M, no contact loss
-                good = s["macro_period"] >= 1 and ((not contact) or (
-                    s["contact_loss"] == 0 and s["back_contact"] == 0))
+            if desired == "smooth":
+                good = is_smooth(s, contact)
             else:
                 good = bool(desired(s))
             if good:

@@ -24,7 +24,7 @@ from .._analyses.common import ChunkStore, Progress, describe, initial_states, r
 from .._analyses.tracking import _value_fates
 from .._core import validate as _validate
 from .._systems.base import as_system, with_parameter
-from .operating import _attractor_stats, _check_assess
+from .operating import _attractor_stats, _check_assess, is_smooth
 
 __all__ = ["tolerance_study"]
 
@@ -254,9 +254,7 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
 def _desired(entries, desired, contact):
     ok = []
     for a, e in enumerate(entries):
-        good = (e["macro_period"] >= 1 and (not contact or (
-            e["contact_loss"] == 0 and e["back_contact"] == 0))) \
-            if desired == "smooth" else bool(desired(dict(e)))
+        good = is_smooth(e, contact) if desired == "smooth" else bool(desired(dict(e)))
         if good:
             ok.append(a)
     return min(ok, key=lambda a: (entries[a]["amplitude"], a)) if ok else -1
