@@ -4,7 +4,9 @@
 the encoder quantity R_bp θ_p − R_bg θ_g = x + e(t) (``quantity="te"``), in metres, at
 uniformly spaced times t [s] with t = 0 at the start of mesh ``first_mesh``.
 `load_record` reads CSV or NPZ files; `synthetic_record` makes test data from the exact
-engine. (The fit itself, `gj.fit`, is issue 11's next part.)
+engine. Records as rigs produce them (two shaft encoders and a tacho) are turned into
+records by `TERecord.from_encoders` / `TERecord.from_pulses` (order tracking, in
+`encoders.py`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,12 @@ class TERecord:
     - ``values``: the samples in metres (converted from ``unit`` on construction).
     - ``quantity``: ``"dte"`` (x) or ``"te"`` (x + e(t)); ``omega_m``: mesh frequency [rad/s].
     - ``first_mesh``: the mesh index at t = 0 (``None``: unknown, to be found by the fit).
+    - ``allow_missing``: NaN samples are missing samples (dropouts), carried as NaN and given
+      no weight by `gj.fit`; without it a NaN is refused.
+    - ``notes``: what was decided in making the record (order tracking, detrending,
+      dropouts); ``speed_fluctuation``: the mesh frequency's peak deviation from its mean,
+      relative (None when not measured); ``teeth`` (Zp, Zg) and ``base_radii`` (R_bp, R_bg)
+      [m] when the record knows its pair (from encoders).
     """
 
     t: np.ndarray
@@ -35,9 +43,14 @@ class TERecord:
     quantity: str
     omega_m: float
     first_mesh: int | None
+    notes: tuple
+    speed_fluctuation: float | None
+    teeth: tuple | None
+    base_radii: tuple | None
 
     def __init__(self, t, values, *, quantity: str = "dte", unit: str = "m", omega_m,
-                 first_mesh: int | None = 0):
+                 first_mesh: int | None = 0, allow_missing: bool = False, notes=(),
+                 speed_fluctuation: float | None = None, teeth=None, base_radii=None):
         t = np.asarray(t, dtype=float)
         x = np.asarray(values, dtype=float)
         if t.ndim != 1 or x.ndim != 1:
@@ -52,9 +65,13 @@ class TERecord:
             raise ValueError(f"unit must be one of {sorted(_UNITS)}, got {unit!r}")
         for name, arr in (("t", t), ("values", x)):
             bad = ~np.isfinite(arr)
+            if name == "values" and allow_missing:
+                bad = np.isinf(arr)
             if np.any(bad):
                 i = int(np.argmax(bad))
-                raise ValueError(f"{name} must be finite: sample {i} is {arr[i]!r}")
+                raise ValueError(f"{name} must be finite: sample {i} is {arr[i]!r}"
+                                 + ("" if allow_missing or name == "t" else
+                                    " (missing samples: allow_missing=True)"))
         dt = np.diff(t)
         if np.any(dt <= 0):
             i = int(np.argmax(dt <= 0))
@@ -80,11 +97,63 @@ class TERecord:
                 raise ValueError(f"first_mesh must be None (unknown) or an integer >= 0, "
                                  f"got {first_mesh!r}")
             first_mesh = int(first_mesh)
+        if allow_missing and np.sum(np.isfinite(x)) * h < 2 * T_m * (1 - 1e-9):
+            raise ValueError(f"a record must hold at least two meshes of samples that are not "
+                             f"missing; it has {int(np.sum(np.isfinite(x)))} samples "
+                             f"({np.sum(np.isfinite(x)) * h / T_m:.3g} meshes)")
+        if teeth is not None:
+            teeth = tuple(int(z) for z in teeth)
+            if len(teeth) != 2 or min(teeth) < 1:
+                raise ValueError(f"teeth must be (Zp, Zg), got {teeth!r}")
+        if base_radii is not None:
+            base_radii = tuple(float(rb) for rb in base_radii)
+            if len(base_radii) != 2 or not all(math.isfinite(rb) and rb > 0 for rb in base_radii):
+                raise ValueError(f"base_radii must be two positive radii (m), got {base_radii!r}")
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "values", x * _UNITS[unit])
         object.__setattr__(self, "quantity", quantity)
         object.__setattr__(self, "omega_m", w)
         object.__setattr__(self, "first_mesh", first_mesh)
+        object.__setattr__(self, "notes", tuple(str(n) for n in notes))
+        object.__setattr__(self, "speed_fluctuation",
+                           None if speed_fluctuation is None else float(speed_fluctuation))
+        object.__setattr__(self, "teeth", teeth)
+        object.__setattr__(self, "base_radii", base_radii)
+
+    @property
+    def missing(self) -> int:
+        """Samples missing (NaN: dropouts)."""
+        return int(np.sum(np.isnan(self.values)))
+
+    def _meta(self):
+        return dict(notes=self.notes, speed_fluctuation=self.speed_fluctuation, teeth=self.teeth,
+                    base_radii=self.base_radii, allow_missing=self.missing > 0)
+
+    @classmethod
+    def from_encoders(cls, t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=None,
+                      unit: str = "rad", samples_per_mesh: int | None = None,
+                      detrend: str | None = "linear", first_mesh: int | None = None,
+                      ratio_tol: float = 1e-3) -> "TERecord":
+        """A TE record from two shaft encoders sampled at times ``t`` (see
+        `gearjax._identification.encoders.from_encoders` for every step and check)."""
+        from .encoders import from_encoders
+
+        return from_encoders(t, theta_p, theta_g, base_radii=base_radii, teeth=teeth, tacho=tacho,
+                             tacho_g=tacho_g, unit=unit, samples_per_mesh=samples_per_mesh,
+                             detrend=detrend, first_mesh=first_mesh, ratio_tol=ratio_tol)
+
+    @classmethod
+    def from_pulses(cls, pulses_p, pulses_g, *, lines, base_radii, teeth, tacho=None,
+                    tacho_g=None, samples_per_mesh: int | None = None,
+                    detrend: str | None = "linear", first_mesh: int | None = None,
+                    ratio_tol: float = 1e-3) -> "TERecord":
+        """A TE record from encoder pulse times (``lines`` pulses per revolution of each shaft):
+        the elapsed-time method, then `from_encoders`."""
+        from .encoders import from_pulses
+
+        return from_pulses(pulses_p, pulses_g, lines=lines, base_radii=base_radii, teeth=teeth,
+                           tacho=tacho, tacho_g=tacho_g, samples_per_mesh=samples_per_mesh,
+                           detrend=detrend, first_mesh=first_mesh, ratio_tol=ratio_tol)
 
     @property
     def dt(self) -> float:
@@ -112,9 +181,8 @@ class TERecord:
         """The record on a new uniform time base with an integer number of samples per mesh
         (what `gj.fit` needs), by cubic-spline interpolation; the new times start at the first
         mesh start at or after t[0] and stay inside the record. Interpolation smooths the
-        noise a little and cannot restore content above the original Nyquist frequency."""
-        from scipy.interpolate import CubicSpline
-
+        noise a little and cannot restore content above the original Nyquist frequency;
+        missing samples stay missing (no interpolation across a dropout)."""
         if isinstance(samples_per_mesh, bool) or int(samples_per_mesh) != samples_per_mesh \
                 or samples_per_mesh < 2:
             raise ValueError(f"samples_per_mesh must be an integer >= 2, got {samples_per_mesh!r}")
@@ -124,9 +192,11 @@ class TERecord:
         h = T / n
         count = int(math.floor((self.t[-1] - k0 * T) / h + 1e-9)) + 1
         t_new = k0 * T + h * np.arange(count)
-        vals = CubicSpline(self.t, self.values)(t_new)
+        from .encoders import interpolate_runs
+
+        vals = interpolate_runs(self.t, self.values, t_new)
         return TERecord(t_new, vals, quantity=self.quantity, unit="m", omega_m=self.omega_m,
-                        first_mesh=self.first_mesh)
+                        first_mesh=self.first_mesh, **self._meta())
 
 
 def load_record(path, *, omega_m, quantity: str | None = None, unit: str | None = None,
