@@ -112,6 +112,7 @@ from ._systems.forced import ForcedSystem as ForcedSystem  # noqa: E402
 from ._core.gearpair import GearPair as GearPair  # noqa: E402
 from ._identification.record import TERecord as TERecord  # noqa: E402
 from ._identification.record import load_record as load_record  # noqa: E402
+from ._identification.encoders import load_encoders as load_encoders  # noqa: E402
 from ._identification.record import synthetic_record as synthetic_record  # noqa: E402
 from ._analyses.stability import Floquet as Floquet  # noqa: E402
 from ._analyses.stability import Lyapunov as Lyapunov  # noqa: E402
@@ -124,6 +125,11 @@ from ._design import shock_robustness as shock_robustness  # noqa: E402
 from ._design import recovery_time as recovery_time  # noqa: E402
 from ._design import run_up as run_up  # noqa: E402
 from ._design import load_step as load_step  # noqa: E402
+from ._design import Diagnosis as Diagnosis  # noqa: E402
+from ._design import Signature as Signature  # noqa: E402
+from ._design import diagnose as diagnose  # noqa: E402
+from ._design import signature as signature  # noqa: E402
+from ._design import synthetic_encoders as synthetic_encoders  # noqa: E402
 from ._analyses.stability import find_periodic_orbit as find_periodic_orbit  # noqa: E402
 from ._analyses.stability import floquet as floquet  # noqa: E402
 from ._analyses.stability import largest_lyapunov as largest_lyapunov  # noqa: E402

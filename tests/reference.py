@@ -96,3 +96,48 @@ def mesh_map_ref(P, y, k, rtol=1e-13, atol=1e-14, smooth_width=None, max_step=0.
             y = sol.y[:, -1]
             s0 = T
     return y, kinks, visited
+
+
+def varying_speed_dte(P, Om_fn, y0, k0, tau_end, tau_eval, rtol=1e-11, atol=1e-13):
+    """The DTE x̄ and the mesh phase φ at ``tau_eval`` with a time-varying mesh frequency
+    Ω(τ) = ``Om_fn(τ)`` (MODEL.md §7: stiffness and static error are functions of the phase
+    φ = ∫ Ω dτ, mesh k is φ ∈ [2πk, 2π(k+1)) with its δ_k), from state ``y0`` at the start
+    of mesh ``k0`` (φ = 2π k0 at τ = 0) to ``tau_end``.
+
+    Forward contact only: the phase is a third state, each mesh ends at the event
+    φ = 2π(k+1), and a sample where u = x̄ − e − δ leaves (1, ∞) raises (the records this
+    makes are chosen to keep contact). Written from MODEL.md, not from gearjax's engine.
+    """
+    Zp, Zg = len(P["dp"]), len(P["dg"])
+    n = lambda c: np.arange(1, len(c) + 1)  # noqa: E731
+    kk = lambda ph: 1.0 + float(np.sum(P["kappa"] * np.cos(n(P["kappa"]) * ph + P["phi"])))  # noqa: E731
+    ee = lambda ph: float(np.sum(P["e"] * np.cos(n(P["e"]) * ph + P["psi"])))  # noqa: E731
+    tau_eval = np.asarray(tau_eval, dtype=float)
+    xs = np.full(tau_eval.shape, np.nan)
+    phs = np.full(tau_eval.shape, np.nan)
+    s0, y, k = 0.0, np.array([y0[0], y0[1], 2 * np.pi * k0], dtype=float), k0
+    while s0 < tau_end:
+        delta = P["dp"][k % Zp] - P["dg"][k % Zg]
+
+        def rhs(s, yy, delta=delta):
+            u = yy[0] - ee(yy[2]) - delta
+            return [yy[1], P["Fm"] - 2 * P["zeta"] * yy[1] - kk(yy[2]) * (u - 1.0), Om_fn(s)]
+
+        ev = lambda s, yy, k=k: yy[2] - 2 * np.pi * (k + 1)  # noqa: E731
+        ev.terminal, ev.direction = True, 1
+        sol = solve_ivp(rhs, (s0, tau_end), y, method="DOP853", rtol=rtol, atol=atol,
+                        events=[ev], dense_output=True)
+        s1 = sol.t[-1]
+        sel = (tau_eval >= s0) & (tau_eval < s1) if sol.status == 1 else \
+            (tau_eval >= s0) & (tau_eval <= s1)
+        if np.any(sel):
+            z = sol.sol(tau_eval[sel])
+            u = z[0] - np.array([ee(p) for p in z[2]]) - delta
+            if np.any(u <= 1.0):
+                raise RuntimeError("varying_speed_dte: contact lost; the reference is forward "
+                                   "contact only")
+            xs[sel], phs[sel] = z[0], z[2]
+        if sol.status != 1:
+            break
+        s0, y, k = s1, sol.y_events[0][0], k + 1
+    return xs, phs

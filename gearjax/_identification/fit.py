@@ -380,8 +380,10 @@ class Fit:
 
     def save(self, directory):
         """Write ``pair.json`` (`GearPair.from_json` reads it), ``parameters.csv`` (the
-        table), ``residual.npz`` (t, record, model, residual, loss_history, covariance) and
-        ``summary.txt`` into ``directory``; returns the paths."""
+        table), ``residual.npz`` (t, record, model, residual, loss_history, covariance,
+        continuity), ``fit.json`` (the scalars and notes) and ``summary.txt`` into
+        ``directory``; returns the paths. `Fit.load` reads the directory back."""
+        import json
         from pathlib import Path
 
         out = Path(directory)
@@ -390,9 +392,45 @@ class Fit:
         self.table.to_csv(out / "parameters.csv")
         np.savez(out / "residual.npz", t=self.t, record=self.record, model=self.model,
                  residual=self.residual, loss_history=self.loss_history,
-                 covariance=self.covariance, names=np.asarray(self.table.index, dtype=str))
+                 covariance=self.covariance, names=np.asarray(self.table.index, dtype=str),
+                 continuity=self.continuity,
+                 phase_scores=np.asarray([] if self.phase_scores is None else self.phase_scores))
+        meta = {k: getattr(self, k) for k in _SCALARS}
+        meta["free"], meta["failed_segments"], meta["notes"] = \
+            list(self.free), list(self.failed_segments), list(self.notes)
+        meta["phase_scores"] = self.phase_scores is not None
+        (out / "fit.json").write_text(json.dumps(meta, indent=1) + "\n")
         (out / "summary.txt").write_text(self.summary() + "\n")
-        return [out / n for n in ("pair.json", "parameters.csv", "residual.npz", "summary.txt")]
+        return [out / n for n in ("pair.json", "parameters.csv", "residual.npz", "fit.json",
+                                  "summary.txt")]
+
+    @classmethod
+    def load(cls, directory) -> "Fit":
+        """A `Fit` from a directory written by `Fit.save` (bit for bit the saved values)."""
+        import json
+        from pathlib import Path
+
+        import pandas as pd
+
+        d = Path(directory)
+        need = [n for n in ("pair.json", "parameters.csv", "residual.npz", "fit.json")
+                if not (d / n).exists()]
+        if need:
+            raise ValueError(f"{str(d)!r} is not a saved gj.Fit (Fit.save): {need} missing")
+        meta = json.loads((d / "fit.json").read_text())
+        table = pd.read_csv(d / "parameters.csv", index_col="parameter")
+        with np.load(d / "residual.npz", allow_pickle=False) as z:
+            arr = {k: z[k] for k in z.files}
+        if list(arr["names"]) != list(table.index):
+            raise ValueError(f"{str(d)!r}: parameters.csv and residual.npz name different "
+                             "parameters")
+        return cls(pair=GearPair.from_json(d / "pair.json"), table=table,
+                   covariance=arr["covariance"], loss_history=arr["loss_history"], t=arr["t"],
+                   record=arr["record"], model=arr["model"], residual=arr["residual"],
+                   phase_scores=arr["phase_scores"] if meta.pop("phase_scores") else None,
+                   continuity=arr["continuity"], free=tuple(meta.pop("free")),
+                   failed_segments=tuple(meta.pop("failed_segments")),
+                   notes=tuple(meta.pop("notes")), **meta)
 
     def summary(self) -> str:
         lines = [f"gearjax fit: {len(self.table)} parameters, {len(self.record)} samples, "
@@ -409,6 +447,10 @@ class Fit:
     def __repr__(self):
         return (f"Fit({len(self.table)} parameters, converged={self.converged}, "
                 f"sigma={self.sigma * 1e6:.3g} um, free={list(self.free)})")
+
+
+_SCALARS = ("quantity", "sigma", "converged", "gauge", "first_mesh", "contact_lost", "gradient",
+            "segment_meshes", "iterations", "evaluations", "wall_s")
 
 
 # ---------------------------------------------------------------------------------------
@@ -538,11 +580,13 @@ def _data(record: TERecord, template: GearPair, spm, i0, n_whole, e_free):
 def _segment_states(x, spm, L, n_seg, h):
     """Start state of each segment from the data: a local quadratic fit over 7 samples."""
     flat = x.reshape(-1)
+    fin = np.flatnonzero(np.isfinite(flat))  # the 7 nearest samples that are not missing
     out = np.zeros((n_seg, 2))
     for i in range(n_seg):
         j = i * L * spm
-        lo = max(0, min(j - 3, len(flat) - 7))
-        idx = np.arange(lo, lo + 7)
+        pos = int(np.searchsorted(fin, j))
+        lo = max(0, min(pos - 3, len(fin) - 7))
+        idx = fin[lo:lo + 7]
         c = np.polyfit((idx - j) * h, flat[idx], 2)
         out[i] = c[2], c[1]
     return out
@@ -574,8 +618,9 @@ def _linear_guess(x, template, free, first, spm, gauge):
     else:
         rhs = rhs - (1.0 + Fb)
     D = np.concatenate(design, axis=1)
-    coef, *_ = np.linalg.lstsq(D, rhs, rcond=None)
-    resid = rhs - D @ coef
+    have = np.isfinite(rhs)  # missing samples are left out
+    coef, *_ = np.linalg.lstsq(D[have], rhs[have], rcond=None)
+    resid = rhs[have] - D[have] @ coef
     out = {}
     nd = gcols.shape[1]
     dev = T_map @ coef[:nd]
@@ -793,7 +838,7 @@ def fit(record: TERecord, template: GearPair,
     table = _table(prob, free, values, se)
     si = _si(prob, th)
     fitted = lay.template.replace(**{f: np.asarray(si[f]) for f in free})
-    model_vals = _model_on_record(record, lay, prob, r)
+    model_vals = _model_on_record(record, lay, prob, th, st)
     cont, lost, failed = _segments_at_optimum(prob, th, st, lay, notes)
     b0 = float(prob.scales["b"])
     return Fit(pair=fitted, table=table, covariance=cov, loss_history=np.asarray(history),
@@ -864,8 +909,14 @@ class _Layout:
     states_data: np.ndarray  # (S, L_final, 2) start states from the data at every mesh
 
     @property
-    def n_obs(self):
+    def n_samples(self):
+        """Samples in the whole meshes used (missing ones included)."""
         return self.n_whole * self.spm
+
+    @property
+    def n_obs(self):
+        """Samples that count in the loss (whole meshes, not missing)."""
+        return int(self.mask.sum())
 
     def problem(self, first_mesh, L):
         """The `_Problem` with segments of L meshes, mesh ``first_mesh`` at t = 0."""
@@ -897,7 +948,7 @@ def _layout(record, template, free, gauge_used, segment_meshes, schedule):
     L_final = int(min(segment_meshes, n_whole))
     schedule = _schedule(schedule, L_final)
     blocks = _blocks(free, template, gauge_used)
-    _check_length(template, free, blocks, n_whole, spm, schedule)
+    _check_length(template, free, blocks, n_whole, spm, schedule, int(np.isfinite(x_all).sum()))
     m0 = template.nondim()
     n_sub = spm * max(1, math.ceil(_engine.auto_substeps(m0) / spm))
     if "k0" in free or "m_eq" in free:
@@ -912,8 +963,9 @@ def _layout(record, template, free, gauge_used, segment_meshes, schedule):
 
     S = -(-n_whole // L_final)
     pad = S * L_final - n_whole
-    data = np.concatenate([x_all, np.zeros((pad, spm))]).reshape(S, L_final, spm)
-    mask = np.concatenate([np.ones((n_whole, spm)), np.zeros((pad, spm))]).reshape(S, L_final, spm)
+    have = np.isfinite(x_all)  # missing samples (dropouts) carry no weight
+    data = np.concatenate([np.where(have, x_all, 0.0), np.zeros((pad, spm))]).reshape(S, L_final, spm)
+    mask = np.concatenate([have.astype(float), np.zeros((pad, spm))]).reshape(S, L_final, spm)
     real = np.arange(S * L_final).reshape(S, L_final) < n_whole
     states_data = np.concatenate([_segment_states(x_dte, spm, 1, n_whole, h),
                                   np.zeros((pad, 2))]).reshape(S, L_final, 2)
@@ -941,21 +993,27 @@ def _schedule(schedule, L_final):
     return tuple(int(q) for q in schedule)
 
 
-def _check_length(template, free, blocks, n_whole, spm, schedule):
+def _check_length(template, free, blocks, n_whole, spm, schedule, n_obs=None):
     """None; raises when the record has too few samples, or meshes, for what is free."""
     n_params = sum(b[3] for b in blocks)
-    n_obs = n_whole * spm
+    n_obs = n_whole * spm if n_obs is None else n_obs
     S1 = -(-n_whole // schedule[0])
     if n_obs <= n_params + 2 * S1:
+        # each mesh of the first stage adds spm samples and 2 / schedule[0] states
+        per_mesh = spm * n_obs / max(n_whole * spm, 1) - 2 / schedule[0]
+        need = math.ceil((n_params + 1) / per_mesh) if per_mesh > 0 else None
         raise ValueError(f"record: {n_obs} samples in whole meshes for {n_params} parameters and "
-                         f"{2 * S1} segment states; use a longer record or a schedule that "
-                         "starts with longer segments")
+                         f"{2 * S1} segment states; the fit needs a record of at least "
+                         f"{need} meshes (it has {n_whole}), or a schedule that starts with "
+                         "longer segments")
     # every free deviation must mesh in the record
     short = [f"{f} ({Z} teeth)" for f, Z in (("delta_p", template.Zp), ("delta_g", template.Zg))
              if f in free and n_whole < Z]
     if short:
+        need = max(Z for f, Z in (("delta_p", template.Zp), ("delta_g", template.Zg)) if f in free)
         raise ValueError(f"record: only {n_whole} whole meshes, so some teeth never mesh; "
-                         f"free {', '.join(short)} needs at least one mesh per tooth")
+                         f"free {', '.join(short)} needs a record of at least {need} meshes "
+                         "(one mesh per tooth)")
 
 
 def _search_phase(lay, notes):
@@ -1080,16 +1138,16 @@ def _table(prob, free, values, se):
                         index=pd.Index(names, name="parameter"))
 
 
-def _model_on_record(record, lay, prob, r):
-    """The fitted model [m] on the record's samples (NaN outside the whole meshes used)."""
-    # the model on the record's own samples: data − residual
+def _model_on_record(record, lay, prob, th, st):
+    """The fitted model [m] on the record's samples (NaN outside the whole meshes used;
+    computed at missing samples too)."""
     b0 = float(prob.scales["b"])
-    out_b0 = np.asarray(prob.data - r).reshape(-1)[:lay.n_obs]
+    out_b0 = np.asarray(_predict_jit(prob, th, st)[0]).reshape(-1)[:lay.n_samples]
     body = out_b0 * b0
     if record.quantity == "te" and not lay.te_model:
         body = body + np.tile(np.asarray(lay.m0.te(lay.h * np.arange(lay.spm))), lay.n_whole) * b0
     model_vals = np.full(len(record), np.nan)
-    model_vals[lay.i0:lay.i0 + lay.n_obs] = body
+    model_vals[lay.i0:lay.i0 + lay.n_samples] = body
     return model_vals
 
 
@@ -1102,7 +1160,7 @@ def _segments_at_optimum(prob, th, st, lay, notes):
     ye = np.asarray(y_end).reshape(-1, 2)
     sf = np.asarray(st).reshape(-1, 2)
     cont = np.abs(ye[starts[1:] - 1, 0] - sf[starts[1:], 0]) * b0
-    lost = float(np.mean(np.asarray(R).reshape(-1)[:lay.n_obs] != 1))
+    lost = float(np.mean(np.asarray(R).reshape(-1)[:lay.n_samples] != 1))
     owner = np.asarray(_owner(prob))
     bad_m = np.asarray(bad).reshape(-1)[:lay.n_whole]
     failed = tuple(int(np.searchsorted(starts, o)) for o in np.unique(owner[:lay.n_whole][bad_m]))
