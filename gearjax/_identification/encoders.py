@@ -390,16 +390,17 @@ def load_encoders(path, *, base_radii, teeth, unit: str | None = None, **kwargs)
                 cols[k] = z[k]
         f_unit = str(cols.pop("unit")) if "unit" in cols else None
     elif path.suffix in (".csv", ".txt"):
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        lines = [(n, ln) for n, ln in enumerate(path.read_text().splitlines(), start=1)
+                 if ln.strip() and not ln.startswith("#")]
         if not lines:
             raise ValueError(f"{path.name}: empty file")
-        header = [h.strip().lower() for h in lines[0].split(",")]
+        header = [h.strip().lower() for h in lines[0][1].split(",")]
         names = [h.split("[")[0].strip() for h in header]
         for h in header:
             if h.startswith("theta_p[") or h.startswith("theta_g["):
                 f_unit = h.split("[")[1].rstrip("]").strip()
         rows = []
-        for n, ln in enumerate(lines[1:], start=2):
+        for n, ln in lines[1:]:
             cells = [c.strip() for c in ln.split(",")]
             if len(cells) != len(names):
                 raise ValueError(f"{path.name}: line {n} has {len(cells)} cells, the header "
