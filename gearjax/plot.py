@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
            "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
-           "operating_map", "tolerance", "fatal_shocks", "run_up"]
+           "operating_map", "tolerance", "fatal_shocks", "run_up", "signature", "diagnosis"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
 _CONTACT_NAMES = {1: "forward contact", 0: "lost contact", -1: "back-side contact"}
@@ -767,3 +767,82 @@ def run_up(runs, *, sweep=None, ax=None, labels=None, title=None):
     if title:
         ax.set_title(title, fontsize=9)
     return ax
+
+
+def signature(*sigs, labels=None, fig=None):
+    """Cluster signatures (`gj.signature`) side by side: each signal's per-mesh section
+    (every mesh, grey) and its period's averaged points coloured by cluster, titled with
+    the label, p, r and the cluster sizes — a healthy and a damaged record, say, as the
+    seed compares them. Returns the figure."""
+    if not sigs:
+        raise ValueError("signature: give at least one gj.Signature")
+    n = len(sigs)
+    if labels is None:
+        labels = [s.source for s in sigs]
+    if len(labels) != n:
+        raise ValueError(f"labels: {len(labels)} labels for {n} signatures")
+    if fig is None:
+        fig = plt.figure(figsize=(3.6 * n, 3.4), constrained_layout=True)
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    for ax, s, lab in zip(axes, sigs, labels):
+        pts = np.asarray(s.points)
+        ax.plot(pts[:, 0], pts[:, 1], ".", ms=1.5, color="0.7", label="every mesh")
+        if s.orbit is not None:
+            ids = np.asarray(s.cluster_id)
+            sc = ax.scatter(s.orbit[:, 0], s.orbit[:, 1], c=ids % 10, cmap="tab10", vmin=0,
+                            vmax=9, s=9, label=f"one period, averaged ({s.n_clusters} clusters)")
+            sc.set_rasterized(True)
+        sizes = list(s.cluster_sizes)
+        shown = sizes if len(sizes) <= 6 else sizes[:5] + ["…"]
+        ax.set_title(f"{lab}\n{s.label}: p = {s.micro_period}, r = {s.r}, c = {s.n_clusters} "
+                     f"{shown}", fontsize=8)
+        ax.set_xlabel(f"x̄ at phase {s.phase:g} of the mesh")
+        ax.set_ylabel(f"x̄ {s.delay:g} mesh later" if s.coordinates == "delay" else "x̄' (per unit τ)")
+        ax.legend(fontsize=6, loc="best")
+    return fig
+
+
+def diagnosis(diag, *, fig=None):
+    """A `gj.Diagnosis`: per tooth of each gear, the change against the unchanged teeth with
+    ±2σ error bars, the significant teeth in red and labelled, and the band a change must
+    leave to be flagged (Holm's first threshold, ±z* σ); the stiffness rows listed; the
+    sentence as the title. Returns the figure."""
+    from math import sqrt
+
+    from scipy.special import erfcinv
+
+    t = diag.table
+    parts = [p for p in ("pinion tooth", "gear tooth") if np.any(t["part"] == p)]
+    if fig is None:
+        fig = plt.figure(figsize=(9.0, 2.9 * max(len(parts), 1) + 0.6), constrained_layout=True)
+    axes = fig.subplots(max(len(parts), 1), 1, squeeze=False)[:, 0]
+    zstar = sqrt(2) * float(erfcinv(diag.alpha / len(t)))  # Holm's first (Bonferroni) step
+    for ax, part in zip(axes, parts):
+        rows = t[t["part"] == part]
+        i = rows["index"].to_numpy()
+        ch, se = rows["change"].to_numpy() * 1e6, rows["se"].to_numpy() * 1e6
+        sig = rows["significant"].to_numpy(bool)
+        ax.fill_between(i, -zstar * se, zstar * se, step="mid", color="0.88",
+                        label=f"not significant (|z| < {zstar:.2f})")
+        ax.errorbar(i[~sig], ch[~sig], yerr=2 * se[~sig], fmt="o", ms=3, color="C0", capsize=2,
+                    label="change ± 2σ")
+        if np.any(sig):
+            ax.errorbar(i[sig], ch[sig], yerr=2 * se[sig], fmt="o", ms=5, color="C3", capsize=2,
+                        label="significant")
+            for k, c in zip(i[sig], ch[sig]):
+                ax.annotate(f"{part.split()[0]} {k}: {c:+.3g} μm", (k, c), xytext=(4, 4),
+                            textcoords="offset points", fontsize=7, color="C3")
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_xlabel(part)
+        ax.set_ylabel("change [μm]")
+        ax.legend(fontsize=7, loc="best")
+    other = t[~t["part"].isin(["pinion tooth", "gear tooth"])]
+    if len(other):
+        txt = "; ".join(f"{p} {k}: {c:+.3g} ± {s:.2g}{' *' if g else ''}"
+                        for p, k, c, s, g in zip(other["part"], other["index"], other["change"],
+                                                 other["se"], other["significant"]))
+        axes[-1].text(0.0, -0.32, txt, transform=axes[-1].transAxes, fontsize=7, va="top")
+    import textwrap
+
+    fig.suptitle("\n".join(textwrap.wrap(diag.sentence, 110)), fontsize=9)
+    return fig

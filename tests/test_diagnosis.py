@@ -371,3 +371,103 @@ def test_diagnose_bad_inputs(baseline):
     short = gj.TERecord(short.t[:n], short.values[:n], omega_m=short.omega_m, first_mesh=SKIP)
     with pytest.raises(ValueError, match="needs a record of at least 21 meshes"):
         gj.diagnose(short, baseline)
+
+
+# ---------------------------------------------------------------------------------------
+# Slow: an encoder record with a wandering speed from an independent integrator; encoder
+# records with dropouts; the false-alarm rate over several healthy records; the CLI
+# ---------------------------------------------------------------------------------------
+def _centred_error(fit, pair):
+    """rms deviation error with each gear's common offset removed (what a record determines)."""
+    ep = fit.value("delta_p") - pair.delta_p
+    eg = fit.value("delta_g") - pair.delta_g
+    return float(np.sqrt(np.mean(np.concatenate([ep - ep.mean(), eg - eg.mean()]) ** 2)))
+
+
+@pytest.mark.slow
+def test_encoder_record_with_speed_wander_fits_as_well_as_a_uniform_record(baseline):
+    from reference import params, varying_speed_dte
+
+    pair = HEALTHY
+    m = pair.nondim()
+    Om, T, b, wn = float(m.Omega), float(m.T), float(m.b), float(m.omega_n)
+    Tw = 97 * T
+    tau_end = (SKIP + pair.r + 1.5) * T
+    tau = np.arange(0.0, tau_end, 0.97 * T / 16)
+    x, ph = varying_speed_dte(params(m), lambda s: Om * (1 + 0.01 * np.sin(2 * np.pi * s / Tw)),
+                              [float(m.Fm) + 1.0, 0.0], 0, tau_end, tau)
+    ok = np.isfinite(x) & (tau >= SKIP * T)
+    t, te = tau[ok] / wn, x[ok] * b + np.random.default_rng(5).normal(0.0, NOISE, ok.sum())
+    thp = ph[ok] / ZP + 0.4
+    thg = (RP * thp - te) / RG
+    t_all = tau / wn
+    tach = np.interp(2 * np.pi * ZP * np.arange(4, 30), ph, t_all, right=np.nan)
+    tach_g = np.interp(2 * np.pi * ZG * np.arange(4, 30), ph, t_all, right=np.nan)
+    rec = gj.TERecord.from_encoders(t, thp, thg, base_radii=(RP, RG), teeth=(ZP, ZG),
+                                    tacho=tach[np.isfinite(tach)], tacho_g=tach_g[np.isfinite(tach_g)],
+                                    samples_per_mesh=16)
+    assert rec.speed_fluctuation == pytest.approx(0.01, rel=0.1)
+    assert rec.first_mesh in (SKIP, SKIP + 1)
+    tpl = baseline.pair.replace(stiffness_harmonics=(0.1, 0.0), stiffness_phases=(0.0, 0.0),
+                                delta_p=np.zeros(ZP), delta_g=np.zeros(ZG))
+    f_enc = gj.fit(rec, tpl)
+    f_uni = gj.fit(_uniform(pair, 3), tpl)
+    e_enc, e_uni = _centred_error(f_enc, pair), _centred_error(f_uni, pair)
+    # the same deviation accuracy (measured: 1.13e-8 against 1.09e-8 m)
+    assert e_enc <= 1.3 * e_uni and e_enc < 0.02e-6
+    np.testing.assert_allclose(f_enc.value("stiffness_harmonics"), KAPPA, atol=1e-3)
+
+
+@pytest.mark.slow
+def test_damaged_tooth_found_in_encoder_records_with_dropouts(baseline):
+    found = []
+    for pair, seed in ((DAMAGED, 4), (HEALTHY, 5)):
+        enc = gj.synthetic_encoders(pair, pair.r + 2, noise=NOISE, dropouts=0.02, seed=seed,
+                                    n_transient=SKIP)
+        rec = gj.TERecord.from_encoders(enc["t"], enc["theta_p"], enc["theta_g"],
+                                        base_radii=enc["base_radii"], teeth=enc["teeth"],
+                                        tacho=enc["tacho"], tacho_g=enc["tacho_g"],
+                                        samples_per_mesh=16)
+        assert rec.first_mesh == enc["first_mesh"] and rec.missing > 100
+        d = gj.diagnose(rec, baseline)
+        found.append(list(d.changed.index))
+        if pair is DAMAGED:
+            row = d.table.loc["delta_p[7]"]
+            assert abs(row["change"] - DAMAGE) <= 3 * row["se"]
+    assert found == [["delta_p[7]"], []]
+
+
+@pytest.mark.slow
+def test_false_alarm_rate_over_healthy_records(baseline):
+    """Six healthy records against the baseline: none flags anything (at α = 1 % the chance of
+    any flag in six is about 6 %), and the pooled z-scores are standard normal."""
+    zs = []
+    for seed in range(10, 16):
+        d = gj.diagnose(_uniform(HEALTHY, seed), baseline)
+        assert len(d.changed) == 0, d.sentence
+        zs.append(d.table["z"].to_numpy())
+    z = np.concatenate(zs)
+    # the records share the baseline, so their z are correlated through it: the pooled spread
+    # is still that of a unit normal (each record's own z are)
+    assert 0.8 < np.std(z) < 1.25
+
+
+@pytest.mark.slow
+def test_cli_diagnose_in_a_subprocess(baseline, tmp_path):
+    baseline.save(tmp_path / "base")
+    rec = _uniform(DAMAGED, 4)
+    np.savez(tmp_path / "rec.npz", t=rec.t, dte=rec.values, first_mesh=rec.first_mesh)
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "gearjax", "diagnose", str(tmp_path / "rec.npz"),
+                        "--baseline", str(tmp_path / "base"), "--first-mesh", str(SKIP),
+                        "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "pinion tooth 7: +" in p.stdout
+    for n in ("diagnosis.csv", "summary.txt", "diagnosis.png", "current/pair.json"):
+        assert (out / n).exists()
+    back = gj.Diagnosis.load(out)
+    assert list(back.changed.index) == ["delta_p[7]"]
+    p = subprocess.run([sys.executable, "-m", "gearjax", "diagnose", str(tmp_path / "rec.npz"),
+                        "--baseline", str(tmp_path / "nothing")], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2 and "not a saved gj.Fit" in p.stderr

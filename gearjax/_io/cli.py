@@ -1,5 +1,5 @@
-"""Command line: ``gearjax demo``, ``bifurcation``, ``basins``, ``fit``, ``continue``, ``dendrogram``,
-``map``, ``runup``."""
+"""Command line: ``gearjax demo``, ``bifurcation``, ``basins``, ``fit``, ``diagnose``, ``continue``,
+``dendrogram``, ``map``, ``runup``."""
 
 from __future__ import annotations
 
@@ -352,6 +352,68 @@ def _fit_cmd(args) -> int:
     print("wrote " + ", ".join(str(out / n) for n in ("pair.json", "parameters.csv", "residual.npz",
                                                      "summary.txt", "fit.png")))
     return 0 if res.converged else 3
+
+
+def _is_encoder_file(path: Path) -> bool:
+    """Whether a record file holds encoder angles (theta_p, theta_g) rather than a TE/DTE."""
+    import numpy as np
+
+    if path.suffix == ".npz" and path.exists():
+        with np.load(path, allow_pickle=False) as z:
+            return "theta_p" in z.files
+    if path.suffix in (".csv", ".txt") and path.exists():
+        for ln in path.read_text().splitlines():
+            if ln.strip() and not ln.startswith("#"):
+                return "theta_p" in ln.lower()
+    return False
+
+
+def _diagnose_cmd(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import gearjax as gj
+    from gearjax import plot
+
+    base = gj.Fit.load(args.baseline)
+    path = Path(args.record)
+    if not path.exists():
+        raise ValueError(f"RECORD {args.record!r}: no such file")
+    if str(args.first_mesh).lower() == "none":
+        first = None
+    elif str(args.first_mesh).isdigit():
+        first = int(args.first_mesh)
+    else:
+        raise ValueError(f"--first-mesh must be a mesh index >= 0 or 'none', got {args.first_mesh!r}")
+    if _is_encoder_file(path):
+        radii = args.base_radii
+        if radii is None:
+            if base.pair.geometry is None:
+                raise ValueError("--base-radii R_BP R_BG is needed for an encoder record (the "
+                                 "baseline pair has no geometry to take them from)")
+            radii = gj.GearGeometry.from_json(base.pair.geometry).base_radius
+        kw = {} if args.samples_per_mesh is None else {"samples_per_mesh": args.samples_per_mesh}
+        record = gj.load_encoders(path, base_radii=radii, teeth=(base.pair.Zp, base.pair.Zg),
+                                  first_mesh=first if args.first_mesh != "0" else None, **kw)
+        for n in record.notes:
+            print(f"record: {n}")
+    else:
+        omega_m = float(args.omega_m) if args.omega_m is not None else base.pair.omega_m
+        record = gj.load_record(path, omega_m=omega_m, quantity=args.quantity, unit=args.unit,
+                                first_mesh=first)
+    diag = gj.diagnose(record, base, alpha=float(args.alpha), correction=args.correction,
+                       fit_options={"progress": True, "segment_meshes": int(args.segment_meshes)})
+    out = Path(args.out)
+    diag.save(out)
+    fig = plot.diagnosis(diag)
+    fig.savefig(out / "diagnosis.png", dpi=130)
+    plt.close(fig)
+    print(diag.sentence)
+    print("wrote " + ", ".join(str(out / n) for n in ("diagnosis.csv", "summary.txt",
+                                                     "diagnosis.png", "baseline/", "current/")))
+    return 0
 
 
 def _continue_cmd(args) -> int:
@@ -803,6 +865,34 @@ def _fit_parser(sub):
     f.add_argument("--out", default="gearjax-fit", help="output folder")
 
 
+def _diagnose_parser(sub):
+    """``gearjax diagnose``'s options."""
+    d = sub.add_parser("diagnose", help="what changed since a healthy baseline fit: per-tooth "
+                       "changes with significance (diagnosis.csv, summary.txt, diagnosis.png)")
+    d.add_argument("record", help="the current record: a TE/DTE record (CSV or NPZ, as for "
+                   "'gearjax fit') or encoder angles (columns t, theta_p, theta_g, optional "
+                   "tacho, tacho_g: gj.load_encoders)")
+    d.add_argument("--baseline", required=True, help="folder of the healthy fit (Fit.save, "
+                   "'gearjax fit --out')")
+    d.add_argument("--alpha", default=0.01, type=float,
+                   help="family-wise false-alarm rate (default 0.01)")
+    d.add_argument("--correction", choices=("holm", "bonferroni"), default="holm")
+    d.add_argument("--omega-m", dest="omega_m", default=None,
+                   help="mesh frequency of a TE record [rad/s] (default: the baseline's)")
+    d.add_argument("--quantity", choices=("dte", "te"), default=None)
+    d.add_argument("--unit", choices=("m", "um"), default=None)
+    d.add_argument("--first-mesh", dest="first_mesh", default="0",
+                   help="mesh index at t = 0 of a TE record, or 'none' (default 0); encoder "
+                   "records take it from their tachos")
+    d.add_argument("--base-radii", dest="base_radii", nargs=2, type=float, default=None,
+                   metavar=("R_BP", "R_BG"), help="base radii [m] for an encoder record "
+                   "(default: the baseline pair's geometry)")
+    d.add_argument("--samples-per-mesh", dest="samples_per_mesh", type=int, default=None,
+                   help="resampling of an encoder record (default: its own density)")
+    d.add_argument("--segment-meshes", dest="segment_meshes", default=8, type=int)
+    d.add_argument("--out", default="gearjax-diagnosis", help="output folder")
+
+
 def _continue_parser(sub):
     """``gearjax continue``'s options."""
     k = sub.add_parser("continue", help="continue a periodic orbit in a parameter: branches "
@@ -902,8 +992,8 @@ def _parser():
     """(The ``gearjax`` parser, its subparsers' action: ``sub.choices`` has one per command)."""
     parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_demo_parser, _bifurcation_parser, _basins_parser, _fit_parser, _continue_parser,
-                _dendrogram_parser, _map_parser, _runup_parser):  # the order of `gearjax --help`
+    for add in (_demo_parser, _bifurcation_parser, _basins_parser, _fit_parser, _diagnose_parser,
+                _continue_parser, _dendrogram_parser, _map_parser, _runup_parser):  # the order of `gearjax --help`
         add(sub)
     return parser, sub
 
@@ -933,6 +1023,8 @@ def main(argv=None) -> int:
             return _runup_cmd(args)
         if args.command == "fit":
             return _fit_cmd(args)
+        if args.command == "diagnose":
+            return _diagnose_cmd(args)
         if args.command == "basins":
             return _basins_cmd(args)
         if args.command == "bifurcation":
