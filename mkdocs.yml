@@ -19,6 +19,7 @@ nav:
       - Safe operating zones (design): design.md
       - Shocks and transients: transients.md
       - Identification: identification.md
+      - Diagnosis from rig records: diagnosis.md
       - Scaling out: scaling.md
   - Architecture: architecture.md
   - API reference:

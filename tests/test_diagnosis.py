@@ -255,9 +255,8 @@ def test_signature_of_a_record_is_the_classification_of_its_motion(preset):
 
 
 def test_signature_of_a_chaotic_record_is_aperiodic_and_bad_arguments():
-    pair = gj.presets.chaos()
+    pair = gj.presets.chaos()  # its motion is chaos (tests/test_sections.py checks the presets)
     y0 = gj.presets.initial_state(pair)
-    assert str(gj.classify(pair.nondim(), y0, n_transient=300, n_keep=64).label) == "chaos"
     rec = gj.synthetic_record(pair, y0, 364, 16, noise=0.01 * pair.backlash / 2, seed=1)
     s = gj.signature(rec, pair=pair, n_transient=300)
     assert s.label == "aperiodic" and s.micro_period == 0 and s.residual > 10

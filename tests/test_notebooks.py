@@ -13,7 +13,7 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"), key=lambda p: (p.stem =
 
 
 # the design tutorials run minutes of maps, studies and shocks: the slow set runs them
-_SLOW = {"design", "transients"}
+_SLOW = {"design", "transients", "diagnosis"}
 
 
 @pytest.mark.parametrize("nb", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _SLOW else p
@@ -38,4 +38,4 @@ def test_notebook_runs_in_a_jupyter_kernel(nb, tmp_path):
 def test_every_capability_has_a_notebook():
     names = {p.stem for p in NOTEBOOKS}
     assert {"quickstart", "sections", "bifurcation", "basins", "stability", "continuation",
-            "identification", "forced", "geometry", "design", "transients"} <= names
+            "identification", "forced", "geometry", "design", "transients", "diagnosis"} <= names
