@@ -112,7 +112,7 @@ from ._systems.forced import ForcedSystem as ForcedSystem  # noqa: E402
 from ._core.gearpair import GearPair as GearPair  # noqa: E402
 from ._identification.record import TERecord as TERecord  # noqa: E402
 from ._identification.record import load_record as load_record  # noqa: E402
-from ._identification.encoders import load_encoders as load_encoders  # noqa: E402
+from ._identification.record import load_encoders as load_encoders  # noqa: E402
 from ._identification.record import synthetic_record as synthetic_record  # noqa: E402
 from ._analyses.stability import Floquet as Floquet  # noqa: E402
 from ._analyses.stability import Lyapunov as Lyapunov  # noqa: E402

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["from_encoders", "from_pulses", "load_encoders", "interpolate_runs"]
+__all__ = ["order_track", "pulses_to_angles", "read_encoder_columns", "interpolate_runs"]
 
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180, "rev": 2 * math.pi}
 
@@ -140,37 +140,13 @@ def _tacho_angles(name, shaft, pulses, t, th, Z):
     return p[inside], ang
 
 
-def from_encoders(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=None,
-                  unit: str = "rad", samples_per_mesh: int | None = None,
-                  detrend: str | None = "linear", first_mesh: int | None = None,
-                  ratio_tol: float = 1e-3):
-    """A TE record (``quantity="te"``) from two shaft encoders.
-
-    **Arguments:**
-    - ``t`` [s]: sample times, increasing (not necessarily uniform; a step longer than 1.5
-      times the median step is a dropout). ``theta_p``, ``theta_g``: the shafts' angles
-      (unwrapped) in ``unit`` (``"rad"``, ``"deg"`` or ``"rev"``); NaN marks a dropout.
-      Each angle must turn one way (its sign is taken as the rotation sense).
-    - ``base_radii`` (R_bp, R_bg) [m] and ``teeth`` (Zp, Zg): their ratio must be Zp/Zg
-      within ``ratio_tol``, as must the ratio of the angles turned.
-    - ``tacho``: times [s] of a once-per-revolution pulse of the pinion, marking the start of
-      pinion tooth 0's mesh; ``tacho_g``: the same for the gear's tooth 0. With both the
-      record's mesh index is known (``first_mesh``); with the pinion's alone the tooth
-      numbering of the pinion is, the gear's alignment not (``first_mesh = None``, which
-      `gj.fit` searches when one gear's deviations are known); with none, mesh boundaries
-      start at the first sample's pinion angle (a fit then misplaces them: give a tacho).
-    - ``samples_per_mesh``: of the resampled record (default: the original density).
-    - ``detrend``: ``"linear"`` (remove a line in the pinion angle: a slow drift or a
-      scale error of an encoder), ``"mean"`` (the offset only) or ``None``. The TE's
-      absolute zero is unknown in any case (MODEL.md §7): a fit carries the offset in the
-      pinion deviations' mean, and `gj.diagnose` measures changes against unchanged teeth.
-    - ``first_mesh``: overrides the mesh index of the record's first mesh.
-
-    **Returns:** a `gj.TERecord` on the mesh angle (uniform in φ, time base φ / ω̄_m), with
-    ``notes``, ``speed_fluctuation``, ``teeth`` and ``base_radii``; missing samples NaN.
-    """
-    from .record import TERecord
-
+def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=None,
+                unit: str = "rad", samples_per_mesh: int | None = None,
+                detrend: str | None = "linear", first_mesh: int | None = None,
+                ratio_tol: float = 1e-3) -> dict:
+    """The keyword arguments of a `TERecord` (``quantity="te"``, on the mesh angle) from two
+    shaft encoders: every step and check of `TERecord.from_encoders`, which documents the
+    arguments and makes the record."""
     Zp, Zg = _teeth(teeth)
     Rp, Rg = _radii(base_radii, (Zp, Zg), ratio_tol)
     if unit not in _ANGLE_UNITS:
@@ -317,18 +293,17 @@ def from_encoders(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g
         fm = (k_ref + m_first) % (Zp * Zg // math.gcd(Zp, Zg))
     else:
         fm = None
-    return TERecord((phi_new - phi_new[0]) / w, te_new, quantity="te", unit="m", omega_m=w,
-                    first_mesh=fm, allow_missing=True, notes=notes, speed_fluctuation=fluct,
-                    teeth=(Zp, Zg), base_radii=(Rp, Rg))
+    return dict(t=(phi_new - phi_new[0]) / w, values=te_new, quantity="te", unit="m", omega_m=w,
+                first_mesh=fm, allow_missing=True, notes=notes, speed_fluctuation=fluct,
+                teeth=(Zp, Zg), base_radii=(Rp, Rg))
 
 
-def from_pulses(pulses_p, pulses_g, *, lines, base_radii, teeth, tacho=None, tacho_g=None,
-                samples_per_mesh=None, detrend="linear", first_mesh=None, ratio_tol=1e-3):
-    """A TE record from the times of encoder pulses (``lines`` = (N_p, N_g) pulses per
+def pulses_to_angles(pulses_p, pulses_g, lines):
+    """(t, θ_p, θ_g, note) from encoder pulse times (``lines`` = (N_p, N_g) pulses per
     revolution): the pinion's angle is 2π n / N_p at its n-th pulse, the gear's angle at those
-    times is interpolated from its own pulses (the elapsed-time method, monotone cubic), then
-    `from_encoders`. A pulse interval over 1.7 times its neighbours' is a missed pulse, which
-    would slip the angle count by a line: refused, naming the pulse."""
+    times is interpolated from its own pulses (the elapsed-time method, monotone cubic; NaN
+    outside the gear's pulses). A pulse interval over 1.7 times its neighbours' is a missed
+    pulse, which would slip the angle count by a line: refused, naming the pulse."""
     from scipy.interpolate import PchipInterpolator
 
     try:
@@ -352,23 +327,16 @@ def from_pulses(pulses_p, pulses_g, *, lines, base_radii, teeth, tacho=None, tac
                              f"{d[i] / nb[i]:.3g} times its neighbours': a missed pulse, which "
                              "would slip the angle count by a line")
     thp = 2 * math.pi * np.arange(len(tp)) / Np
-    thg_at = PchipInterpolator(tg, 2 * math.pi * np.arange(len(tg)) / Ng, extrapolate=False)(tp)
-    rec = from_encoders(tp, thp, thg_at, base_radii=base_radii, teeth=teeth, tacho=tacho,
-                        tacho_g=tacho_g, unit="rad", samples_per_mesh=samples_per_mesh,
-                        detrend=detrend, first_mesh=first_mesh, ratio_tol=ratio_tol)
-    from .record import TERecord  # frozen: rebuilt with the extra note
-
-    return TERecord(rec.t, rec.values, quantity="te", unit="m", omega_m=rec.omega_m,
-                    first_mesh=rec.first_mesh, allow_missing=True,
-                    notes=(f"pulses: {len(tp)} pinion pulses ({Np}/rev) and {len(tg)} gear pulses "
-                           f"({Ng}/rev); the gear's angle at the pinion's pulses by monotone "
-                           "cubic interpolation (elapsed-time method)",) + rec.notes,
-                    speed_fluctuation=rec.speed_fluctuation, teeth=rec.teeth,
-                    base_radii=rec.base_radii)
+    thg = PchipInterpolator(tg, 2 * math.pi * np.arange(len(tg)) / Ng, extrapolate=False)(tp)
+    note = (f"pulses: {len(tp)} pinion pulses ({Np}/rev) and {len(tg)} gear pulses ({Ng}/rev); "
+            "the gear's angle at the pinion's pulses by monotone cubic interpolation "
+            "(elapsed-time method)")
+    return tp, thp, thg, note
 
 
-def load_encoders(path, *, base_radii, teeth, unit: str | None = None, **kwargs):
-    """Read encoder columns and make a record with `from_encoders`.
+def read_encoder_columns(path, unit: str | None = None) -> dict:
+    """The arguments ``t, theta_p, theta_g, unit`` (and ``tacho``, ``tacho_g`` when present)
+    of `TERecord.from_encoders` read from an encoder file (see `gj.load_encoders`).
 
     - CSV: a header naming ``t`` [s], ``theta_p`` and ``theta_g`` (the angle unit in the
       header, ``theta_p[deg]``, or as ``unit``), optional ``tacho`` and ``tacho_g`` columns of
@@ -376,8 +344,6 @@ def load_encoders(path, *, base_radii, teeth, unit: str | None = None, **kwargs)
       angle cell is a dropout.
     - NPZ: arrays ``t``, ``theta_p``, ``theta_g``, optional ``tacho``, ``tacho_g`` and a
       string ``unit``. Read with ``allow_pickle=False``.
-
-    Other keyword arguments go to `from_encoders`.
     """
     path = Path(path)
     if not path.exists():
@@ -425,6 +391,6 @@ def load_encoders(path, *, base_radii, teeth, unit: str | None = None, **kwargs)
             tach[k] = v[np.isfinite(v)]
     t = np.asarray(cols["t"], dtype=float)
     keep = np.isfinite(t)  # rows only carrying tacho pulses
-    return from_encoders(t[keep], np.asarray(cols["theta_p"], float)[keep],
-                         np.asarray(cols["theta_g"], float)[keep], base_radii=base_radii,
-                         teeth=teeth, unit=unit or f_unit or "rad", **tach, **kwargs)
+    return dict(t=t[keep], theta_p=np.asarray(cols["theta_p"], float)[keep],
+                theta_g=np.asarray(cols["theta_g"], float)[keep], unit=unit or f_unit or "rad",
+                **tach)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TERecord", "load_record", "synthetic_record"]
+__all__ = ["TERecord", "load_record", "load_encoders", "synthetic_record"]
 
 _UNITS = {"m": 1.0, "um": 1e-6}
 
@@ -134,26 +134,62 @@ class TERecord:
                       unit: str = "rad", samples_per_mesh: int | None = None,
                       detrend: str | None = "linear", first_mesh: int | None = None,
                       ratio_tol: float = 1e-3) -> "TERecord":
-        """A TE record from two shaft encoders sampled at times ``t`` (see
-        `gearjax._identification.encoders.from_encoders` for every step and check)."""
-        from .encoders import from_encoders
+        """A TE record from two shaft encoders sampled at times ``t``: order tracking onto the
+        pinion's mesh angle.
 
-        return from_encoders(t, theta_p, theta_g, base_radii=base_radii, teeth=teeth, tacho=tacho,
-                             tacho_g=tacho_g, unit=unit, samples_per_mesh=samples_per_mesh,
-                             detrend=detrend, first_mesh=first_mesh, ratio_tol=ratio_tol)
+        **Arguments:**
+        - ``t`` [s]: sample times, increasing (not necessarily uniform; a step longer than 1.5
+          times the median step is a dropout). ``theta_p``, ``theta_g``: the shafts' angles
+          (unwrapped) in ``unit`` (``"rad"``, ``"deg"`` or ``"rev"``); NaN marks a dropout.
+          Each angle must turn one way (its sign is taken as the rotation sense).
+        - ``base_radii`` (R_bp, R_bg) [m] and ``teeth`` (Zp, Zg): their ratio must be Zp/Zg
+          within ``ratio_tol``, as must the ratio of the angles turned.
+        - ``tacho``: times [s] of a once-per-revolution pulse of the pinion, marking the start
+          of pinion tooth 0's mesh; ``tacho_g``: the same for the gear's tooth 0. With both the
+          record's mesh index is known (``first_mesh``); with the pinion's alone the gear's
+          alignment is not (``first_mesh = None``, which `gj.fit` searches when one gear's
+          deviations are known); with none, mesh boundaries start at the first sample's
+          pinion angle (a fit then misplaces them: give a tacho).
+        - ``samples_per_mesh``: of the resampled record (default: the original density).
+        - ``detrend``: ``"linear"`` (remove a line in the pinion angle: a slow drift or a scale
+          error of an encoder), ``"mean"`` (the offset only) or ``None``. The TE's absolute
+          zero is unknown in any case (MODEL.md §7): a fit carries the offset in the pinion
+          deviations' mean, and `gj.diagnose` measures changes against unchanged teeth.
+        - ``first_mesh``: overrides the mesh index of the record's first mesh.
+
+        TE = R_bp θ_p − R_bg θ_g is resampled by cubic splines (never across a dropout) to a
+        whole number of samples per mesh of the phase φ = Z_p θ_p; the record's time base is
+        φ / ω̄_m with ω̄_m the mean mesh frequency. Every decision is in ``notes``; bad input
+        (angles turning back, times going backwards, ratios or tachos inconsistent with the
+        tooth counts) is refused with the value named. See docs/diagnosis.md.
+
+        **Returns:** a `TERecord` (``quantity="te"``) with ``notes``, ``speed_fluctuation``,
+        ``teeth`` and ``base_radii``; missing samples NaN."""
+        from .encoders import order_track
+
+        return cls(**order_track(t, theta_p, theta_g, base_radii=base_radii, teeth=teeth,
+                                 tacho=tacho, tacho_g=tacho_g, unit=unit,
+                                 samples_per_mesh=samples_per_mesh, detrend=detrend,
+                                 first_mesh=first_mesh, ratio_tol=ratio_tol))
 
     @classmethod
     def from_pulses(cls, pulses_p, pulses_g, *, lines, base_radii, teeth, tacho=None,
                     tacho_g=None, samples_per_mesh: int | None = None,
                     detrend: str | None = "linear", first_mesh: int | None = None,
                     ratio_tol: float = 1e-3) -> "TERecord":
-        """A TE record from encoder pulse times (``lines`` pulses per revolution of each shaft):
-        the elapsed-time method, then `from_encoders`."""
-        from .encoders import from_pulses
+        """A TE record from encoder pulse times (``lines`` = (N_p, N_g) pulses per revolution):
+        the pinion's angle is 2π n / N_p at its n-th pulse, the gear's angle at those times is
+        interpolated from its own pulses (the elapsed-time method, monotone cubic), then
+        `from_encoders`. A missed pulse (an interval 1.7 times its neighbours', which would
+        slip the angle count by a line) is refused, naming the pulse."""
+        from .encoders import order_track, pulses_to_angles
 
-        return from_pulses(pulses_p, pulses_g, lines=lines, base_radii=base_radii, teeth=teeth,
-                           tacho=tacho, tacho_g=tacho_g, samples_per_mesh=samples_per_mesh,
-                           detrend=detrend, first_mesh=first_mesh, ratio_tol=ratio_tol)
+        tp, thp, thg, note = pulses_to_angles(pulses_p, pulses_g, lines)
+        kw = order_track(tp, thp, thg, base_radii=base_radii, teeth=teeth, tacho=tacho,
+                         tacho_g=tacho_g, unit="rad", samples_per_mesh=samples_per_mesh,
+                         detrend=detrend, first_mesh=first_mesh, ratio_tol=ratio_tol)
+        kw["notes"] = [note] + list(kw["notes"])
+        return cls(**kw)
 
     @property
     def dt(self) -> float:
@@ -254,6 +290,25 @@ def load_record(path, *, omega_m, quantity: str | None = None, unit: str | None 
         raise ValueError(f"unit={unit!r} but {path.name} says {f_unit!r}")
     return TERecord(t, vals, quantity=f_q, unit=unit or f_unit or "m", omega_m=omega_m,
                     first_mesh=first_mesh)
+
+
+def load_encoders(path, *, base_radii, teeth, unit: str | None = None, **kwargs) -> TERecord:
+    """A record from a file of encoder columns, through `TERecord.from_encoders`.
+
+    - CSV: a header naming ``t`` [s], ``theta_p`` and ``theta_g`` (the angle unit in the
+      header, ``theta_p[deg]``, or as ``unit``), optional ``tacho`` and ``tacho_g`` columns of
+      pulse times (blank or NaN after the last pulse); ``#`` lines are comments; an empty
+      angle cell is a dropout.
+    - NPZ: arrays ``t``, ``theta_p``, ``theta_g``, optional ``tacho``, ``tacho_g`` and a
+      string ``unit``. Read with ``allow_pickle=False``.
+
+    Other keyword arguments (``samples_per_mesh``, ``detrend``, …) go to `from_encoders`.
+    """
+    from .encoders import read_encoder_columns
+
+    cols = read_encoder_columns(path, unit)
+    return TERecord.from_encoders(cols.pop("t"), cols.pop("theta_p"), cols.pop("theta_g"),
+                                  base_radii=base_radii, teeth=teeth, **cols, **kwargs)
 
 
 def synthetic_record(pair, y0, n_meshes: int, samples_per_mesh: int = 32, *, noise: float = 0.0,
