@@ -1002,10 +1002,12 @@ def _check_length(template, free, blocks, n_whole, spm, schedule, n_obs=None):
         # each mesh of the first stage adds spm samples and 2 / schedule[0] states
         per_mesh = spm * n_obs / max(n_whole * spm, 1) - 2 / schedule[0]
         need = math.ceil((n_params + 1) / per_mesh) if per_mesh > 0 else None
+        how = (f"needs a record of at least {need} meshes (it has {n_whole}): use a longer "
+               "record" if need else "gets no more samples than states from a mesh: use a "
+               "longer record with more samples per mesh")
         raise ValueError(f"record: {n_obs} samples in whole meshes for {n_params} parameters and "
-                         f"{2 * S1} segment states; the fit needs a record of at least "
-                         f"{need} meshes (it has {n_whole}), or a schedule that starts with "
-                         "longer segments")
+                         f"{2 * S1} segment states; the fit {how}, or a schedule that starts "
+                         "with longer segments")
     # every free deviation must mesh in the record
     short = [f"{f} ({Z} teeth)" for f, Z in (("delta_p", template.Zp), ("delta_g", template.Zg))
              if f in free and n_whole < Z]
