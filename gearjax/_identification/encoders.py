@@ -336,15 +336,8 @@ def pulses_to_angles(pulses_p, pulses_g, lines):
 
 def read_encoder_columns(path, unit: str | None = None) -> dict:
     """The arguments ``t, theta_p, theta_g, unit`` (and ``tacho``, ``tacho_g`` when present)
-    of `TERecord.from_encoders` read from an encoder file (see `gj.load_encoders`).
-
-    - CSV: a header naming ``t`` [s], ``theta_p`` and ``theta_g`` (the angle unit in the
-      header, ``theta_p[deg]``, or as ``unit``), optional ``tacho`` and ``tacho_g`` columns of
-      pulse times (blank or NaN after the last pulse); ``#`` lines are comments; an empty
-      angle cell is a dropout.
-    - NPZ: arrays ``t``, ``theta_p``, ``theta_g``, optional ``tacho``, ``tacho_g`` and a
-      string ``unit``. Read with ``allow_pickle=False``.
-    """
+    of `TERecord.from_encoders` read from an encoder file (`gj.load_encoders` describes the
+    CSV and NPZ layouts)."""
     path = Path(path)
     if not path.exists():
         raise ValueError(f"path {str(path)!r} does not exist")

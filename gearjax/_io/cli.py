@@ -314,6 +314,15 @@ def _basins_cmd(args) -> int:
     return 0 if ds.attrs["complete"] else 130
 
 
+def _first_mesh(value):
+    """``--first-mesh``: a mesh index >= 0, or None for 'none'."""
+    if str(value).lower() == "none":
+        return None
+    if str(value).isdigit():
+        return int(value)
+    raise ValueError(f"--first-mesh must be a mesh index >= 0 or 'none', got {value!r}")
+
+
 def _fit_cmd(args) -> int:
     import matplotlib
 
@@ -326,12 +335,7 @@ def _fit_cmd(args) -> int:
     if template is None:
         raise ValueError(f"--template {args.template!r}: no such file (a GearPair JSON, "
                          "see GearPair.to_json)")
-    if str(args.first_mesh).lower() == "none":
-        first = None
-    elif str(args.first_mesh).isdigit():
-        first = int(args.first_mesh)
-    else:
-        raise ValueError(f"--first-mesh must be a mesh index >= 0 or 'none', got {args.first_mesh!r}")
+    first = _first_mesh(args.first_mesh)
     omega_m = float(args.omega_m) if args.omega_m is not None else template.omega_m
     record = gj.load_record(args.record, omega_m=omega_m, quantity=args.quantity, unit=args.unit,
                             first_mesh=first)
@@ -381,12 +385,7 @@ def _diagnose_cmd(args) -> int:
     path = Path(args.record)
     if not path.exists():
         raise ValueError(f"RECORD {args.record!r}: no such file")
-    if str(args.first_mesh).lower() == "none":
-        first = None
-    elif str(args.first_mesh).isdigit():
-        first = int(args.first_mesh)
-    else:
-        raise ValueError(f"--first-mesh must be a mesh index >= 0 or 'none', got {args.first_mesh!r}")
+    first = _first_mesh(args.first_mesh)
     if _is_encoder_file(path):
         radii = args.base_radii
         if radii is None:
