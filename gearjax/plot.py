@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
            "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
@@ -792,10 +793,10 @@ def signature(*sigs, labels=None, fig=None):
             sc = ax.scatter(s.orbit[:, 0], s.orbit[:, 1], c=ids % 10, cmap="tab10", vmin=0,
                             vmax=9, s=9, label=f"one period, averaged ({s.n_clusters} clusters)")
             sc.set_rasterized(True)
-        sizes = list(s.cluster_sizes)
-        shown = sizes if len(sizes) <= 6 else sizes[:5] + ["…"]
+        sizes = [str(c) for c in s.cluster_sizes]
+        shown = ", ".join(sizes if len(sizes) <= 6 else sizes[:5] + ["…"])
         ax.set_title(f"{lab}\n{s.label}: p = {s.micro_period}, r = {s.r}, c = {s.n_clusters} "
-                     f"{shown}", fontsize=8)
+                     f"[{shown}]", fontsize=8)
         ax.set_xlabel(f"x̄ at phase {s.phase:g} of the mesh")
         ax.set_ylabel(f"x̄ {s.delay:g} mesh later" if s.coordinates == "delay" else "x̄' (per unit τ)")
         ax.legend(fontsize=6, loc="best")
@@ -830,19 +831,21 @@ def diagnosis(diag, *, fig=None):
             ax.errorbar(i[sig], ch[sig], yerr=2 * se[sig], fmt="o", ms=5, color="C3", capsize=2,
                         label="significant")
             for k, c in zip(i[sig], ch[sig]):
-                ax.annotate(f"{part.split()[0]} {k}: {c:+.3g} μm", (k, c), xytext=(4, 4),
-                            textcoords="offset points", fontsize=7, color="C3")
+                ax.annotate(f"{part.split()[0]} {k}: {c:+.3g} μm", (k, c), xytext=(6, -3),
+                            textcoords="offset points", fontsize=7, color="C3", va="top")
         ax.axhline(0.0, color="k", lw=0.5)
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
         ax.set_xlabel(part)
         ax.set_ylabel("change [μm]")
         ax.legend(fontsize=7, loc="best")
-    other = t[~t["part"].isin(["pinion tooth", "gear tooth"])]
-    if len(other):
-        txt = "; ".join(f"{p} {k}: {c:+.3g} ± {s:.2g}{' *' if g else ''}"
-                        for p, k, c, s, g in zip(other["part"], other["index"], other["change"],
-                                                 other["se"], other["significant"]))
-        axes[-1].text(0.0, -0.32, txt, transform=axes[-1].transAxes, fontsize=7, va="top")
     import textwrap
 
+    other = t[~t["part"].isin(["pinion tooth", "gear tooth"])]
+    if len(other):
+        txt = "; ".join(f"{p} {k}: {c:+.3g} ± {s:.2g}{' (significant)' if g else ''}"
+                        for p, k, c, s, g in zip(other["part"], other["index"], other["change"],
+                                                 other["se"], other["significant"]))
+        fig.supxlabel("\n".join(textwrap.wrap("changes of the other parameters: " + txt, 130)),
+                      fontsize=7)
     fig.suptitle("\n".join(textwrap.wrap(diag.sentence, 110)), fontsize=9)
     return fig

@@ -354,7 +354,7 @@ def _fit_cmd(args) -> int:
     plt.close(fig)
     print(res.summary().split("\n  ")[0])
     print("wrote " + ", ".join(str(out / n) for n in ("pair.json", "parameters.csv", "residual.npz",
-                                                     "summary.txt", "fit.png")))
+                                                     "fit.json", "summary.txt", "fit.png")))
     return 0 if res.converged else 3
 
 
