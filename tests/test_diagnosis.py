@@ -336,6 +336,7 @@ def test_damaged_tooth_found_and_nothing_else(baseline, tmp_path):
     np.testing.assert_array_equal(again.table["z"].to_numpy(), t["z"].to_numpy())
 
 
+@pytest.mark.slow
 def test_healthy_record_flags_nothing(baseline):
     d = gj.diagnose(_uniform(HEALTHY, 5), baseline)
     assert len(d.changed) == 0 and str(d).startswith("No significant change")
@@ -470,3 +471,31 @@ def test_cli_diagnose_in_a_subprocess(baseline, tmp_path):
                         "--baseline", str(tmp_path / "nothing")], capture_output=True, text=True,
                        timeout=300)
     assert p.returncode == 2 and "not a saved gj.Fit" in p.stderr
+    # an encoder file needs base radii when the baseline pair has no drawing
+    e = _encoders(n_mesh=40)
+    np.savez(tmp_path / "rig.npz", t=e["t"], theta_p=e["theta_p"], theta_g=e["theta_g"])
+    p = subprocess.run([sys.executable, "-m", "gearjax", "diagnose", str(tmp_path / "rig.npz"),
+                        "--baseline", str(tmp_path / "base")], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2 and "--base-radii R_BP R_BG is needed" in p.stderr
+
+
+@pytest.mark.slow
+def test_signature_of_a_fitted_model_is_the_records():
+    """The fitted model of a record of neighboring_p2's N-2 (contact lost in every period) has
+    the record's signature (the fit frees ζ and both gears' deviations from a template with ζ
+    off by 20 %)."""
+    pair = gj.presets.neighboring_p2()
+    y0 = gj.presets.initial_state(pair)
+    full = gj.synthetic_record(pair, y0, 300 + 4 * pair.r, 16, noise=0.01 * pair.backlash / 2,
+                               seed=1)
+    i = 300 * 16
+    rec = gj.TERecord(full.t[i:] - full.t[i], full.values[i:], omega_m=full.omega_m, first_mesh=300)
+    f = gj.fit(rec, pair.replace(zeta=pair.zeta * 1.2), free=("zeta", "delta_p"),
+               segment_meshes=1)
+    s_rec, s_fit = gj.signature(rec, pair=pair), gj.signature(f)
+    assert s_fit.source == "fitted model" and s_rec.label == "N-2"
+    assert (s_fit.label, s_fit.micro_period, s_fit.n_clusters, s_fit.cluster_sizes) == \
+        (s_rec.label, s_rec.micro_period, s_rec.n_clusters, s_rec.cluster_sizes)
+    # the model is the record less its noise: its section points are the record's averaged ones
+    assert np.max(np.abs(s_fit.orbit - s_rec.orbit)) < 0.02

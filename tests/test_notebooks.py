@@ -13,7 +13,7 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"), key=lambda p: (p.stem =
 
 
 # the design tutorials run minutes of maps, studies and shocks: the slow set runs them
-_SLOW = {"design", "transients", "diagnosis"}
+_SLOW = {"design", "transients", "diagnosis", "geometry", "continuation"}
 
 
 @pytest.mark.parametrize("nb", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _SLOW else p
