@@ -196,6 +196,7 @@ def test_inside_a_users_shard_map_the_batch_is_not_split_again():
     np.testing.assert_array_equal(np.asarray(f(ys)), np.asarray(gj.iterate(m, ys, 5, last_only=True).y))
 
 
+@pytest.mark.slow  # the cluster path of tracking; bifurcation's and basins' stay in the default run
 def test_tracking_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster):
     # the first wave of every value (the fixed states) runs on the workers, the seeds' wave
     # here in value order: the local run's dendrogram, also with a worker killed mid-value
@@ -213,6 +214,7 @@ def test_tracking_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster
     assert any(e["type"] == "death" and e["label"] == "P-1" for e in json.loads(local.attrs["events"]))
 
 
+@pytest.mark.slow  # the cluster path of tracking; bifurcation's and basins' stay in the default run
 def test_cli_dendrogram_scheduler_gives_the_local_tracking(cluster, tmp_path, capsys):
     from gearjax._io import cli as _cli
 
