@@ -236,9 +236,9 @@ def test_missed_encoder_pulse_and_bad_lines_are_refused():
 def test_signature_of_a_record_is_the_classification_of_its_motion(preset):
     pair = gj.presets.get(preset)
     y0 = gj.presets.initial_state(pair)
-    mo = gj.classify(pair.nondim(), y0, n_transient=300, n_keep=4 * pair.r)
-    rec = gj.synthetic_record(pair, y0, 300 + 4 * pair.r, 16, noise=0.01 * pair.backlash / 2,
-                              seed=1)
+    W = 4 * pair.r if pair.r < 100 else 2 * pair.r  # N-1 needs two cycles, N-2 four
+    mo = gj.classify(pair.nondim(), y0, n_transient=300, n_keep=W)
+    rec = gj.synthetic_record(pair, y0, 300 + W, 16, noise=0.01 * pair.backlash / 2, seed=1)
     sizes = tuple(int(c) for c in np.atleast_1d(mo.cluster_sizes) if c > 0)
     for coords in ("delay", "velocity"):
         s = gj.signature(rec, pair=pair, n_transient=300, coordinates=coords)

@@ -68,8 +68,9 @@ def _run(items, tmp_path):
     return {name: (p.wait(timeout=600), *p.communicate()) for name, p in procs.items()}
 
 
-@pytest.mark.parametrize("pair", [("bifurcation", "fit"), ("sweep", "basins"),
-                                  ("basin_fractions", "track_attractors"), ("continue_orbit",)],
+@pytest.mark.parametrize("pair", [("bifurcation", "sweep"), ("basins", "continue_orbit"),
+                                  ("basin_fractions", "track_attractors"),
+                                  pytest.param(("fit",), marks=pytest.mark.slow)],
                          ids="+".join)
 def test_script_ending_in_a_long_call_exits_cleanly(pair, tmp_path):
     for name, (rc, out, err) in _run([(n, SCRIPTS[n]) for n in pair], tmp_path).items():

@@ -56,6 +56,7 @@ def test_multipliers_multiply_to_exp_minus_two_zeta_n_T(m, ys, n):
 @settings(max_examples=40, deadline=None)
 @given(Zp=st.integers(3, 40), Zg=st.integers(3, 40), data=st.data())
 def test_combination_period_divides_lcm_and_repeats(Zp, Zg, data):
+    # (gj.mesh_errors is checked against the same formula in test_mesh_errors_are_the_formula)
     def pick(Z):  # at most one value per tooth (a draw longer than Z does not fit)
         return st.lists(st.sampled_from([0.0, 0.1, -0.05, 0.2]), min_size=1, max_size=min(4, Z))
 
@@ -68,7 +69,8 @@ def test_combination_period_divides_lcm_and_repeats(Zp, Zg, data):
     r = gj.combination_period(dp, dg)
     lcm = Zp * Zg // math.gcd(Zp, Zg)
     assert lcm % r == 0
-    d = np.asarray(gj.mesh_errors(dp, dg, 2 * lcm + r))
+    k = np.arange(2 * lcm + r)  # δ_k from MODEL.md §1 directly (numpy, not gj.mesh_errors)
+    d = dp[k % Zp] - dg[k % Zg]
     np.testing.assert_array_equal(d[r:], d[:-r])
     # and no smaller period works
     for q in range(1, r):
@@ -123,3 +125,12 @@ def test_the_same_call_twice_gives_the_same_bits():
 
 if __name__ == "__main__":  # pragma: no cover
     pytest.main([__file__, "-q"])
+
+
+def test_mesh_errors_are_the_formula():
+    rng = np.random.default_rng(0)
+    for Zp, Zg, start in ((5, 7, 0), (21, 26, 3)):
+        dp, dg = rng.normal(size=Zp), rng.normal(size=Zg)
+        k = np.arange(start, start + 3 * Zp * Zg)
+        np.testing.assert_array_equal(np.asarray(gj.mesh_errors(dp, dg, len(k), start)),
+                                      dp[k % Zp] - dg[k % Zg])
