@@ -1,5 +1,6 @@
 """The benchmarks' cold child process: the script itself run again in a fresh process with an
-empty compilation cache (so its figure includes compilation), its JSON answer returned."""
+empty compilation cache (so its figure includes compilation), its JSON answer returned
+(`cold_child`, the parent's side; `answer`, the child's)."""
 
 from __future__ import annotations
 
@@ -18,3 +19,10 @@ def cold_child(script, kind, *args):
     out = subprocess.run([sys.executable, script, "--child", kind, json.dumps(args)], env=env,
                          capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def answer(child, handlers):
+    """The child's side of `cold_child`: ``child`` is ``--child``'s (kind, JSON arguments);
+    prints ``handlers[kind](*arguments)`` as JSON (the last line the parent reads)."""
+    kind, args = child
+    print(json.dumps(handlers[kind](*json.loads(args))))

@@ -15,14 +15,11 @@ compilation and extrapolated to the whole map, plus that compilation.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
+
+from _cold import answer, cold_child
 
 
 def _setup(n, n_ics):
@@ -75,29 +72,17 @@ def _baseline(n, n_ics, sample):
     return {"first": first, "per_point": per, "estimate": first + per * (n * n - 1)}
 
 
-def _fresh(kind, *args):
-    env = dict(os.environ)
-    env["GEARJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="gjcache_")  # cold: compile included
-    out = subprocess.run([sys.executable, __file__, "--child", kind, *map(str, args)], env=env,
-                         capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--dask", action="store_true")
-    ap.add_argument("--child", nargs="+")
+    ap.add_argument("--child", nargs=2)
     a = ap.parse_args()
     if a.child:
-        kind, *rest = a.child
-        vals = [int(x) for x in rest]
-        res = _map(*vals[:2], *vals[2:]) if kind == "map" else _baseline(*vals)
-        print(json.dumps(res))
-        return
+        return answer(a.child, {"map": _map, "baseline": _baseline})
     n, n_ics, sample = (10, 64, 10) if a.quick else (40, 256, 40)
-    got = _fresh("map", n, n_ics)
-    base = _fresh("baseline", n, n_ics, sample)
+    got = cold_child(__file__, "map", n, n_ics)
+    base = cold_child(__file__, "baseline", n, n_ics, sample)
     print(f"operating map {n} x {n}, {n_ics} states per point ({got['trajectories']} trajectories), "
           f"neighboring_p2 (r = 21):")
     print(f"  gj.operating_map        {got['time']:8.1f} s  (cold, compilation included; "
@@ -109,9 +94,9 @@ def main():
           f"{100 * got['multistable']:.0f} % of the points, safe at {100 * got['safe']:.0f} %")
     if a.dask:
         rows = 8
-        local = _fresh("map", n, n_ics, rows)
-        one = _fresh("map", n, n_ics, rows, 1)
-        two = _fresh("map", n, n_ics, rows, 2)
+        local = cold_child(__file__, "map", n, n_ics, rows)
+        one = cold_child(__file__, "map", n, n_ics, rows, 1)
+        two = cold_child(__file__, "map", n, n_ics, rows, 2)
         print(f"Dask LocalCluster, {rows} rows of {n} points (compilation on every worker):")
         print(f"  local {local['time']:.1f} s, 1 worker {one['time']:.1f} s, 2 workers "
               f"{two['time']:.1f} s: 1 -> 2 workers x{one['time'] / two['time']:.2f}")

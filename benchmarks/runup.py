@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from _cold import cold_child
+from _cold import answer, cold_child
 
 
 def _model(name):
@@ -72,24 +72,18 @@ def _scipy(name, rate, y0, k0, n):
     return time.perf_counter() - t, y.tolist()
 
 
-def _fresh(kind, *args):
-    return cold_child(__file__, kind, *args)
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--child", nargs=2)
     a = ap.parse_args()
     if a.child:
-        kind, args = a.child[0], json.loads(a.child[1])
-        print(json.dumps(_tool(*args) if kind == "tool" else _scipy(*args)))
-        return
+        return answer(a.child, {"tool": _tool, "scipy": _scipy})
     rates = [1e-3, 1e-4] if a.quick else [1e-3, 3e-4, 1e-4, 3e-5, 1e-5]
     for name in ("perfect_p2", "neighboring_p2"):
-        runs = _fresh("tool", name, rates)
+        runs = cold_child(__file__, "tool", name, rates)
         fast = runs[0]
-        base_t, base_end = _fresh("scipy", name, fast["rate"], fast["y0"], fast["k0"], fast["meshes"])
+        base_t, base_end = cold_child(__file__, "scipy", name, fast["rate"], fast["y0"], fast["k0"], fast["meshes"])
         per_mesh = base_t / fast["meshes"]
         print(f"{name}: run-ups over Ω 1.1–2.3 (the first includes compilation):")
         for r in runs:

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from _cold import cold_child
+from _cold import answer, cold_child
 
 
 def _case(name):
@@ -84,23 +84,17 @@ def _baseline(name, n_dir, sample):
     return {"first": first, "per_line": per, "estimate": first + per * n_dir * p}
 
 
-def _fresh(kind, *args):
-    return cold_child(__file__, kind, *args)
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--child", nargs=2)
     a = ap.parse_args()
     if a.child:
-        kind, args = a.child[0], json.loads(a.child[1])
-        print(json.dumps(_tool(*args) if kind == "tool" else _baseline(*args)))
-        return
+        return answer(a.child, {"tool": _tool, "baseline": _baseline})
     n_dir, sample = (16, 2) if a.quick else (64, 3)
     for name in ("bistable", "neighboring_p2"):
-        got = _fresh("tool", name, n_dir)
-        base = _fresh("baseline", name, n_dir, sample)
+        got = cold_child(__file__, "tool", name, n_dir)
+        base = cold_child(__file__, "baseline", name, n_dir, sample)
         print(f"{name}: {got['label']}, {got['phases']} phase(s) x {n_dir} directions:")
         print(f"  gj.shock_robustness     {got['time']:8.1f} s  (cold, compilation included); "
               f"MFS {got['mfs']:.4f} b -> {got['dest']}")

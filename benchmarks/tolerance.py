@@ -15,12 +15,11 @@ on a sample of sets after its compilation and extrapolated, plus that compilatio
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
 
-from _cold import cold_child
+from _cold import answer, cold_child
 
 
 def _setup(n_ics, harmonics):
@@ -67,10 +66,6 @@ def _baseline(grades, n_sets, n_ics, harmonics, sample):
     return {"first": first, "per_set": per, "estimate": first + per * (len(jobs) - 1)}
 
 
-def _fresh(kind, *args):
-    return cold_child(__file__, kind, *args)
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -78,12 +73,10 @@ def main():
     ap.add_argument("--child", nargs=2)
     a = ap.parse_args()
     if a.child:
-        kind, args = a.child[0], json.loads(a.child[1])
-        print(json.dumps(_study(*args) if kind == "study" else _baseline(*args)))
-        return
+        return answer(a.child, {"study": _study, "baseline": _baseline})
     grades, n_sets, n_ics, sample = ([5, 9], 4, 64, 3) if a.quick else ([3, 5, 7, 9], 32, 256, 8)
-    got = _fresh("study", grades, n_sets, n_ics, a.harmonics)
-    base = _fresh("baseline", grades, n_sets, n_ics, a.harmonics, sample)
+    got = cold_child(__file__, "study", grades, n_sets, n_ics, a.harmonics)
+    base = cold_child(__file__, "baseline", grades, n_sets, n_ics, a.harmonics, sample)
     print(f"tolerance study: classes {grades} x {n_sets} sets x 1 point x {n_ics} states, "
           f"21/26 drawing at 80 N m, Ω = 1.6, {a.harmonics} stiffness harmonic(s):")
     print(f"  gj.tolerance_study      {got['time']:8.1f} s  (cold, compilation included; target "

@@ -362,9 +362,8 @@ def deviations(result, field: str = "delta_p", truth=None, *, ax=None):
     ax = _ax(ax)
     r = result
     shift = 0.0
-    if truth is not None and r.gauge:
-        g = "delta_g" if r.gauge.startswith("sum of delta_g") else "delta_p"
-        shift = float(np.mean(getattr(truth, g)))
+    if truth is not None and r.gauge_field:
+        shift = float(np.mean(getattr(truth, r.gauge_field)))
     val, se = r.value(field) * 1e6, r.se(field) * 1e6
     i = np.arange(len(val))
     ax.errorbar(i, val, yerr=2 * se, fmt="o", ms=3.5, color="C0", capsize=2, label="fitted ± 2σ")

@@ -448,8 +448,8 @@ def diagnose(record, baseline, *, template=None, free=None, alpha: float = 0.01,
                         f"{type(baseline).__name__}")
     _check_same_pair(record, base.pair)
     if isinstance(record, TERecord):
-        gauge = "delta_p" if (base.gauge or "").startswith("sum of delta_p") else "delta_g"
-        cur = fit(record, base.pair, free=free or base.free, gauge=gauge, **opts)
+        cur = fit(record, base.pair, free=free or base.free, gauge=base.gauge_field or "delta_g",
+                  **opts)
     elif isinstance(record, Fit):
         cur = record
     else:
@@ -601,7 +601,7 @@ def synthetic_encoders(pair, n_meshes: int, *, speed_wander: float = 0.01,
     m = pair.nondim()
     b = float(m.b)
     s = (phi % (2 * math.pi)) / float(m.Omega)  # τ since the mesh began at the mean speed
-    te = (x + np.asarray(m.te(s))) * b if np.asarray(pair.te_harmonics).size else x * b
+    te = (x + np.asarray(m.te(s))) * b  # the TE: DTE plus the static error e(φ)
     t = np.arange(0.0, t_ph[-1], Tm / spm)
     t = t[t <= t_ph[-1]]
     phi_t = CubicSpline(t_ph, phi)(t)

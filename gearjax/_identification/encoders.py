@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .._core import validate as _validate
+
 __all__ = ["order_track", "pulses_to_angles", "read_encoder_columns", "interpolate_runs"]
 
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180, "rev": 2 * math.pi}
@@ -231,10 +233,7 @@ def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=N
     if samples_per_mesh is None:
         spm = max(4, int(round(len(iv) / n_mesh_f)))
     else:
-        if isinstance(samples_per_mesh, bool) or int(samples_per_mesh) != samples_per_mesh \
-                or samples_per_mesh < 2:
-            raise ValueError(f"samples_per_mesh must be an integer >= 2, got {samples_per_mesh!r}")
-        spm = int(samples_per_mesh)
+        spm = _validate.count("samples_per_mesh", samples_per_mesh, 2)
     m_first = math.ceil((pv[0] - phi_ref) / (2 * math.pi) - 1e-9)
     count = int(math.floor(((pv[-1] - phi_ref) / (2 * math.pi) - m_first) * spm + 1e-9)) + 1
     if count < 2 * spm:

@@ -364,6 +364,13 @@ class Fit:
     wall_s: float
     notes: tuple
 
+    @property
+    def gauge_field(self) -> str | None:
+        """The field whose sum was fixed to zero (``"delta_g"`` or ``"delta_p"``), or None."""
+        if not self.gauge:
+            return None
+        return "delta_p" if self.gauge.startswith("sum of delta_p") else "delta_g"
+
     def value(self, field):
         """The fitted value(s) of a free ``field`` as a numpy array (SI)."""
         return self._rows(field)["value"].to_numpy()
@@ -838,8 +845,9 @@ def fit(record: TERecord, template: GearPair,
     table = _table(prob, free, values, se)
     si = _si(prob, th)
     fitted = lay.template.replace(**{f: np.asarray(si[f]) for f in free})
-    model_vals = _model_on_record(record, lay, prob, th, st)
-    cont, lost, failed = _segments_at_optimum(prob, th, st, lay, notes)
+    pred = _predict_jit(prob, th, st)  # the optimum's integration, once for both
+    model_vals = _model_on_record(record, lay, prob, pred[0])
+    cont, lost, failed = _segments_at_optimum(prob, st, pred, lay, notes)
     b0 = float(prob.scales["b"])
     return Fit(pair=fitted, table=table, covariance=cov, loss_history=np.asarray(history),
                t=record.t, record=record.values, model=model_vals,
@@ -1140,11 +1148,11 @@ def _table(prob, free, values, se):
                         index=pd.Index(names, name="parameter"))
 
 
-def _model_on_record(record, lay, prob, th, st):
-    """The fitted model [m] on the record's samples (NaN outside the whole meshes used;
-    computed at missing samples too)."""
+def _model_on_record(record, lay, prob, out):
+    """The fitted model [m] on the record's samples from the prediction ``out`` (units of
+    b0; NaN outside the whole meshes used; computed at missing samples too)."""
     b0 = float(prob.scales["b"])
-    out_b0 = np.asarray(_predict_jit(prob, th, st)[0]).reshape(-1)[:lay.n_samples]
+    out_b0 = np.asarray(out).reshape(-1)[:lay.n_samples]
     body = out_b0 * b0
     if record.quantity == "te" and not lay.te_model:
         body = body + np.tile(np.asarray(lay.m0.te(lay.h * np.arange(lay.spm))), lay.n_whole) * b0
@@ -1153,11 +1161,12 @@ def _model_on_record(record, lay, prob, th, st):
     return model_vals
 
 
-def _segments_at_optimum(prob, th, st, lay, notes):
+def _segments_at_optimum(prob, st, pred, lay, notes):
     """(continuity defects [m] at the segment joins, fraction of samples out of forward
-    contact, the segments that failed to integrate) at the optimum."""
+    contact, the segments that failed to integrate) at the optimum, from its prediction
+    ``pred`` (`_predict`'s output) and start states ``st``."""
     b0 = float(prob.scales["b"])
-    _, R, bad, y_end = _predict_jit(prob, th, st)
+    _, R, bad, y_end = pred
     starts = np.nonzero(np.asarray(prob.reset).reshape(-1))[0]
     ye = np.asarray(y_end).reshape(-1, 2)
     sf = np.asarray(st).reshape(-1, 2)

@@ -219,10 +219,9 @@ class TERecord:
         mesh start at or after t[0] and stay inside the record. Interpolation smooths the
         noise a little and cannot restore content above the original Nyquist frequency;
         missing samples stay missing (no interpolation across a dropout)."""
-        if isinstance(samples_per_mesh, bool) or int(samples_per_mesh) != samples_per_mesh \
-                or samples_per_mesh < 2:
-            raise ValueError(f"samples_per_mesh must be an integer >= 2, got {samples_per_mesh!r}")
-        n = int(samples_per_mesh)
+        from .._core import validate as _validate
+
+        n = _validate.count("samples_per_mesh", samples_per_mesh, 2)
         T = self.mesh_period
         k0 = math.ceil(self.t[0] / T - 1e-9)
         h = T / n

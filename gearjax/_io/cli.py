@@ -385,8 +385,10 @@ def _diagnose_cmd(args) -> int:
     path = Path(args.record)
     if not path.exists():
         raise ValueError(f"RECORD {args.record!r}: no such file")
-    first = _first_mesh(args.first_mesh)
-    if _is_encoder_file(path):
+    encoders = _is_encoder_file(path)
+    # --first-mesh not given: 0 for a TE record, the tachos' for an encoder record
+    first = _first_mesh(args.first_mesh) if args.first_mesh is not None else (None if encoders else 0)
+    if encoders:
         radii = args.base_radii
         if radii is None:
             if base.pair.geometry is None:
@@ -395,7 +397,7 @@ def _diagnose_cmd(args) -> int:
             radii = gj.GearGeometry.from_json(base.pair.geometry).base_radius
         kw = {} if args.samples_per_mesh is None else {"samples_per_mesh": args.samples_per_mesh}
         record = gj.load_encoders(path, base_radii=radii, teeth=(base.pair.Zp, base.pair.Zg),
-                                  first_mesh=first if args.first_mesh != "0" else None, **kw)
+                                  first_mesh=first, **kw)
         for n in record.notes:
             print(f"record: {n}")
     else:
@@ -880,9 +882,9 @@ def _diagnose_parser(sub):
                    help="mesh frequency of a TE record [rad/s] (default: the baseline's)")
     d.add_argument("--quantity", choices=("dte", "te"), default=None)
     d.add_argument("--unit", choices=("m", "um"), default=None)
-    d.add_argument("--first-mesh", dest="first_mesh", default="0",
-                   help="mesh index at t = 0 of a TE record, or 'none' (default 0); encoder "
-                   "records take it from their tachos")
+    d.add_argument("--first-mesh", dest="first_mesh", default=None,
+                   help="mesh index at t = 0, or 'none' (default: 0 for a TE record, the "
+                   "tachos' for an encoder record)")
     d.add_argument("--base-radii", dest="base_radii", nargs=2, type=float, default=None,
                    metavar=("R_BP", "R_BG"), help="base radii [m] for an encoder record "
                    "(default: the baseline pair's geometry)")
