@@ -168,6 +168,41 @@ def test_basin_fractions_slice_and_tracking_find_the_one_attractor():
         gj.basins(S, x=(-1.0, 1.0, 5), v=(-1.0, 1.0, 4), plane=(1, 1))
 
 
+def _forced_chain(**kw):
+    """The chain as a `gj.ForcedSystem`: y' = A y + b cos(Ω t), the same A, b and Ω."""
+    A, b = S.matrices()
+    return gj.ForcedSystem(lambda t, y, a: A @ y + b * jnp.cos(S.Omega * t), S.step_time,
+                           None, steps_per_period=64, name="chain", **kw)
+
+
+def test_forced_system_takes_its_dimension_from_the_field():
+    # issue 34: without dim=, a 4-d field was taken for 2-d and basin_fractions answered
+    # "ics must be an array of initial states (B, 2)"
+    fs = _forced_chain()
+    assert fs.dim == 4 and fs.describe()["state_dim"] == 4
+    fr = gj.basin_fractions(fs, ICS, max_meshes=600)
+    assert fr.sizes["attractor"] == 1 and float(fr["fraction"][0]) == 1.0
+    np.testing.assert_allclose(fr["points"].values[0, 0], _steady(1.0), atol=1e-8)
+    mo = gj.classify(fs, ICS[0], n_transient=400, n_keep=16)
+    assert mo.label == "P-1"
+    np.testing.assert_allclose(np.asarray(mo.points)[-1], _steady(1.0), atol=1e-9)
+    with pytest.raises(ValueError, match=r"y0 must be a state of ForcedSystem \(dimension 4\)"):
+        gj.classify(fs, np.zeros(2))
+    # dim= overrides and is checked against the field
+    assert _forced_chain(dim=4).dim == 4
+    with pytest.raises(ValueError, match=r"dim=2 does not fit the field: for a state y of "
+                                         r"shape \(2,\) field\(t, y, args\) raises TypeError"):
+        _forced_chain(dim=2)
+    with pytest.raises(ValueError, match=r"dim must be None \(inferred from the field\) or an "
+                                         r"integer >= 1, got 0"):
+        _forced_chain(dim=0)
+    # a field of any length (elementwise) keeps any dimension; one of none is refused
+    assert gj.ForcedSystem(lambda t, y, a: -y + jnp.cos(t), 1.0).dim is None
+    with pytest.raises(ValueError, match=r"field: the state dimension cannot be inferred.*"
+                                         r"give dim="):
+        gj.ForcedSystem(lambda t, y, a: jnp.outer(y, y), 1.0)
+
+
 def _imports(root):
     """{module: the package's modules it imports (at any depth of its code)}, dotted names
     relative to the package, from the modules' own import statements."""

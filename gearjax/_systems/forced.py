@@ -22,6 +22,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jax import lax
 
@@ -34,6 +35,67 @@ __all__ = ["ForcedSystem"]
 # the adaptive solve stops short of the switching surface, so none of its stages samples
 # the field's other side (whose Jacobian differs); see docs/stability.md.
 _NUDGE = 1e-9
+
+
+#: the state lengths tried when the dimension is inferred from the field
+_PROBE_DIMS = range(1, 17)
+
+
+def _probe(field, args, d):
+    """The shape of ``field(t, y, args)`` for a state y of length d (abstract evaluation:
+    nothing is computed), or the exception it raised."""
+    f = jnp.result_type(float)
+    try:
+        out = jax.eval_shape(lambda t, y: field(t, y, args), jax.ShapeDtypeStruct((), f),
+                             jax.ShapeDtypeStruct((d,), f))
+        return tuple(getattr(out, "shape", ()))
+    except Exception as e:  # noqa: BLE001 (a field that refuses this length)
+        return e
+
+
+def _field_dim(field, args, dim):
+    """The state dimension of ``field``: ``dim`` checked against the field's output, or,
+    for ``dim=None``, inferred: the length n of dy/dt for a state of length 2 where a state
+    of length n gives dy/dt of length n (2 and 3 both do: None, a field of any length);
+    failing that, the state lengths 1–16 whose dy/dt has the state's shape (one: that
+    length; several: None; none: refused)."""
+    if dim is not None:
+        if isinstance(dim, bool) or not isinstance(dim, (int, float, np.integer)) \
+                or int(dim) != dim or dim < 1:
+            raise ValueError(f"dim must be None (inferred from the field) or an integer >= 1, "
+                             f"got {dim!r}")
+        got = _probe(field, args, int(dim))
+        if got != (int(dim),):
+            what = (f"raises {type(got).__name__}: {str(got)[:120]}" if isinstance(got, Exception)
+                    else f"returns dy/dt of shape {got}")
+            raise ValueError(f"dim={int(dim)} does not fit the field: for a state y of shape "
+                             f"({int(dim)},) field(t, y, args) {what}; give the field's state "
+                             "dimension, or leave dim out to infer it")
+        return int(dim)
+    got = _probe(field, args, 2)  # the common case first: two probes
+    if got == (2,):
+        return None if _probe(field, args, 3) == (3,) else 2
+    if isinstance(got, tuple) and len(got) == 1 and got[0] >= 1 \
+            and _probe(field, args, got[0]) == got:
+        return got[0]  # a state of length 2 gives dy/dt of length n, and n gives n
+    fits, seen = [], {}
+    for d in _PROBE_DIMS:
+        seen[d] = _probe(field, args, d)
+        if seen[d] == (d,):
+            fits.append(d)
+    if len(fits) == 1:
+        return fits[0]
+    if fits:  # a field that maps states of any length (elementwise): any dimension
+        return None
+    shapes = sorted({g for g in seen.values() if not isinstance(g, Exception)})
+    two = seen[2]
+    two = f"raised {type(two).__name__}: {str(two)[:120]}" if isinstance(two, Exception) \
+        else f"returned shape {two}"
+    raise ValueError(
+        "field: the state dimension cannot be inferred: for no state length d from "
+        f"{_PROBE_DIMS[0]} to {_PROBE_DIMS[-1]} does field(t, y (d,), args) return dy/dt of "
+        f"shape (d,) (shapes returned: {shapes}; for d = 2 it {two}); give dim= (the state "
+        "dimension)")
 
 
 class ForcedSystem(AbstractSystem):
@@ -51,7 +113,12 @@ class ForcedSystem(AbstractSystem):
     - ``steps_per_period``: ``None`` (default, adaptive) or N fixed Dopri8 steps per
       period (smooth fields only).
     - ``name``: for reports.
-    - ``dim``: the state dimension, or ``None`` (default: any, taken from the states).
+    - ``dim``: the state dimension. By default it is inferred from the field: the state
+      lengths d (1 to 16) for which ``field(t, y (d,), args)`` returns dy/dt of shape (d,)
+      (`jax.eval_shape`, nothing is computed); one such d is the dimension, several (a
+      field that maps any length, as an elementwise one) leave it ``None`` (any, taken
+      from the states), none is refused (give ``dim=``). A ``dim`` given overrides the
+      inference and is checked against the field.
 
     Its parameters (for bifurcation diagrams, sweeps, tracking, continuation) are the keys
     of ``args`` when it is a dict.
@@ -108,9 +175,7 @@ class ForcedSystem(AbstractSystem):
                                  "drop switches or use the adaptive default (None)")
             steps_per_period = int(steps_per_period)
         self.steps_per_period = steps_per_period
-        if dim is not None and (isinstance(dim, bool) or int(dim) != dim or dim < 1):
-            raise ValueError(f"dim must be None (any) or an integer >= 1, got {dim!r}")
-        self.dim = None if dim is None else int(dim)
+        self.dim = _field_dim(field, args, dim)
 
     @property
     def step_time(self):
@@ -310,8 +375,6 @@ def auto_fixed_step(system, states, tol: float | None = 1e-9, periods: int = 4,
     if system.switches:
         return system, (f"adaptive (Dopri8, rtol {system.rtol:g}, events): {len(system.switches)} "
                         "switching surface(s), which a fixed step would cross")
-    import numpy as np
-
     given = np.asarray(states, float).reshape(-1, np.shape(states)[-1])
     given = given[np.all(np.isfinite(given), axis=1)]
     if not len(given):
