@@ -112,6 +112,62 @@ def _signal(source, pair, r, b):
     return x, mesh0, spm, int(r), float(b), wnT, what
 
 
+def _section(x, spm, coordinates, phase, delay, wnT):
+    """The per-mesh section (M, 2) of the signal x (M, spm): x̄ at ``phase`` and, as the
+    second coordinate, x̄ ``delay`` of a mesh later or the velocity x̄' (per unit τ)."""
+    flat = x.reshape(-1)
+    j0 = int(round(phase * spm)) % spm
+    idx = np.arange(len(x)) * spm + j0
+    if coordinates == "delay":
+        jd = int(round(delay * spm))
+        if jd < 1:
+            raise ValueError(f"delay {delay!r} is less than one sample ({1 / spm:.3g} of a mesh)")
+        second = np.where(idx + jd < len(flat), flat[np.minimum(idx + jd, len(flat) - 1)], np.nan)
+    else:
+        if wnT is None:
+            raise ValueError("coordinates='velocity' needs pair= (for ω_n: the velocity per "
+                             "unit τ)")
+        h = wnT / spm
+        offs = np.arange(-2, 3)
+        V = np.polynomial.polynomial.polyvander(offs * h, 2)
+        pinv = np.linalg.pinv(V)[1]  # the slope at the centre
+        ii = idx[:, None] + offs[None, :]
+        inside = (ii >= 0) & (ii < len(flat))
+        vals = np.where(inside, flat[np.clip(ii, 0, len(flat) - 1)], np.nan)
+        second = vals @ pinv
+    return np.stack([flat[idx], second], axis=1)
+
+
+def _period_misfits(x, r, max_period):
+    """rms(x_{k+p} − x_k) over whole mesh waveforms for p = n r, n = 1 … n_max."""
+    M = len(x)
+    n_max = M // (2 * r)
+    if max_period is not None:
+        n_max = min(n_max, int(max_period))
+    if n_max < 1:
+        raise ValueError(f"the record has {M} meshes; a period test of r = {r} needs at least "
+                         f"{2 * r} (two combination cycles)")
+    rms = []
+    for n in range(1, n_max + 1):
+        p = n * r
+        dd = x[p:] - x[:-p]
+        rms.append(float(np.sqrt(np.nanmean(dd * dd))))
+    return np.asarray(rms)
+
+
+def _noise_level(x, rms, noise, b_m):
+    """The noise in units of b: ``noise`` [m] when given, else the smaller of the robust
+    second-difference estimate and the best period's misfit / √2."""
+    if noise is not None:
+        if not (isinstance(noise, (int, float)) and noise >= 0):
+            raise ValueError(f"noise must be a standard deviation >= 0 (m), got {noise!r}")
+        return float(noise) / b_m
+    d2 = np.diff(x.reshape(-1), 2)
+    d2 = d2[np.isfinite(d2)]
+    sigma2 = float(np.median(np.abs(d2)) / 0.6745 / math.sqrt(6)) if len(d2) else 0.0
+    return min(sigma2, float(np.nanmin(rms)) / math.sqrt(2))
+
+
 def signature(source, *, pair=None, r: int | None = None, b: float | None = None,
               coordinates: str = "delay", phase: float = 0.0, delay: float = 0.25,
               n_transient: int = 0, max_period: int | None = None, cluster_tol: float = 0.1,
@@ -154,75 +210,30 @@ def signature(source, *, pair=None, r: int | None = None, b: float | None = None
     if nt < 0 or nt >= len(x) - 2:
         raise ValueError(f"n_transient must be in [0, {len(x) - 2}) meshes, got {n_transient!r}")
     x, mesh0 = x[nt:], mesh0 + nt
-    M = len(x)
-    flat = x.reshape(-1)
-    j0 = int(round(phase * spm)) % spm
-    idx = np.arange(M) * spm + j0
-    if coordinates == "delay":
-        jd = int(round(delay * spm))
-        if jd < 1:
-            raise ValueError(f"delay {delay!r} is less than one sample ({1 / spm:.3g} of a mesh)")
-        second = np.where(idx + jd < len(flat), flat[np.minimum(idx + jd, len(flat) - 1)], np.nan)
-    else:
-        if wnT is None:
-            raise ValueError("coordinates='velocity' needs pair= (for ω_n: the velocity per "
-                             "unit τ)")
-        h = wnT / spm
-        offs = np.arange(-2, 3)
-        V = np.polynomial.polynomial.polyvander(offs * h, 2)
-        pinv = np.linalg.pinv(V)[1]  # the slope at the centre
-        ii = idx[:, None] + offs[None, :]
-        inside = (ii >= 0) & (ii < len(flat))
-        vals = np.where(inside, flat[np.clip(ii, 0, len(flat) - 1)], np.nan)
-        second = vals @ pinv
-    points = np.stack([flat[idx], second], axis=1)
-    # -- the noise and the period ---------------------------------------------------------
-    d2 = np.diff(flat, 2)
-    d2 = d2[np.isfinite(d2)]
-    sigma2 = float(np.median(np.abs(d2)) / 0.6745 / math.sqrt(6)) if len(d2) else 0.0
-    n_max = M // (2 * r)
-    if max_period is not None:
-        n_max = min(n_max, int(max_period))
-    if n_max < 1:
-        raise ValueError(f"the record has {M} meshes; a period test of r = {r} needs at least "
-                         f"{2 * r} (two combination cycles)")
-    rms = []
-    for n in range(1, n_max + 1):
-        p = n * r
-        dd = x[p:] - x[:-p]
-        rms.append(float(np.sqrt(np.nanmean(dd * dd))))
-    rms = np.asarray(rms)
-    if noise is None:
-        sig = min(sigma2, float(np.nanmin(rms)) / math.sqrt(2))
-    else:
-        if not (isinstance(noise, (int, float)) and noise >= 0):
-            raise ValueError(f"noise must be a standard deviation >= 0 (m), got {noise!r}")
-        sig = float(noise) / b_m
+    points = _section(x, spm, coordinates, phase, delay, wnT)
+    rms = _period_misfits(x, r, max_period)
+    sig = _noise_level(x, rms, noise, b_m)
     ok_pts = np.all(np.isfinite(points), axis=1)
     scale = max(float(np.max(np.ptp(points[ok_pts], axis=0))) if ok_pts.any() else 0.0, 1.0)
-    limit = threshold * math.sqrt(2) * sig + 1e-6 * scale
-    hit = np.nonzero(rms <= limit)[0]
+    hit = np.nonzero(rms <= threshold * math.sqrt(2) * sig + 1e-6 * scale)[0]
     ratio = rms / max(math.sqrt(2) * sig, 1e-300)
+    common = dict(r=r, points=points, first_mesh=mesh0, noise=sig, coordinates=coordinates,
+                  phase=float(phase), delay=float(delay), source=what)
     if len(hit) == 0:
-        return Signature(label="aperiodic", micro_period=0, macro_period=0, r=r, n_clusters=0,
-                         cluster_sizes=(), points=points, orbit=None, cluster_id=None,
-                         first_mesh=mesh0, noise=sig, residual=float(np.min(ratio)),
-                         coordinates=coordinates, phase=float(phase), delay=float(delay),
-                         source=what)
+        return Signature(label="aperiodic", micro_period=0, macro_period=0, n_clusters=0,
+                         cluster_sizes=(), orbit=None, cluster_id=None,
+                         residual=float(np.min(ratio)), **common)
     n = int(hit[0]) + 1
     p = n * r
-    reps = M // p
+    reps = len(x) // p
     orbit = np.nanmean(points[:reps * p].reshape(reps, p, 2), axis=0)
     if np.any(~np.isfinite(orbit)):
         raise ValueError("signature: some section points of the period are missing in every "
                          "repeat (dropouts); use a longer record")
     ids, count, sizes, _ = _clusters(orbit[None], np.array([cluster_tol * scale]))
-    label = f"{'P' if r == 1 else 'N'}-{n}"
-    return Signature(label=label, micro_period=p, macro_period=n, r=r, n_clusters=int(count[0]),
-                     cluster_sizes=tuple(int(s) for s in sizes[0] if s > 0), points=points,
-                     orbit=orbit, cluster_id=ids[0], first_mesh=mesh0, noise=sig,
-                     residual=float(ratio[n - 1]), coordinates=coordinates, phase=float(phase),
-                     delay=float(delay), source=what)
+    return Signature(label=f"{'P' if r == 1 else 'N'}-{n}", micro_period=p, macro_period=n,
+                     n_clusters=int(count[0]), cluster_sizes=tuple(int(s) for s in sizes[0] if s > 0),
+                     orbit=orbit, cluster_id=ids[0], residual=float(ratio[n - 1]), **common)
 
 
 # ---------------------------------------------------------------------------------------
@@ -396,6 +407,89 @@ def _norm_sf2(z):
     return np.array([math.erfc(abs(v) / math.sqrt(2)) if np.isfinite(v) else 1.0 for v in z])
 
 
+def _both_fits(record, baseline, template, free, opts, notes):
+    """(the baseline fit, the current fit): records are fitted, fits used as they are."""
+    from .._core.gearpair import GearPair
+    from .._identification.fit import Fit, fit
+    from .._identification.record import TERecord
+
+    if isinstance(baseline, TERecord):
+        if not isinstance(template, GearPair):
+            raise ValueError("baseline is a record: give template= (a gj.GearPair) to fit it")
+        base = fit(baseline, template, free=free or ("stiffness_harmonics", "stiffness_phases",
+                                                     "delta_p", "delta_g"), **opts)
+        notes.append("baseline fitted from its record")
+    elif isinstance(baseline, Fit):
+        base = baseline
+    else:
+        raise TypeError(f"baseline must be a gj.Fit (or gj.Fit.load(dir)) or a gj.TERecord, got "
+                        f"{type(baseline).__name__}")
+    _check_same_pair(record, base.pair)
+    if isinstance(record, TERecord):
+        cur = fit(record, base.pair, free=free or base.free, gauge=base.gauge_field or "delta_g",
+                  **opts)
+    elif isinstance(record, Fit):
+        cur = record
+    else:
+        raise TypeError(f"record must be a gj.TERecord or a gj.Fit, got {type(record).__name__}")
+    if not cur.converged:
+        notes.append("the current fit did not converge: its standard errors may be optimistic")
+    w_b, w_c = base.pair.omega_m, cur.pair.omega_m
+    if abs(w_c / w_b - 1) > 0.05:
+        notes.append(f"the records run at different speeds (mesh frequency {w_b:.5g} and "
+                     f"{w_c:.5g} rad/s): speed-dependent fields may differ for that reason")
+    return base, cur
+
+
+def _shared_changes(base, cur, variance_factors):
+    """(the names both fits share, their fields, their rows in the baseline's table, baseline
+    and current values, the raw changes (phases on the circle), their covariance C_b + C_c,
+    each scaled by its fit's variance factor)."""
+    names = [n for n in base.table.index if n in set(cur.table.index)]
+    if not names:
+        raise ValueError(f"the fits share no parameter: baseline free {list(base.free)}, current "
+                         f"free {list(cur.free)}")
+    ib = [list(base.table.index).index(n) for n in names]
+    ic = [list(cur.table.index).index(n) for n in names]
+    vb = base.table["value"].to_numpy()[ib]
+    vc = cur.table["value"].to_numpy()[ic]
+    fb, fc = variance_factors
+    C = fb * np.asarray(base.covariance)[np.ix_(ib, ib)] + fc * np.asarray(cur.covariance)[np.ix_(ic, ic)]
+    field = np.array([n.split("[")[0] for n in names])
+    d = vc - vb
+    phase = np.isin(field, ["stiffness_phases", "te_phases", "force_phases"])
+    d[phase] = (d[phase] + math.pi) % (2 * math.pi) - math.pi
+    return names, field, ib, vb, vc, d, C
+
+
+def _tooth_changes(d, C, field, test):
+    """(changes, standard errors, the test's (z, p, p_adjusted, flagged), the reference teeth
+    per gear): each gear's tooth changes measured against the mean change of its unflagged
+    teeth, starting from the median and iterated until the flagged set is stable."""
+    groups = {f: np.flatnonzero(field == f) for f in ("delta_p", "delta_g") if np.any(field == f)}
+    # first pass: each gear's median change is its zero (robust to a few changed teeth)
+    change = d.copy()
+    for g in groups.values():
+        change[g] = d[g] - np.median(d[g])
+    *_, flagged = test(change, np.sqrt(np.maximum(np.diag(C), 0.0)))
+    reference = {}
+    for _ in range(20):
+        A = np.eye(len(d))
+        for f, g in groups.items():
+            ref = g[~flagged[g]]
+            if len(ref) < max(2, len(g) // 2):
+                ref = g  # most teeth changed: measure against them all (noted by diagnose)
+            A[np.ix_(g, g)] -= np.isin(g, ref)[None, :] / len(ref)
+            reference[f] = ref - g[0]
+        change = A @ d
+        se = np.sqrt(np.maximum(np.diag(A @ C @ A.T), 0.0))
+        result = test(change, se)
+        if np.array_equal(result[-1], flagged):
+            break
+        flagged = result[-1]
+    return change, se, result, reference, groups
+
+
 def diagnose(record, baseline, *, template=None, free=None, alpha: float = 0.01,
              correction: str = "holm", fit_options: dict | None = None) -> Diagnosis:
     """What changed since the healthy baseline, and is it significant.
@@ -425,102 +519,40 @@ def diagnose(record, baseline, *, template=None, free=None, alpha: float = 0.01,
     """
     import pandas as pd
 
-    from .._core.gearpair import GearPair
-    from .._identification.fit import Fit, fit
-    from .._identification.record import TERecord
-
     if not (isinstance(alpha, (int, float)) and 0 < alpha < 1):
         raise ValueError(f"alpha must be a false-alarm rate in (0, 1), got {alpha!r}")
     if correction not in ("holm", "bonferroni"):
         raise ValueError(f"correction must be 'holm' or 'bonferroni', got {correction!r}")
-    opts = dict(fit_options or {})
     notes = []
-    if isinstance(baseline, TERecord):
-        if not isinstance(template, GearPair):
-            raise ValueError("baseline is a record: give template= (a gj.GearPair) to fit it")
-        base = fit(baseline, template, free=free or ("stiffness_harmonics", "stiffness_phases",
-                                                     "delta_p", "delta_g"), **opts)
-        notes.append("baseline fitted from its record")
-    elif isinstance(baseline, Fit):
-        base = baseline
-    else:
-        raise TypeError(f"baseline must be a gj.Fit (or gj.Fit.load(dir)) or a gj.TERecord, got "
-                        f"{type(baseline).__name__}")
-    _check_same_pair(record, base.pair)
-    if isinstance(record, TERecord):
-        cur = fit(record, base.pair, free=free or base.free, gauge=base.gauge_field or "delta_g",
-                  **opts)
-    elif isinstance(record, Fit):
-        cur = record
-    else:
-        raise TypeError(f"record must be a gj.TERecord or a gj.Fit, got {type(record).__name__}")
-    if not cur.converged:
-        notes.append("the current fit did not converge: its standard errors may be optimistic")
-    w_b, w_c = base.pair.omega_m, cur.pair.omega_m
-    if abs(w_c / w_b - 1) > 0.05:
-        notes.append(f"the records run at different speeds (mesh frequency {w_b:.5g} and "
-                     f"{w_c:.5g} rad/s): speed-dependent fields may differ for that reason")
+    base, cur = _both_fits(record, baseline, template, free, dict(fit_options or {}), notes)
     fb, fc = _variance_factor(base), _variance_factor(cur)
-    names = [n for n in base.table.index if n in set(cur.table.index)]
-    if not names:
-        raise ValueError(f"the fits share no parameter: baseline free {list(base.free)}, current "
-                         f"free {list(cur.free)}")
-    ib = [list(base.table.index).index(n) for n in names]
-    ic = [list(cur.table.index).index(n) for n in names]
-    vb = base.table["value"].to_numpy()[ib]
-    vc = cur.table["value"].to_numpy()[ic]
-    C = fb * np.asarray(base.covariance)[np.ix_(ib, ib)] + fc * np.asarray(cur.covariance)[np.ix_(ic, ic)]
-    field = np.array([n.split("[")[0] for n in names])
-    d = vc - vb
-    phase = np.isin(field, ["stiffness_phases", "te_phases", "force_phases"])
-    d[phase] = (d[phase] + math.pi) % (2 * math.pi) - math.pi
+    names, field, ib, vb, vc, d, C = _shared_changes(base, cur, (fb, fc))
     bad = ~np.isfinite(np.diag(C))
     if np.any(bad):
         notes.append(f"{int(bad.sum())} parameters are not identifiable in a fit (infinite "
                      "standard error): never flagged")
-    Cf = np.where(np.isfinite(C), C, 0.0)
-    groups = {f: np.flatnonzero(field == f) for f in ("delta_p", "delta_g") if np.any(field == f)}
+
     def test(change, se):
         z = np.where(bad | (se == 0), 0.0, change / np.where(se > 0, se, 1.0))
         p = _norm_sf2(z)
         p_adj = _holm(p, correction)
         return z, p, p_adj, (p_adj <= alpha) & ~bad
 
-    # first pass: each gear's median change is its zero (robust to a few changed teeth)
-    change = d.copy()
-    for g in groups.values():
-        change[g] = d[g] - np.median(d[g])
-    z, p, p_adj, flagged = test(change, np.sqrt(np.maximum(np.diag(Cf), 0.0)))
-    reference = {}
-    for _ in range(20):
-        A = np.eye(len(names))
-        for f, g in groups.items():
-            ref = g[~flagged[g]]
-            if len(ref) < max(2, len(g) // 2):
-                ref = g  # most teeth changed: measure against them all (noted below)
-            A[np.ix_(g, g)] -= np.isin(g, ref)[None, :] / len(ref)
-            reference[f] = ref - g[0]
-        change = A @ d
-        se = np.sqrt(np.maximum(np.diag(A @ Cf @ A.T), 0.0))
-        z, p, p_adj, new = test(change, se)
-        if np.array_equal(new, flagged):
-            break
-        flagged = new
+    change, se, (z, p, p_adj, flagged), reference, groups = _tooth_changes(
+        d, np.where(np.isfinite(C), C, 0.0), field, test)
     for f, g in groups.items():
         if len(reference[f]) == len(g) and np.any(flagged[g]):
             notes.append(f"{_PART[f]}s: more than half changed, so their changes are measured "
                          "against the mean of all of them")
-    part = [_PART.get(f, f) for f in field]
     index = [int(n.split("[")[1].rstrip("]")) if "[" in n else 0 for n in names]
-    units = base.table["unit"].to_numpy()[ib]
-    table = pd.DataFrame({"part": part, "index": index, "baseline": vb, "current": vc,
-                          "change": change, "se": se, "z": z, "p": p, "p_adjusted": p_adj,
-                          "significant": flagged, "unit": units},
+    table = pd.DataFrame({"part": [_PART.get(f, f) for f in field], "index": index,
+                          "baseline": vb, "current": vc, "change": change, "se": se, "z": z,
+                          "p": p, "p_adjusted": p_adj, "significant": flagged,
+                          "unit": base.table["unit"].to_numpy()[ib]},
                          index=pd.Index(names, name="parameter"))
-    sentence = _sentence(table, alpha, correction)
-    return Diagnosis(table=table, sentence=sentence, alpha=float(alpha), correction=correction,
-                     variance_factor=(fb, fc), reference=reference, baseline=base, current=cur,
-                     notes=tuple(notes))
+    return Diagnosis(table=table, sentence=_sentence(table, alpha, correction), alpha=float(alpha),
+                     correction=correction, variance_factor=(fb, fc), reference=reference,
+                     baseline=base, current=cur, notes=tuple(notes))
 
 
 def _fmt(value, se, unit):

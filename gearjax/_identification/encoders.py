@@ -142,21 +142,10 @@ def _tacho_angles(name, shaft, pulses, t, th, Z):
     return p[inside], ang
 
 
-def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=None,
-                unit: str = "rad", samples_per_mesh: int | None = None,
-                detrend: str | None = "linear", first_mesh: int | None = None,
-                ratio_tol: float = 1e-3) -> dict:
-    """The keyword arguments of a `TERecord` (``quantity="te"``, on the mesh angle) from two
-    shaft encoders: every step and check of `TERecord.from_encoders`, which documents the
-    arguments and makes the record."""
-    Zp, Zg = _teeth(teeth)
-    Rp, Rg = _radii(base_radii, (Zp, Zg), ratio_tol)
-    if unit not in _ANGLE_UNITS:
-        raise ValueError(f"unit must be one of {sorted(_ANGLE_UNITS)}, got {unit!r}")
-    if detrend not in ("linear", "mean", None):
-        raise ValueError(f"detrend must be 'linear', 'mean' or None, got {detrend!r}")
-    sc = _ANGLE_UNITS[unit]
-    t = _times("t", t)
+def _encoder_angles(t, theta_p, theta_g, sc, unit, teeth, ratio_tol, notes):
+    """(θ_p, θ_g in rad, each counted in its own rotation sense; the samples with both
+    angles); checks shapes, dropouts, monotony and the ratio of the turns to the teeth."""
+    Zp, Zg = teeth
     ths = []
     for name, th in (("theta_p", theta_p), ("theta_g", theta_g)):
         th = np.asarray(th, dtype=float)
@@ -172,7 +161,6 @@ def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=N
     if valid.sum() < 8:
         raise ValueError(f"the encoders have {int(valid.sum())} samples with both angles; at "
                          "least 8 are needed")
-    notes = []
     signs = [_monotonic(n, th, valid, sc, unit) for n, th in (("theta_p", thp), ("theta_g", thg))]
     for n, s in zip(("theta_p", "theta_g"), signs):
         if s < 0:
@@ -187,51 +175,58 @@ def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=N
                          f"{span_g / span_p:.6g}; teeth {Zp}/{Zg} give {Zp / Zg:.6g} "
                          f"({100 * rel:+.3g} %, allowed ±{100 * ratio_tol:.3g} %): wrong teeth "
                          "or an encoder's scale (lines per revolution, unit)")
-    te = Rp * thp - Rg * thg
-    phi = Zp * thp
-    # -- the mesh phase's zero and the mesh index --------------------------------------
-    k_ref = None  # mesh index of the mesh starting at phi_ref, when both tachos are given
-    if tacho is not None:
-        _, ang = _tacho_angles("tacho", "pinion", tacho, t, np.where(valid, thp, np.nan), Zp)
-        revs = np.round((ang - ang[0]) / (2 * math.pi))
-        jitter = ang - ang[0] - 2 * math.pi * revs  # within half a tooth (_tacho_angles)
-        phi_ref = Zp * (ang[0] + np.mean(jitter))
-        notes.append(f"tacho: {len(ang)} pinion pulses (the start of pinion tooth 0's mesh); "
-                     f"mesh phase zero at their mean angle, jitter {np.std(Zp * jitter):.3g} rad "
-                     "of mesh phase rms")
-    else:
-        phi_ref = phi[iv[0]]
+    return thp, thg, valid
+
+
+def _mesh_phase_zero(tacho, t, thp, phi0, Zp, notes):
+    """The mesh phase φ_ref at which a mesh of pinion tooth 0 starts: from the pinion's tacho
+    pulses (their mean angle), or the first sample's phase when there is no tacho."""
+    if tacho is None:
         notes.append("no tacho: mesh boundaries start at the first sample's pinion angle and the "
                      "teeth are numbered from it; where a mesh starts is then unknown")
-    if tacho_g is not None:
-        if tacho is None:
-            raise ValueError("tacho_g needs the pinion's tacho too (tacho): the gear's pulse is "
-                             "placed against the pinion's mesh starts")
-        pg, _ = _tacho_angles("tacho_g", "gear", tacho_g, t, np.where(valid, thg, np.nan), Zg)
-        phig = Zp * interpolate_runs(t, np.where(valid, thp, np.nan), pg)
-        frac = (phig - phi_ref) / (2 * math.pi)
-        off = frac - np.round(frac)
-        if np.max(np.abs(off)) > 0.25:
-            i = int(np.argmax(np.abs(off)))
-            raise ValueError(f"tacho_g: the gear's pulse {i} falls {off[i]:+.3g} of a mesh from a "
-                             "mesh start of the pinion's tacho; both tachos mark the start of "
-                             f"tooth 0's mesh, so this is inconsistent with the tooth counts "
-                             f"{Zp}/{Zg} (or a tacho's angle)")
-        D = int(np.round(frac[0]))
-        g = math.gcd(Zp, Zg)
-        sol = [Zp * a for a in range(Zg // g) if (Zp * a + D) % Zg == 0]
-        if not sol:
-            raise ValueError(f"tacho_g: the gear's tooth 0 starts meshing {D} meshes after the "
-                             f"pinion's tooth 0; with {Zp}/{Zg} teeth that must be a multiple of "
-                             f"gcd = {g} meshes: the tachos are inconsistent with the tooth counts")
-        k_ref = sol[0]
-        notes.append(f"tacho_g: the gear's tooth 0 meets the pinion {D} meshes after its tooth 0 "
-                     f"(mesh index {k_ref} at the pinion's first pulse)")
-    # -- resampling on the mesh angle ------------------------------------------------------
-    pv = phi[iv]
+        return phi0
+    _, ang = _tacho_angles("tacho", "pinion", tacho, t, thp, Zp)
+    revs = np.round((ang - ang[0]) / (2 * math.pi))
+    jitter = ang - ang[0] - 2 * math.pi * revs  # within half a tooth (_tacho_angles)
+    notes.append(f"tacho: {len(ang)} pinion pulses (the start of pinion tooth 0's mesh); "
+                 f"mesh phase zero at their mean angle, jitter {np.std(Zp * jitter):.3g} rad "
+                 "of mesh phase rms")
+    return Zp * (ang[0] + np.mean(jitter))
+
+
+def _gear_mesh_index(tacho_g, t, thp, thg, phi_ref, teeth, notes):
+    """The mesh index (of the combination cycle) of the mesh starting at φ_ref, from the
+    gear's tacho pulses placed against the pinion's mesh starts."""
+    Zp, Zg = teeth
+    pg, _ = _tacho_angles("tacho_g", "gear", tacho_g, t, thg, Zg)
+    phig = Zp * interpolate_runs(t, thp, pg)
+    frac = (phig - phi_ref) / (2 * math.pi)
+    off = frac - np.round(frac)
+    if np.max(np.abs(off)) > 0.25:
+        i = int(np.argmax(np.abs(off)))
+        raise ValueError(f"tacho_g: the gear's pulse {i} falls {off[i]:+.3g} of a mesh from a "
+                         "mesh start of the pinion's tacho; both tachos mark the start of "
+                         f"tooth 0's mesh, so this is inconsistent with the tooth counts "
+                         f"{Zp}/{Zg} (or a tacho's angle)")
+    D = int(np.round(frac[0]))
+    g = math.gcd(Zp, Zg)
+    sol = [Zp * a for a in range(Zg // g) if (Zp * a + D) % Zg == 0]
+    if not sol:
+        raise ValueError(f"tacho_g: the gear's tooth 0 starts meshing {D} meshes after the "
+                         f"pinion's tooth 0; with {Zp}/{Zg} teeth that must be a multiple of "
+                         f"gcd = {g} meshes: the tachos are inconsistent with the tooth counts")
+    notes.append(f"tacho_g: the gear's tooth 0 meets the pinion {D} meshes after its tooth 0 "
+                 f"(mesh index {sol[0]} at the pinion's first pulse)")
+    return sol[0]
+
+
+def _resample(phi_v, te_v, n_valid, n_samples, phi_ref, samples_per_mesh, notes):
+    """(φ of the new samples, the TE there, samples per mesh, the first whole mesh's index
+    from φ_ref): the TE on a whole number of samples per mesh of the pinion angle."""
+    pv = phi_v[np.isfinite(phi_v)]
     n_mesh_f = (pv[-1] - pv[0]) / (2 * math.pi)
     if samples_per_mesh is None:
-        spm = max(4, int(round(len(iv) / n_mesh_f)))
+        spm = max(4, int(round(n_valid / n_mesh_f)))
     else:
         spm = _validate.count("samples_per_mesh", samples_per_mesh, 2)
     m_first = math.ceil((pv[0] - phi_ref) / (2 * math.pi) - 1e-9)
@@ -240,41 +235,47 @@ def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=N
         raise ValueError(f"the encoders cover {n_mesh_f:.3g} meshes of the pinion angle; a "
                          "record needs at least two whole meshes")
     phi_new = phi_ref + 2 * math.pi * (m_first + np.arange(count) / spm)
-    phi_v = np.where(valid, phi, np.nan)
-    te_new = interpolate_runs(phi_v, np.where(valid, te, np.nan), phi_new)
+    te_new = interpolate_runs(phi_v, te_v, phi_new)
     n_miss = int(np.sum(np.isnan(te_new)))
-    notes.append(f"order tracking: {len(iv)} encoder samples resampled to {spm} per mesh of the "
+    notes.append(f"order tracking: {n_valid} encoder samples resampled to {spm} per mesh of the "
                  f"pinion angle over {count / spm:.6g} meshes (cubic splines, never across a "
                  "dropout)")
-    dropped = int(len(t) - len(iv))
     if n_miss:
         miss = np.isnan(te_new)
         runs = int(np.sum(np.diff(np.concatenate([[0], miss.astype(int)])) == 1))
-        notes.append(f"dropouts: {dropped} samples without both angles and gaps in t; {n_miss} "
-                     f"resampled samples ({100 * n_miss / count:.3g} %) in {runs} stretches are "
-                     "missing (NaN) and carry no weight in a fit")
-    # -- offset and drift ---------------------------------------------------------------
-    ok = np.isfinite(te_new)
+        notes.append(f"dropouts: {n_samples - n_valid} samples without both angles and gaps in "
+                     f"t; {n_miss} resampled samples ({100 * n_miss / count:.3g} %) in {runs} "
+                     "stretches are missing (NaN) and carry no weight in a fit")
+    return phi_new, te_new, spm, m_first
+
+
+def _detrend(te, phi, detrend, Zp, notes):
+    """The TE less its offset (``"mean"``) or its best line in φ (``"linear"``)."""
+    ok = np.isfinite(te)
     if detrend == "linear":
-        A = np.stack([np.ones(ok.sum()), phi_new[ok] - phi_new[0]], axis=1)
-        c, *_ = np.linalg.lstsq(A, te_new[ok], rcond=None)
-        te_new = te_new - c[0] - c[1] * (phi_new - phi_new[0])
+        A = np.stack([np.ones(ok.sum()), phi[ok] - phi[0]], axis=1)
+        c, *_ = np.linalg.lstsq(A, te[ok], rcond=None)
+        te = te - c[0] - c[1] * (phi - phi[0])
         notes.append(f"detrend linear: offset and a drift of {c[1] * 2 * math.pi * Zp * 1e6:+.4g} "
                      "um per pinion revolution removed (an encoder's scale or a slow drift; over a "
                      "record of whole combination cycles the line takes nothing of a periodic "
                      "pattern)")
     elif detrend == "mean":
-        te_new = te_new - np.mean(te_new[ok])
+        te = te - np.mean(te[ok])
         notes.append("detrend mean: the offset removed")
     else:
         notes.append("detrend None: the raw TE, its zero the encoders' zeros")
     notes.append("the TE's absolute zero is unknown (MODEL.md §7): a fit carries the offset in "
                  "the pinion deviations' mean")
-    # -- speed --------------------------------------------------------------------------
-    tv = t[iv]
+    return te
+
+
+def _mesh_speed(t, phi_v, mesh_starts, Zp, notes):
+    """(the mean mesh frequency [rad/s], the per-mesh speed's peak relative deviation)."""
+    ok = np.isfinite(phi_v)
+    pv, tv = phi_v[ok], t[ok]
     w = (pv[-1] - pv[0]) / (tv[-1] - tv[0])
-    t_starts = interpolate_runs(phi_v, t, phi_new[::spm])
-    dts = np.diff(t_starts)
+    dts = np.diff(interpolate_runs(phi_v, t, mesh_starts))
     dts = dts[np.isfinite(dts)]
     if len(dts):
         wk = 2 * math.pi / dts
@@ -285,6 +286,41 @@ def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=N
     notes.append(f"mesh frequency {w:.6g} rad/s mean (pinion {w / Zp * 60 / (2 * math.pi):.5g} "
                  f"rpm), per mesh ±{100 * fluct:.3g} % peak, {100 * rms:.3g} % rms; the record's "
                  "time base is mesh angle / mean frequency, so a fit models the mean speed")
+    return w, fluct
+
+
+def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=None,
+                unit: str = "rad", samples_per_mesh: int | None = None,
+                detrend: str | None = "linear", first_mesh: int | None = None,
+                ratio_tol: float = 1e-3) -> dict:
+    """The keyword arguments of a `TERecord` (``quantity="te"``, on the mesh angle) from two
+    shaft encoders: every step and check of `TERecord.from_encoders`, which documents the
+    arguments and makes the record."""
+    Zp, Zg = _teeth(teeth)
+    Rp, Rg = _radii(base_radii, (Zp, Zg), ratio_tol)
+    if unit not in _ANGLE_UNITS:
+        raise ValueError(f"unit must be one of {sorted(_ANGLE_UNITS)}, got {unit!r}")
+    if detrend not in ("linear", "mean", None):
+        raise ValueError(f"detrend must be 'linear', 'mean' or None, got {detrend!r}")
+    t = _times("t", t)
+    notes = []
+    thp, thg, valid = _encoder_angles(t, theta_p, theta_g, _ANGLE_UNITS[unit], unit, (Zp, Zg),
+                                      ratio_tol, notes)
+    # the angles, TE and mesh phase where both angles are known (NaN elsewhere)
+    thp, thg = np.where(valid, thp, np.nan), np.where(valid, thg, np.nan)
+    te, phi = Rp * thp - Rg * thg, Zp * thp
+    iv = np.flatnonzero(valid)
+    phi_ref = _mesh_phase_zero(tacho, t, thp, phi[iv[0]], Zp, notes)
+    k_ref = None  # mesh index of the mesh starting at phi_ref, when both tachos are given
+    if tacho_g is not None:
+        if tacho is None:
+            raise ValueError("tacho_g needs the pinion's tacho too (tacho): the gear's pulse is "
+                             "placed against the pinion's mesh starts")
+        k_ref = _gear_mesh_index(tacho_g, t, thp, thg, phi_ref, (Zp, Zg), notes)
+    phi_new, te_new, spm, m_first = _resample(phi, te, len(iv), len(t), phi_ref,
+                                              samples_per_mesh, notes)
+    te_new = _detrend(te_new, phi_new, detrend, Zp, notes)
+    w, fluct = _mesh_speed(t, phi, phi_new[::spm], Zp, notes)
     if first_mesh is not None:
         fm = first_mesh
         notes.append(f"first_mesh {first_mesh} given")
