@@ -98,6 +98,8 @@ from ._analyses.diagnostics import shaft_orders as shaft_orders  # noqa: E402
 from ._analyses.diagnostics import spectrum as spectrum  # noqa: E402
 from ._core.engine import Iterates as Iterates  # noqa: E402
 from ._core.engine import Solver as Solver  # noqa: E402
+from ._core.status import Status as Status  # noqa: E402
+from ._core.status import status_names as status_names  # noqa: E402
 from ._core.engine import Trajectory as Trajectory  # noqa: E402
 from ._core.engine import auto_substeps as auto_substeps  # noqa: E402
 from ._core.engine import iterate as iterate  # noqa: E402

@@ -6,6 +6,10 @@ import io
 import os
 import tokenize
 
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
 import gearjax as gj
 
 MAX_LINES = 80
@@ -110,3 +114,68 @@ def test_no_function_is_longer_than_80_lines_of_code():
     for ef, fn in EXEMPT:
         with open(os.path.join(root, ef), encoding="utf-8") as fh:
             assert function_lengths(fh.read()).get(fn, 0) > MAX_LINES, (ef, fn)
+
+
+# ---------------------------------------------------------------------------------------
+# Status codes have public names, and the package compares them by name
+# ---------------------------------------------------------------------------------------
+def _bare_status_comparisons(source):
+    """(line, text) of each comparison of a status (a name or attribute containing
+    ``status``) with an integer literal."""
+    def is_status(node):
+        name = node.attr if isinstance(node, ast.Attribute) else getattr(node, "id", "")
+        if isinstance(node, ast.Call) and node.args:  # int(x.status)
+            return is_status(node.args[0])
+        return "status" in name.lower()
+
+    def is_int(node):
+        return isinstance(node, ast.Constant) and type(node.value) is int
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            if any(is_status(a) for a in sides) and any(is_int(a) for a in sides):
+                found.append((node.lineno, ast.unparse(node)))
+    return found
+
+
+def test_status_codes_are_compared_by_name():
+    assert _bare_status_comparisons("ok = int(tr.status) != 0\nbad = status == 2\n") == \
+        [(1, "int(tr.status) != 0"), (2, "status == 2")]
+    assert _bare_status_comparisons("ok = tr.status == gj.Status.OK\nn = len(x) == 0\n") == []
+    root = os.path.dirname(gj.__file__)
+    found = {}
+    for dirpath, _, names in os.walk(root):
+        for f in names:
+            if f.endswith(".py"):
+                with open(os.path.join(dirpath, f), encoding="utf-8") as fh:
+                    hits = _bare_status_comparisons(fh.read())
+                if hits:
+                    found[os.path.relpath(os.path.join(dirpath, f), root)] = hits
+    assert found == {}
+
+
+def test_status_names_are_the_engines_codes():
+    # the shapes of tests/test_engine.py's batch (one compile): ok, non-finite, diverged
+    m = gj.presets.seed().nondim()
+    rng = np.random.default_rng(5)
+    ys = np.stack([rng.uniform(-2, 4, 40), rng.uniform(-1.5, 1.5, 40)], 1)
+    ys[3] = [np.nan, 0.0]
+    ys[5] = [1e8, 0.0]  # beyond Solver.bound (1e6)
+    out = gj.iterate(m, jnp.asarray(ys), 12)
+    st = np.asarray(out.status)
+    assert st[3] == gj.Status.NONFINITE and st[5] == gj.Status.DIVERGED
+    assert np.sum(st == gj.Status.OK) == 38
+    names = gj.status_names(out.status)
+    assert names.shape == (40,) and names[3] == "non-finite" and names[5] == "diverged"
+    assert set(names[st == gj.Status.OK]) == {"ok"}
+    # the integer values are those stored in results and saved files
+    assert [(s.name, int(s), s.label) for s in gj.Status] == [
+        ("OK", 0, "ok"), ("DIVERGED", 1, "diverged"), ("NONFINITE", 2, "non-finite"),
+        ("EVENT_OVERFLOW", 3, "too many kinks")]
+    assert gj.status_names(3) == "too many kinks" and gj.Status(1) is gj.Status.DIVERGED
+    assert gj.status_names(np.array([[0, 2]], np.int32)).tolist() == [["ok", "non-finite"]]
+    for bad in (4, [0, -1], "ok", 0.5):
+        with pytest.raises(ValueError, match=r"codes must be status codes \(0 OK, 1 DIVERGED"):
+            gj.status_names(bad)

@@ -49,12 +49,13 @@ from jax import lax
 
 from . import validate as _validate
 from .model import Model
+from .status import Status
 
 __all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate", "auto_substeps"]
 
-# status codes, per trajectory
-OK, DIVERGED, NONFINITE, EVENT_OVERFLOW = 0, 1, 2, 3
-STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", NONFINITE: "non-finite", EVENT_OVERFLOW: "too many kinks"}
+# status codes, per trajectory: plain ints in the device programs, named by `Status`
+OK, DIVERGED, NONFINITE, EVENT_OVERFLOW = (int(Status.OK), int(Status.DIVERGED),
+                                           int(Status.NONFINITE), int(Status.EVENT_OVERFLOW))
 
 FORWARD, LOST, BACK = 1, 0, -1
 
@@ -121,7 +122,8 @@ class Iterates(NamedTuple):
 
     - ``y``: states y_{start+1} … y_{start+n}, shape (n, 2) (x̄, x̄'); or the last one, (2,).
       States from the mesh where a trajectory failed onwards are NaN.
-    - ``status``: 0 ok, 1 diverged, 2 non-finite, 3 too many kinks in one substep.
+    - ``status``: a `gj.Status` code per trajectory: 0 ok, 1 diverged, 2 non-finite, 3 too
+      many kinks in one substep (`gj.status_names` gives the words).
     - ``contact``: fraction of each mesh's time in (forward, lost, back-side) contact,
       shape (n, 3); with ``last_only`` the fractions over all n meshes, (3,).
     - ``impacts``: entries into contact (lost → forward or back) per mesh, (n,); or total.

@@ -176,7 +176,7 @@ def _predict(prob: _Problem, theta, states, smooth=None):
             s_i, r_i, k = inp
             y = jnp.where(r_i, s_i, y)
             ys, R, status, y_end = mesh(y, k)
-            bad = jnp.where(r_i, False, bad) | (status != 0)
+            bad = jnp.where(r_i, False, bad) | (status != _engine.OK)
             return (y_end, bad), (ys[0], R[0], bad, y_end)
 
         ks = k0 + jnp.arange(prob.L)

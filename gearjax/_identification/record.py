@@ -316,7 +316,7 @@ def synthetic_record(pair, y0, n_meshes: int, samples_per_mesh: int = 32, *, noi
     nondimensional state ``y0`` at the start of mesh ``start`` over ``n_meshes`` meshes,
     ``samples_per_mesh`` samples each, plus Gaussian noise of standard deviation ``noise``
     [m]. ``quantity="te"`` adds the static transmission error e(t)."""
-    from .._core.engine import simulate
+    from .._core.engine import OK, simulate
     from .._core.gearpair import GearPair
 
     if not isinstance(pair, GearPair):
@@ -327,7 +327,7 @@ def synthetic_record(pair, y0, n_meshes: int, samples_per_mesh: int = 32, *, noi
         raise ValueError(f"noise must be a standard deviation >= 0 (m), got {noise!r}")
     m = pair.nondim()
     tr = simulate(m, np.asarray(y0, dtype=float), int(n_meshes), int(samples_per_mesh), start)
-    if int(tr.status) != 0:
+    if int(tr.status) != OK:
         raise ValueError("the simulated trajectory failed (diverged or non-finite); "
                          "choose another y0 or pair")
     tau = np.asarray(tr.tau) - float(start) * float(m.T)

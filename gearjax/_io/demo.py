@@ -301,7 +301,7 @@ def _sections(report, out, case):
     traj_spec = gj.simulate(model, y_first, n_spec, samples_per_mesh=32, start=mo.first)
     first40 = np.asarray(traj_spec.mesh) < mo.first + 40
     traj = type(traj_spec)(*(np.asarray(a)[first40] for a in traj_spec[:-1]), traj_spec.status)
-    spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == 0 else None
+    spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == gj.Status.OK else None
     fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
     fig.savefig(out / "identification.png", dpi=130)
     plt.close(fig)
@@ -419,7 +419,7 @@ def _status(mo):
     """The trajectory status of the motion, by name."""
     import gearjax as gj
 
-    return gj._core.engine.STATUS_NAMES[int(mo.status)]
+    return gj.status_names(int(mo.status))
 
 
 def _summary(case, mo, sw, bds, tr, res, report, wall):

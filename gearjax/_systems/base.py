@@ -51,7 +51,7 @@ class AbstractSystem(eqx.Module):
     - ``dim`` (int): the state dimension d.
     - ``step_time``: the length of one step in the system's time unit (``time_unit``).
     - ``step(y, k)``: one step of one state y (d,) from step index k (a traced integer):
-      returns ``(y_next, status)``, status `OK` (0) or a failure code of ``gj.status``.
+      returns ``(y_next, status)``, status ``gj.Status.OK`` (0) or a failure code of `gj.Status`.
 
     **May override** (defaults in brackets): ``r`` [1], ``time_unit`` ["t"],
     ``state_names`` [y0, y1, …], ``state_units`` [""], ``has_contact`` [False],
