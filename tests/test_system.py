@@ -203,9 +203,8 @@ def test_forced_system_takes_its_dimension_from_the_field():
         gj.ForcedSystem(lambda t, y, a: jnp.outer(y, y), 1.0)
 
 
-def _imports(root):
-    """{module: the package's modules it imports (at any depth of its code)}, dotted names
-    relative to the package, from the modules' own import statements."""
+def _package_files(root):
+    """{module: path}, dotted names relative to the package ("" is its front door)."""
     files = {}
     for dirpath, _, names in os.walk(root):
         for f in names:
@@ -213,33 +212,93 @@ def _imports(root):
                 rel = os.path.relpath(os.path.join(dirpath, f), root)[:-3].replace(os.sep, ".")
                 files[rel.removesuffix(".__init__") if rel != "__init__" else ""] = \
                     os.path.join(dirpath, f)
-    mods = {}
+    return files
+
+
+def _import_graph(root):
+    """({module: the package's modules it imports}, {module: the private names it reaches
+    through the front door}). Read from the modules' code at any depth: relative imports,
+    absolute ones (``import gearjax``, ``from gearjax._x import y``) and attribute chains
+    through a name bound to a module of the package (``gj._analyses.common.Progress``
+    depends on ``_analyses.common``, and reaches ``_analyses`` through the front door)."""
+    files = _package_files(root)
+
+    def module_of(parts):  # the longest prefix of parts that is a module of the package
+        for n in range(len(parts), 0, -1):
+            if ".".join(parts[:n]) in files:
+                return ".".join(parts[:n])
+        return ""
+
+    mods, reach = {}, {}
     for mod, path in files.items():
         pkg = mod.split(".") if path.endswith("__init__.py") else mod.split(".")[:-1]
         pkg = [p for p in pkg if p]
-        deps = set()
-        for node in ast.walk(ast.parse(open(path).read())):
-            if isinstance(node, ast.ImportFrom) and node.level:
-                base = pkg[: len(pkg) - (node.level - 1)] + (node.module.split(".") if node.module else [])
+        tree = ast.parse(open(path).read())
+        deps, bound, inner = set(), {}, set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = pkg[: len(pkg) - (node.level - 1)]
+                elif node.module == "gearjax" or node.module.startswith("gearjax."):
+                    base = []
+                else:
+                    continue
+                base = base + [p for p in (node.module or "").split(".") if p][0 if node.level else 1:]
                 for a in node.names:  # `from .x import y`: y may be a module of x
                     sub = ".".join(base + [a.name])
                     deps.add(sub if sub in files else ".".join(base))
+                    if sub in files:
+                        bound[a.asname or a.name] = sub
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    parts = a.name.split(".")
+                    if parts[0] == "gearjax":
+                        deps.add(".".join(parts[1:]))
+                        # `import gearjax.x` binds gearjax; `import gearjax.x as y` binds x
+                        bound[a.asname or "gearjax"] = ".".join(parts[1:]) if a.asname else ""
+            elif isinstance(node, ast.Attribute):
+                inner.add(id(node.value))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and id(node) not in inner:
+                chain = []
+                while isinstance(node, ast.Attribute):
+                    chain.insert(0, node.attr)
+                    node = node.value
+                if isinstance(node, ast.Name) and node.id in bound:
+                    start = bound[node.id]
+                    parts = (start.split(".") if start else []) + chain
+                    deps.add(module_of(parts))
+                    private = [p for p in chain if p.startswith("_") and not p.endswith("__")]
+                    if start == "" and private:
+                        reach.setdefault(mod, set()).add(f"{node.id}." + ".".join(chain))
         mods[mod] = deps - {mod}
-    return mods
+    return mods, reach
+
+
+def _imports(root):
+    """{module: the package's modules it imports (at any depth of its code)}, dotted names
+    relative to the package ("" the front door), from the modules' own import statements
+    and the attribute chains through the names they bind (see `_import_graph`)."""
+    return _import_graph(root)[0]
 
 
 def test_the_package_has_no_import_cycles():
-    mods = _imports(os.path.dirname(gj.__file__))
-    front = mods.pop("")  # the package's front door imports everything; nothing imports it
-    assert len(front) > 15
-    assert all("" not in d for d in mods.values()), {m: d for m, d in mods.items() if "" in d}
-    layers = ["_core", "_systems", "_analyses", "_identification", "_design", "_io"]
+    mods, reach = _import_graph(os.path.dirname(gj.__file__))
+    # the package's front door imports everything; above it only the command line and the
+    # demo (gearjax._io) import it, and through it they reach public names only
+    assert len(mods[""]) > 15
+    importers = {m for m, d in mods.items() if "" in d}
+    assert importers and all(m.startswith("_io.") for m in importers), importers
+    assert not importers & mods[""], importers & mods[""]
+    assert reach == {}, f"private names reached through the front door: {reach}"
+    layers = ["_core", "_systems", "_analyses", "_identification", "_design", "presets", "plot",
+              "_io"]
     rank = {m: next((i for i, n in enumerate(layers) if m.startswith(n)), len(layers))
-            for m in mods}
+            for m in mods if m}
     for m, deps in mods.items():  # a layer imports only from the layers below it (or its own)
         for d in deps:
-            if d in rank and not d.endswith("_version"):
-                assert rank[d] <= rank[m] or m in ("plot", "presets"), f"{m} imports {d}"
+            if m and d in rank and not d.endswith("_version"):
+                assert rank[d] <= rank[m], f"{m} imports {d}"
     state = {}
 
     def visit(m, path):
@@ -253,3 +312,20 @@ def test_the_package_has_no_import_cycles():
     for m in sorted(mods):
         if m not in state:
             visit(m, [m])
+
+
+def test_the_import_graph_reads_absolute_imports_and_attribute_chains(tmp_path):
+    pkg = tmp_path / "gearjax"
+    (pkg / "_core").mkdir(parents=True)
+    (pkg / "_io").mkdir()
+    for f in ("__init__.py", "_core/__init__.py", "_core/engine.py", "_io/__init__.py"):
+        (pkg / f).write_text("")
+    (pkg / "_io" / "cli.py").write_text(
+        "def main():\n"
+        "    import gearjax as gj\n"
+        "    from gearjax._core import engine\n"
+        "    from gearjax import _core as core\n"
+        "    return gj._core.engine.OK, gj.__version__, gj.basins, engine.OK, core.engine\n")
+    mods, reach = _import_graph(str(pkg))
+    assert mods["_io.cli"] == {"", "_core", "_core.engine"}
+    assert reach == {"_io.cli": {"gj._core.engine.OK"}}

@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def _demo(args) -> int:
-    from gearjax._io import demo as _demo
+    from . import demo as _demo
 
     return _demo.run(args)
 
@@ -125,6 +125,8 @@ def _bifurcation_cmd(args) -> int:
 
     import gearjax as gj
 
+    from .._analyses.common import Progress
+
     _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
                          "scale", "lyapunov", "chunk", "out", "scheduler"})
     system, values = _bifurcation_system(args)
@@ -133,7 +135,7 @@ def _bifurcation_cmd(args) -> int:
     chunks_dir.mkdir(parents=True, exist_ok=True)
     chunk = max(1, int(args.chunk))
     pieces = [values[i:i + chunk] for i in range(0, len(values), chunk)]
-    bar = gj._analyses.common.Progress(len(values), f"gearjax bifurcation {args.param}", True)
+    bar = Progress(len(values), f"gearjax bifurcation {args.param}", True)
     ics = int(args.ics)
     kw = dict(ics=ics, n_transient=int(args.n_transient), n_keep=int(args.n_keep), scale=args.scale,
               lyapunov=True if args.lyapunov else "aperiodic")
@@ -181,7 +183,7 @@ def _claim_chunks(chunks_dir, args, values, chunk, kw):
     # the chunks of an earlier run are reused only for the same settings
     settings = json.dumps({"preset": args.preset, "param": args.param, "values": values.tolist(),
                            "chunk": chunk, "gearjax": gj.__version__, **kw}, sort_keys=True)
-    from gearjax._analyses.common import ChunkStore
+    from .._analyses.common import ChunkStore
 
     return ChunkStore(chunks_dir, settings, instead="another --out")
 
@@ -208,7 +210,7 @@ def _compute_chunks(args, system, pieces, todo, kw, store, done, bar) -> bool:
     interrupted = False
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._core.distributed import as_completed_chunks, client_from
+        from .._core.distributed import as_completed_chunks, client_from
 
         client = client_from(args.scheduler)
         print(f"running {len(todo)} chunk(s) on the Dask cluster at {client.scheduler.address} "
@@ -283,7 +285,7 @@ def _basins_cmd(args) -> int:
         kw["batch"] = int(args.batch)
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._core.distributed import client_from
+        from .._core.distributed import client_from
 
         client = client_from(args.scheduler)
         kw["client"] = client
@@ -427,6 +429,8 @@ def _continue_cmd(args) -> int:
     import gearjax as gj
     from gearjax import plot
 
+    from .._systems.base import parameter_setter
+
     _apply_config(args, {"preset", "format", "param", "start", "stop", "period", "ds", "ds_max",
                          "max_points", "doublings", "out"})
     if args.stop is None:
@@ -435,7 +439,7 @@ def _continue_cmd(args) -> int:
     model = pair.nondim()
     if args.start is not None:
         model = gj.with_parameter(model, args.param, float(args.start))
-    base, _, p0 = gj._systems.base.parameter_setter(model, args.param)
+    base, _, p0 = parameter_setter(model, args.param)
     n = int(args.period)
     if n < 1:
         raise ValueError(f"--period must be >= 1 (combination cycles), got {n}")
@@ -524,7 +528,7 @@ def _track(args, system, values):
 
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._core.distributed import client_from
+        from .._core.distributed import client_from
 
         client = client_from(args.scheduler)
         print(f"running the values' first waves on the Dask cluster at "
@@ -663,7 +667,7 @@ def _map_cmd(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     client = None
     if getattr(args, "scheduler", None):
-        from gearjax._core.distributed import client_from
+        from .._core.distributed import client_from
 
         client = client_from(args.scheduler)
         print(f"running the map's rows on the Dask cluster at {client.scheduler.address}",
