@@ -250,3 +250,41 @@ def test_a_chunk_interrupted_inside_its_own_call_stops_the_run(tmp_path, monkeyp
             "--out", str(tmp_path / "run")]
     assert _cli.main(args) == 130
     assert len(list((tmp_path / "run" / "chunks").glob("chunk_*.npz"))) == 1
+
+
+@pytest.mark.parametrize("command, analysis", [("basins", "basins"),
+                                               ("dendrogram", "track_attractors"),
+                                               ("map", "operating_map")])
+def test_step_tol_is_checked_and_reaches_the_analysis(command, analysis, tmp_path, capsys,
+                                                      monkeypatch):
+    """--step-tol (and step_tol in a config file) on the commands that run basins: the
+    analysis gets it (a number, None for 'none', the analyses' default 1e-9 when not given);
+    a bad value is refused before any work, naming the option and the value."""
+    import inspect
+
+    assert "step_tol" in inspect.signature(getattr(gj, analysis)).parameters
+    got = []
+
+    def stub(*args, **kw):  # the analysis itself is not run: it is tested in its own files
+        got.append(kw.get("step_tol", "not passed"))
+        raise ValueError("stub analysis reached")
+
+    monkeypatch.setattr(gj, analysis, stub)
+    argv = [command, "--out", str(tmp_path / "out")]
+    if command == "dendrogram":
+        argv += ["--start", "1.8", "--stop", "2.0", "--num", "2"]
+    cfg = tmp_path / "run.toml"
+    cfg.write_text("step_tol = 1e-7\n")
+    for extra in (["--step-tol", "1e-6"], ["--step-tol", "none"], [], ["--config", str(cfg)],
+                  ["--config", str(cfg), "--step-tol", "2e-8"]):
+        assert _cli.main(argv + extra) == 2
+        assert "stub analysis reached" in capsys.readouterr().err
+    assert got == [1e-6, None, 1e-9, 1e-7, 2e-8]
+    for bad in ("0", "-1e-9", "nan", "inf", "fine"):
+        assert _cli.main(argv + [f"--step-tol={bad}"]) == 2
+        err = capsys.readouterr().err
+        assert "--step-tol must be a positive number" in err and repr(bad) in err, err
+    cfg.write_text("step_tol = true\n")
+    assert _cli.main(argv + ["--config", str(cfg)]) == 2
+    assert "--step-tol must be a positive number" in capsys.readouterr().err
+    assert len(got) == 5  # nothing ran for the bad values

@@ -252,7 +252,8 @@ def _basins_cmd(args) -> int:
     import gearjax as gj
 
     _apply_config(args, {"preset", "format", "param", "x", "v", "method", "section", "start", "chunk", "out",
-                         "max_meshes", "batch", "scheduler"})
+                         "max_meshes", "batch", "scheduler", "step_tol"})
+    step_tol = _step_tol(args.step_tol)
     pair = gj.presets.get(args.preset)
     system = pair.nondim()
     for item in args.param or []:
@@ -292,7 +293,7 @@ def _basins_cmd(args) -> int:
     try:
         ds = gj.basins(system, x=x, v=v, method=args.method, section=args.section,
                        start=int(args.start), directory=directory, chunk=int(args.chunk),
-                       progress=True, **kw)
+                       progress=True, step_tol=step_tol, **kw)
     finally:
         if client is not None:
             client.close()
@@ -490,7 +491,8 @@ def _dendrogram_cmd(args) -> int:
     import gearjax as gj
 
     _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "seeds", "sweep",
-                         "branches", "out", "scheduler"})
+                         "branches", "out", "scheduler", "step_tol"})
+    _step_tol(args.step_tol)
     for name in ("start", "stop"):
         if getattr(args, name) is None:
             raise ValueError(f"--{name} is required (or give it in --config)")
@@ -535,7 +537,8 @@ def _track(args, system, values):
               f"{client.scheduler.address}", file=sys.stderr)
     try:
         return gj.track_attractors(system, args.param, values, ics=int(args.ics),
-                                   seeds=int(args.seeds), progress=True, client=client)
+                                   seeds=int(args.seeds), progress=True, client=client,
+                                   step_tol=_step_tol(args.step_tol))
     finally:
         if client is not None:
             client.close()
@@ -655,7 +658,8 @@ def _map_cmd(args) -> int:
 
     _apply_config(args, {"preset", "geometry", "torque", "speed", "damping", "grade", "format",
                          "p1", "p2", "ics", "seeds", "min_basin_stability", "max_amplitude",
-                         "max_impacts", "out", "scheduler"})
+                         "max_impacts", "out", "scheduler", "step_tol"})
+    step_tol = _step_tol(args.step_tol)
     (n1, v1), (n2, v2) = _axis_arg("p1", args.p1), _axis_arg("p2", args.p2)
     pair, system, what = _map_system(args)
     th = {"basin_stability": float(args.min_basin_stability)}
@@ -674,7 +678,8 @@ def _map_cmd(args) -> int:
               file=sys.stderr)
     try:
         ds = gj.operating_map(system, {n1: v1, n2: v2}, ics=int(args.ics), seeds=int(args.seeds),
-                              thresholds=th, directory=out / "rows", progress=True, client=client)
+                              thresholds=th, directory=out / "rows", progress=True, client=client,
+                              step_tol=step_tol)
     finally:
         if client is not None:
             client.close()
@@ -768,6 +773,32 @@ def _add_format(parser, sub):
                         "readable by xarray.open_dataset); either loads with gj.load")
 
 
+def _add_step_tol(parser):
+    parser.add_argument("--step-tol", dest="step_tol", type=str, default="1e-9",
+                        help="for a smooth gj.ForcedSystem: the relative accuracy of the period "
+                        "map that picks the automatic fixed step (default 1e-9), or 'none' for "
+                        "its own adaptive solver (the analyses' step_tol; the result's attrs "
+                        "record the choice). The gear presets run on the exact engine, which it "
+                        "does not change")
+
+
+def _step_tol(value):
+    """``--step-tol`` (a string from the command line, a number or a string from a config
+    file): a positive number, or None for 'none'."""
+    import math
+
+    if isinstance(value, str) and value.strip().lower() == "none":
+        return None
+    try:
+        tol = float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError):
+        tol = math.nan
+    if not (math.isfinite(tol) and tol > 0):
+        raise ValueError(f"--step-tol must be a positive number (the relative accuracy of the "
+                         f"period map) or 'none' (the system's own adaptive solver), got {value!r}")
+    return tol
+
+
 _CONFIG_HELP = "a JSON or TOML file with any of the options below (keys with _; the command line wins)"
 
 
@@ -843,6 +874,7 @@ def _basins_parser(sub):
                    "scheduler's address (tcp://host:8786) or its scheduler file (.json)")
     c.add_argument("--max-meshes", dest="max_meshes", type=int, default=None)
     c.add_argument("--batch", type=int, default=None, help="trajectories advanced together")
+    _add_step_tol(c)
     c.add_argument("--out", default="gearjax-basins", help="output folder")
 
 
@@ -933,6 +965,7 @@ def _dendrogram_parser(sub):
     g.add_argument("--num", type=int, default=50)
     g.add_argument("--ics", type=int, default=256, help="random initial states per value")
     g.add_argument("--seeds", type=int, default=4, help="seeds per attractor from the previous value")
+    _add_step_tol(g)
     g.add_argument("--no-sweep", dest="sweep", action="store_false",
                    help="skip the run-up/run-down sweep (its jumps are drawn as arrows)")
     g.add_argument("--branches", action="store_true",
@@ -966,6 +999,7 @@ def _map_parser(sub):
                    help="second parameter (default Fm 0.2 2.0 10)")
     g.add_argument("--ics", type=int, default=256, help="random initial states per point")
     g.add_argument("--seeds", type=int, default=4, help="seeds per attractor from the previous point")
+    _add_step_tol(g)
     g.add_argument("--min-basin-stability", dest="min_basin_stability", type=float, default=0.9,
                    help="safe: the smooth motion's basin stability at least this (default 0.9)")
     g.add_argument("--max-amplitude", dest="max_amplitude", type=float,
