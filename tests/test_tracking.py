@@ -8,6 +8,7 @@ doubling, and the diagrams must agree."""
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -67,6 +68,9 @@ def test_death_of_the_p1_between_the_values_around_its_period_doubling(death):
     p2 = [a for a in range(death.sizes["attractor"])
           if death["present"].values[:, a].all() and death["label"].values[0, a] == "P-2"]
     assert len(p2) == 1 and death["fraction"].values[2, p2[0]] > 0.9
+    # a merger: the P-1's seeds (unstable beyond the doubling) land on the P-2, which the
+    # P-2's own seeds continue; the P-1 dies there, merged into it
+    assert died[0]["merged_into"] == p2[0]
     assert "P-1" in _labels_by_brute_force(1.84, 11)
     assert "P-1" not in _labels_by_brute_force(1.92, 11)
     # fates: every fixed state is on a present attractor, diverged or unresolved
@@ -125,8 +129,6 @@ def test_bad_input_is_refused_with_a_named_error(kw, match):
 
 
 def test_forced_system_needs_explicit_states():
-    import jax.numpy as jnp
-
     duff = gj.ForcedSystem(lambda t, y, a: jnp.array([y[1], -0.1 * y[1] - y[0] - y[0] ** 3
                                                       + a["F"] * jnp.cos(a["w"] * t)]),
                            2 * np.pi / 1.2, {"F": 0.3, "w": 1.2}, steps_per_period=64)
@@ -210,3 +212,68 @@ def test_the_seeds_wave_adds_an_attractor_the_fixed_states_miss(death):
     items = _with_seeds(sys, fixed, cfg, 0.02, cat_json, seeds)
     assert [e["label"] for e in items] == ["P-2", "P-1"]
     assert [e["label"] for e in _with_seeds(sys, fixed, cfg, 0.02, cat_json, [])] == ["P-2"]
+
+
+# A linear 4-d system (issue 34): two masses, springs k to ground and KC between, damping
+# C·K, mass 1 forced by F cos t; one attractor, the periodic steady state, at every k. Over
+# k = 0.6 … 1.4 it crosses the first resonance (k = 1) and moves by more than
+# match_distance between every two values (the tracker once made five identities of it).
+KC, C, F = 1.5, 0.2, 1.0
+KS = [0.6, 0.8, 1.0, 1.2, 1.4]
+
+
+def _chain_field(t, y, a):
+    K = jnp.array([[a["k"] + KC, -KC], [-KC, a["k"] + KC]])
+    return jnp.concatenate([y[2:], -K @ y[:2] - C * K @ y[2:] + jnp.array([F, 0.0]) * jnp.cos(t)])
+
+
+def _chain_response(k):
+    """The closed form: x(t) = Re[X e^{it}], (K − I + i C K) X = (F, 0); (the complex
+    amplitudes X, the state (x1, x2, v1, v2) at t = 0 mod 2π)."""
+    K = np.array([[k + KC, -KC], [-KC, k + KC]])
+    X = np.linalg.solve(K - np.eye(2) + 1j * C * K, np.array([F, 0.0]))
+    return X, np.concatenate([X.real, (1j * X).real])
+
+
+def test_a_moving_single_attractor_is_one_branch():
+    from gearjax._analyses.tracking import _distance
+
+    chain = gj.ForcedSystem(_chain_field, 2 * np.pi, {"k": KS[0]}, steps_per_period=64)
+    steady = [_chain_response(k)[1] for k in KS]
+    # the premise: every step moves the attractor by more than match_distance (0.3)
+    assert min(_distance(a[None], b[None]) for a, b in zip(steady, steady[1:])) > 0.9
+    ics = np.random.default_rng(0).normal(size=(16, 4))
+    tr = gj.track_attractors(chain, "k", KS, ics=ics, max_meshes=600, batch=32)
+    assert tr.sizes["attractor"] == 1 and tr["present"].values.all()
+    assert json.loads(tr.attrs["events"]) == []
+    assert (tr["label"].values == "P-1").all()
+    np.testing.assert_array_equal(tr["fraction"].values[:, 0], 1.0)
+    for i, k in enumerate(KS):
+        np.testing.assert_allclose(tr["points"].values[i, 0, 0], steady[i], atol=1e-9)
+        # the DTE amplitude of mass 1, 64 samples per period: between |X1| cos(π/64) and |X1|
+        X1 = abs(_chain_response(k)[0][0])
+        assert X1 * np.cos(np.pi / 64) - 1e-9 <= tr["amplitude"].values[i, 0] <= X1 + 1e-9
+
+
+def test_identity_follows_the_seeds_and_distance_decides_between_candidates():
+    from gearjax._analyses.tracking import _continue
+
+    def item(*pts):
+        return {"macro": np.array(pts, float)}
+
+    prev = {0: np.array([[0.0, 0.0]]), 1: np.array([[5.0, 0.0]]), 2: np.array([[9.0, 9.0]])}
+    frac = {0: 0.2, 1: 0.8, 2: 0.0}
+    # the seeds of 0 and 1 both land on new attractor 0, beyond match_distance of either:
+    # a merger, the nearer (1) goes on and 0 dies, merged into it; 2's one seed diverged:
+    # it is matched by distance alone, to new attractor 1 next to it
+    ids, merged = _continue(prev, frac, [item([6.0, 0.0]), item([9.1, 9.0])],
+                            [0, 1, 2], [0, 0, -1], 0.3)
+    assert ids == {0: 1, 1: 2} and merged == {0: 1}
+    # equally near: the larger basin goes on, the smaller dies there
+    ids, merged = _continue(prev, frac, [item([2.5, 0.0])], [0, 1], [0, 0], 0.3)
+    assert ids == {0: 1} and merged == {0: 1}
+    # one attractor's seeds split over two: the larger share is its continuation, the
+    # other is new (no identity here: a birth)
+    ids, merged = _continue({0: prev[0]}, frac, [item([1.0, 0.0]), item([-7.0, 0.0])],
+                            [0, 0, 0], [1, 1, 0], 0.3)
+    assert ids == {1: 0} and merged == {}

@@ -5,13 +5,20 @@ At every value of the parameter the attractors are found by the basins' early-st
 brute force (`gj.basin_fractions`: the same catalogue, classification and matching) from a
 fixed set of initial states, **plus seeds**: a few section points of every attractor alive
 at the previous value. Seeds find an attractor again when its basin has become too small
-for the fixed states to hit (they never count towards the basin fractions). The attractors
-of consecutive values are then matched one to one by the distance between their Σ_M point
-sets (the Hausdorff distance; for N-n motions all clusters together), closest pairs first,
-up to ``match_distance``: a matched attractor keeps its identity (its label may change, as at
-a supercritical period doubling), an attractor left without a partner at the new value has
-died, a new one without a partner at the old value is born. This is the
-"seed, continue, match" scheme of Attractors.jl's global continuation.
+for the fixed states to hit (they never count towards the basin fractions), and they carry
+the identities: **identity by continuation**. An attractor at the new value is the same as
+the previous attractor whose seeds landed on it (the fate of each seed, from the same
+runner), however far it has moved; one to one, the largest share of an attractor's seeds
+first. Distance (the Hausdorff distance between Σ_M point sets, for N-n motions all
+clusters together, relative to their extent) decides only between candidates: two previous
+attractors whose seeds all landed on one new attractor are a **merger** — the nearer goes
+on, the other dies there (equally near: the larger basin goes on), its death recorded with
+``merged_into``; and a previous attractor none of whose seeds landed anywhere (seeds=0,
+or all diverged) is matched to a new one no identity went to by distance alone, closest
+pairs first, up to ``match_distance``. A continued attractor keeps its identity (its label
+may change, as at a supercritical period doubling), a previous attractor left without a
+continuation has died, a new one without an identity is born. This is the "seed,
+continue, match" scheme of Attractors.jl's global continuation.
 """
 
 from __future__ import annotations
@@ -96,6 +103,50 @@ def _match(prev, items, limit):
     return out
 
 
+def _continue(prev, fraction, items, owners, fates, limit):
+    """Identities by continuation: ({local index: gid}, {merged gid: the gid it merged
+    into}). ``prev`` {gid: macro points} are the previous value's attractors, ``fraction``
+    their basin fractions, ``items`` this value's catalogue; seed j of attractor
+    ``owners[j]`` ended with ``fates[j]`` (a catalogue index, < 0 for none).
+
+    An attractor here is the continuation of the previous attractor whose seeds landed on
+    it. One to one, the pairs (previous g, new a) with the largest share of g's seeds
+    first; between equal shares (two previous attractors whose seeds all landed on one
+    new attractor) the nearer (the distance of `_distance`), then the larger basin. A
+    previous attractor whose seeds landed only on attractors continued by others has merged
+    into the one most of its seeds (then the nearer) reached; it dies there. The distance
+    decides alone, up to ``limit`` (as `_match`), between the previous attractors none of
+    whose seeds landed (diverged, unresolved, or no seeds) and the new attractors left
+    without an identity."""
+    owners, fates = np.asarray(owners, int), np.asarray(fates, int)
+    pts = [np.atleast_2d(np.asarray(e["macro"], float)) for e in items]
+    share = {}
+    for g in prev:
+        f = fates[owners == g]
+        for a in np.unique(f[f >= 0]):
+            share[(g, int(a))] = float(np.mean(f == a))
+
+    def rank(ga):
+        g, a = ga
+        return -share[ga], _distance(pts[a], prev[g]), -fraction.get(g, 0.0), g, a
+
+    ids, used = {}, set()
+    for g, a in sorted(share, key=rank):
+        if a not in ids and g not in used:
+            ids[a] = g
+            used.add(g)
+    merged = {}
+    for g, a in sorted(share, key=rank):
+        if g not in used and g not in merged:
+            merged[g] = ids[a]  # every a it reached is taken (else it would have one)
+    landed = {g for g, _ in share}
+    rest = [a for a in range(len(items)) if a not in ids]
+    by_distance = _match({g: p for g, p in prev.items() if g not in landed},
+                         [items[a] for a in rest], limit)
+    ids.update({rest[k]: g for k, g in by_distance.items()})
+    return ids, merged
+
+
 def _swings(sys, items, start, amplitude_meshes):
     """DTE amplitude (half peak-to-peak of x̄, 64 samples per mesh) of each catalogue entry over a window that
     covers at least one period (periodic entries) or ``amplitude_meshes`` meshes."""
@@ -125,17 +176,23 @@ def _value_fates(sys, arr, cfg, cell):
     return np.asarray(fate), runner.cat.to_json()
 
 
-def _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts):
+def _seeded(sys, arr, cfg, cell, cat_json, seed_pts):
     """The second wave at one value: the catalogue of the first wave, and the attractors
     that seeds (points of the previous value's attractors) reach beyond it, on the same
-    fate grid. Returns the catalogue's items."""
+    fate grid. Returns (the catalogue's items, the fate of each seed: its catalogue
+    index, −1 diverged, −2 unresolved)."""
     cat = _Catalogue.from_json(cat_json)
     if not len(seed_pts):
-        return cat.items
+        return cat.items, np.zeros(0, int)
     runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg, cat, capacity=len(arr))
     seed_pts = np.asarray(seed_pts).reshape(len(seed_pts), -1)
-    runner.run(seed_pts, quick=np.ones(len(seed_pts), bool))
-    return runner.cat.items
+    fates, _ = runner.run(seed_pts, quick=np.ones(len(seed_pts), bool))
+    return runner.cat.items, np.asarray(fates, int)
+
+
+def _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts):
+    """The catalogue's items of `_seeded` (the second wave), without the seeds' fates."""
+    return _seeded(sys, arr, cfg, cell, cat_json, seed_pts)[0]
 
 
 def _first_waves(client, systems, arr, cfg, cell):
@@ -172,14 +229,18 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
       (``param`` a key of its args). ``param``: as for `gj.bifurcation`; ``values``: the
       values, processed in the order given (give them descending for a run-down).
     - ``ics``: the number of random initial states (default 256, around the static
-      deflection; gear models) or an array (B, 2) of states at the start of mesh ``start``;
+      deflection; gear models) or an array (B, d) of states at the start of mesh ``start``;
       or ``grid=((x_lo, x_hi, nx), (v_lo, v_hi, nv))`` for a grid of states. The same states
       serve every value; the basin fractions are fractions of them.
     - ``seeds``: section points of every attractor alive at the previous value that are
-      added as extra initial states (not counted in the fractions).
-    - ``match_distance``: the largest distance between the Σ_M point sets of two attractors
-      at consecutive values for them to be the same attractor: the Hausdorff distance
-      divided by max(1, the extent of the two sets) (state units, b for a gear model).
+      added as extra initial states (not counted in the fractions). They carry the
+      identities: an attractor reached by an attractor's seeds is its continuation,
+      however far it has moved (see the module's text: mergers, ties).
+    - ``match_distance``: where no seed decides (``seeds=0``, or every seed of an
+      attractor diverged or unresolved), the largest distance between the Σ_M point sets of
+      two attractors at consecutive values for them to be the same attractor: the
+      Hausdorff distance divided by max(1, the extent of the two sets) (state units, b for
+      a gear model).
     - the rest: as for `gj.basin_fractions` (the finding of attractors at one value), and
       ``amplitude_meshes``: the window of the DTE amplitude of non-periodic attractors.
     - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
@@ -192,17 +253,20 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     Each value runs in two waves: first the fixed states alone (independent of every other
     value, so the values can run anywhere at once), then the seeds from the previous
     value's attractors, on the first wave's catalogue (they add the attractors whose basin
-    the fixed states missed). Only the second, small wave goes value after value.
+    the fixed states missed, and their fates give the identities). Only the second, small
+    wave goes value after value.
 
     **Returns:** an ``xarray.Dataset`` with dims (param, attractor), attractor = a global
     identity across values: ``present``, ``label`` ("" where absent), ``fraction`` and
     ``fraction_error`` (binomial; 0 for an attractor reached only from seeds),
     ``micro_period``, ``macro_period``, ``n_clusters``, ``lyapunov``, ``amplitude`` (DTE
     half peak-to-peak, b), ``x_mean``/``x_min``/``x_max`` of its Σ_M points, the points
-    themselves ``points_x``/``points_v`` (param, attractor, point); per (param, ic) the
+    themselves ``points_x``/``points_v`` (param, attractor, point; ``points`` (param,
+    attractor, point, state) for a state of d ≠ 2); per (param, ic) the
     ``fate`` (global attractor, −1 diverged, −2 unresolved); per value
     ``diverged_fraction``/``unresolved_fraction``. attrs ``events``: a JSON list of births,
-    deaths and label changes (type, attractor, param, the neighbouring value, labels).
+    deaths and label changes (type, attractor, param, the neighbouring value, labels; a
+    death by merger also ``merged_into``, the attractor it merged into).
     Interrupting (Ctrl-C) returns the values finished so far with ``attrs["complete"] = 0``.
     """
     import xarray as xr
@@ -232,8 +296,9 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
         for i, (fate, cat_json) in _first_waves(client, systems, arr, cfg, cell):
             # the second wave: seeds (classified after one window: they start on or near an
             # attractor) on the first wave's catalogue; the fixed states' fates stand
-            items = _with_seeds(systems[i], arr, cfg, cell, cat_json, track.seed_points())
-            track.add(i, systems[i], cfg, items, fate)
+            pts, owners = track.seed_points(owners=True)
+            items, landed = _seeded(systems[i], arr, cfg, cell, cat_json, pts)
+            track.add(i, systems[i], cfg, items, fate, landed=(owners, landed))
             bar.step()
     except KeyboardInterrupt:
         complete = False
@@ -271,24 +336,36 @@ class _Tracker:
         self.events = []
         self.prev = {}  # gid -> macro points at the previous value
         self.prev_label = {}
+        self.prev_fraction = {}  # gid -> basin fraction at the previous value
         self.next_gid = 0
         self.swings = _swings  # (system, items, start, meshes) -> the amplitude of each item
 
-    def seed_points(self, skip=()):
+    def seed_points(self, skip=(), owners=False):
         """Up to ``seeds`` section points of every attractor alive at the previous value
-        (but those in ``skip``)."""
-        out = []
+        (except the gids in ``skip``), spread over its points; with ``owners``, also the
+        gid each point belongs to: (points, gids)."""
+        out, own = [], []
         for g, pts in self.prev.items():
             if g in skip:
                 continue
             take = np.unique(np.linspace(0, len(pts) - 1, min(self.seeds, len(pts))).astype(int))
             out.extend(pts[take])
-        return out
+            own.extend([g] * len(take))
+        return (out, np.asarray(own, int)) if owners else out
 
-    def _identities(self, i, items):
-        """{local index: gid} for this value's catalogue, with births and deaths recorded."""
+    def _identities(self, i, items, landed=None):
+        """{local index: gid} for this value's catalogue, by continuation (`_continue`)
+        where the seeds' fates ``landed`` = (owner gids, fates) are known, by distance
+        alone otherwise; births, deaths and mergers recorded."""
         vals = self.vals
-        ids = _match(self.prev, items, self.match_distance) if i else {}
+        merged = {}
+        if not i:
+            ids = {}
+        elif landed is None:
+            ids = _match(self.prev, items, self.match_distance)
+        else:
+            ids, merged = _continue(self.prev, self.prev_fraction, items, *landed,
+                                    self.match_distance)
         for a in range(len(items)):
             if a not in ids:
                 ids[a] = self.next_gid
@@ -300,14 +377,19 @@ class _Tracker:
         alive = set(ids.values())
         for g in self.prev:
             if g not in alive:
-                self.events.append({"type": "death", "attractor": g, "param": float(vals[i - 1]),
-                                    "next": float(vals[i]), "label": self.prev_label[g]})
+                ev = {"type": "death", "attractor": g, "param": float(vals[i - 1]),
+                      "next": float(vals[i]), "label": self.prev_label[g]}
+                if g in merged:  # its seeds went to an attractor that another continues
+                    ev["merged_into"] = int(merged[g])
+                self.events.append(ev)
         return ids
 
-    def add(self, i, sys, cfg, items, fate):
-        """Record value i: its catalogue ``items`` and the fixed states' fates."""
+    def add(self, i, sys, cfg, items, fate, landed=None):
+        """Record value i: its catalogue ``items``, the fixed states' fates and, where
+        known, the seeds' (``landed`` = (owner gid of each seed, its catalogue index or
+        fate < 0)): the identities then follow the seeds (`_continue`)."""
         vals = self.vals
-        ids = self._identities(i, items)
+        ids = self._identities(i, items, landed)
         self.last_ids = ids  # {catalogue index: gid} of the value just added
         amp = self.swings(sys, items, cfg.start, self.amplitude_meshes) if items else []
         row = {}
@@ -329,6 +411,7 @@ class _Tracker:
                           float(np.mean(fate == UNRESOLVED_FATE))))
         self.prev = {g: r["points"] for g, r in row.items()}
         self.prev_label = {g: r["label"] for g, r in row.items()}
+        self.prev_fraction = {g: r["fraction"] for g, r in row.items()}
 
 
 def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, complete,

@@ -199,10 +199,14 @@ class ForcedSystem(AbstractSystem):
 
     def swing(self, y, k0, n: int, spm: int = 32):
         """Half the peak-to-peak of y[0] over n periods, sampled spm times per period (the
-        period map over sub-periods of period/spm: the field is explicit in t)."""
+        period map over sub-periods of period/spm: the field is explicit in t). With fixed
+        steps, a sub-period takes ceil(steps_per_period / spm) of them (a step no longer
+        than the period map's, not steps_per_period per sub-period)."""
         from .base import _points
 
-        sub = eqx.tree_at(lambda s: s.period, self, self.period / spm)
+        sub = self if self.steps_per_period is None else \
+            _with_steps(self, -(-self.steps_per_period // int(spm)))
+        sub = eqx.tree_at(lambda s: s.period, sub, self.period / spm)
         pts, st = _points(sub, y, jnp.asarray(k0) * spm, int(n) * spm, 1)
         x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
         return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
