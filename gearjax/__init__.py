@@ -143,6 +143,7 @@ from ._analyses.sections import classify as classify  # noqa: E402
 from ._analyses.sections import poincare as poincare  # noqa: E402
 from ._core.gearpair import stiffness_from_contact_ratio as stiffness_from_contact_ratio  # noqa: E402
 from ._core.geometry import GearGeometry as GearGeometry  # noqa: E402
+from ._core.geometry import UndercutWarning as UndercutWarning  # noqa: E402
 from ._core.geometry import iso6336_stiffness as iso6336_stiffness  # noqa: E402
 from ._core.geometry import mesh_stiffness_waveform as mesh_stiffness_waveform  # noqa: E402
 from ._core.geometry import pitch_tolerances as pitch_tolerances  # noqa: E402

@@ -88,7 +88,8 @@ def test_json_round_trip():
     (dict(teeth=(4, 30)), r"teeth\[0\] must be >= 5"),
     (dict(teeth=(20,)), "teeth must be two integers"),
     (dict(pressure_angle_deg=40.0), r"pressure_angle_deg must be in \(10, 35\)"),
-    (dict(teeth=(12, 30)), r"profile_shift\[0\] = 0.0 undercuts gear 0 \(z = 12\).*0\.2981"),
+    (dict(teeth=(12, 30)), r"profile_shift\[0\] = 0.0 undercuts gear 0 \(z = 12\) beyond the practical "
+                           r"limit: allowed x >= 0\.1170"),
     (dict(teeth=(12, 30), profile_shift=(1.2, 0.0)), "pointed teeth"),
     (dict(center_distance=0.040), "below the zero-backlash distance"),
     (dict(bore=(0.05, 0.0)), r"bore\[0\]"),
@@ -290,3 +291,216 @@ def test_grade_statistics_r_and_tolerances_over_sets():
         gj.pitch.grade_statistics(g, 6, n_sets=0)
     with pytest.raises(ValueError, match="resolution must be >= 0"):
         gj.pitch.grade_statistics(g, 6, resolution=-1e-6)
+
+
+
+# ---------------------------------------------------------------------------------------
+# Undercut by the standards' rule (issue 34): refused beyond the practical limit, warned
+# between it and the theoretical one, the involute from the undercut form circle
+# ---------------------------------------------------------------------------------------
+import warnings  # noqa: E402
+
+from scipy.optimize import brentq, minimize_scalar  # noqa: E402
+
+A20 = math.radians(20.0)
+
+
+def _flank_angle(m, z, x, alpha, R):
+    """Textbook involute flank in polar form: its angle from the tooth's centre line at
+    radius R, s/(2r) + inv α − inv α_R with the reference thickness s = π m/2 + 2 x m tan α."""
+    r = m * z / 2
+    s = math.pi * m / 2 + 2 * x * m * math.tan(alpha)
+    return s / (2 * r) + inv(alpha) - inv(math.acos(r * math.cos(alpha) / R))
+
+
+def _trochoid_form_radius(m, z, x, alpha, h_tip):
+    """The undercut limit point of a gear cut by a sharp-cornered rack (corner h_tip m below
+    the datum line): the highest intersection of the corner's trochoid, in the gear's polar
+    coordinates R(φ) = √((e − r φ)² + (r − h)²), θ(φ) = φ + atan((e − r φ)/(r − h)) with
+    h = m (h_tip − x) and e = s/2 + h tan α, with the involute flank (Buckingham's form;
+    roots by brentq)."""
+    r = m * z / 2
+    rb = r * math.cos(alpha)
+    s = math.pi * m / 2 + 2 * x * m * math.tan(alpha)
+    h = m * (h_tip - x)
+    e = s / 2 + h * math.tan(alpha)
+    R_t = lambda p: math.hypot(e - r * p, r - h)  # noqa: E731
+    gap = lambda p: math.atan2(e - r * p, r - h) + p - _flank_angle(m, z, x, alpha, R_t(p))  # noqa: E731
+    ps = np.linspace(e / r, (e + math.sqrt(r * r - (r - h) ** 2)) / r, 4001)
+    on = [R_t(p) > rb for p in ps]
+    vals = [gap(p) if o else np.nan for p, o in zip(ps, on)]
+    roots = [brentq(gap, ps[i], ps[i + 1], xtol=1e-16) for i in range(len(ps) - 1)
+             if on[i] and on[i + 1] and np.sign(vals[i]) != np.sign(vals[i + 1])]
+    return max(R_t(p) for p in roots)
+
+
+def _swept_form_radius(m, z, x, alpha, h_tip, rho_tip):
+    """The form circle by brute force: the highest point of the involute flank that the
+    generating rack (straight flank, tip line h_tip m below the datum, tip round of radius
+    rho_tip m) enters at some roll angle φ, found by the rack body's signed distance
+    minimised over a dense φ grid (and refined), then bisection on the radius."""
+    r = m * z / 2
+    rb = r * math.cos(alpha)
+    s = math.pi * m / 2 + 2 * x * m * math.tan(alpha)
+    h, rho = m * (h_tip - x), rho_tip * m
+    nu = np.array([math.cos(alpha), math.sin(alpha)])  # the rack flank's normal, into the rack
+    y1 = r - h + rho  # the tip line moved in by rho: the rack body is the wedge's rho-hull
+    apex_x = s / 2 + (rho - (y1 - r) * nu[1]) / nu[0]
+
+    def excess(q):  # signed distance of points q to the wedge, less rho (< 0: inside the rack)
+        a = rho - ((q[..., 0] - s / 2) * nu[0] + (q[..., 1] - r) * nu[1])
+        b = y1 - q[..., 1]
+        d = np.hypot(q[..., 0] - apex_x, q[..., 1] - y1)
+        on_flank = (y1 - (q + a[..., None] * nu)[..., 1]) <= 0
+        qy = np.maximum(q[..., 1], y1)
+        on_tip = (rho - ((q[..., 0] - s / 2) * nu[0] + (qy - r) * nu[1])) <= 0
+        d = np.where((a > 0) & on_flank, np.minimum(d, a), d)
+        d = np.where((b > 0) & on_tip, np.minimum(d, b), d)
+        return np.where((a <= 0) & (b <= 0), np.maximum(a, b), d) - rho
+
+    def depth(R):
+        th = _flank_angle(m, z, x, alpha, R)
+
+        def f(p):  # the flank point at roll angle p, in the rack's frame
+            p = np.asarray(p, float)
+            return excess(np.stack([R * np.sin(th - p) + r * p, R * np.cos(th - p)], -1))
+
+        ps = np.linspace(-0.2, alpha + 1.0, 24001)
+        v = f(ps)
+        j = int(np.argmin(v))
+        res = minimize_scalar(lambda p: float(f(p)), bounds=(ps[max(j - 1, 0)], ps[j + 1]),
+                              method="bounded", options=dict(xatol=1e-15))
+        return min(v[j], res.fun)
+
+    tol = 1e-10 * m  # above the form circle the flank touches the involute: depth 0 to round-off
+    lo, hi = rb * (1 + 1e-14), rb * 1.01
+    assert depth(lo) < -tol and depth(hi) > -tol
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if depth(mid) < -tol else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _limits(z, alpha=A20, hf=1.25, rho=0.38):
+    """(x_pr, x_th) by hand: the rack's flank end h = h_f − ρ (1 − sin α), the theoretical
+    limit h − z sin²α/2 and the practical one with z′ = 14 (Niemann/Roloff-Matek at 20°)."""
+    s2 = math.sin(alpha) ** 2
+    h = hf - rho * (1 - math.sin(alpha))
+    return (14 - z) * s2 / 2, h - z * s2 / 2
+
+
+def test_standard_17_tooth_pinion_is_accepted_with_an_undercut_warning():
+    x_pr, x_th = _limits(17)
+    # the textbook's rounded (14 − z)/17 and 1 − z/17 to their two printed digits
+    assert round(x_pr, 2) == round((14 - 17) / 17, 2) and round(x_th, 2) == round(1 - 17 / 17.1, 2)
+    with pytest.warns(gj.UndercutWarning, match=(
+            rf"gear 0 \(z = 17, profile_shift\[0\] = 0\.0\) is undercut.*theoretical limit .* = "
+            rf"{x_th:.4f} .*practical limit {x_pr:.4f}")):
+        g = gj.GearGeometry(module=4e-3, teeth=(17, 23), face_width=20e-3)
+    assert g.undercut == (True, False)
+    assert g.undercut_limits[0] == pytest.approx((x_pr, x_th), abs=1e-15)
+    # the practical limiting number of teeth at 20°: 14 teeth at x = 0 pass (warned), 13 not
+    with pytest.warns(gj.UndercutWarning, match=r"z = 14"):
+        gj.GearGeometry(module=4e-3, teeth=(14, 23), face_width=20e-3)
+    with pytest.raises(ValueError, match=r"profile_shift\[0\] = 0\.0 undercuts gear 0 \(z = 13\)"):
+        gj.GearGeometry(module=4e-3, teeth=(13, 23), face_width=20e-3)
+    # pairs within the theoretical limit warn of nothing
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", gj.UndercutWarning)
+        for teeth, x in (((18, 23), (0.0, 0.0)), ((21, 26), (0.0, 0.0)), ((17, 23), (x_th + 1e-4, 0.0)),
+                         ((12, 24), (0.6, 0.36)), ((14, 23), (_limits(14)[1], 0.0))):
+            g = gj.GearGeometry(module=4e-3, teeth=teeth, face_width=20e-3, profile_shift=x)
+            assert g.undercut == (False, False)
+            assert g.form_radius[0] >= g.base_radius[0]
+
+
+def test_pinion_beyond_the_practical_limit_is_refused_by_name():
+    x_pr, x_th = _limits(12)
+    with pytest.raises(ValueError, match=(
+            rf"profile_shift\[0\] = 0\.0 undercuts gear 0 \(z = 12\) beyond the practical limit: "
+            rf"allowed x >= {x_pr:.4f}.*\[{x_pr:.4f}, {x_th:.4f}\)")):
+        gj.GearGeometry(module=4e-3, teeth=(12, 23), face_width=20e-3)
+    # the wheel is named as gear 1, and the limit itself is accepted (warned)
+    with pytest.raises(ValueError, match=r"profile_shift\[1\] = -0\.2 undercuts gear 1 \(z = 16\)"):
+        gj.GearGeometry(module=4e-3, teeth=(16, 16), face_width=20e-3, profile_shift=(0.2, -0.2))
+    with pytest.warns(gj.UndercutWarning, match=r"gear 0 \(z = 12"):
+        gj.GearGeometry(module=4e-3, teeth=(12, 23), face_width=20e-3, profile_shift=(x_pr + 1e-12, 0.0))
+
+
+@pytest.mark.parametrize("z, x", [(19, 0.0), (18, 0.0), (16, 0.117)])
+def test_undercut_form_circle_is_the_textbook_trochoid_intersection(z, x):
+    # a sharp-cornered rack (ρ_f = 0: the corner 1.25 m below the datum) undercuts up to
+    # z ≈ 21; its limit point is the intersection of the corner's trochoid with the involute
+    with pytest.warns(gj.UndercutWarning):
+        g = gj.GearGeometry(module=4e-3, teeth=(z, 40), face_width=0.02, root_radius_factor=0.0,
+                            profile_shift=(x, 0.0))
+    R = _trochoid_form_radius(4e-3, z, x, A20, 1.25)
+    assert R > g.base_radius[0]
+    assert g.form_radius[0] == pytest.approx(R, rel=1e-12)
+
+
+@pytest.mark.parametrize("z, x", [(14, 0.0), (15, 0.0), (17, 0.0), (12, 0.117)])
+def test_undercut_form_circle_of_the_rounded_rack_against_the_swept_rack(z, x):
+    with pytest.warns(gj.UndercutWarning):
+        g = gj.GearGeometry(module=4e-3, teeth=(z, 40), face_width=0.02, profile_shift=(x, 0.0))
+    R = _swept_form_radius(4e-3, z, x, A20, 1.25, 0.38)
+    # the brute force resolves the radius to its depth tolerance over a shallow crossing of
+    # the involute and the cut: within 1e-6 m·module (4 nm here)
+    assert abs(g.form_radius[0] - R) < 1e-6 * 4e-3
+    assert g.form_radius[0] > g.base_radius[0]
+
+
+def _eps_by_hand(g, R_form1):
+    """ε_α from the lengths along the line of action: the pinion's part from the undercut
+    point (or the wheel's tip, if higher) to the pinion's tip, over p_b = π m cos α."""
+    rb1, rb2 = g.base_radius
+    ra1, ra2 = g.tip_radius
+    line = g.working_center_distance * math.sin(g.working_pressure_angle)
+    start = max(line - math.sqrt(ra2 ** 2 - rb2 ** 2), math.sqrt(R_form1 ** 2 - rb1 ** 2))
+    return (math.sqrt(ra1 ** 2 - rb1 ** 2) - start) / (math.pi * g.module * math.cos(g.alpha)), start
+
+
+def test_contact_ratio_of_an_undercut_pinion_starts_at_its_form_circle():
+    # sharp-cornered rack, 18/200 at x = 0: the wheel's tip reaches below the pinion's
+    # undercut point, so the active profile starts at the form circle (ISO 21771's g_α from
+    # the start of active profile at d_Ff)
+    with pytest.warns(gj.UndercutWarning):
+        g = gj.GearGeometry(module=4e-3, teeth=(18, 200), face_width=0.02, root_radius_factor=0.0)
+    eps, start = _eps_by_hand(g, _trochoid_form_radius(4e-3, 18, 0.0, A20, 1.25))
+    line = g.working_center_distance * math.sin(g.working_pressure_angle)
+    assert start > line - math.sqrt(g.tip_radius[1] ** 2 - g.base_radius[1] ** 2)  # truncated
+    assert g.contact_ratio == pytest.approx(eps, rel=1e-12)
+    # the standard 14/40 pair (rounded rack) at the practical limit: against the swept rack
+    with pytest.warns(gj.UndercutWarning):
+        g = gj.GearGeometry(module=4e-3, teeth=(14, 40), face_width=0.02)
+    eps, _ = _eps_by_hand(g, _swept_form_radius(4e-3, 14, 0.0, A20, 1.25, 0.38))
+    # the brute-force form radius's 1e-6 m·module, through dρ = R dR / ρ: below 1e-4 in ε
+    assert abs(g.contact_ratio - eps) < 1e-4 and eps < 1.46
+    # the stiffness waveform integrates over that path: double contact for ε_α − 1 of a cycle
+    t, k, pairs = mesh_stiffness_waveform(g, n=2048)
+    assert abs(np.mean(pairs == 2) - (eps - 1)) <= 1.0 / len(t) + 1e-4
+
+
+def test_mesh_stiffness_is_continuous_across_the_theoretical_limit():
+    # x = 0 pinions of 15 to 19 teeth on a 40-tooth wheel: 15-17 are undercut (17.1 is the
+    # theoretical limit), 15 so far that the wheel's tip reaches below its form circle
+    rows = []
+    for z in range(15, 20):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", gj.UndercutWarning)
+            g = gj.GearGeometry(module=4e-3, teeth=(z, 40), face_width=0.02)
+        t, k, pairs = mesh_stiffness_waveform(g, n=1024)
+        assert np.all(np.isfinite(k)) and np.all(k > 0)
+        eps = _eps_by_hand(g, g.form_radius[0] if g.undercut[0] else g.base_radius[0])[0]
+        rows.append((k.mean(), eps, k[pairs == 1].min(), k[pairs == 2].max()))
+    k0, eps, k_single, k_double = map(np.array, zip(*rows))
+    # the single- and the double-contact stiffness grow smoothly with z: increasing, each
+    # step smaller than the last (no step at the limit between 17 and 18)
+    for series in (k_single, k_double):
+        steps = np.diff(series)
+        assert np.all(steps > 0) and np.all(np.diff(steps) < 0)
+    # the mean stiffness per unit contact ratio (the mean single-pair stiffness along the
+    # path) changes by under 1 % while the mean itself drops where the involute is shorter
+    per_eps = k0 / eps
+    assert np.ptp(per_eps) / per_eps.mean() < 0.01
+    assert (k0[1] - k0[0]) / k0[0] > 3 * np.ptp(per_eps) / per_eps.mean()

@@ -22,7 +22,15 @@ import math
 
 from . import validate as v
 
-__all__ = ["GearGeometry", "iso6336_stiffness", "inv", "inv_inverse"]
+import warnings
+
+__all__ = ["GearGeometry", "UndercutWarning", "iso6336_stiffness", "inv", "inv_inverse"]
+
+
+class UndercutWarning(UserWarning):
+    """A gear of `GearGeometry` that its generating rack undercuts slightly: its profile shift
+    is below the theoretical undercut limit but at or above the practical one (the gear is
+    accepted; its involute starts at the undercut form circle, `GearGeometry.form_radius`)."""
 
 
 def inv(a: float) -> float:
@@ -67,12 +75,28 @@ class GearGeometry:
     ``youngs_modulus`` (2.06e11 Pa), ``poisson`` (0.3), ``density`` (7850 kg/m³); gear
     bodies: ``bore`` (d_bore1, d_bore2) (m, default 0: solid discs).
 
+    **Undercut.** The generating rack is the basic rack's counterpart: its straight flank
+    ends h*_FfP = h*_f − ρ*_f (1 − sin α) below its datum line (1.0000 for the standard rack
+    h*_f = 1.25, ρ*_f = 0.38 at α = 20°), where its tip round begins (a ρ*_f larger than the
+    rack's tip holds is taken as the full round, `rack_tip_radius`). The rack undercuts a
+    gear when that point passes the interference point: x < x_th = h*_FfP − z sin²α / 2, the
+    *theoretical* limit (z_g = 2 h*_FfP / sin²α = 17.1 teeth at x = 0, α = 20°). Gear
+    practice allows a slight undercut down to the *practical* limiting number of teeth
+    z′_g = 5/6 z_g, rounded to a whole tooth (14 at α = 20°; Niemann & Winter,
+    *Maschinenelemente* II, and Roloff/Matek, *Maschinenelemente*, with the DIN 3960
+    quantities, give z′_g = 14 and x_min = (14 − z)/17): x_pr = (z′_g − z) sin²α / 2
+    (`undercut_limits`). A shift below x_pr is refused; one in [x_pr, x_th) is accepted with
+    an `UndercutWarning` that names the gear, z, x and both limits, and the gear's involute
+    starts at its undercut form circle (`form_radius`: where the envelope of the rack's tip
+    round cuts the involute), from which the path of contact, the contact ratio and the
+    mesh stiffness are computed (the mate's tip passes the undercut recess without contact).
+
     Refused by name, with the limit passed: non-positive or non-finite dimensions, fewer
-    than 5 teeth, a pressure angle outside (10°, 35°); undercut (x below
-    h*_a − z sin²α / 2, the generating rack's limit), pointed teeth (tip thickness ≤ 0),
-    interference (the path of contact starting below a base circle), a transverse contact
-    ratio below 1, a centre distance at which the teeth would overlap (negative backlash), a
-    bore at or beyond the root circle.
+    than 5 teeth, a pressure angle outside (10°, 35°), a rack tip round that leaves no
+    straight flank; undercut beyond the practical limit (above), pointed teeth (tip
+    thickness ≤ 0), interference (the mate's tip reaching below the base circle of a gear
+    that is not undercut), a transverse contact ratio below 1, a centre distance at which
+    the teeth would overlap (negative backlash), a bore at or beyond the root circle.
     """
 
     module: float
@@ -114,6 +138,7 @@ class GearGeometry:
         if self.dedendum_factor <= self.addendum_factor:
             raise ValueError(f"dedendum_factor must exceed addendum_factor (bottom clearance > 0), got "
                              f"{self.dedendum_factor!r} <= {self.addendum_factor!r}")
+        self._check_rack()
         if self.center_distance is not None:
             set_("center_distance", v.positive("center_distance", self.center_distance, "m"))
         set_("youngs_modulus", v.positive("youngs_modulus", self.youngs_modulus, "Pa"))
@@ -134,6 +159,12 @@ class GearGeometry:
                 if val < lower:
                     raise ValueError(f"{name}[{k}] must be >= {lower}, got {val!r}")
         return out
+
+    def _check_rack(self):
+        if self.rack_flank_depth <= 0:
+            raise ValueError(f"root_radius_factor = {self.root_radius_factor!r} leaves the generating "
+                             f"rack no straight flank: h*_f − ρ*_f (1 − sin α) = "
+                             f"{self.rack_flank_depth:.4f} (allowed: > 0)")
 
     # -- derived ----------------------------------------------------------------------
     @property
@@ -202,13 +233,57 @@ class GearGeometry:
                                                                          self.profile_shift))
 
     @property
+    def rack_tip_radius(self) -> float:
+        """ρ*_fP of the generating rack's tip round, in modules: ``root_radius_factor``, or the
+        full round if the rack's tip (π/2 − 2 h*_f tan α wide) cannot hold two of that size
+        (ρ*_f,max = (π/4 − h*_f tan α) cos α / (1 − sin α): 0.472 at 20°, 0.318 at 25°)."""
+        a = self.alpha
+        full = (math.pi / 4 - self.dedendum_factor * math.tan(a)) * math.cos(a) / (1 - math.sin(a))
+        return min(self.root_radius_factor, max(full, 0.0))
+
+    @property
+    def rack_flank_depth(self) -> float:
+        """h*_FfP = h*_f − ρ*_fP (1 − sin α): where the generating rack's straight flank ends,
+        in modules below its datum line (its tip round begins there)."""
+        return self.dedendum_factor - self.rack_tip_radius * (1 - math.sin(self.alpha))
+
+    @property
+    def undercut_limits(self) -> tuple:
+        """Per gear, (x_pr, x_th): the practical and the theoretical undercut limits of the
+        profile shift. x_th = h*_FfP − z sin²α / 2 (the rack's flank end reaching the
+        interference point; z_g = 2 h*_FfP / sin²α teeth at x = 0) and x_pr = (z′_g − z)
+        sin²α / 2 with the practical limiting number of teeth z′_g = 5/6 z_g rounded to a
+        whole tooth (14 at α = 20°: x_pr = (14 − z)/17.1, the (14 − z)/17 of Niemann & Winter
+        and Roloff/Matek). Below x_pr the gear is refused; in [x_pr, x_th) it warns."""
+        s2, h = math.sin(self.alpha) ** 2, self.rack_flank_depth
+        z_prac = math.floor(5 * (2 * h / s2) / 6 + 0.5)
+        return tuple((min((z_prac - z) * s2 / 2, h - z * s2 / 2), h - z * s2 / 2)
+                     for z in self.teeth)
+
+    @property
+    def undercut(self) -> tuple:
+        """Per gear, whether the generating rack undercuts it (x below the theoretical limit)."""
+        return tuple(x < lim[1] for x, lim in zip(self.profile_shift, self.undercut_limits))
+
+    @property
+    def form_radius(self) -> tuple:
+        """Form circle radii r_Ff (m): where each gear's usable involute begins. Not
+        undercut: the point that the rack's flank end generates, roll distance
+        r sin α − m (h*_FfP − x) / sin α from the base circle's tangency (ISO 21771);
+        undercut: the point where the envelope of the rack's tip round cuts the involute
+        (`_undercut_form_roll`), above the base circle."""
+        return tuple(math.hypot(rb, _form_roll(self, k)) for k, rb in enumerate(self.base_radius))
+
+    @property
     def base_pitch(self) -> float:
         """p_b = π m cos α."""
         return math.pi * self.module * math.cos(self.alpha)
 
     @property
     def path_of_contact(self) -> float:
-        """g_α = √(r_a1² − r_b1²) + √(r_a2² − r_b2²) − a_w sin α_w."""
+        """g_α = √(r_a1² − r_b1²) + √(r_a2² − r_b2²) − a_w sin α_w, where a gear is undercut
+        with the part of the path on it limited by its form circle: the contact starts no
+        lower than the usable involute (ISO 21771's g_α from the start of active profile)."""
         _, start, end = _path_ends(self)
         return end - start
 
@@ -263,12 +338,8 @@ class GearGeometry:
 
     # -- checks -----------------------------------------------------------------------
     def _check_meshing(self):
-        a, ha = self.alpha, self.addendum_factor
-        for k, (z, x) in enumerate(zip(self.teeth, self.profile_shift)):
-            x_min = ha - z * math.sin(a) ** 2 / 2
-            if x < x_min - 1e-12:
-                raise ValueError(f"profile_shift[{k}] = {x!r} undercuts gear {k} (z = {z}): the "
-                                 f"generating rack's limit is x >= h*_a − z sin²α / 2 = {x_min:.4f}")
+        self._check_undercut()
+        a = self.alpha
         for k, (d, rf) in enumerate(zip(self.bore, self.root_radius)):
             if d / 2 >= rf:
                 raise ValueError(f"bore[{k}] = {d!r} m must be below the root diameter "
@@ -285,19 +356,41 @@ class GearGeometry:
                 raise ValueError(f"gear {k} has pointed teeth: the tip thickness is {sa:.3g} m "
                                  f"(profile_shift[{k}] = {self.profile_shift[k]!r} too large for "
                                  f"z = {self.teeth[k]}; allowed: tip thickness > 0)")
-        (rb1, rb2), (ra1, ra2) = self.base_radius, self.tip_radius
-        aw, awc = self.working_pressure_angle, self.working_center_distance
-        line = awc * math.sin(aw)
-        for k, (ra_other, rb_other) in enumerate(((ra2, rb2), (ra1, rb1))):
-            start = line - math.sqrt(ra_other ** 2 - rb_other ** 2)
-            if start < -1e-12 * awc:
-                raise ValueError(f"interference: the tip of gear {1 - k} reaches below the base "
-                                 f"circle of gear {k} (the path of contact starts {start:.3g} m "
-                                 "before the interference point; allowed: >= 0)")
+        self._check_interference()
         eps = self.contact_ratio
         if eps < 1.0:
             raise ValueError(f"the transverse contact ratio is {eps:.4f} < 1: the pair does not "
                              "mesh continuously (allowed: >= 1)")
+
+    def _check_undercut(self):
+        """Refuse a shift below the practical undercut limit; warn between it and the
+        theoretical one (`undercut_limits`)."""
+        for k, (z, x, (x_pr, x_th)) in enumerate(zip(self.teeth, self.profile_shift,
+                                                       self.undercut_limits)):
+            if x < x_pr - 1e-12:
+                raise ValueError(
+                    f"profile_shift[{k}] = {x!r} undercuts gear {k} (z = {z}) beyond the practical "
+                    f"limit: allowed x >= {x_pr:.4f} ((z′_g − z) sin²α / 2, practical limiting "
+                    f"number of teeth z′_g = 5/6 of 2 h*_FfP / sin²α, as a whole tooth); in "
+                    f"[{x_pr:.4f}, {x_th:.4f}) the gear is accepted, slightly undercut, with an "
+                    "UndercutWarning")
+            if x < x_th:
+                warnings.warn(
+                    f"gear {k} (z = {z}, profile_shift[{k}] = {x!r}) is undercut by its generating "
+                    f"rack: x is below the theoretical limit h*_FfP − z sin²α / 2 = {x_th:.4f} and "
+                    f"at or above the practical limit {x_pr:.4f}; its involute starts at the form "
+                    f"diameter {2e3 * self.form_radius[k]:.4f} mm", UndercutWarning, stacklevel=5)
+
+    def _check_interference(self):
+        """Refuse a mate's tip that reaches below the base circle of a gear that is not
+        undercut; the recess of an undercut gear clears the mate's tip (the contact starts
+        at its form circle, `_path_ends`)."""
+        _, tips = _mate_tips(self)
+        for k, (reach, undercut) in enumerate(zip(tips, self.undercut)):
+            if not undercut and reach < -1e-12 * self.working_center_distance:
+                raise ValueError(f"interference: the tip of gear {1 - k} reaches below the base "
+                                 f"circle of gear {k} (the path of contact starts {reach:.3g} m "
+                                 "before the interference point; allowed: >= 0)")
 
     # -- files ------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -436,12 +529,86 @@ def mesh_stiffness_waveform(g: GearGeometry, n: int = 1024):
     return t, k.sum(axis=1), on.sum(axis=1)
 
 
-def _path_ends(g: GearGeometry):
-    """(T₁T₂ = a_w sin α_w, the start and the end of the path of contact) as roll distances
-    on gear 1's base circle (from its tangency point T₁)."""
+def _mate_tips(g: GearGeometry):
+    """T₁T₂ = a_w sin α_w and, per gear k, the roll distance on gear k's base circle (from
+    its tangency point) at which the mate's tip circle cuts the line of action."""
     line = g.working_center_distance * math.sin(g.working_pressure_angle)
     (ra1, ra2), (rb1, rb2) = g.tip_radius, g.base_radius
-    return line, line - math.sqrt(ra2 ** 2 - rb2 ** 2), math.sqrt(ra1 ** 2 - rb1 ** 2)
+    return line, (line - math.sqrt(ra2 ** 2 - rb2 ** 2), line - math.sqrt(ra1 ** 2 - rb1 ** 2))
+
+
+def _path_ends(g: GearGeometry):
+    """(T₁T₂ = a_w sin α_w, the start and the end of the path of contact) as roll distances
+    on gear 1's base circle (from its tangency point T₁): from the mate's tip to gear 1's
+    tip, where an undercut gear's part starts no lower than its form circle (the mate's tip
+    passes its undercut recess without contact)."""
+    line, (reach1, reach2) = _mate_tips(g)
+    cut1, cut2 = g.undercut
+    start = max(reach1, _form_roll(g, 0)) if cut1 else reach1
+    end = line - (max(reach2, _form_roll(g, 1)) if cut2 else reach2)
+    return line, start, end
+
+
+def _form_roll(g: GearGeometry, k: int) -> float:
+    """The roll distance (m, on gear k's base circle from its tangency point) of gear k's form
+    circle (`GearGeometry.form_radius`)."""
+    r, a = g.pitch_radius[k], g.alpha
+    depth = g.module * (g.rack_flank_depth - g.profile_shift[k])
+    rho = r * math.sin(a) - depth / math.sin(a)
+    return rho if rho >= 0 else _undercut_form_roll(g, k)
+
+
+def _undercut_form_roll(g: GearGeometry, k: int) -> float:
+    """The form circle of an undercut gear k as a roll distance (m): where the curve that the
+    generating rack's tip round cuts meets the involute.
+
+    In the gear's frame with the rack rolling on the reference circle (rack travel s, gear
+    angle s / r): the round (radius ρ = ρ*_f m, centre M(s)) cuts at its point whose normal
+    passes through the pitch point C (the equation of meshing), K = M − ρ (C − M)/|C − M|,
+    from the root (M below C) to s_F, where its flank end is on the line of action (beyond
+    the interference point, so K(s_F) lies on the involute's second branch, inside the
+    tooth). The curve descends through the base circle; between that crossing and s_F its
+    polar angle crosses the involute's at the same radius once: the form point (bisection
+    to the last bit)."""
+    m, r, a = g.module, g.pitch_radius[k], g.alpha
+    rb, ca, sa = g.base_radius[k], math.cos(a), math.sin(a)
+    rho = g.rack_tip_radius * m
+    yc = r + m * (g.profile_shift[k] - g.dedendum_factor) + rho  # the round's centre, s = 0
+    xc = ((yc - r) * sa - rho) / ca
+
+    def cut(s):  # (radius, polar angle) of the point the round cuts at travel s
+        mx, my = xc + s, yc
+        wx, wy = -mx, r - my
+        w = math.hypot(wx, wy)
+        kx, ky = mx - rho * wx / w, my - rho * wy / w
+        return math.hypot(kx, ky), math.atan2(ky, kx) + s / r
+
+    def gap(s):  # the cut point's polar angle less the involute's at its radius
+        R, th = cut(s)
+        t = r * sa - math.sqrt(max(R * R - rb * rb, 0.0))  # involute's contact: C + t n / ...
+        px, py = t * ca, r - t * sa  # ... at rack travel t / cos α
+        d = th - math.atan2(py, px) - t / (ca * r)
+        return (d + math.pi) % (2 * math.pi) - math.pi
+
+    s_root, s_flank = -xc, (r - yc) / sa * ca - xc
+    s_base = _bisect(lambda s: cut(s)[0] - rb, s_root, s_flank)
+    s_form = _bisect(gap, s_base, s_flank)
+    return math.sqrt(max(cut(s_form)[0] ** 2 - rb ** 2, 0.0))
+
+
+def _bisect(f, lo, hi):
+    """A root of f in [lo, hi] (f(lo), f(hi) of opposite signs) by bisection to the last bit."""
+    f_lo = f(lo)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        f_mid = f(mid)
+        if (f_mid < 0) == (f_lo < 0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 def _pairs(g: GearGeometry, n: int):
