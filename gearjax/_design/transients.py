@@ -14,14 +14,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 
 import numpy as np
 
 from .._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _Runner
 from .._analyses.basins.runner import _Settings
-from .._analyses.common import describe, result_attrs
+from .._analyses.common import check_step_tol, describe, result_attrs
 from .._core import validate as _validate
 from .._systems.base import as_system
+from .._systems.forced import auto_fixed_step
 
 __all__ = ["shock_robustness", "recovery_time"]
 
@@ -95,29 +97,34 @@ def _directions(kind, d, n):
 
 
 class _Fates:
-    """Fates of shocked states (phase index, state) through one runner (one compiled
-    program for every call): each state is carried to the end of the orbit's period first."""
+    """Fates of shocked states (phase index, state) through one runner: its records sized
+    for ``capacity`` states, so every call of at most that many runs the same compiled
+    program. A state at mesh phase k is first carried (−k) mod r meshes, to the phase at
+    which the runner's trajectories enter, by that same program (`_Runner.map_states`); for
+    r = 1 nothing is carried."""
 
-    def __init__(self, sys, cfg, cat, cell, box, capacity, start, p):
-        self.sys, self.start, self.p = sys, start, p
+    def __init__(self, sys, cfg, cat, cell, box, capacity):
+        self.start, self.capacity = cfg.start, int(capacity)
         self.runner = _Runner(sys, _box_grid(sys, cfg, cell, box), cfg,
-                              _Catalogue.from_json(cat.to_json()), capacity=capacity)
+                              _Catalogue.from_json(cat.to_json()), capacity=self.capacity)
+        self.states = self.calls = 0  # shocked states run, runner batches
 
     def __call__(self, phase, y):
-        y = np.asarray(y, float)
-        out = np.empty_like(y)
+        y = np.array(y, float)
+        phase = np.asarray(phase)
+        r = self.runner.r
         for k in np.unique(phase):
-            sel = phase == k
-            n = self.p - int(k)
+            n = (-int(k)) % r
             if n:
-                out[sel] = np.asarray(self.sys.block_stats(y[sel], self.start + int(k), n)[0])
-            else:
-                out[sel] = y[sel]
-        ok = np.all(np.isfinite(out), axis=1)
+                sel = phase == k
+                y[sel] = self.runner.map_states(y[sel], self.start + int(k), n)[0]
+        ok = np.nonzero(np.all(np.isfinite(y), axis=1))[0]
         fate = np.full(len(y), DIVERGED_FATE, np.int64)
-        if ok.any():
-            f, _ = self.runner.run(out[ok])
-            fate[ok] = np.asarray(f)
+        for a in range(0, len(ok), self.capacity):  # more than the capacity: in parts
+            part = ok[a:a + self.capacity]
+            fate[part] = np.asarray(self.runner.run(y[part])[0])
+            self.calls += 1
+        self.states += len(y)
         return fate
 
     @property
@@ -125,9 +132,97 @@ class _Fates:
         return self.runner.cat.items
 
 
+def _scan(fates, orbit, ph, E, a, h, J, R):
+    """The first scan point j·h (j = 1 … J) along every line (phase ``ph[i]`` from the
+    orbit's state there, direction ``E[m]``) whose fate is not ``a``: (j (P, M), 0 where
+    none; its fate, ``a`` where none; rounds). The live lines advance together, each by
+    its next R // (live lines) points a round (one runner batch of at most R states): a
+    line stops at its first change, so a line's work is its points up to it."""
+    P, M = len(ph), len(E)
+    first = np.zeros((P, M), np.int64)
+    dest = np.full((P, M), a, np.int64)
+    live = np.ones((P, M), bool)
+    j0 = rounds = 0
+    while live.any() and j0 < J:
+        pi, mi = np.nonzero(live)
+        j = np.arange(j0 + 1, min(J, j0 + max(1, R // len(pi))) + 1)
+        Y = orbit[ph[pi]][:, None, :] + (j * h)[None, :, None] * E[mi][:, None, :]
+        F = fates(np.repeat(ph[pi], len(j)), Y.reshape(-1, orbit.shape[1])).reshape(len(pi), -1)
+        changed = F != a
+        hit = changed.any(1)
+        k = np.argmax(changed, 1)[hit]
+        first[pi[hit], mi[hit]] = j[k]
+        dest[pi[hit], mi[hit]] = F[hit, k]
+        live[pi[hit], mi[hit]] = False
+        j0, rounds = int(j[-1]), rounds + 1
+    return first, dest, rounds
+
+
+def _refine(fates, orbit, ph, E, a, lo, hi, dest, tol, R):
+    """The brackets (lo, hi] (lo keeps the attractor, hi does not; NaN hi: no bracket)
+    narrowed to ``tol`` by K-section, all lines together: each round evaluates K − 1
+    evenly spaced interior points of every open bracket (K up to R // (open brackets), one
+    runner batch of at most R states, so every round runs the one compiled program) and
+    keeps the sub-interval before the first interior point with another fate — the first
+    change inside the bracket, not some change. Returns (lo, hi, dest, rounds)."""
+    lo, hi, dest = lo.copy(), hi.copy(), dest.copy()
+    rounds = 0
+    while True:
+        todo = np.isfinite(hi) & (hi - lo > tol)
+        if not todo.any():
+            return lo, hi, dest, rounds
+        pi, mi = np.nonzero(todo)
+        L, H = lo[pi, mi], hi[pi, mi]
+        K = int(min(max(2, R // len(pi)), math.ceil(np.max(H - L) / tol)))
+        s = L[:, None] + (H - L)[:, None] * (np.arange(1, K) / K)[None]
+        Y = orbit[ph[pi]][:, None, :] + s[..., None] * E[mi][:, None, :]
+        F = fates(np.repeat(ph[pi], K - 1), Y.reshape(-1, orbit.shape[1])).reshape(len(pi), -1)
+        changed = F != a
+        hit = changed.any(1)
+        k = np.argmax(changed, 1)
+        row = np.arange(len(pi))
+        hi[pi, mi] = np.where(hit, s[row, k], H)
+        lo[pi, mi] = np.where(hit, np.where(k > 0, s[row, np.maximum(k - 1, 0)], L), s[:, -1])
+        dest[pi[hit], mi[hit]] = F[hit, k[hit]]
+        rounds += 1
+
+
+#: resolution of the scan by default (state units)
+RESOLUTION = 1e-3
+
+
+def _scan_step(resolution, n_scan, max_shock):
+    """The scan's step (state units) from ``resolution`` or the deprecated ``n_scan``."""
+    if n_scan is not None:
+        if resolution is not None:
+            raise ValueError("give resolution= (the scan's step, state units) or the deprecated "
+                             f"n_scan=, not both; got resolution={resolution!r}, n_scan={n_scan!r}")
+        n_scan = _validate.count("n_scan", n_scan, 1)
+        warnings.warn("shock_robustness: n_scan is deprecated: the scan's step is resolution= "
+                      f"(state units, default {RESOLUTION:g}), which does not change with "
+                      f"max_shock; n_scan={n_scan} is read as resolution = max_shock / n_scan "
+                      f"= {max_shock / n_scan:.6g}", DeprecationWarning, stacklevel=3)
+        return max_shock / n_scan
+    h = _validate.positive("resolution", RESOLUTION if resolution is None else resolution,
+                           "state units")
+    if h > max_shock:
+        raise ValueError(f"resolution must be <= max_shock = {max_shock:g} (the scan's step, "
+                         f"state units), got {h!r}")
+    return h
+
+
+def _round_size(lines):
+    """(states per runner batch, which is the runner's capacity; its working set): 16384
+    and 1024 for up to 64 lines, else 65536 and 4096. They depend on the number of lines
+    only, in two classes: the torque lines and 64 directions of one system run one
+    compiled program, and a larger max_shock or a finer resolution runs the same."""
+    return (16384, 1024) if lines <= 64 else (65536, 4096)
+
+
 def shock_robustness(system, attractor, which=0, *, directions="torque", n_directions: int = 64,
-                     max_shock: float = 4.0, n_scan: int = 32, tol: float = 1e-4,
-                     phases=None, cell: float = 0.02, solver=None):
+                     max_shock: float = 4.0, resolution: float | None = None, tol: float = 1e-4,
+                     phases=None, cell: float = 0.02, solver=None,
+                     step_tol: float | None = 1e-9, n_scan: int | None = None):
     """The smallest shock that tips an attractor over, for every mesh phase of its orbit and
     every direction asked for.
 
@@ -139,64 +234,96 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
     - ``directions``: ``"torque"`` (MODEL.md §7: a torque impulse changes x̄' only: the two
       directions ±x̄'), ``"all"`` (``n_directions`` directions evenly around the state plane,
       the Euclidean norm in (x̄, x̄')), or an array (m, d) of directions (normalised).
-    - ``max_shock``: the largest shock tried (state units); ``n_scan``: the shocks
-      ``max_shock · j / n_scan`` tried along each line first — the *first* change of fate
-      along it is bracketed by the scan (basins interleave: a bisection alone finds some
-      crossing, not the first), then bisected to ``tol``.
+    - ``max_shock``: the largest shock tried (state units).
+    - ``resolution``: the scan's step (state units, default 1e-3): the shocks
+      ``resolution · j`` (j = 1, 2, … up to max_shock) are tried along each line until the
+      first that does not keep the attractor — basins interleave, and a band of another
+      fate narrower than the step may be stepped over, one wider may not — then that
+      bracket is narrowed to ``tol`` (the sub-interval before the first change inside it,
+      each round). The step is absolute, so the answer does not change when max_shock grows.
+    - ``n_scan``: deprecated (a DeprecationWarning): read as resolution = max_shock / n_scan.
     - ``phases``: the mesh phases of the orbit's period to shock (default: all of them).
+    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
+      automatic fixed step chosen on the shocked states (as in `gj.basin_fractions`).
+
+    The work: every line's scan points up to its first change, in runner batches of up to
+    16384 states (65536 beyond 64 lines) (all lines together, one compiled program for the scan and every
+    narrowing round); a state on the attractor's side stops as soon as it reaches the
+    attractor's cells of the catalogue, so the meshes go to the states near a boundary.
 
     **Returns:** an ``xarray.Dataset`` over (phase, direction): ``shock`` (the smallest fatal
-    shock size, NaN if none up to ``max_shock``), ``destination`` (where the state goes
-    then: an attractor index of ``attrs["catalogue"]``, −1 diverged, −2 unresolved) and
-    ``destination_label``; the orbit's ``state`` at each phase and the ``direction``
-    vectors; attrs ``mfs`` (the minimal fatal shock over all, as Attractors.jl defines
-    it), ``mfs_phase``, ``mfs_direction`` (the vector), ``mfs_destination``, ``attractor``
-    (the index) and its ``label``.
+    shock size, to ``tol`` above the first change of fate found at the scan's resolution,
+    NaN if none up to ``max_shock``), ``destination`` (where the state goes then: an
+    attractor index of ``attrs["catalogue"]``, −1 diverged, −2 unresolved, −3 no fatal
+    shock) and ``destination_label``; the orbit's ``state`` at each phase and the
+    ``direction`` vectors; attrs ``resolution``, ``tol``, ``max_shock``, ``mfs`` (the
+    minimal fatal shock over all, as Attractors.jl defines it), ``mfs_phase``,
+    ``mfs_direction`` (the vector), ``mfs_destination``, ``attractor`` (the index), its
+    ``label``, the states run (``shocked_states``), the rounds and the ``integrator``.
     """
-    import xarray as xr
+    import time
 
+    t0 = time.perf_counter()
     sys, cfg, cat, a = _attractor(system, attractor, which, solver)
     entry = cat.items[a]
-    orbit, p = _orbit(sys, entry, cfg.start)
-    d = orbit.shape[1]
-    n_directions = _validate.count("n_directions", n_directions, 1)
-    E, names = _directions(directions, d, n_directions)
+    d = np.atleast_2d(np.asarray(entry["macro"], float)).shape[1]
+    E, names = _directions(directions, d, _validate.count("n_directions", n_directions, 1))
     max_shock = _validate.positive("max_shock", max_shock, "state units")
-    n_scan = _validate.count("n_scan", n_scan, 1)
+    h = _scan_step(resolution, n_scan, max_shock)
     tol = _validate.positive("tol", tol, "state units")
+    sys, integrator = _integrator(sys, entry, E, h, max_shock, step_tol)
+    orbit, p = _orbit(sys, entry, cfg.start)
+    ph = _check_phases(phases, p)
+    R, W = _round_size(len(ph) * len(E))
+    box = np.concatenate([orbit] + [np.asarray(e["reg_points"], float).reshape(-1, d)
+                                    for e in cat.items])
+    fates = _Fates(sys, dataclasses.replace(cfg, batch=W), cat, float(cell), box, capacity=R)
+    J = int(math.ceil(max_shock / h * (1 - 1e-12)))
+    first, dest, n_scan_rounds = _scan(fates, orbit, ph, E, a, h, J, R)
+    found = first > 0
+    lo = np.where(found, (first - 1) * h, 0.0)
+    hi = np.where(found, first * h, np.nan)
+    lo, hi, dest, n_refine = _refine(fates, orbit, ph, E, a, lo, hi, dest, tol, R)
+    live = np.isfinite(hi) & (hi <= max_shock)
+    info = dict(resolution=float(h), tol=float(tol), max_shock=float(max_shock),
+                shocked_states=int(fates.states), runner_batches=int(fates.calls),
+                scan_rounds=int(n_scan_rounds), refine_rounds=int(n_refine),
+                batch_states=int(R), working_set=int(W), integrator=integrator or "",
+                wall_time_s=time.perf_counter() - t0)
+    return _shock_dataset(system, sys, entry, a, ph, E, names, orbit, np.where(live, hi, np.nan),
+                          dest, live, fates, directions, p, info)
+
+
+def _integrator(sys, entry, E, h, max_shock, step_tol):
+    """The prepared system and the note of its integrator: the automatic fixed step of a
+    smooth `gj.ForcedSystem`, chosen on the attractor's points shocked along every
+    direction (sizes h … max_shock), as `gj.basin_fractions` chooses it on its states."""
+    base = np.atleast_2d(np.asarray(entry["macro"], float))
+    sizes = np.unique([h, max_shock / 4, max_shock / 2, max_shock])
+    y = base[:, None, None, :] + sizes[None, :, None, None] * E[None, None, :, :]
+    states = np.concatenate([base, y.reshape(-1, base.shape[1])])
+    return auto_fixed_step(sys, states, check_step_tol(step_tol))
+
+
+def _check_phases(phases, p):
     ph = np.arange(p) if phases is None else np.asarray(phases, dtype=int).reshape(-1)
     if ph.size == 0 or np.any(ph < 0) or np.any(ph >= p):
         raise ValueError(f"phases must be mesh phases 0..{p - 1} of the orbit's period p = {p}, "
                          f"got {phases!r}")
-    P, M = len(ph), len(E)
-    s = max_shock * np.arange(1, n_scan + 1) / n_scan
-    # every (phase, direction, scan size) at once
-    Y = orbit[ph][:, None, None, :] + s[None, None, :, None] * E[None, :, None, :]
-    phase = np.broadcast_to(ph[:, None, None], (P, M, n_scan)).reshape(-1)
-    fates = _Fates(sys, cfg, cat, float(cell), np.concatenate([Y.reshape(-1, d), orbit]),
-                   capacity=P * M * n_scan, start=cfg.start, p=p)
-    F = fates(phase, Y.reshape(-1, d)).reshape(P, M, n_scan)
-    changed = F != a
-    first = np.where(changed.any(-1), np.argmax(changed, -1), -1)
-    lo = np.where(first > 0, s[np.maximum(first - 1, 0)], 0.0)
-    hi = np.where(first >= 0, s[np.maximum(first, 0)], np.nan)
-    dest = np.where(first >= 0, np.take_along_axis(F, np.maximum(first, 0)[..., None], -1)[..., 0],
-                    a)
-    live = first >= 0
-    # bisection of every bracket together: lo keeps the attractor, hi does not
-    pi, mi = np.nonzero(live)
-    while live.any() and np.max(hi[live] - lo[live]) > tol:
-        mid = 0.5 * (lo[pi, mi] + hi[pi, mi])
-        fm = fates(ph[pi], orbit[ph[pi]] + mid[:, None] * E[mi])
-        bad = fm != a
-        hi[pi[bad], mi[bad]] = mid[bad]
-        dest[pi[bad], mi[bad]] = fm[bad]
-        lo[pi[~bad], mi[~bad]] = mid[~bad]
-    shock = np.where(live, hi, np.nan)
-    items = fates.items
-    lab = np.array([items[int(x)]["label"] if x >= 0 else ("diverged" if x == DIVERGED_FATE else
-                    "unresolved") for x in dest.ravel()]).reshape(P, M)
-    lab = np.where(live, lab, "")
+    return ph
+
+
+def _labels(items, dest):
+    return np.array([items[int(x)]["label"] if x >= 0 else ("diverged" if x == DIVERGED_FATE else
+                     "unresolved") for x in np.ravel(dest)], dtype=object).reshape(np.shape(dest))
+
+
+def _shock_dataset(system, sys, entry, a, ph, E, names, orbit, shock, dest, live, fates,
+                   directions, p, info):
+    """The dataset of `shock_robustness` and its MFS attrs."""
+    import xarray as xr
+
+    lab = np.where(live, _labels(fates.items, dest), "")
     dest = np.where(live, dest, UNRESOLVED_FATE - 1)  # -3: no fatal shock up to max_shock
     if np.any(live):
         k = np.nanargmin(np.where(live, shock, np.inf))
@@ -214,11 +341,11 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
         coords={"phase": ph, "direction": names, "dim": list(sys.state_names)})
     ds.attrs.update(result_attrs(
         "shock_robustness", system, prepared=sys, attractor=a, label=entry["label"],
-        micro_period=p, max_shock=float(max_shock), n_scan=int(n_scan), tol=float(tol),
-        directions=directions if isinstance(directions, str) else "array",
-        catalogue=fates.runner.cat.to_json(),
+        micro_period=p, directions=directions if isinstance(directions, str) else "array",
+        catalogue=fates.runner.cat.to_json(), **info,
         **{k: (json.dumps(v) if isinstance(v, list) else v) for k, v in mfs.items()},
-        note="destination -3: no fatal shock up to max_shock along that line"))
+        note="destination -3: no fatal shock up to max_shock along that line; shock: the first "
+             "change of fate found at the scan's resolution, narrowed to tol"))
     return ds
 
 
@@ -271,7 +398,7 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     dest = np.full((S, P, M), a, np.int64)
     if (~recovered).any():
         fates = _Fates(sys, cfg, cat, float(cell), np.concatenate([Y.reshape(-1, d), orbit]),
-                       capacity=int((~recovered).sum()), start=cfg.start, p=p)
+                       capacity=int((~recovered).sum()))
         si, pi, mi = np.nonzero(~recovered)
         dest[si, pi, mi] = fates(ph[pi], Y[si, pi, mi])
         items = fates.items
