@@ -13,16 +13,25 @@ import gearjax as gj
 C = 0.4
 
 
-# The constructed system of test_basins: in X = x − c v², X' = X − X³, v' = −v; attractors
-# (±1, 0), basins split exactly along the parabola x = c v².
+# The constructed system of test_basins: in X = x − φ(v), X' = X − X³, v' = −v; attractors
+# (±1, 0), basins split exactly along the curve x = φ(v) (X = 0 is invariant), with
+# φ(v) = c v² + A exp(−((v − v0)/w)²): the parabola of test_basins for A = 0 (TOY), and a
+# bump on it (BAND) that puts a narrow band of the other basin across a line. One field for
+# both (the parameters are traced): one compiled program.
 def _toy(t, y, a):
-    c, s = a
-    X = y[0] - c * y[1] ** 2
+    c, s, A, v0, w = a
+    bump = A * jnp.exp(-(((y[1] - v0) / w) ** 2))
+    X = y[0] - c * y[1] ** 2 - bump
     dv = -y[1]
-    return jnp.stack([s * (X - X ** 3) + 2 * c * y[1] * dv, dv])
+    return jnp.stack([s * (X - X ** 3) + (2 * c * y[1] - 2 * (y[1] - v0) / w ** 2 * bump) * dv, dv])
 
 
-TOY = gj.ForcedSystem(_toy, 1.0, (jnp.asarray(C), jnp.asarray(1.0)), steps_per_period=8, name="toy")
+def _toy_system(c=C, A=0.0, v0=0.0, w=1.0):
+    return gj.ForcedSystem(_toy, 1.0, tuple(jnp.asarray(float(x)) for x in (c, 1.0, A, v0, w)),
+                           steps_per_period=8, name="toy")
+
+
+TOY = _toy_system()
 KW = dict(discover_meshes=12, max_meshes=400)
 
 
@@ -70,13 +79,63 @@ def test_first_crossing_not_some_crossing(toy_attractors):
     bf, plus = toy_attractors
     th = math.radians(20.0)
     e = np.array([[math.cos(th), math.sin(th)]])
-    ds = gj.shock_robustness(TOY, bf, 1 - plus, directions=e, max_shock=20.0, n_scan=32,
-                             tol=1e-7)
+    ds = gj.shock_robustness(TOY, bf, 1 - plus, directions=e, max_shock=20.0, tol=1e-7)
     A, B = C * math.sin(th) ** 2, math.cos(th)
     first = (B - math.sqrt(B * B - 4 * A)) / (2 * A)
     assert 1.1 < first < 1.2
     assert ds["shock"].values[0, 0] == pytest.approx(first, abs=1e-6)
     assert ds["destination"].values[0, 0] == plus
+    # the deprecated n_scan: the old step max_shock / n_scan, with a warning
+    with pytest.deprecated_call(match="n_scan is deprecated"):
+        old = gj.shock_robustness(TOY, bf, 1 - plus, directions=e, max_shock=20.0, n_scan=32,
+                                  tol=1e-7)
+    assert old.attrs["resolution"] == 20.0 / 32
+    assert old["shock"].values[0, 0] == pytest.approx(first, abs=1e-6)
+
+
+# BAND: from (1, 0) along +v, X(s) = 1 − c s² − A exp(−((s − v0)/w)²) is negative on a
+# band about 0.05 wide around s = 0.44 (the other basin) and again from s = 1/√c = 1.58 on.
+# The band lies between two points of the old scan (32 steps of 0.125 up to max_shock 4:
+# 0.375 and 0.5), which stepped over it to the wide crossing (1.5811), and a max_shock of 2
+# (steps of 0.0625) found it: the answer depended on max_shock.
+BAND_A, BAND_V0, BAND_W = 1.2, 0.4375, 0.05
+
+
+def _band_edges():
+    from scipy.optimize import brentq
+
+    def X(s):
+        return 1 - C * s * s - BAND_A * math.exp(-(((s - BAND_V0) / BAND_W) ** 2))
+
+    return brentq(X, 0.2, BAND_V0, xtol=1e-14), brentq(X, BAND_V0, 0.8, xtol=1e-14), \
+        brentq(X, 1.0, 2.0, xtol=1e-14)
+
+
+def test_a_narrow_band_ahead_of_a_wide_one_is_found_whatever_max_shock():
+    band = _toy_system(A=BAND_A, v0=BAND_V0, w=BAND_W)
+    X, V = np.meshgrid(np.linspace(-1.5, 1.5, 8), np.linspace(-1.2, 1.2, 8))
+    bf = gj.basin_fractions(band, np.stack([X.ravel(), V.ravel()], 1), **KW)
+    plus = int(np.argmax(bf["points_x"].values[:, 0]))
+    enter, leave, wide = _band_edges()
+    assert leave - enter < 0.125 / 2 and 0.375 < enter < leave < 0.5  # missed by the old scan
+    e = np.array([[0.0, 1.0]])
+    runs = [gj.shock_robustness(band, bf, plus, directions=e, max_shock=ms, tol=1e-6)
+            for ms in (4.0, 2.0, 8.0)]
+    ds = runs[0]  # the defaults: resolution 1e-3, max_shock 4
+    assert ds.attrs["resolution"] == 1e-3 and ds.attrs["tol"] == 1e-6
+    # the closed form's first crossing, to the tolerance (and the fixed step's error there,
+    # measured 4e-7)
+    assert ds["shock"].values[0, 0] == pytest.approx(enter, abs=2e-6)
+    assert ds["destination"].values[0, 0] == 1 - plus
+    # the same answer, to the last bit, when max_shock changes
+    for other in runs[1:]:
+        assert other["shock"].values[0, 0] == ds["shock"].values[0, 0]
+        assert other["destination"].values[0, 0] == ds["destination"].values[0, 0]
+    # a scan coarser than the band steps over it, to the wide crossing: the resolution is
+    # what decides, and it is stated
+    coarse = gj.shock_robustness(band, bf, plus, directions=e, resolution=0.125, tol=1e-6)
+    assert coarse.attrs["resolution"] == 0.125
+    assert coarse["shock"].values[0, 0] == pytest.approx(wide, abs=2e-6)
 
 
 def _linear(zeta, w):
@@ -135,6 +194,9 @@ def test_a_shock_it_does_not_survive_reports_where_it_goes(toy_attractors):
     (dict(directions=np.zeros((1, 2))), "directions must be finite and non-zero"),
     (dict(directions="up"), "directions must be 'torque', 'all' or an array"),
     (dict(max_shock=-1.0), "max_shock must be"),
+    (dict(resolution=0.0), "resolution must be > 0"),
+    (dict(resolution=5.0), "resolution must be <= max_shock = 4"),
+    (dict(resolution=0.1, n_scan=8), "give resolution= .* or the deprecated n_scan=, not both"),
     (dict(phases=[3]), "phases must be mesh phases 0..0"),
 ])
 def test_bad_input_is_named(toy_attractors, kw, msg):
@@ -145,8 +207,7 @@ def test_bad_input_is_named(toy_attractors, kw, msg):
 
 def test_an_attractor_of_another_system_is_refused(toy_attractors):
     bf, _ = toy_attractors
-    other = gj.ForcedSystem(_toy, 1.0, (jnp.asarray(0.5), jnp.asarray(1.0)), steps_per_period=8,
-                            name="toy")
+    other = _toy_system(c=0.5)
     with pytest.raises(ValueError, match="computed for another system or other parameter values"):
         gj.shock_robustness(other, bf)
     with pytest.raises(ValueError, match="attractor must be a result of gj.basins"):
