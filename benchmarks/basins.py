@@ -2,6 +2,7 @@
 
     python benchmarks/basins.py            # the issue's three cases
     python benchmarks/basins.py --quick    # smaller grids
+    python benchmarks/basins.py --cold 3 --old DIR   # the cold start alone, with its breakdown
 
 Cases:
 - gear: preset `bistable` (coexisting P-1 and P-2, r = 1), x̄ ∈ [−2, 4], x̄' ∈ [−2, 2],
@@ -24,6 +25,8 @@ import sys
 import time
 
 import numpy as np
+
+from _cold import Timeline, cpu_seconds, print_breakdown
 
 
 def _system(case):
@@ -55,9 +58,15 @@ def _system(case):
 
 def _one(case, method, n, out):
     """One case in this (fresh) process: the first call (cold: the benchmark runs it with
-    an empty compilation cache) and a second one (warm)."""
+    an empty compilation cache) and a second one (warm), with the cold call's breakdown
+    (`_cold.Timeline`: import, trace, lowering and compilation of each program, the rest)."""
+    import threading
+
+    t_imp = time.perf_counter()
     import gearjax as gj
 
+    t_imp = time.perf_counter() - t_imp
+    timeline = Timeline().start()
     sysm, xr, vr = _system(case)
     if case == "duffing5":  # basin_fractions of n random states
         rng = np.random.default_rng(0)
@@ -71,9 +80,11 @@ def _one(case, method, n, out):
                           "unresolved": ds.attrs["unresolved_fraction"],
                           "steps": float(ds["steps"].values.mean())}))
         return
-    t = time.perf_counter()
+    t, c, t0 = time.perf_counter(), cpu_seconds(), time.time()
     ds = gj.basins(sysm, x=(*xr, n), v=(*vr, n), method=method)
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, cpu_seconds() - c
+    breakdown = {**timeline.report(t0, time.time(), threading.get_ident()), "import": t_imp,
+                 "wall": wall, "cpu": cpu}
     warm = None
     if case in ("gear", "duffing_auto"):
         t = time.perf_counter()
@@ -86,7 +97,7 @@ def _one(case, method, n, out):
                       "steps": float(ds["steps"].values.mean()),
                       "boundary": ds.attrs.get("boundary_fraction"),
                       "unresolved": ds.attrs["unresolved_fraction"],
-                      "shared": ds.attrs["shared_cells"]}))
+                      "shared": ds.attrs["shared_cells"], "breakdown": breakdown}))
 
 
 def _baseline(case, n, sample, out):
@@ -112,14 +123,22 @@ def _baseline(case, n, sample, out):
 
 
 def _run(args, old=None):
-    """A fresh process with an empty compilation cache (every figure is cold); ``old``: a
-    checkout whose gearjax runs instead (the baseline runner)."""
+    """A fresh process with an empty compilation cache (a new directory: every figure is
+    cold, the cache's writes included); ``old``: a checkout whose gearjax runs instead (the
+    baseline runner)."""
     import os
+    import shutil
+    import tempfile
 
-    env = dict(os.environ, GEARJAX_COMPILATION_CACHE="0")
+    cache = tempfile.mkdtemp(prefix="gjcache_")
+    env = dict(os.environ, GEARJAX_CACHE_DIR=cache)
+    env.pop("GEARJAX_COMPILATION_CACHE", None)
     if old:
         env["PYTHONPATH"] = old
-    p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True, env=env)
+    try:
+        p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True, env=env)
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
     if p.returncode:
         print(p.stderr[-3000:])
         raise SystemExit(p.returncode)
@@ -215,6 +234,10 @@ def main():
                     "about 15 s for 50, 240 s for 200)")
     ap.add_argument("--peer-transient", type=int, default=200)
     ap.add_argument("--peer-one", nargs=3, metavar=("N", "TRANSIENT", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--cold", type=int, default=0, metavar="K",
+                    help="only the cold start: the bistable 200² brute force in K fresh processes "
+                    "with empty caches (and the --old checkout's, alternating), each with its "
+                    "breakdown (import, trace, lowering, compilation per program, the rest)")
     args = ap.parse_args()
     if args.peer_one:
         return _peer(int(args.peer_one[0]), int(args.peer_one[1]), args.peer_one[2])
@@ -223,6 +246,8 @@ def main():
     if args.baseline:
         return _baseline(args.baseline[0], int(args.baseline[1]), int(args.baseline[2]),
                          args.baseline[3])
+    if args.cold:
+        return _cold_start(args.cold, args.old, 100 if args.quick else 200)
     import tempfile
 
     import jax
@@ -279,6 +304,8 @@ def main():
                             if o.get("warm") and r.get("warm") else ""))
             print(line + f"; mean section steps {r['steps']:.1f}, unresolved "
                   f"{100 * r['unresolved']:.2f} %, shared cells {r['shared']}{extra}")
+            if case == "gear" and r.get("breakdown"):
+                print_breakdown(r["breakdown"], indent="        ")
             if m in olds:
                 print(f"        labels equal to the baseline runner's on "
                       f"{100 * _agreement(gj.load(f'{tmp}/{case}_{m}_old.npz'), gj.load(f'{tmp}/{case}_{m}.npz')):.3f} % "
@@ -316,6 +343,38 @@ def main():
               f"states {rate:.3g}/s: {100 * achieved / rate:.0f} % (target >= 50 %)")
     if args.peer:
         _peer_comparison(args.peer, args.peer_transient, tmp)
+
+
+def _cold_start(k, old, n):
+    """The cold first call, K times: this checkout's and (``old``) the baseline's in turn,
+    each in a fresh process with an empty compilation cache, with its breakdown; then the
+    medians and the labels' agreement of the last two runs."""
+    import os
+    import tempfile
+
+    import gearjax as gj
+
+    tmp = tempfile.mkdtemp()
+    print(f"bistable {n}² brute force, cold (a fresh process, an empty compilation cache; "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the start)")
+    runs = {"this code": [], "baseline": []}
+    for i in range(k):
+        for who, path in (("this code", None), ("baseline", old)):
+            if who == "baseline" and not old:
+                continue
+            r = _run(["--one", "gear", "brute", str(n), f"{tmp}/{who[0]}.npz"], path)
+            runs[who].append(r)
+            print(f"  {who} #{i + 1}: {r['wall']:.2f} s cold, {r['warm']:.2f} s warm "
+                  f"(load average {os.getloadavg()[0]:.1f})")
+            print_breakdown(r["breakdown"])
+    for who, rs in runs.items():
+        if rs:
+            print(f"{who}: median {np.median([r['wall'] for r in rs]):.2f} s cold, "
+                  f"{np.median([r['warm'] for r in rs]):.2f} s warm; median CPU "
+                  f"{np.median([r['breakdown']['cpu'] for r in rs]):.2f} s")
+    if old:
+        print(f"labels equal on {100 * _agreement(gj.load(f'{tmp}/b.npz'), gj.load(f'{tmp}/t.npz')):.3f} "
+              "% of points")
 
 
 def _saved_agreement(ds):

@@ -118,8 +118,6 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     the system, the basin entropy, the uncertainty exponent, the shared cells and, for cell
     mapping, the boundary and sink fractions.
     """
-    import xarray as xr
-
     _check_choice("method", method, ("brute", "cell"))
     x = _axis("x", x)
     v = _axis("v", v)
@@ -162,6 +160,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
                                                           cell_steps)
         bar.step(N)
     wall = time.perf_counter() - t0
+    import xarray as xr  # imported while the device program compiled (runner._prepare_results)
+
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
                   cat, settings, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
@@ -530,8 +530,6 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     binomial standard error sqrt(f (1 − f) / B)), periods, λ_max and section points; attrs
     ``diverged_fraction`` and ``unresolved_fraction`` with their errors.
     """
-    import xarray as xr
-
     sys = as_system(system, solver)
     arr = initial_states(ics, sys, finite=True)
     d = arr.shape[1]
@@ -550,6 +548,8 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
     npts = pts.shape[1]
     fd = float(np.mean(fate == DIVERGED_FATE))
     fu = float(np.mean(fate == UNRESOLVED_FATE))
+    import xarray as xr  # imported while the device program compiled (runner._prepare_results)
+
     ds = xr.Dataset(
         {"fate": (("ic",), fate.astype(np.int32)), "steps": (("ic",), used.astype(np.int32)),
          "label": (("attractor",), np.array([e["label"] for e in cat.items], dtype=str)),

@@ -401,25 +401,39 @@ def _work_specs(w: Work):
     return spec._replace(codes=tuple(None if c is None else P() for c in w.codes))
 
 
+def _put_one(x, sharding):
+    """``x`` placed with ``sharding`` (None: the default device), from the host's copy: a
+    transfer, never a program to compile (moving a device array between placements, or
+    ``jnp.asarray`` of a host array, compiles a small program for every new shape, and a
+    cold call makes dozens of them). Copied, never aliased: the host changes its arrays."""
+    if isinstance(x, jax.Array):
+        if sharding is None or x.sharding.is_equivalent_to(sharding, x.ndim):
+            return x
+        if not x.weak_type:  # a weak type stays as it is (numpy has none)
+            x = np.asarray(x)
+    return jax.device_put(x, sharding, may_alias=False)
+
+
 def _put(tree, mesh, spec):
     from jax.sharding import NamedSharding
 
-    return jax.tree_util.tree_map(lambda x, s: jax.device_put(x, NamedSharding(mesh, s)), tree,
-                                  spec)
+    if mesh is None:
+        return jax.tree_util.tree_map(lambda x: _put_one(x, None), tree)
+    return jax.tree_util.tree_map(lambda x, s: _put_one(x, NamedSharding(mesh, s)), tree, spec)
 
 
 def put_work(w: Work) -> Work:
     """The working set placed as `advance` returns it (its slots split over the devices),
     so that every call finds the same placement (a new one would compile again)."""
     mesh = _mesh(w.slot.shape[0])
-    return w if mesh is None else _put(w, mesh, _work_specs(w))
+    return _put(w, mesh, None if mesh is None else _work_specs(w))
 
 
 def _put_all(tree, W: int, *axes):
     from jax.sharding import PartitionSpec as P
 
     mesh = _mesh(W)
-    return tree if mesh is None else _put(tree, mesh, jax.tree_util.tree_map(lambda _: P(*axes), tree))
+    return _put(tree, mesh, None if mesh is None else jax.tree_util.tree_map(lambda _: P(*axes), tree))
 
 
 def put_shared(tree, W: int):

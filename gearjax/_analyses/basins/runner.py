@@ -6,6 +6,7 @@ grid and stops and refills it; the host sees the batch only at candidate steps.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
 
@@ -347,13 +348,13 @@ def _store(codes):
     """A code store as the device reads it: (None, values) dense, or (sorted keys padded
     with int64 max to a power of two, values) sparse."""
     if isinstance(codes, np.ndarray):
-        return None, jnp.asarray(codes)
+        return None, codes
     cap = _pow2(len(codes.keys) + 1)
     keys = np.full(cap, _INT64_MAX, np.int64)
     vals = np.zeros(cap, np.int32)
     keys[:len(codes.keys)] = codes.keys
     vals[:len(codes.vals)] = codes.vals
-    return jnp.asarray(keys), jnp.asarray(vals)
+    return keys, vals
 
 
 class _DeviceRun:
@@ -386,8 +387,8 @@ class _DeviceRun:
         dt = jnp.result_type(float)
         i64, i32 = np.int64, np.int32
 
-        def full(shape, val, dtype):  # strongly typed (a weak type would recompile)
-            return jnp.asarray(np.full(shape, val, dtype))
+        def full(shape, val, dtype):  # strongly typed (a weak type would recompile); host
+            return np.full(shape, val, dtype)  # arrays, placed below (no program to compile)
 
         self.w = device.Work(
             y=full((W, d), 0.0, dt), slot=full(W, -1, i64), meshes=full(W, 0, i64),
@@ -397,23 +398,22 @@ class _DeviceRun:
             calls=full((), 0, i64), nxt=full((), 0, i64),
             fate=full(self.Np, UNRESOLVED_FATE, i32), used=full(self.Np, 0, i32),
             codes=_store(runner.codes),
-            gfate=jnp.asarray(np.asarray(topo[1], i32)) if self.dev_claims else full(1, 0, i32),
+            gfate=np.asarray(topo[1], i32) if self.dev_claims else full(1, 0, i32),
             shared=full((), 0, i64), done=full((), 0, i64),
             cand=full(W, False, bool), cells=full(W, -1, i64))
         g, a = runner.grid, runner.agrid
         self.q = device.Queue(
             ics=full((min(QUEUE_CHUNK, self.Np), d), 0.0, dt),
             quick=full(min(QUEUE_CHUNK, self.Np), False, bool),
-            gidx=jnp.asarray(np.pad(self.gidx if self.gidx is not None else
-                                    np.full(self.N, -1, np.int64), (0, self.Np - self.N),
-                                    constant_values=-1)) if self.dev_claims
+            gidx=np.pad(self.gidx if self.gidx is not None else
+                        np.full(self.N, -1, np.int64), (0, self.Np - self.N),
+                        constant_values=-1) if self.dev_claims
             else full(1, 0, i64),
             lo=full((), 0, i64), hi=full((), 0, i64), total=full((), self.N, i64),
             mode=full((), 0, i64), acodes=_store(runner.acodes),
-            cell_of=jnp.asarray(np.asarray(topo[2], i64)) if self.dev_claims else full(1, 0, i64),
-            g_lo=jnp.asarray(np.asarray(g.lo, dt)), g_h=jnp.asarray(np.asarray(g.h, dt)),
-            g_n=jnp.asarray(np.asarray(g.n, i64)), a_lo=jnp.asarray(np.asarray(a.lo, dt)),
-            a_h=jnp.asarray(np.asarray(a.h, dt)), a_n=jnp.asarray(np.asarray(a.n, i64)))
+            cell_of=np.asarray(topo[2], i64) if self.dev_claims else full(1, 0, i64),
+            g_lo=np.asarray(g.lo, dt), g_h=np.asarray(g.h, dt), g_n=np.asarray(g.n, i64),
+            a_lo=np.asarray(a.lo, dt), a_h=np.asarray(a.h, dt), a_n=np.asarray(a.n, i64))
         self.w = device.put_work(self.w)
         # the system's arrays placed once as the program reads them (not copied every call)
         dyn, static = eqx.partition(sys, eqx.is_array)
@@ -433,9 +433,9 @@ class _DeviceRun:
         for lo in range(0, N, QUEUE_CHUNK):
             hi = min(N, lo + QUEUE_CHUNK)
             rows = min(QUEUE_CHUNK, self.Np)
-            part = device.put_shared((jnp.asarray(np.pad(self.ics[lo:hi], ((0, rows - hi + lo), (0, 0)))),
-                                      jnp.asarray(np.pad(self.quick[lo:hi], (0, rows - hi + lo))),
-                                      jnp.asarray(np.int64(lo)), jnp.asarray(np.int64(hi))),
+            part = device.put_shared((np.pad(self.ics[lo:hi], ((0, rows - hi + lo), (0, 0))),
+                                      np.pad(self.quick[lo:hi], (0, rows - hi + lo)),
+                                      np.asarray(np.int64(lo)), np.asarray(np.int64(hi))),
                                      self.rn.cfg.batch)
             self.q = self.q._replace(ics=part[0], quick=part[1], lo=part[2], hi=part[3])
             self._part(hi)
@@ -453,9 +453,9 @@ class _DeviceRun:
         """`_Runner.map_states` in slices of the working shape."""
         rn, plan = self.rn, self.plan
         W = rn.cfg.batch
-        q = self.q._replace(mode=self._shared(jnp.asarray(np.int64(1))))
-        budget = self._shared(jnp.asarray(np.int64(n)))
-        calls = self._shared(jnp.asarray(np.int64((k0 - plan.start) % plan.r)))
+        q = self.q._replace(mode=self._shared(np.asarray(np.int64(1))))
+        budget = self._shared(np.asarray(np.int64(n)))
+        calls = self._shared(np.asarray(np.int64((k0 - plan.start) % plan.r)))
         out_y, out_s = [], []
         for a in range(0, len(states), W):
             part = states[a:a + W]
@@ -463,8 +463,10 @@ class _DeviceRun:
             y[:len(part)] = part
             slot = np.full(W, -1, np.int64)
             slot[:len(part)] = np.arange(len(part))
-            w = self.w._replace(y=device.put_slots(jnp.asarray(y), W),
-                                slot=device.put_slots(jnp.asarray(slot), W), calls=calls)
+            w = self.w._replace(y=device.put_slots(y, W), slot=device.put_slots(slot, W),
+                                calls=calls)
+            if not a:
+                self._compile_ahead(w, q, budget, self._no_verdict(w))
             w, _ = device.advance(plan, self.sys, w, q, budget, self._no_verdict(w))
             ok = np.asarray(w.slot)[:len(part)] >= 0
             y1 = np.array(w.y)[:len(part)]
@@ -477,6 +479,8 @@ class _DeviceRun:
         """Run until the queue up to index ``hi`` has entered and, for the last part, every
         slot has finished."""
         plan = self.plan
+        self._compile_ahead(self.w, self.q, self.budget,
+                            self.verdict if self.verdict is not None else self._no_verdict(self.w))
         while True:
             verdict = self.verdict if self.verdict is not None else self._no_verdict(self.w)
             self.w, n = device.advance(plan, self.sys, self.w, self.q, self.budget, verdict)
@@ -498,15 +502,29 @@ class _DeviceRun:
                 # every slot finished between two phase-0 steps: idle to the next one
                 calls = int(self.w.calls)
                 self.w = self.w._replace(calls=self._shared(
-                    jnp.asarray(np.int64(calls + (-calls % plan.r)))))
+                    np.asarray(np.int64(calls + (-calls % plan.r)))))
 
     def _shared(self, tree):
         return device.put_shared(tree, self.rn.cfg.batch)
 
+    def _compile_ahead(self, w, q, budget, verdict):
+        """The device program for these arguments lowered here and compiled in a
+        background thread (XLA's compilation releases the GIL) while this thread prepares
+        what the run needs later: the candidates' window program (compiled at once beside
+        it) and the results' xarray. A cold call thus no longer meets them one after
+        another; the calls of `advance` then find the program in jit's cache. When it is
+        compiled already (a warm call), lowering and compiling are cache look-ups."""
+        lowered = device.advance.lower(self.plan, self.sys, w, q, budget, verdict)
+        with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="gearjax-compile") as pool:
+            done = pool.submit(lowered.compile)
+            device.window.lower(w, np.zeros(_WINDOW, np.int64), self.rn.cfg.n_keep).compile()
+            _prepare_results()
+            done.result()
+
     def _no_verdict(self, w):
         """The verdict of a call after no candidates: last_try as it is, nothing finished."""
         W = self.rn.cfg.batch
-        return device.put_slots((w.last_try, jnp.zeros(W, bool), jnp.zeros(W, jnp.int64)), W)
+        return device.put_slots((w.last_try, np.zeros(W, bool), np.zeros(W, np.int64)), W)
 
     def _after(self):
         """Progress, and the interior claims made here (sparse codes)."""
@@ -540,9 +558,9 @@ class _DeviceRun:
         # stands for them (they stop on its attractor's cells, or wait as it does)
         tried = np.union1d(sl[np.isin(key, key[np.sort(first)][:256])], pick)
         last_try[tried] = meshes[tried]
-        padded = np.zeros(_pow2(len(pick)), np.int64)
+        padded = np.zeros(_pow2(len(pick), _WINDOW), np.int64)  # one shape: compiled ahead
         padded[:len(pick)] = pick
-        pts, cs, im = (np.asarray(a)[:len(pick)] for a in device.window(w, jnp.asarray(padded), H))
+        pts, cs, im = (np.asarray(a)[:len(pick)] for a in device.window(w, padded, H))
         k_first = np.full(len(pick), cfg.start + (int(w.calls) - H + 1) % r)
         old = (meshes[pick] >= 3 * plan.disc) | over[pick]
         ripe = (meshes[pick] >= plan.max_m // 2) | over[pick]
@@ -566,8 +584,25 @@ class _DeviceRun:
             w = w._replace(codes=self._shared(_store(rn.codes)))
             self.q = self.q._replace(acodes=self._shared(_store(rn.acodes)))
         self.w = w
-        self.verdict = device.put_slots((jnp.asarray(last_try), jnp.asarray(mask),
-                                         jnp.asarray(fv)), cfg.batch)
+        self.verdict = device.put_slots((last_try, mask, fv.astype(np.int64)), cfg.batch)
+
+
+#: the candidates' windows are read in batches of at least this many (256 are picked at most,
+#: beside those out of meshes): one compiled shape, made ahead (`_DeviceRun._compile_ahead`)
+_WINDOW = 256
+
+_RESULTS_READY = []
+
+
+def _prepare_results():
+    """Import xarray and make a first Dataset, which imports the array modules xarray
+    probes (dask among them, about a second): done while the device program compiles, so
+    that the results are made at once after the run."""
+    if not _RESULTS_READY:
+        import xarray as xr
+
+        xr.Dataset({"a": ("x", np.zeros(1))}, coords={"x": [0.0]})
+        _RESULTS_READY.append(True)
 
 
 def _injective(cell_of):
