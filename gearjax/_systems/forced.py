@@ -5,7 +5,9 @@ whose explicit time dependence has period ``period``. Its map is the stroboscopi
 one forcing period (the analogue of the gear's micro map, with r = 1). Optional switching
 functions ``switches = (g_1, g_2, …)``, each ``g(t, y, args) -> scalar``, mark surfaces
 where the field is not smooth: the integrator stops at every sign change of a g (located by
-a root finder), and restarts there, so no step crosses a kink.
+a root finder), and restarts there, so no step crosses a kink. The state dimension is
+inferred from the field (its output shape on probe states, `jax.eval_shape`); ``dim=``
+overrides it and is checked against the field.
 
 For a smooth field, ``steps_per_period=N`` replaces the adaptive solver (Dopri8, rtol
 1e-10) by N fixed steps of Dopri8 per period (diffrax's tableau in a plain loop): much
