@@ -425,6 +425,14 @@ def test_pinion_beyond_the_practical_limit_is_refused_by_name():
         gj.GearGeometry(module=4e-3, teeth=(16, 16), face_width=20e-3, profile_shift=(0.2, -0.2))
     with pytest.warns(gj.UndercutWarning, match=r"gear 0 \(z = 12"):
         gj.GearGeometry(module=4e-3, teeth=(12, 23), face_width=20e-3, profile_shift=(x_pr + 1e-12, 0.0))
+    # an undercut pinion closer in than the reference distance (x₁ + x₂ < 0): the wheel's tip
+    # goes deeper than the rack went, so a tip below the base circle is interference
+    x1 = _limits(40)[1] - 0.01
+    with pytest.raises(ValueError, match=r"interference: the tip of gear 1 reaches below the base "
+                                         r"circle of gear 0"), pytest.warns(gj.UndercutWarning):
+        gj.GearGeometry(module=4e-3, teeth=(40, 60), face_width=20e-3, profile_shift=(x1, 0.0))
+    with pytest.warns(gj.UndercutWarning):  # at the reference distance the recess clears it
+        gj.GearGeometry(module=4e-3, teeth=(40, 60), face_width=20e-3, profile_shift=(x1, -x1))
 
 
 @pytest.mark.parametrize("z, x", [(19, 0.0), (18, 0.0), (16, 0.117)])
@@ -448,6 +456,25 @@ def test_undercut_form_circle_of_the_rounded_rack_against_the_swept_rack(z, x):
     # the involute and the cut: within 1e-6 m·module (4 nm here)
     assert abs(g.form_radius[0] - R) < 1e-6 * 4e-3
     assert g.form_radius[0] > g.base_radius[0]
+
+
+def test_undercut_form_circle_is_continuous_at_the_theoretical_limit():
+    # just below the limit the flank end passes the interference point by the roll distance
+    # d m / sin α (d = x_th − x), and the form point's roll distance tends to half of it:
+    # no jump where the bisection hands over to that limit (2e-4 r_b), the base circle at d = 0
+    for z in (16, 17):
+        x_th = _limits(z)[1]
+        ds = np.array([3e-3, 1e-3, 7e-4, 5e-4, 3e-4, 1e-4])  # smaller: √(r_Ff² − r_b²) loses digits
+        ratios = []
+        for d in ds:
+            with pytest.warns(gj.UndercutWarning):
+                g = gj.GearGeometry(module=4e-3, teeth=(z, 60), face_width=0.02, profile_shift=(x_th - d, 0.0))
+            roll = math.sqrt(g.form_radius[0] ** 2 - g.base_radius[0] ** 2)
+            ratios.append(roll / (d * 4e-3 / math.sin(A20)))
+        # the departure from 1/2 vanishes with d, linearly (0.18 d at 20°): no step anywhere
+        assert np.all(np.abs(np.array(ratios) - 0.5) < 0.25 * ds + 1e-5), ratios
+        g = gj.GearGeometry(module=4e-3, teeth=(z, 60), face_width=0.02, profile_shift=(x_th, 0.0))
+        assert g.form_radius[0] == pytest.approx(g.base_radius[0], rel=1e-15)
 
 
 def _eps_by_hand(g, R_form1):

@@ -93,9 +93,11 @@ class GearGeometry:
 
     Refused by name, with the limit passed: non-positive or non-finite dimensions, fewer
     than 5 teeth, a pressure angle outside (10°, 35°), a rack tip round that leaves no
-    straight flank; undercut beyond the practical limit (above), pointed teeth (tip
-    thickness ≤ 0), interference (the mate's tip reaching below the base circle of a gear
-    that is not undercut), a transverse contact ratio below 1, a centre distance at which
+    straight flank (or, undercutting, has its centre beyond the reference circle); undercut
+    beyond the practical limit (above), pointed teeth (tip thickness ≤ 0), interference (the
+    mate's tip reaching below the base circle of a gear that is not undercut, or of an
+    undercut one closer in than the reference centre distance, where the recess the rack cut
+    is not known to clear it), a transverse contact ratio below 1, a centre distance at which
     the teeth would overlap (negative backlash), a bore at or beyond the root circle.
     """
 
@@ -382,12 +384,16 @@ class GearGeometry:
                     f"diameter {2e3 * self.form_radius[k]:.4f} mm", UndercutWarning, stacklevel=5)
 
     def _check_interference(self):
-        """Refuse a mate's tip that reaches below the base circle of a gear that is not
-        undercut; the recess of an undercut gear clears the mate's tip (the contact starts
-        at its form circle, `_path_ends`)."""
+        """Refuse a mate's tip that reaches below a gear's base circle, unless the gear is
+        undercut and the pair runs at the reference centre distance or wider: then the recess
+        that the rack cut clears the tip of a mate cut by the same rack (a gear's tip reaches
+        less far than the rack's), and the contact starts at the form circle (`_path_ends`).
+        Closer in (x₁ + x₂ < 0) the mate's tip goes deeper than the rack went, so it is
+        refused as before."""
         _, tips = _mate_tips(self)
+        wide = self.working_center_distance >= self.reference_center_distance * (1 - 1e-12)
         for k, (reach, undercut) in enumerate(zip(tips, self.undercut)):
-            if not undercut and reach < -1e-12 * self.working_center_distance:
+            if reach < -1e-12 * self.working_center_distance and not (undercut and wide):
                 raise ValueError(f"interference: the tip of gear {1 - k} reaches below the base "
                                  f"circle of gear {k} (the path of contact starts {reach:.3g} m "
                                  "before the interference point; allowed: >= 0)")
@@ -555,7 +561,9 @@ def _form_roll(g: GearGeometry, k: int) -> float:
     r, a = g.pitch_radius[k], g.alpha
     depth = g.module * (g.rack_flank_depth - g.profile_shift[k])
     rho = r * math.sin(a) - depth / math.sin(a)
-    return rho if rho >= 0 else _undercut_form_roll(g, k)
+    if rho >= -1e-12 * r:  # at the theoretical limit to round-off: the base circle
+        return max(rho, 0.0)
+    return _undercut_form_roll(g, k)
 
 
 def _undercut_form_roll(g: GearGeometry, k: int) -> float:
@@ -585,13 +593,28 @@ def _undercut_form_roll(g: GearGeometry, k: int) -> float:
 
     def gap(s):  # the cut point's polar angle less the involute's at its radius
         R, th = cut(s)
-        t = r * sa - math.sqrt(max(R * R - rb * rb, 0.0))  # involute's contact: C + t n / ...
-        px, py = t * ca, r - t * sa  # ... at rack travel t / cos α
+        # the involute's point of radius R is cut at C + t n on the line of action
+        # n = (cos α, −sin α), at rack travel t / cos α
+        t = r * sa - math.sqrt(max(R * R - rb * rb, 0.0))
+        px, py = t * ca, r - t * sa
         d = th - math.atan2(py, px) - t / (ca * r)
         return (d + math.pi) % (2 * math.pi) - math.pi
 
     s_root, s_flank = -xc, (r - yc) / sa * ca - xc
+    if yc >= r:  # the round's centre beyond the rolling line: no normal through C below it
+        raise ValueError(f"root_radius_factor = {g.root_radius_factor!r} is too large for gear {k} "
+                         f"(z = {g.teeth[k]}, profile_shift[{k}] = {g.profile_shift[k]!r}): the "
+                         "centre of the undercutting rack's tip round lies beyond the reference "
+                         f"circle (allowed: ρ*_f < h*_f − x = {g.dedendum_factor - g.profile_shift[k]:.4f})")
+    # how far the flank end passes the interference point (roll distance): the angles
+    # between the two curves shrink as its cube, below round-off when it is under 2e-4 r_b,
+    # where the form point's roll distance tends to half of it (to 2e-4 of it there)
+    beyond = (r - yc) / sa + rho - r * sa
+    if beyond < 2e-4 * rb:
+        return beyond / 2
     s_base = _bisect(lambda s: cut(s)[0] - rb, s_root, s_flank)
+    if not gap(s_base) < 0 < gap(s_flank):
+        raise RuntimeError(f"no undercut form point bracketed for gear {k} of {g!r}")
     s_form = _bisect(gap, s_base, s_flank)
     return math.sqrt(max(cut(s_form)[0] ** 2 - rb ** 2, 0.0))
 
