@@ -157,7 +157,8 @@ def _finish(plan: Plan, w: Work, q: Queue, mask, f, ax=None):
     return w._replace(slot=jnp.where(mask, -1, w.slot))
 
 
-#: finished slots per step up to which the claims run on a compacted list
+#: the claims run on compacted lists of this many finished grid points (one after another
+#: when more finished at one step)
 _FEW = 128
 
 
@@ -165,38 +166,30 @@ def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
     """`_Runner.finished` on the device: record fates ``f`` of basin-grid points ``g``
     (−1: none), then claim as basin cells those of them and of their four neighbours whose
     fate is known and equal to every neighbour's. The basin cells of distinct grid points
-    are distinct, so the claims of one call never conflict with each other. The list of
-    claims is made only at a step where a grid point finished (compacted when few); the
-    large arrays are read in the branches and written outside them (a conditional that
-    writes them would copy them at every step)."""
+    are distinct, so the claims of one call never conflict with each other. The finished
+    grid points are compacted and claimed ``_FEW`` at a time, by one loop (none at a step
+    where none finished): one copy of the claims in the program, whatever their number.
+    A claim is idempotent (a cell claimed again by its own fate keeps its code; one shared
+    already is not counted again), so claiming in parts gives the codes and the count of
+    new shared cells of one list."""
     ny, nx = plan.topo
     G = ny * nx
     gfate = w.gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(w.gfate.dtype), mode="drop")
-    vals = w.codes[1]
-    L = 5 * g.shape[0]
-    K = min(_FEW, g.shape[0])
+    B = g.shape[0]
+    K = min(_FEW, B)
     n = jnp.sum(g >= 0)
+    order = jnp.nonzero(g >= 0, size=B, fill_value=0)[0]
 
-    def pad(out):
-        flat, new, dsh = out
-        m = L - flat.shape[0]
-        return (jnp.concatenate([flat, jnp.full(m, -1, flat.dtype)]),
-                jnp.concatenate([new, jnp.zeros(m, new.dtype)]), dsh)
+    def part(i, c):
+        vals, dsh = c
+        j = i * K + jnp.arange(K)
+        gi = jnp.where(j < n, g[order[jnp.minimum(j, B - 1)]], -1)
+        flat, new, d = _claim_list(plan, gfate, vals, q, gi, w.shared.dtype)
+        vals = vals.at[jnp.where(flat >= 0, flat, vals.shape[0])].set(new, mode="drop")
+        return vals, dsh + d
 
-    def none(_):
-        return jnp.full(L, -1, jnp.int64), jnp.zeros(L, vals.dtype), jnp.zeros((), w.shared.dtype)
-
-    def few(_):
-        sel = jnp.nonzero(g >= 0, size=K, fill_value=0)[0]
-        return pad(_claim_list(plan, gfate, vals, q, jnp.where(jnp.arange(K) < n, g[sel], -1),
-                               w.shared.dtype))
-
-    def full(_):
-        return _claim_list(plan, gfate, vals, q, g, w.shared.dtype)
-
-    branch = jnp.where(n == 0, 0, jnp.where(n <= K, 1, 2))
-    flat, new, dsh = lax.switch(branch, [none, few, full], None)
-    vals = vals.at[jnp.where(flat >= 0, flat, vals.shape[0])].set(new, mode="drop")
+    vals, dsh = lax.fori_loop(0, (n + K - 1) // K, part,
+                              (w.codes[1], jnp.zeros((), w.shared.dtype)))
     return w._replace(gfate=gfate, codes=(w.codes[0], vals), shared=w.shared + dsh)
 
 
