@@ -4,10 +4,12 @@ face width, basic rack, thickness allowances, material and bodies (issue 25, par
 Derived quantities follow the involute-gear relations of ISO 21771 (DIN 3960) for external
 spur gears (helix angle 0): pitch, base, tip and root radii, the working pressure angle from
 the profile shifts (inv α_w = inv α + 2 (x₁ + x₂) tan α / (z₁ + z₂)) or from a given centre
-distance, the tip shortening that keeps the standard bottom clearance, the length of the
-path of contact and the transverse contact ratio ε_α, the circumferential backlash at the
-working pitch circle from the tooth-thickness allowances and the centre-distance deviation,
-and the mass moments of inertia of the gear bodies (discs at the root circle, with a bore)
+distance, the tip shortening that keeps the standard bottom clearance, the undercut limits
+(refused beyond the practical one of gear practice, z′ = 14 at 20°, warned between it and
+the theoretical one, issue 34) and the form circles, the length of the path of contact (from
+the form circle of an undercut gear) and the transverse contact ratio ε_α, the
+circumferential backlash at the working pitch circle from the tooth-thickness allowances and
+the centre-distance deviation, and the mass moments of inertia of the gear bodies (discs at the root circle, with a bore)
 with the equivalent mass m_eq = I₁ I₂ / (I₁ r_b2² + I₂ r_b1²) of MODEL.md §1.
 
 The mesh stiffness of ISO 6336-1 method B (c′, c_γα) is `iso6336_stiffness`. All lengths are
@@ -19,10 +21,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 
 from . import validate as v
-
-import warnings
 
 __all__ = ["GearGeometry", "UndercutWarning", "iso6336_stiffness", "inv", "inv_inverse"]
 
