@@ -85,13 +85,14 @@ def _one(case, method, n, out):
     wall, cpu = time.perf_counter() - t, cpu_seconds() - c
     breakdown = {**timeline.report(t0, time.time(), threading.get_ident()), "import": t_imp,
                  "wall": wall, "cpu": cpu}
-    warm = None
+    warm = warm_cpu = None
     if case in ("gear", "duffing_auto"):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), cpu_seconds()
         gj.basins(sysm, x=(*xr, n), v=(*vr, n), method=method)
-        warm = time.perf_counter() - t
+        warm, warm_cpu = time.perf_counter() - t, cpu_seconds() - c
     gj.save(ds, out)
-    print(json.dumps({"wall": wall, "warm": warm, "labels": ds["label"].values.tolist(),
+    print(json.dumps({"wall": wall, "warm": warm, "warm_cpu": warm_cpu,
+                      "labels": ds["label"].values.tolist(),
                       "integrator": ds.attrs.get("integrator", ""),
                       "fractions": ds["fraction"].values.tolist(),
                       "steps": float(ds["steps"].values.mean()),
@@ -365,13 +366,14 @@ def _cold_start(k, old, n):
             r = _run(["--one", "gear", "brute", str(n), f"{tmp}/{who[0]}.npz"], path)
             runs[who].append(r)
             print(f"  {who} #{i + 1}: {r['wall']:.2f} s cold, {r['warm']:.2f} s warm "
-                  f"(load average {os.getloadavg()[0]:.1f})")
+                  f"({r['warm_cpu']:.2f} s CPU; load average {os.getloadavg()[0]:.1f})")
             print_breakdown(r["breakdown"])
     for who, rs in runs.items():
         if rs:
-            print(f"{who}: median {np.median([r['wall'] for r in rs]):.2f} s cold, "
-                  f"{np.median([r['warm'] for r in rs]):.2f} s warm; median CPU "
-                  f"{np.median([r['breakdown']['cpu'] for r in rs]):.2f} s")
+            print(f"{who}: median {np.median([r['wall'] for r in rs]):.2f} s cold "
+                  f"({np.median([r['breakdown']['cpu'] for r in rs]):.2f} s CPU), "
+                  f"{np.median([r['warm'] for r in rs]):.2f} s warm "
+                  f"({np.median([r['warm_cpu'] for r in rs]):.2f} s CPU)")
     if old:
         print(f"labels equal on {100 * _agreement(gj.load(f'{tmp}/b.npz'), gj.load(f'{tmp}/t.npz')):.3f} "
               "% of points")
