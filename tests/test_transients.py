@@ -138,6 +138,40 @@ def test_a_narrow_band_ahead_of_a_wide_one_is_found_whatever_max_shock():
     assert coarse["shock"].values[0, 0] == pytest.approx(wide, abs=2e-6)
 
 
+@pytest.mark.slow
+def test_duffing_narrow_band_against_scipy():
+    # issue 34's line: the bistable Duffing x'' + 0.15x' − x + x³ = 0.2 cos t from its left
+    # attractor along +x̄'. The fates from scipy's DOP853 at rtol 1e-11 (independent of the
+    # tool): just below the tool's answer the state returns to the left attractor, just above
+    # it goes to the right one, and at 0.25 (the old scan's point after 0.125) it returns to
+    # the left one again: a band narrower than the old scan's step, which it stepped over.
+    from scipy.integrate import solve_ivp
+
+    def duff(t, y, a):
+        return jnp.stack([y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * jnp.cos(t)])
+
+    D = gj.ForcedSystem(duff, 2 * np.pi, None, name="duffing")
+    rng = np.random.default_rng(0)
+    bf = gj.basin_fractions(D, np.stack([rng.uniform(-2, 2, 256), rng.uniform(-2, 2, 256)], 1))
+    pts = np.stack([bf["points_x"].values[:, 0], bf["points_v"].values[:, 0]], 1)
+    left, right = int(np.argmin(pts[:, 0])), int(np.argmax(pts[:, 0]))
+    ds = gj.shock_robustness(D, bf, left, directions=np.array([[0.0, 1.0]]))
+    s = ds["shock"].values[0, 0]
+    assert ds["destination"].values[0, 0] == right
+    y_star = ds["state"].values[0]
+
+    def fate(size):
+        f = solve_ivp(lambda t, y: [y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * np.cos(t)],
+                      (0.0, 2 * np.pi * 150), y_star + np.array([0.0, size]), method="DOP853",
+                      rtol=1e-11, atol=1e-12, t_eval=[2 * np.pi * 150])
+        d = np.linalg.norm(pts - f.y[:, -1], axis=1)
+        assert d.min() < 1e-3  # on one of the two attractors' Σ points
+        return int(np.argmin(d))
+
+    assert s < 0.25
+    assert [fate(s - 3e-4), fate(s + 3e-4), fate(0.25)] == [left, right, left]
+
+
 def _linear(zeta, w):
     def f(t, y, a):
         return jnp.stack([y[1], -2 * zeta * y[1] - y[0] + 0.5 * jnp.cos(w * t)])
@@ -244,23 +278,111 @@ def test_gear_fatal_shock_against_an_independent_solver():
 # ---------------------------------------------------------------------------------------
 # non-stationary runs
 # ---------------------------------------------------------------------------------------
-def test_run_up_at_constant_speed_is_the_engine():
+@pytest.mark.parametrize("rtol", [1e-10, 1e-9])
+def test_run_up_at_constant_speed_is_the_engine(rtol):
     # a "profile" that does not change: the phase integration against the exact engine,
-    # with pitch deviations (r = 21) and contact lost in part of the mesh
+    # with pitch deviations (r = 21) and contact lost in part of the mesh. At the default
+    # rtol and at a coarser one (another step sequence: the kinks fall elsewhere in the
+    # steps) the bound holds because every contact change is located, not by where the
+    # steps happen to land (before: 4.6e-8 and 1.8e-8 here, with the steps over the kinks)
     from gearjax._core.engine import iterate
 
     m = gj.presets.neighboring_p2().nondim()  # Ω = 2: the N-2, contact lost every other mesh
     ds = gj.run_up(m, profile=lambda t: 2.0 + 0.0 * t, duration=100 * 2 * np.pi / 2.0 + 1e-9,
-                   n_transient=50)
+                   n_transient=50, rtol=rtol)
     assert ds.sizes["mesh"] == 100
     y0 = np.array([ds["x"].values[0, 0], ds["v"].values[0, 0]])
     ref = np.asarray(iterate(m, y0, 99, start=50).y)
     got = np.stack([ds["x"].values[1:, 0], ds["v"].values[1:, 0]], 1)
-    assert np.max(np.abs(got - ref)) < 1e-9  # measured: 1e-11 over 100 meshes
+    assert np.max(np.abs(got - ref)) < 1e-9  # measured: 1.1e-11 (rtol 1e-10), 8e-11 (1e-9)
     assert np.all(ds["Omega"].values == 2.0)
     tr = gj.simulate(m, y0, 3, samples_per_mesh=16, start=50)
     np.testing.assert_allclose(ds["x"].values[:3].ravel(), np.asarray(tr.x), atol=1e-9)
     assert ds["contact_loss"].values.max() > 0  # the N-2 region: contact is lost
+
+
+def _ramp_mesh_reference(m, O0, rate, j, y):
+    """Mesh j of the linear ramp Ω = O0 + rate τ from the state y at its start, by an
+    integrator independent of the run-up's: time τ (not the phase) as the variable, the phase
+    φ = O0 τ + rate τ²/2 in closed form, scipy's DOP853 at rtol 1e-12 region by region with
+    every contact change a terminal event, and every extremum of u a terminal event too, at
+    steps of at most 1/16 of the mesh (shorter than the gap between two extrema of u, so u is
+    monotone between stops and no crossing hides inside a step). Returns the state at the
+    mesh end and the entries into back-side contact."""
+    from scipy.integrate import solve_ivp
+
+    def harm(name, phase_name, p, deriv=False):
+        c, ph = np.asarray(getattr(m, name), float), np.asarray(getattr(m, phase_name), float)
+        n = np.arange(1, len(c) + 1)
+        return float(-np.sum(n * c * np.sin(n * p + ph)) if deriv else np.sum(c * np.cos(n * p + ph)))
+
+    def phase(t):
+        return O0 * t + 0.5 * rate * t * t
+
+    def t_at(k):  # the time the phase reaches mesh k
+        return (-O0 + math.sqrt(O0 * O0 + 4 * math.pi * rate * k)) / rate
+
+    delta = float(m.mesh_error(j))
+
+    def u(t, y):
+        return y[0] - harm("e", "psi", phase(t)) - delta
+
+    def du(t, y):
+        return y[1] - harm("e", "psi", phase(t), deriv=True) * (O0 + rate * t)
+
+    def rhs(t, y, R):
+        fu = 0.0 if R == 0 else u(t, y) - R
+        p = phase(t)
+        return [y[1], float(m.Fm) + harm("f", "chi", p) - 2 * float(m.zeta) * y[1]
+                - (1 + harm("kappa", "phi", p)) * fu]
+
+    def event(fn, direction):
+        fn.terminal, fn.direction = True, direction
+        return fn
+
+    t, t_end, y = t_at(j), t_at(j + 1), np.asarray(y, float)
+    u0 = u(t, y)
+    R, imp, xdir = (1 if u0 > 1 else -1 if u0 < -1 else 0), 0, -np.sign(du(t, y))
+    while t < t_end:
+        evs = [(event(lambda t, y: u(t, y) - 1.0, -1 if R == 1 else 1), 1.0)] if R >= 0 else []
+        if R <= 0:
+            evs.append((event(lambda t, y: u(t, y) + 1.0, 1 if R == -1 else -1), -1.0))
+        evs.append((event(du, xdir), None))  # None: an extremum of u
+        sol = solve_ivp(lambda t, y, R=R: rhs(t, y, R), (t, t_end), y, method="DOP853", rtol=1e-12,
+                        atol=1e-14, events=[g for g, _ in evs], max_step=(t_end - t_at(j)) / 16)
+        t, y = sol.t[-1], sol.y[:, -1]
+        if sol.status != 1:
+            continue
+        i = min((k for k, te in enumerate(sol.t_events) if len(te)), key=lambda k: sol.t_events[k][0])
+        t, y, lvl = sol.t_events[i][0], sol.y_events[i][0], evs[i][1]
+        if lvl is None:
+            xdir = -xdir  # past a maximum the next extremum is a minimum, and conversely
+        else:
+            R = (0 if R == 1 else 1) if lvl == 1.0 else (0 if R == -1 else -1)
+            imp += int(R == -1)
+            xdir = -np.sign(du(t, y))
+    return y, imp
+
+
+def test_run_up_mesh_by_mesh_against_an_event_located_solver():
+    # a varying speed, all three contact regions and pitch errors: the chaos preset (back-side
+    # impacts) with once-per-turn pinion deviations, Ω 1.2 -> 1.35 at dΩ/dτ = 1e-3 (30
+    # meshes). Chaotic, so each mesh is checked from the run-up's own state at its start (an
+    # error would otherwise grow by 10^5 over the run); before, with the steps over the
+    # kinks, 7.6e-9 at the worst mesh and an impact counted in the next mesh (from samples)
+    m = gj.presets.chaos().nondim()
+    m = m.replace(delta_p=0.05 * np.sin(2 * np.pi * np.arange(m.Zp) / m.Zp))
+    O0, rate = 1.2, 1e-3
+    y0 = np.asarray(gj.iterate(m.replace(Omega=O0), np.array([float(m.Fm) + 1.0, 0.0]), 300,
+                               last_only=True).y).reshape(-1)
+    ds = gj.run_up(m, (O0, 1.35), rate, y0=y0)
+    X = np.stack([ds["x"].values[:, 0], ds["v"].values[:, 0]], 1)
+    refs = [_ramp_mesh_reference(m, O0, rate, j, X[j]) for j in range(ds.sizes["mesh"] - 1)]
+    err = np.abs(np.array([r[0] for r in refs]) - X[1:]).max()
+    assert err < 1e-10, err  # measured: 1.1e-11
+    imp = ds["impacts"].values[:-1]
+    np.testing.assert_array_equal(imp, [r[1] for r in refs])  # located: each entry once
+    assert imp.sum() >= 5 and ds["contact_loss"].values.max() > 0
 
 
 def test_a_zero_load_step_leaves_the_motion_unchanged():
