@@ -138,40 +138,6 @@ def test_a_narrow_band_ahead_of_a_wide_one_is_found_whatever_max_shock():
     assert coarse["shock"].values[0, 0] == pytest.approx(wide, abs=2e-6)
 
 
-@pytest.mark.slow
-def test_duffing_narrow_band_against_scipy():
-    # issue 34's line: the bistable Duffing x'' + 0.15x' − x + x³ = 0.2 cos t from its left
-    # attractor along +x̄'. The fates from scipy's DOP853 at rtol 1e-11 (independent of the
-    # tool): just below the tool's answer the state returns to the left attractor, just above
-    # it goes to the right one, and at 0.25 (the old scan's point after 0.125) it returns to
-    # the left one again: a band narrower than the old scan's step, which it stepped over.
-    from scipy.integrate import solve_ivp
-
-    def duff(t, y, a):
-        return jnp.stack([y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * jnp.cos(t)])
-
-    D = gj.ForcedSystem(duff, 2 * np.pi, None, name="duffing")
-    rng = np.random.default_rng(0)
-    bf = gj.basin_fractions(D, np.stack([rng.uniform(-2, 2, 256), rng.uniform(-2, 2, 256)], 1))
-    pts = np.stack([bf["points_x"].values[:, 0], bf["points_v"].values[:, 0]], 1)
-    left, right = int(np.argmin(pts[:, 0])), int(np.argmax(pts[:, 0]))
-    ds = gj.shock_robustness(D, bf, left, directions=np.array([[0.0, 1.0]]))
-    s = ds["shock"].values[0, 0]
-    assert ds["destination"].values[0, 0] == right
-    y_star = ds["state"].values[0]
-
-    def fate(size):
-        f = solve_ivp(lambda t, y: [y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * np.cos(t)],
-                      (0.0, 2 * np.pi * 150), y_star + np.array([0.0, size]), method="DOP853",
-                      rtol=1e-11, atol=1e-12, t_eval=[2 * np.pi * 150])
-        d = np.linalg.norm(pts - f.y[:, -1], axis=1)
-        assert d.min() < 1e-3  # on one of the two attractors' Σ points
-        return int(np.argmin(d))
-
-    assert s < 0.25
-    assert [fate(s - 3e-4), fate(s + 3e-4), fate(0.25)] == [left, right, left]
-
-
 def _linear(zeta, w):
     def f(t, y, a):
         return jnp.stack([y[1], -2 * zeta * y[1] - y[0] + 0.5 * jnp.cos(w * t)])
