@@ -241,3 +241,47 @@ def test_closed_branch_is_one_lap_with_each_fold_and_grazing_once():
             assert du.max() < 5e-8
         else:
             assert du[-1] < 1e-9 and du.max() < 1e-6
+
+
+@pytest.mark.slow
+def test_continuation_through_the_grazing_band(monkeypatch):
+    # The same isola next to its grazing at Ω ≈ 1.7279085, in steps of 1e-6 with no step
+    # halving allowed (ds_min = ds). Before the engine counted a shallow contact episode
+    # once, points of this band had 3 or 4 impacts per period where there are 2, the march
+    # reported five grazings over 1.2e-5 in Ω and the corrector failed in their bisection.
+    from reference_impacts import impacts_ref
+
+    from gearjax._analyses import continuation as cont
+
+    failures = []
+    correct = cont._Corrector.correct
+
+    def counted(self, u_pred, t):  # every corrector call, in the march and in the bisections
+        out = correct(self, u_pred, t)
+        if out[0] is None:
+            failures.append(float(u_pred[-1]))
+        return out
+
+    monkeypatch.setattr(cont._Corrector, "correct", counted)
+    z = np.zeros
+    Og, zeta, Fm, e1 = 1.7279085, 0.05, 0.1, 0.1
+    m = gj.Model(Zp=21, Zg=26, Omega=Og + 8e-6, zeta=zeta, Fm=Fm, kappa=(0.2,), e=(e1,),
+                 delta_p=z(21), delta_g=z(26))
+    orb = gj.find_periodic_orbit(m, np.array([0.98271, -0.14635]), 2)
+    br = gj.continue_orbit(m, orb, "Omega", Og - 3e-6, ds=1e-6, ds_min=1e-6, ds_max=1e-6)
+    assert br.attrs["stop_reason"] == "stop reached" and failures == []
+    P, Y, imp = br.param.values, br.y.values, br.impacts.values
+    assert np.all(np.diff(P) < 0) and br.sizes["point"] >= 10
+    (graz,) = json.loads(br.attrs["events"])
+    assert graz["type"] == "grazing"
+    g = graz["param"]
+    # the count changes once, at the located grazing: 2 above it, 1 below
+    assert np.array_equal(imp, np.where(P > g, 2, 1)) and P.min() < g < P.max()
+    # each point's count is the event-located one from its state
+    for p, y, i in zip(P, Y, imp):
+        assert impacts_ref(m.replace(Omega=float(p)), y, 2)[0].sum() == i
+    # the grazing orbit touches: its free-flight peak (closed form) sits on u = 1
+    c, s = 2 * zeta, np.linspace(1.9, 2.2, 300001)
+    x0, v0 = graz["state"]
+    x = x0 + Fm / c * s + (v0 - Fm / c) * (1 - np.exp(-c * s)) / c
+    assert abs(np.max(x - e1 * np.cos(g * s)) - 1.0) < 1e-8

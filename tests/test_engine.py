@@ -281,3 +281,37 @@ def test_auto_substeps_inside_outer_jit():
     assert gj.auto_substeps(m) == 8
     with pytest.warns(UserWarning, match="traced"):
         jax.jit(lambda mm, y: gj.iterate(mm, y, 1).y)(m, y0)
+
+
+def test_a_shallow_contact_episode_is_one_impact():
+    # Next to the grazing of the perfect pair's P-2 isola (Ω ≈ 1.7279085, docs/continuation.md)
+    # a contact episode appears at τ ≈ 2.04 on the free flight, as shallow as one likes.
+    # The engine counted 3 to 9 impacts over the period for it (the crossing just made found
+    # again at rounding level; Newton's root next to a tangency left unconverged), and
+    # flagged some states "too many kinks". Its depth D = max u − 1 of the free flight
+    # x'' = F̄ − 2ζx' in closed form, set by the state: D moves with x̄0 one for one.
+    from reference_impacts import impacts_ref
+
+    z = np.zeros
+    Om, zeta, Fm, e1 = 1.7279085 + 1e-5, 0.05, 0.1, 0.1
+    m = gj.Model(Zp=21, Zg=26, Omega=Om, zeta=zeta, Fm=Fm, kappa=(0.2,), e=(e1,),
+                 delta_p=z(21), delta_g=z(26))
+    y_orb = np.array([0.98271433, -0.14635304])  # near the P-2 orbit at this Ω
+    c = 2 * zeta
+    s = np.linspace(1.9, 2.2, 300001)
+
+    def depth(y):
+        x = y[0] + Fm / c * s + (y[1] - Fm / c) * (1 - np.exp(-c * s)) / c
+        return np.max(x - e1 * np.cos(Om * s)) - 1.0
+
+    Ds = [sign * 10.0 ** -k for k in (4, 7, 10, 12) for sign in (1, -1)]
+    Y = np.array([y_orb + [D - depth(y_orb), 0.0] for D in Ds])
+    batch = gj.iterate(m, jnp.asarray(Y), 2)
+    for y, D, imp_b in zip(Y, Ds, np.asarray(batch.impacts)):
+        assert depth(y) == pytest.approx(D, abs=1e-13)  # (the grid resolves the peak)
+        one = gj.iterate(m, y, 2)
+        imp_ref, y_ref, _ = impacts_ref(m, y, 2)
+        assert int(one.status) == 0
+        # one entry for the episode (D > 0), one at τ ≈ 3.50, none in the second mesh
+        assert list(imp_b) == list(np.asarray(one.impacts)) == list(imp_ref) == [1 + (D > 0), 0]
+        np.testing.assert_allclose(np.asarray(one.y[-1]), y_ref, rtol=0, atol=1e-10)

@@ -62,7 +62,8 @@ FORWARD, LOST, BACK = 1, 0, -1
 _DEG = 12
 _D = _DEG + 1
 _M = 4  # sampling subintervals per substep for locating kinks
-_NEWTON = 8
+_NEWTON = 60  # most Newton iterations for one kink (bisections of [−1, 1] to 1e-15: 51)
+_ON = 1e-12  # u within this of a boundary at the start of a kink search: on it (see `_substep`)
 _COMPACT = 4  # sub-batch size B // _COMPACT for the extra kink passes
 
 # Chebyshev–Lobatto nodes on [-1, 1] (ascending) and the maps nodes <-> monomial coefficients.
@@ -391,6 +392,21 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
         span = 1.0 - tc
         enA, sA = R >= 0, jnp.where(R == FORWARD, -1.0, 1.0)
         enB, sB = R <= 0, jnp.where(R == LOST, -1.0, 1.0)
+        # The boundary the trajectory sits on at tc (it has just crossed it, or the substep
+        # starts on it) is searched on Q, u(t) − u(tc) = (t − tc) Q(t) (synthetic division
+        # at tc): next to tc, u − 1 is at rounding level and its sign noise (u at tc from
+        # the new region's coefficients is off the boundary by ~1e-15, and the crossing
+        # just made is re-found 1e-15/|u'| later, very late near a grazing, where u' → 0),
+        # while Q(tc) = u'(tc) says which way the trajectory moves. The roots of Q are those
+        # of u − u(tc) other than tc itself: the crossing just made is never found again,
+        # and a shallow contact episode is one entry and one exit, however shallow.
+        hq = [U[-1]]
+        for ci in U[-2::-1]:
+            hq.append(ci + tc * hq[-1])
+        Qa = jnp.stack(hq[-2::-1] + [jnp.zeros_like(tc)])  # Q's coefficients, padded to _D
+        # (after a kink, n > 0: the boundary just crossed, the nearer one)
+        dA = enA & (((n > 0) & (hq[-1] > 0)) | (jnp.abs(hq[-1] - 1.0) <= _ON))  # hq[-1] = u(tc)
+        dB = enB & (((n > 0) & (hq[-1] < 0)) | (jnp.abs(hq[-1] + 1.0) <= _ON))
 
         # subintervals from the last to the first, so that the earliest crossing wins
         def scan_sub(i, st):
@@ -406,11 +422,17 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
             _, d1, d2 = _hz_dd(Uloc, tpk)
             tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
             upk = _hz(Uloc, tpk)
+            # u(tpk) − u(tc) without cancellation, for the boundary at tc on the first
+            # subinterval (the one that starts at tc)
+            qpk = (tpk - tc) * _hz(tuple(Qa[j] for j in range(_D - 1)), tpk)
             lo = a + jnp.where(m == 0, 1e-12, 0.0)
             out = []
-            for en, s_, lvl, has_, lo_, hi_, t_ in ((enA, sA, 1.0, hasA, loA, hiA, tA),
-                                                    (enB, sB, -1.0, hasB, loB, hiB, tB)):
+            for en, s_, lvl, dfl, has_, lo_, hi_, t_ in ((enA, sA, 1.0, dA, hasA, loA, hiA, tA),
+                                                         (enB, sB, -1.0, dB, hasB, loB, hiB, tB)):
                 wa, wb, wpk = s_ * (ua - lvl), s_ * (ub - lvl), s_ * (upk - lvl)
+                on = dfl & (m == 0)
+                wa = jnp.where(on, 0.0, wa)
+                wpk = jnp.where(on, s_ * qpk, wpk)
                 end_out = wb > 0
                 pk_out = ext & (s_ * da > 0) & (wpk > 0) & ~end_out
                 flag = en & (end_out | pk_out)
@@ -418,6 +440,12 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
                 whi = jnp.where(end_out, wb, wpk)
                 wlo = jnp.minimum(wa, 0.0)
                 t_est = lo + (hi - lo) * (-wlo) / jnp.maximum(whi - wlo, 1e-300)
+                # an excursion past the boundary at an extremum: the parabola through the
+                # extremum, whose root is close when the excursion is shallow (there the
+                # secant point sits next to the extremum, where u' → 0 and Newton's steps
+                # leave the bracket)
+                t_par = tpk - jnp.sqrt(jnp.maximum(2.0 * wpk, 0.0) / jnp.maximum(-s_ * d2, 1e-300))
+                t_est = jnp.where(pk_out, jnp.clip(t_par, lo, hi), t_est)
                 out += [has_ | flag, jnp.where(flag, lo, lo_), jnp.where(flag, hi, hi_),
                         jnp.where(flag, t_est, t_)]
             return (ua, da, *out)
@@ -433,16 +461,24 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
         lo = jnp.where(useA, loA, loB)
         hi = jnp.where(useA, hiA, hiB)
         t = jnp.where(useA, tA, tB)
-        def newton(_, st):
-            t, lo, hi = st
-            u, du = _hz_d(Uc(), t)
-            w = s_w * (u - lvl)
+        # Newton on u − 1 (or u + 1), or on Q for the boundary at tc
+        dfl = jnp.where(useA, dA, dB)
+        Na = jnp.where(dfl, Qa, Ua - lvl * (jnp.arange(_D) == 0))
+
+        # bracketed Newton (a step leaving the bracket is a bisection) to convergence: a
+        # crossing next to a tangency is a near-double root, where Newton's steps only halve
+        def newton(st):
+            t, lo, hi, k, _ = st
+            u, du = _hz_d(tuple(Na[i] for i in range(_D)), t)
+            w = s_w * u
             lo = jnp.where(w <= 0, t, lo)
             hi = jnp.where(w > 0, t, hi)
             tn = t - w / (s_w * du)
-            return jnp.where((tn >= lo) & (tn <= hi), tn, 0.5 * (lo + hi)), lo, hi
+            tn = jnp.where((tn >= lo) & (tn <= hi), tn, 0.5 * (lo + hi))
+            return tn, lo, hi, k + 1, (jnp.abs(tn - t) > 1e-15) & (w != 0)
 
-        t, lo, hi = lax.fori_loop(0, _NEWTON, newton, (t, lo, hi))
+        t, lo, hi, _, _ = lax.while_loop(lambda st: st[4] & (st[3] < _NEWTON), newton,
+                                         (t, lo, hi, jnp.asarray(0), has))
         t_star = lax.stop_gradient(jnp.clip(t, tc, 1.0))
 
         # state at the kink, then the new region's coefficients
@@ -531,7 +567,13 @@ def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=Fals
     that may be padded beyond them (one compiled program for every substep count; the same
     arithmetic as the scan over exact-size tables)."""
     delta = model.mesh_error(k)
-    R0 = _region(y[..., 0] - tab.e0 - delta)
+    u0 = y[..., 0] - tab.e0 - delta
+    # the region from u, except on a boundary (within _ON), where the previous mesh's region
+    # stays if it is one of the two sides: without a jump of δ, u sits there by rounding
+    # after a kink at the very end of the previous mesh, and re-deriving the region from
+    # its sign would count that entry into contact twice (or switch back without a kink)
+    on = ((jnp.abs(u0 - 1.0) <= _ON) & (R_prev != BACK)) | ((jnp.abs(u0 + 1.0) <= _ON) & (R_prev != FORWARD))
+    R0 = jnp.where(on, R_prev, _region(u0))
     imp0 = ((R_prev == LOST) & (R0 != LOST)).astype(int)
 
     def sub(carry, xs):
