@@ -126,6 +126,7 @@ def test_a_narrow_band_ahead_of_a_wide_one_is_found_whatever_max_shock():
     # the closed form's first crossing, to the tolerance (and the fixed step's error there,
     # measured 4e-7)
     assert ds["shock"].values[0, 0] == pytest.approx(enter, abs=2e-6)
+    assert 0 < ds["shock"].values[0, 0] - ds["shock_below"].values[0, 0] <= 1e-6  # the bracket
     assert ds["destination"].values[0, 0] == 1 - plus
     # the same answer, to the last bit, when max_shock changes
     for other in runs[1:]:

@@ -253,7 +253,8 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
 
     **Returns:** an ``xarray.Dataset`` over (phase, direction): ``shock`` (the smallest fatal
     shock size, to ``tol`` above the first change of fate found at the scan's resolution,
-    NaN if none up to ``max_shock``), ``destination`` (where the state goes then: an
+    NaN if none up to ``max_shock``), ``shock_below`` (the bracket's lower end: the largest
+    size tried below it that keeps the attractor, at most ``tol`` below), ``destination`` (where the state goes then: an
     attractor index of ``attrs["catalogue"]``, −1 diverged, −2 unresolved, −3 no fatal
     shock) and ``destination_label``; the orbit's ``state`` at each phase and the
     ``direction`` vectors; attrs ``resolution``, ``tol``, ``max_shock``, ``mfs`` (the
@@ -290,8 +291,9 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
                 scan_rounds=int(n_scan_rounds), refine_rounds=int(n_refine),
                 batch_states=int(R), working_set=int(W), integrator=integrator or "",
                 wall_time_s=time.perf_counter() - t0)
-    return _shock_dataset(system, sys, entry, a, ph, E, names, orbit, np.where(live, hi, np.nan),
-                          dest, live, fates, directions, p, info)
+    return _shock_dataset(system, sys, entry, a, ph, E, names, orbit,
+                          (np.where(live, hi, np.nan), np.where(live, lo, np.nan)), dest, live,
+                          fates, directions, p, info)
 
 
 def _integrator(sys, entry, E, h, max_shock, step_tol):
@@ -320,9 +322,11 @@ def _labels(items, dest):
 
 def _shock_dataset(system, sys, entry, a, ph, E, names, orbit, shock, dest, live, fates,
                    directions, p, info):
-    """The dataset of `shock_robustness` and its MFS attrs."""
+    """The dataset of `shock_robustness` and its MFS attrs; ``shock``: (the bracket's upper
+    end, its lower end)."""
     import xarray as xr
 
+    shock, below = shock
     lab = np.where(live, _labels(fates.items, dest), "")
     dest = np.where(live, dest, UNRESOLVED_FATE - 1)  # -3: no fatal shock up to max_shock
     if np.any(live):
@@ -334,7 +338,7 @@ def _shock_dataset(system, sys, entry, a, ph, E, names, orbit, shock, dest, live
         mfs = dict(mfs=math.nan, mfs_phase=-1, mfs_direction=[], mfs_destination=-3,
                    mfs_destination_label="")
     ds = xr.Dataset(
-        {"shock": (("phase", "direction"), shock),
+        {"shock": (("phase", "direction"), shock), "shock_below": (("phase", "direction"), below),
          "destination": (("phase", "direction"), dest.astype(np.int32)),
          "destination_label": (("phase", "direction"), lab.astype(str)),
          "state": (("phase", "dim"), orbit[ph]), "direction_vector": (("direction", "dim"), E)},
