@@ -1,20 +1,26 @@
-"""Shock benchmark (run by hand; in a fresh process with an empty compilation cache).
+"""Shock benchmark (run by hand; each code in a fresh process with an empty compilation cache).
 
-    python benchmarks/shocks.py            # bistable P-1 and neighboring_p2 N-1, 64 directions
-    python benchmarks/shocks.py --quick    # 16 directions
+    python benchmarks/shocks.py            # the Duffing lines and bistable's P-1 (64 directions)
+    python benchmarks/shocks.py --quick    # bistable over 16 directions, no old fine scan there
 
-Cases: the smooth attractor of `bistable` (P-1, r = 1: one phase) and of `neighboring_p2` at
-Ω = 1.7 (N-1, r = 21: 21 phases), over all Σ_μ phases × 64 directions of the state plane,
-max_shock 4 b, 32 scan steps, tolerance 1e-4.
-Baseline in the same run: the same scan and bisection written with `gj.basin_fractions`
-(one call per scan line and bisection step and phase, the attractor told by its Σ_M point),
-timed on a sample of lines (phase, direction) and extrapolated, plus its first call.
+Cases (issue 34):
+- the bistable Duffing x'' + 0.15 x' − x + x³ = 0.2 cos t (period 2π, a `gj.ForcedSystem`
+  written the natural way: no steps_per_period), its attractors from `gj.basin_fractions`
+  of 256 random states in [−2, 2]²; the lines from the left attractor along +x̄' and from
+  the right one along −x̄';
+- `bistable`'s P-1 (r = 1: one phase) over 64 directions of the state plane.
+Each is run by today's `gj.shock_robustness` (default: resolution 1e-3; fine: 1e-4 for the
+Duffing, 2.5e-4 for bistable) and by the code before issue 34 in the same run
+(`benchmarks/_shocks_baseline.py`; default: 32 scan points up to max_shock 4; fine: 3000),
+tolerance 1e-4, max_shock 4. The first call of each process is cold (compilation
+included); "warm" is the same call again (the old code's fine scan runs after its default,
+so it is as warm as its shapes allow). The scan's rate beside `gj.basin_fractions` on the
+same number of states (the default scan's count): the runner's rate.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
@@ -22,66 +28,119 @@ import numpy as np
 from _cold import answer, cold_child
 
 
-def _case(name):
+def _duffing():
+    import jax.numpy as jnp
+
     import gearjax as gj
 
-    m = gj.presets.bistable().nondim() if name == "bistable" else \
-        gj.presets.neighboring_p2().nondim().replace(Omega=1.7)
+    def duff(t, y, a):
+        return jnp.stack([y[1], -0.15 * y[1] + y[0] - y[0] ** 3 + 0.2 * jnp.cos(t)])
+
+    m = gj.ForcedSystem(duff, 2 * np.pi, None, name="duffing")
     rng = np.random.default_rng(0)
-    ics = np.stack([rng.uniform(-2, 4, 256), rng.uniform(-2, 2, 256)], 1)
-    bf = gj.basin_fractions(m, ics)
-    a = [i for i, lab in enumerate(bf["label"].values) if lab in ("P-1", "N-1")][0]
-    return gj, m, bf, a
+    bf = gj.basin_fractions(m, np.stack([rng.uniform(-2, 2, 256), rng.uniform(-2, 2, 256)], 1))
+    x = bf["points_x"].values[:, 0]
+    left, right = int(np.argmin(x)), int(np.argmax(x))
+    return m, bf, [("left, +v", left, np.array([[0.0, 1.0]])),
+                   ("right, -v", right, np.array([[0.0, -1.0]]))]
 
 
-def _tool(name, n_dir):
-    gj, m, bf, a = _case(name)
-    t = time.perf_counter()
-    ds = gj.shock_robustness(m, bf, a, directions="all", n_directions=n_dir, max_shock=4.0)
-    dt = time.perf_counter() - t
-    return {"time": dt, "mfs": ds.attrs["mfs"], "phases": int(ds.sizes["phase"]),
-            "label": ds.attrs["label"], "dest": ds.attrs["mfs_destination_label"],
-            "shock": np.nan_to_num(ds["shock"].values, nan=-1).tolist()}
+def _bistable(n_dir):
+    import gearjax as gj
 
-
-def _baseline(name, n_dir, sample):
-    gj, m, bf, a = _case(name)
-    pts = np.atleast_2d(np.asarray(json.loads(bf.attrs["catalogue"])[a]["macro"], float))
-    p = int(bf["micro_period"].values[a])
-    orbit = np.asarray(gj.iterate(m, pts[0], p).y) if p > 1 else pts[:1]
-    orbit = np.concatenate([pts[:1], orbit[:-1]]) if p > 1 else orbit
-
-    def fate_ok(states, k):  # a user's loop: carry to phase 0, then basin_fractions
-        ys = np.asarray(gj.iterate(m, states, p - k, start=k, last_only=True).y) if p - k else states
-        out = gj.basin_fractions(m, ys)
-        # the attractor is ours when its Σ_M point is ours, within the catalogue's tolerance
-        good = [np.min(np.linalg.norm(pts - np.atleast_2d(np.asarray(e["macro"]))[0], axis=1)) < 0.05
-                for e in json.loads(out.attrs["catalogue"])]
-        return np.array([f >= 0 and good[f] for f in out["fate"].values])
-
+    m = gj.presets.bistable().nondim()
+    rng = np.random.default_rng(0)
+    bf = gj.basin_fractions(m, np.stack([rng.uniform(-2, 4, 256), rng.uniform(-2, 2, 256)], 1))
+    a = list(bf["label"].values).index("P-1")
     th = 2 * np.pi * np.arange(n_dir) / n_dir
-    s = 4.0 * np.arange(1, 33) / 32
-    t0 = time.perf_counter()
-    fate_ok(orbit[:1] + 0.1, 0)
-    first = time.perf_counter() - t0
-    rng = np.random.default_rng(1)
-    lines = [(int(rng.integers(p)), int(rng.integers(n_dir))) for _ in range(sample)]
-    t0 = time.perf_counter()
-    for k, j in lines:  # one line: its scan, then the bisection of its first bracket
-        e = np.array([np.cos(th[j]), np.sin(th[j])])
-        ok = fate_ok(orbit[k] + s[:, None] * e, k)
-        if ok.all():
-            continue
-        i = int(np.argmin(ok))
-        lo, hi = (s[i - 1] if i else 0.0), s[i]
-        while hi - lo > 1e-4:
-            mid = 0.5 * (lo + hi)
-            if fate_ok((orbit[k] + mid * e)[None], k)[0]:
-                lo = mid
-            else:
-                hi = mid
-    per = (time.perf_counter() - t0) / sample
-    return {"first": first, "per_line": per, "estimate": first + per * n_dir * p}
+    return m, bf, [(f"P-1, {n_dir} directions", a, np.stack([np.cos(th), np.sin(th)], 1))]
+
+
+def _case(name, n_dir):
+    return _duffing() if name == "duffing" else _bistable(n_dir)
+
+
+def _timed(fn):
+    t = time.perf_counter()
+    ds = fn()
+    return ds, time.perf_counter() - t
+
+
+def _summary(ds, dt):
+    s = ds["shock"].values
+    return {"time": dt, "mfs": float(np.nanmin(s)) if np.isfinite(s).any() else float("nan"),
+            "states": int(ds.attrs.get("shocked_states", -1)),
+            "dest": ds.attrs["mfs_destination_label"],
+            "shock": np.nan_to_num(s, nan=-1).ravel().tolist()}
+
+
+def _new(name, n_dir, fine):
+    """Today's tool: each line cold, warm and fine, and basin_fractions on as many states."""
+    import gearjax as gj
+
+    m, bf, lines = _case(name, n_dir)
+    out = []
+    for label, a, e in lines:
+        def run(**kw):
+            return gj.shock_robustness(m, bf, a, directions=e, tol=1e-4, **kw)
+
+        cold = _summary(*_timed(run))
+        ds, dt = _timed(run)
+        warm = _summary(ds, dt)
+        fine_ = _summary(*_timed(lambda: run(resolution=fine)))
+        # the runner's rate: basin_fractions on the default scan's number of states (the
+        # shocked states along the lines), a second call (warm)
+        s = 1e-3 * np.arange(1, warm["states"] // len(e) + 1)  # the scan's points, evenly
+        ics = (ds["state"].values[0][None, None] + s[None, :, None] * e[:, None]).reshape(-1, 2)
+        gj.basin_fractions(m, ics)
+        _, bft = _timed(lambda: gj.basin_fractions(m, ics))
+        out.append({"line": label, "cold": cold, "warm": warm, "fine": fine_,
+                    "bf_states": len(ics), "bf_time": bft, "integrator": ds.attrs["integrator"]})
+    return out
+
+
+def _old(name, n_dir, fine_n, fine_sample):
+    """The code before issue 34: default (cold) and fine (n_scan = fine_n) on ``fine_sample``
+    of the directions (all: None)."""
+    import _shocks_baseline as old
+
+    m, bf, lines = _case(name, n_dir)
+    out = []
+    for label, a, e in lines:
+        def run(ee=e, **kw):
+            return old.shock_robustness(m, bf, a, directions=ee, tol=1e-4, **kw)
+
+        cold = _summary(*_timed(run))
+        ee = e if fine_sample is None else e[np.asarray(fine_sample)]
+        fine_ = _summary(*_timed(lambda: run(ee, n_scan=fine_n))) if fine_n else None
+        out.append({"line": label, "cold": cold, "fine": fine_, "fine_directions": len(ee)})
+    return out
+
+
+def _print(name, new, old, fine, fine_sample):
+    for i, (nw, od) in enumerate(zip(new, old)):
+        # the first line of a process is cold; a later one finds its programs compiled
+        first = "cold" if i == 0 else "1st call"
+        print(f"\n{name} {nw['line']} ({nw['integrator'] or 'its own solver'}):")
+        c, w = nw["cold"], nw["warm"]
+        print(f"  new default (1e-3) MFS {c['mfs']:.4f} -> {c['dest']:<9} {c['time']:7.1f} s {first}, "
+              f"{w['time']:.1f} s warm, {w['states']} shocked states")
+        c = od["cold"]
+        print(f"  old default (32)   MFS {c['mfs']:.4f} -> {c['dest']:<9} {c['time']:7.1f} s {first}")
+        f = nw["fine"]
+        print(f"  new fine ({fine:g})  MFS {f['mfs']:.4f}              {f['time']:7.1f} s warm, "
+              f"{f['states']} shocked states")
+        if od["fine"] is not None:
+            f = od["fine"]
+            part = "" if fine_sample is None else f" ({od['fine_directions']} of the directions: {fine_sample})"
+            print(f"  old fine (3000)    MFS {f['mfs']:.4f}              {f['time']:7.1f} s{part}")
+            if fine_sample is not None:
+                s = np.asarray(nw["warm"]["shock"])[np.asarray(fine_sample)]
+                print(f"    new default on those directions: {np.round(s, 4).tolist()}; "
+                      f"old fine: {np.round(f['shock'], 4).tolist()}")
+        print(f"  basin_fractions of {nw['bf_states']} states on the lines (warm): {nw['bf_time']:.1f} s, "
+              f"the new scan of as many {nw['warm']['time']:.1f} s")
+        print(f"  ratio old / new, default, {first}: {od['cold']['time'] / nw['cold']['time']:.1f}")
 
 
 def main():
@@ -90,17 +149,20 @@ def main():
     ap.add_argument("--child", nargs=2)
     a = ap.parse_args()
     if a.child:
-        return answer(a.child, {"tool": _tool, "baseline": _baseline})
-    n_dir, sample = (16, 2) if a.quick else (64, 3)
-    for name in ("bistable", "neighboring_p2"):
-        got = cold_child(__file__, "tool", name, n_dir)
-        base = cold_child(__file__, "baseline", name, n_dir, sample)
-        print(f"{name}: {got['label']}, {got['phases']} phase(s) x {n_dir} directions:")
-        print(f"  gj.shock_robustness     {got['time']:8.1f} s  (cold, compilation included); "
-              f"MFS {got['mfs']:.4f} b -> {got['dest']}")
-        print(f"  basin_fractions loop    {base['estimate']:8.1f} s  (first call {base['first']:.1f} s, "
-              f"then {base['per_line']:.1f} s a line (phase, direction) over {sample} sampled)")
-        print(f"  ratio baseline / tool   {base['estimate'] / got['time']:8.2f}")
+        return answer(a.child, {"new": _new, "old": _old})
+    import jax
+
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64; each code in a fresh "
+          "process with an empty compilation cache (its first call cold)")
+    n_dir = 16 if a.quick else 64
+    # the old fine scan of 64 directions (192,000 states) on a sample of 8 directions,
+    # the MFS's (index 60 of 64: -22.5 deg) among them
+    sample = None if a.quick else [0, 8, 16, 24, 32, 40, 48, 60]
+    for name, fine, n, fs, fn in (("duffing", 1e-4, 2, None, 3000),
+                                  ("bistable", 2.5e-4, n_dir, sample, 0 if a.quick else 3000)):
+        new = cold_child(__file__, "new", name, n, fine)
+        old = cold_child(__file__, "old", name, n, fn, fs)
+        _print(name, new, old, fine, fs)
 
 
 if __name__ == "__main__":
