@@ -268,13 +268,15 @@ def run_up(system, omega=(1.5, 2.2), rate=None, *, profile=None, duration=None, 
       GearPair) giving the mesh frequency, with its ``duration``.
     - ``y0``: the state at the start (default: the motion settled at the start speed,
       ``n_transient`` meshes of the engine from the static deflection + 1).
-    - ``spm``: samples per mesh; ``rtol``/``atol``: the integrator's tolerances.
+    - ``spm``: samples per mesh; ``rtol``/``atol``: the integrator's tolerances (Dopri8 on
+      each contact region's smooth equation; every contact change is located, so the error
+      follows them: 1e-11 per 100 meshes against the engine at the defaults).
 
     **Returns:** an ``xarray.Dataset`` over (mesh, sample): ``x``, ``v``, ``tau`` (and ``t``
     in s for a pair); per mesh ``Omega`` (at the mesh start), ``amplitude`` (half the
     peak-to-peak of x̄ over the mesh), ``x_max``, ``x_min``, ``contact_loss`` and
     ``back_contact`` (fractions of the mesh's samples), ``impacts`` (entries into back-side
-    contact); attrs ``jumps`` (the Ω where the amplitude over windows of the combination
+    contact, counted from the located switches: each once, whatever ``spm``); attrs ``jumps`` (the Ω where the amplitude over windows of the combination
     cycle jumps: `gj.sweep`'s rule) and the run's settings.
     """
     import jax.numpy as jnp
