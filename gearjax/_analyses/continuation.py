@@ -421,11 +421,12 @@ def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_
     parameter is stationary, also to 1e-6 in the arclength). A grazing is bisected to
     ``event_tol`` in the arclength, so in the state as well as in the parameter (the
     parameter alone would stop early where the branch is nearly vertical). Its indicator
-    is the side of the smaller count: next to a grazing the orbit's new contact episode
-    is shallow and the engine's kink search may count its crossings several times (more
-    impacts, never fewer, in a band of ~1e-5 in Ω on that side), so the bisection looks
-    for where the count leaves the smaller of the two — the genuine grazing — and not for
-    the first change from ``prev``'s count, which lands anywhere in that band."""
+    is the side of the smaller count: the bisection looks for where the count leaves the
+    smaller of the two. The engine counts each entry into contact once, however shallow
+    the orbit's new contact episode next to a grazing, so that is the first change from
+    ``prev``'s count too; the rule dates from when it over-counted there (more impacts,
+    never fewer, in a band of ~1e-5 in Ω; fixed in issue 34) and keeps the bisection on
+    the genuine grazing should a count ever flicker on the side of the new episode."""
     u_a, t_a = prev["u"], prev["t"]
     ref = prev["tests"].get(kind) if kind != "grazing" else prev["impacts"]
     low = min(ref, impacts) if kind == "grazing" and impacts is not None else ref
