@@ -119,8 +119,23 @@ def test_a_narrow_band_ahead_of_a_wide_one_is_found_whatever_max_shock():
     enter, leave, wide = _band_edges()
     assert leave - enter < 0.125 / 2 and 0.375 < enter < leave < 0.5  # missed by the old scan
     e = np.array([[0.0, 1.0]])
-    runs = [gj.shock_robustness(band, bf, plus, directions=e, max_shock=ms, tol=1e-6)
-            for ms in (4.0, 2.0, 8.0)]
+    runs = [gj.shock_robustness(band, bf, plus, directions=e, tol=1e-6)]
+    # max_shock 2 and 8 run the first call's programs: nothing traced or compiled again
+    import jax.monitoring
+
+    seen = []
+
+    def on(event, secs, **kw):
+        if event.startswith("/jax/core/compile/"):
+            seen.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(on)
+    try:
+        runs += [gj.shock_robustness(band, bf, plus, directions=e, max_shock=ms, tol=1e-6)
+                 for ms in (2.0, 8.0)]
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on)
+    assert seen == []
     ds = runs[0]  # the defaults: resolution 1e-3, max_shock 4
     assert ds.attrs["resolution"] == 1e-3 and ds.attrs["tol"] == 1e-6
     # the closed form's first crossing, to the tolerance (and the fixed step's error there,
