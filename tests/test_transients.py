@@ -383,21 +383,40 @@ def test_a_zero_load_step_leaves_the_motion_unchanged():
 def test_run_up_jump_moves_to_the_sweep_as_the_rate_goes_to_zero():
     # perfect_p2: the quasi-static run-up jumps from P-1 to P-2 at the doubling (Ω ≈ 1.89);
     # at a finite rate the state stays near the unstable P-1 for a while (slow passage), so
-    # the jump comes later the faster the run, and its delay shrinks as sqrt(rate)
+    # the jump comes later the faster the run, and its delay shrinks as sqrt(rate).
+    # The delay is logarithmic in what seeds the alternating mode that grows past the
+    # doubling. perfect_p2 has no pitch errors, so only rounding and the integrator's error
+    # would seed it, and the jump would move with the step sequence (0.005 in Ω at 1e-4
+    # between rtol 1e-10 and 1e-12, two windows). So the model gets a physical seed, stated:
+    # the gear (26 teeth, an even count) cut with a 2-tooth indexing fault of ±1e-6 b
+    # (±0.01 nm), so δ_k alternates by ±1e-6 from mesh to mesh, some 1e5 times the
+    # integrator's error. The jump is then decided by the physics (measured: the same Ω to
+    # 1e-14 at rtol 1e-10 and 1e-12, at every rate here)
     import json
 
-    m = gj.presets.perfect_p2().nondim()
+    pair = gj.presets.perfect_p2()
+    b = 0.5 * float(pair.backlash)
+    m = pair.replace(delta_g=gj.pitch.grouped(26, [1e-6 * b, -1e-6 * b])).nondim()
+    assert m.r == 2 and float(m.mesh_error(0)) == -float(m.mesh_error(1)) == pytest.approx(-1e-6)
     step = 0.02
-    sw = gj.sweep(m, "Omega", np.arange(1.5, 2.2 + 1e-9, step), "up")
+    sw = gj.sweep(m, "Omega", np.arange(1.5, 2.2 + 1e-9, step), "up")  # the engine, exact
     j0 = json.loads(sw.attrs["jumps_up"])[0]
     rates = [3e-6, 1e-5, 3e-5, 1e-4]  # 68,701 to 2,061 meshes
-    jumps = [json.loads(gj.run_up(m, (1.5, 2.2), r).attrs["jumps"])[0] for r in rates]
+    runs = [gj.run_up(m, (1.5, 2.2), r) for r in rates]
+    jumps = [json.loads(ds.attrs["jumps"])[0] for ds in runs]
     assert all(a < b for a, b in zip(jumps, jumps[1:]))  # faster: further up, monotonically
     assert abs(jumps[0] - j0) <= step  # the slowest run jumps where the sweep does
     # extrapolated to rate 0 along the slow-passage law jump = J0 + c sqrt(rate) (the three
     # slowest runs, where the law holds): J0 within the sweep's spacing of its jump
     c, J0 = np.polyfit(np.sqrt(rates[:3]), jumps[:3], 1)
     assert c > 0 and abs(J0 - j0) <= step, (J0, j0)
+    # the seed, not the step sequence, decides: at the fastest rate (the longest delay, the
+    # most sensitive) another tolerance jumps within one window of the jump-finding rule
+    # (measured: the same Ω to 1e-14; without the seed 0.005 apart, two windows)
+    fast = runs[-1]
+    window = fast.attrs["window_meshes"] * np.max(np.diff(fast["Omega"].values))
+    j12 = json.loads(gj.run_up(m, (1.5, 2.2), rates[-1], rtol=1e-12).attrs["jumps"])[0]
+    assert abs(j12 - jumps[-1]) <= window, (j12, jumps[-1], window)
 
 
 @pytest.mark.parametrize("kw, msg", [
