@@ -68,3 +68,15 @@ def test_readme_python_runs(tmp_path, monkeypatch):
     for i, block in enumerate(blocks):
         exec(compile(block, f"README python block {i}", "exec"), ns)
     assert ns["mo"].label[0] == "N-2"
+
+
+def test_ci_runs_exactly_the_readme_test_commands():
+    """`.ci/run` runs the README's test commands verbatim, the slow set included, so that
+    every test runs somewhere."""
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)```", readme, re.S)
+    commands = [line.strip() for b in blocks for line in b.splitlines() if "pytest" in line]
+    assert any("-m slow" in c for c in commands), commands
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()
+          if "pytest" in line and not line.lstrip().startswith("#")]
+    assert ci == commands, (ci, commands)
