@@ -266,3 +266,52 @@ def test_cli_map_from_a_drawing(tmp_path):
     assert _cli.main(geo) == 0
     ds = gj.load(tmp_path / "geo" / "map.npz")
     assert json.loads(ds.attrs["system"])["type"] == "GearPair" and ds["fate"].shape == (2, 1, 8)
+
+
+# A linear 4-d system (issue 34; test_tracking's chain, its forcing amplitude f a second
+# parameter): two masses, springs k to ground and KC between, damping C·K, mass 1 forced by
+# f cos t; one attractor, the periodic steady state, at every (k, f). Along k = 0.6 … 1.4 it
+# crosses the first resonance and moves by more than match_distance between every two
+# values: identity by the seeds' fates keeps it one branch in each row (by distance alone,
+# a birth and a death at every value).
+KC, C = 1.5, 0.2
+KS = [0.6, 0.8, 1.0, 1.2, 1.4]
+FS = [1.0, 1.02]
+
+
+def _chain_field(t, y, a):
+    import jax.numpy as jnp
+
+    K = jnp.array([[a["k"] + KC, -KC], [-KC, a["k"] + KC]])
+    return jnp.concatenate([y[2:], -K @ y[:2] - C * K @ y[2:]
+                            + jnp.stack([a["f"], 0.0 * a["f"]]) * jnp.cos(t)])
+
+
+def _chain_response(k, f):
+    """The closed form: x(t) = Re[X e^{it}], (K − I + i C K) X = (f, 0); (the complex
+    amplitudes X, the state (x1, x2, v1, v2) at t = 0 mod 2π)."""
+    K = np.array([[k + KC, -KC], [-KC, k + KC]])
+    X = np.linalg.solve(K - np.eye(2) + 1j * C * K, np.array([f, 0.0]))
+    return X, np.concatenate([X.real, (1j * X).real])
+
+
+def test_a_moving_single_attractor_is_one_identity_in_each_row():
+    from gearjax._analyses.tracking import _distance
+
+    chain = gj.ForcedSystem(_chain_field, 2 * np.pi, {"k": KS[0], "f": FS[0]},
+                            steps_per_period=64)
+    for f in FS:  # the premise: every step along k moves it by more than match_distance
+        steady = [_chain_response(k, f)[1] for k in KS]
+        assert min(_distance(a[None], b[None]) for a, b in zip(steady, steady[1:])) > 0.9
+    ics = np.random.default_rng(0).normal(size=(16, 4))
+    ds = gj.operating_map(chain, {"k": KS, "f": FS}, ics=ics, max_meshes=600)
+    # one identity over the map: one in each row (by distance alone, five), the two rows
+    # joined
+    assert ds.sizes["attractor"] == 1 and ds["present"].values.all()
+    assert (ds["label"].values == "P-1").all()
+    np.testing.assert_array_equal(ds["fraction"].values[..., 0], 1.0)
+    np.testing.assert_array_equal(ds["fate"].values, 0)
+    for i, k in enumerate(KS):
+        for j, f in enumerate(FS):
+            np.testing.assert_allclose(ds["points"].values[i, j, 0, 0],
+                                       _chain_response(k, f)[1], atol=1e-9)

@@ -4,12 +4,14 @@ the basin stability of the desired (smooth) motion and the severity of the worst
 At every point of the (p1, p2) grid the attractors are found from one fixed set of initial
 states by the basins' early-stopping brute force on the device-resident runner (the same
 catalogue, classification and fractions as `gj.basin_fractions`), and followed along p1
-row by row with the tracking's seeds and matching (`gj.track_attractors`: a row is a
-run-up over p1 at one value of p2). The rows are independent of each other — the unit of
-work that runs on a Dask worker and the unit that is kept on disk for a resume. Attractor
-identities are then joined across rows by the same matching at every p1 (closest pairs
-first); two identities are joined only if they never coexist at one point, so a branch
-keeps one number over the map.
+row by row as `gj.track_attractors` follows them (a row is a run-up over p1 at one value
+of p2): identity by continuation, an attractor being the continuation of the previous
+point's attractor whose seeds landed on it, however far it has moved; distance decides
+only between candidates. The rows are independent of each other — the unit of work that
+runs on a Dask worker and the unit that is kept on disk for a resume. Attractor
+identities are then joined across rows by distance at every p1 (closest pairs first, up
+to ``match_distance``); two identities are joined only if they never coexist at one
+point, so a branch keeps one number over the map.
 
 The *basin stability* of an attractor is its basin fraction over the fixed states (Menck
 et al., Nature Physics 9, 2013): the probability that a random state of the sampled region
@@ -26,11 +28,11 @@ import warnings
 
 import numpy as np
 
-from .._analyses.basins import _Catalogue, _check_section, _ic_coords, _point_vars, _settings
+from .._analyses.basins import _check_section, _ic_coords, _point_vars, _settings
 from .._analyses.common import (ChunkStore, Progress, check_values, common_solver, describe,
                                 result_attrs)
 from .._analyses.tracking import (_check_tracking, _fixed_step_of_values, _initial_states,
-                                  _match, _Tracker, _value_fates, _with_seeds)
+                                  _match, _seeded, _Tracker, _value_fates)
 from .._core import validate as _validate
 from .._core.engine import _pow2ceil
 from .._systems.base import as_system, with_parameter
@@ -101,21 +103,21 @@ def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, spm, 
     """One row of the map: the systems of every p1 value at one p2 value, their attractors
     found from the states ``arr`` and tracked along p1. Returns (fates (P1, B) in row-local
     identities, diverged (P1,), unresolved (P1,), the attractors as JSON: per p1 value a
-    list of entries with their row-local ``gid``). A pure function of its arguments: the
-    same here or on a Dask worker, and independent of every other row."""
+    list of entries with their row-local ``gid``, by continuation: `_Tracker.add` with
+    the seeds' fates). A pure function of its arguments: the same here or on a Dask
+    worker, and independent of every other row."""
     track = _Tracker(np.arange(len(systems), dtype=float), len(arr), seeds, match_distance,
                      amplitude_meshes)
     out = []
     for i, sys in enumerate(systems):
         fate, cat_json = _value_fates(sys, arr, cfg, cell)
-        # seeds only from the previous point's attractors that the fixed states did not
-        # find again (matched ones are found already: their seeds would add nothing)
-        found = set(_match(track.prev, _Catalogue.from_json(cat_json).items,
-                           match_distance).values()) if track.prev else set()
-        items = _with_seeds(sys, arr, cfg, cell, cat_json, track.seed_points(skip=found))
+        # the seeds of every attractor of the previous point, on the fixed states'
+        # catalogue: where they land is the identity (as gj.track_attractors)
+        pts, owners = track.seed_points(owners=True)
+        items, landed = _seeded(sys, arr, cfg, cell, cat_json, pts)
         amp, contact, impacts = _attractor_stats(sys, items, cfg.start, amplitude_meshes, spm)
         track.swings = lambda *_, amp=amp: amp
-        track.add(i, sys, cfg, items, fate)
+        track.add(i, sys, cfg, items, fate, landed=(owners, landed))
         row = track.rows[-1][0]
         point = []
         for a, g in sorted(track.last_ids.items(), key=lambda t: t[1]):
@@ -211,14 +213,16 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
       every point starts from; the basin fractions are fractions of them.
     - ``desired`` and ``thresholds``: which attractor is wanted and what makes a point safe
       (see `assess_map`, which applies them; they are not part of the stored run).
-    - ``seeds``, ``match_distance``: as for `gj.track_attractors` (the matching also joins
-      the rows); the rest as for `gj.basin_fractions`. The amplitude and contact
-      statistics of each attractor are taken over whole periods of a periodic attractor
-      (at least 16 meshes) and over ``amplitude_meshes`` meshes of another, the amplitude
-      from ``amplitude_samples`` samples per mesh (32: within 0.5 % of the peak of a
-      motion at the mesh frequency).
-    - Seeds (points of the previous point's attractors) run only for the attractors that
-      the fixed states did not find again at the new point.
+    - ``seeds``, ``match_distance``: as for `gj.track_attractors` (along a row, the seeds'
+      fates carry the identities and the distance decides only where they do not; the
+      distance alone joins the rows); the rest as for `gj.basin_fractions`. The amplitude
+      and contact statistics of each attractor are taken over whole periods of a periodic
+      attractor (at least 16 meshes) and over ``amplitude_meshes`` meshes of another, the
+      amplitude from ``amplitude_samples`` samples per mesh (32: within 0.5 % of the peak
+      of a motion at the mesh frequency).
+    - Seeds (points of every attractor of the previous point) run at every point after
+      the fixed states, on their catalogue: they find an attractor whose basin the fixed
+      states missed, and where they land gives the identities.
     - ``client``: a ``dask.distributed.Client``: the rows run on its workers, with the same
       map bit for bit (a worker that dies is replaced and its rows rerun).
     - ``directory``: each finished row is kept there (``chunk_NNNN.npz``) and a rerun with
