@@ -315,3 +315,9 @@ def test_a_moving_single_attractor_is_one_identity_in_each_row():
         for j, f in enumerate(FS):
             np.testing.assert_allclose(ds["points"].values[i, j, 0, 0],
                                        _chain_response(k, f)[1], atol=1e-9)
+            # the amplitude of x1 sampled 32 times a period (ForcedSystem.step_extremes;
+            # the base class's two ends of the period gave 1e-14): within the sampling's
+            # bound of the closed form |X1|
+            X1 = abs(_chain_response(k, f)[0][0])
+            amp = ds["amplitude"].values[i, j, 0]
+            assert X1 * np.cos(np.pi / 32) - 1e-9 <= amp <= X1 + 1e-9, (k, f, amp, X1)

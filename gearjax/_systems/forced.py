@@ -206,12 +206,32 @@ class ForcedSystem(AbstractSystem):
         than the period map's, not steps_per_period per sub-period)."""
         from .base import _points
 
-        sub = self if self.steps_per_period is None else \
-            _with_steps(self, -(-self.steps_per_period // int(spm)))
-        sub = eqx.tree_at(lambda s: s.period, sub, self.period / spm)
-        pts, st = _points(sub, y, jnp.asarray(k0) * spm, int(n) * spm, 1)
+        pts, st = _points(self._sub_periods(spm), y, jnp.asarray(k0) * spm, int(n) * spm, 1)
         x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
         return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
+    def _sub_periods(self, spm):
+        """This system with period/spm as its step (the field is explicit in t), each
+        sub-period taking ceil(steps_per_period / spm) fixed steps where steps are fixed."""
+        sub = self if self.steps_per_period is None else \
+            _with_steps(self, -(-self.steps_per_period // int(spm)))
+        return eqx.tree_at(lambda s: s.period, sub, self.period / spm)
+
+    def step_extremes(self, y, k, spm: int = 32):
+        """The largest and smallest y[0] over one period from each state ``y`` (N, d) at its
+        own period ``k`` (N,), sampled at spm + 1 instants of the period (both ends
+        included): (max (N,), min (N,)), NaN for a period that fails. (The base class
+        samples a step's two ends only, which for the period map misses the whole swing.)"""
+        from .base import _points
+
+        sub, spm = self._sub_periods(spm), int(spm)
+
+        def one(yy, kk):
+            pts, st = _points(sub, yy[None], kk * spm, spm + 1, 1)
+            x = jnp.where(st[0] == OK, pts[0, :, 0], jnp.nan)
+            return jnp.max(x), jnp.min(x)
+
+        return jax.vmap(one)(jnp.asarray(y), jnp.asarray(k))
 
     def default_state(self):
         if self.dim is None:
