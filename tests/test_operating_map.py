@@ -243,13 +243,18 @@ def test_attractor_amplitude_is_the_sequential_swing(small):
         assert amp[a] == pytest.approx(float(np.asarray(s.swing(y, 0, W, 32))[0]), rel=1e-9)
         _, _, c, imp = s.section_points(y, 0, W, 1)
         np.testing.assert_allclose(contact[a], np.asarray(c)[0], rtol=0, atol=1e-15)
-    # the default of a system without in-step sampling: the ends of each step
+    # a ForcedSystem samples its period (33 instants for spm = 32, both ends included):
+    # the toy x'' + 0.1 x' + x = 0 against its closed form at the same instants
     toy = _toy()
     y = np.array([[1.0, 0.0], [0.5, 0.2]])
-    hi, lo = toy.step_extremes(y, np.array([0, 3]))
-    ends = np.asarray(toy.block_stats(y, 0, 1)[0])[:, 0]
-    np.testing.assert_allclose(np.asarray(hi), np.maximum(y[:, 0], ends), rtol=1e-12)
-    np.testing.assert_allclose(np.asarray(lo), np.minimum(y[:, 0], ends), rtol=1e-12)
+    hi, lo = toy.step_extremes(y, np.array([0, 3]), 32)
+    t = np.arange(33) / 32
+    z, w = 0.05, np.sqrt(1 - 0.05 ** 2)
+    x = np.exp(-z * t) * (y[:, :1] * np.cos(w * t)
+                          + (y[:, 1:] + z * y[:, :1]) / w * np.sin(w * t))
+    np.testing.assert_allclose(np.asarray(hi), x.max(1), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(lo), x.min(1), rtol=0, atol=1e-9)
+    assert np.asarray(hi)[1] > 0.5 + 0.03  # inside the period, not at its ends
 
 
 @pytest.mark.slow
