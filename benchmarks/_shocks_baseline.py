@@ -1,5 +1,6 @@
 """The baseline of benchmarks/shocks.py: `gj.shock_robustness` as it was before issue 34
-(gearjax/_design/transients.py at 6e7611a), kept verbatim but for its imports (absolute) and
+(gearjax/_design/transients.py at 6e7611a), kept verbatim but for its imports (absolute; the
+helpers issue 34 left unchanged, `_attractor`, `_orbit`, `_directions`, come from the package) and
 without `recovery_time`: a scan of ``n_scan`` points up to ``max_shock`` (its step
 max_shock / n_scan), then a bisection of the first bracket, each phase carried by
 `block_stats` per call, on the system as given (no automatic fixed step).
@@ -19,87 +20,18 @@ r), where every case starts in phase, and all cases run in one batch.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
 import numpy as np
 
 from gearjax._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _Runner
-from gearjax._analyses.basins.runner import _Settings
-from gearjax._analyses.common import describe, result_attrs
+from gearjax._analyses.common import result_attrs
 from gearjax._core import validate as _validate
-from gearjax._systems.base import as_system
+# unchanged by issue 34: the baseline shares them with the package
+from gearjax._design.transients import _attractor, _directions, _orbit
 
 __all__ = ["shock_robustness"]
-
-
-def _attractor(system, attractor, which, solver=None):
-    """(prepared system, settings, catalogue, index of the attractor) from a result of
-    `gj.basins` / `gj.basin_fractions` that found it, after checking that the result is of
-    this system and that ``which`` names one of its attractors."""
-    attrs = getattr(attractor, "attrs", None)
-    if attrs is None or "catalogue" not in attrs or "settings" not in attrs:
-        raise ValueError("attractor must be a result of gj.basins or gj.basin_fractions (an "
-                         "xarray.Dataset with its catalogue); got "
-                         f"{type(attractor).__name__}")
-    if attrs.get("system") != describe(system):
-        raise ValueError("attractor: that result was computed for another system or other "
-                         "parameter values than this one; compute it for this system "
-                         "(gj.basin_fractions(system, ics))")
-    cat = _Catalogue.from_json(attrs["catalogue"])
-    labels = [e["label"] for e in cat.items]
-    if isinstance(which, str):
-        hits = [a for a, lab in enumerate(labels) if lab == which]
-        if len(hits) != 1:
-            raise ValueError(f"which = {which!r}: {'no' if not hits else len(hits)} attractor(s) "
-                             f"with that label in the catalogue {labels}; give the index")
-        which = hits[0]
-    if isinstance(which, bool) or not isinstance(which, (int, np.integer)) \
-            or not 0 <= int(which) < len(labels):
-        raise ValueError(f"which must be an attractor index 0..{len(labels) - 1} or a label of "
-                         f"the catalogue {labels}, got {which!r}")
-    a = int(which)
-    if not cat.items[a]["periodic"]:
-        raise ValueError(f"attractor {a} ({labels[a]}) is not periodic: shocks are defined from "
-                         "the points of a periodic orbit (MODEL.md §7)")
-    cfg = _Settings(**{k: (tuple(v) if isinstance(v, list) else v)
-                       for k, v in json.loads(attrs["settings"]).items()
-                       if k in {f.name for f in dataclasses.fields(_Settings)}})
-    return as_system(system, solver), cfg, cat, a
-
-
-def _orbit(sys, entry, start):
-    """The orbit's states at the start of each mesh of one period (p, d), from its first
-    Σ_M point at mesh ``start``, and p."""
-    p = int(entry["micro_period"])
-    y0 = np.atleast_2d(np.asarray(entry["macro"], float))[:1]
-    pts, st, _, _ = sys.section_points(y0, start, p, 1)
-    return np.asarray(pts)[0], p
-
-
-def _directions(kind, d, n):
-    """Unit direction vectors (m, d) and their names."""
-    if isinstance(kind, str):
-        if kind == "torque":  # a torque impulse changes the velocity only (MODEL.md §7)
-            e = np.zeros((2, d))
-            e[0, 1], e[1, 1] = 1.0, -1.0
-            return e, ["+v", "-v"]
-        if kind == "all":
-            if d != 2:
-                raise ValueError(f"directions='all' covers the state plane of a 2-d system; this "
-                                 f"one has d = {d}: give the directions as an array (m, {d})")
-            th = 2 * np.pi * np.arange(n) / n
-            return np.stack([np.cos(th), np.sin(th)], 1), [f"{np.degrees(t):.1f} deg" for t in th]
-        raise ValueError(f"directions must be 'torque', 'all' or an array (m, {d}), got {kind!r}")
-    e = np.asarray(kind, dtype=float)
-    if e.ndim != 2 or e.shape[1] != d or len(e) == 0:
-        raise ValueError(f"directions must have shape (m, {d}) (the state dimension {d}), got "
-                         f"shape {e.shape}")
-    norm = np.linalg.norm(e, axis=1)
-    if not np.all(np.isfinite(e)) or np.any(norm == 0):
-        raise ValueError("directions must be finite and non-zero")
-    return e / norm[:, None], [f"d{i}" for i in range(len(e))]
 
 
 class _Fates:
