@@ -296,7 +296,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
         for i, (fate, cat_json) in _first_waves(client, systems, arr, cfg, cell):
             # the second wave: seeds (classified after one window: they start on or near an
             # attractor) on the first wave's catalogue; the fixed states' fates stand
-            pts, owners = track.seed_points(owners=True)
+            pts, owners = track.seed_points()
             items, landed = _seeded(systems[i], arr, cfg, cell, cat_json, pts)
             track.add(i, systems[i], cfg, items, fate, landed=(owners, landed))
             bar.step()
@@ -340,18 +340,15 @@ class _Tracker:
         self.next_gid = 0
         self.swings = _swings  # (system, items, start, meshes) -> the amplitude of each item
 
-    def seed_points(self, skip=(), owners=False):
-        """Up to ``seeds`` section points of every attractor alive at the previous value
-        (except the gids in ``skip``), spread over its points; with ``owners``, also the
-        gid each point belongs to: (points, gids)."""
+    def seed_points(self):
+        """Up to ``seeds`` section points of every attractor alive at the previous value,
+        spread over its points, and the gid each point belongs to: (points, gids)."""
         out, own = [], []
         for g, pts in self.prev.items():
-            if g in skip:
-                continue
             take = np.unique(np.linspace(0, len(pts) - 1, min(self.seeds, len(pts))).astype(int))
             out.extend(pts[take])
             own.extend([g] * len(take))
-        return (out, np.asarray(own, int)) if owners else out
+        return out, np.asarray(own, int)
 
     def _identities(self, i, items, landed=None):
         """{local index: gid} for this value's catalogue, by continuation (`_continue`)

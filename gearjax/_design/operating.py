@@ -113,7 +113,7 @@ def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, spm, 
         fate, cat_json = _value_fates(sys, arr, cfg, cell)
         # the seeds of every attractor of the previous point, on the fixed states'
         # catalogue: where they land is the identity (as gj.track_attractors)
-        pts, owners = track.seed_points(owners=True)
+        pts, owners = track.seed_points()
         items, landed = _seeded(sys, arr, cfg, cell, cat_json, pts)
         amp, contact, impacts = _attractor_stats(sys, items, cfg.start, amplitude_meshes, spm)
         track.swings = lambda *_, amp=amp: amp
