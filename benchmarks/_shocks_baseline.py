@@ -28,6 +28,7 @@ import numpy as np
 from gearjax._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _Runner
 from gearjax._analyses.common import result_attrs
 from gearjax._core import validate as _validate
+
 # unchanged by issue 34: the baseline shares them with the package
 from gearjax._design.transients import _attractor, _directions, _orbit
 

@@ -25,7 +25,6 @@ import sys
 import time
 
 import numpy as np
-
 from _cold import Timeline, cpu_seconds, print_breakdown
 
 

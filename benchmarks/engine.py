@@ -120,9 +120,8 @@ def main():
     rate_gj, rate_gv, compile_s, y_gj, err_gv, n_dev, vmap_same = _gearjax_rates(B, N)
     import json
     import os
-    import subprocess
-
     import re
+    import subprocess
 
     env = dict(os.environ, GEARJAX_CPU_DEVICES="1")
     env["XLA_FLAGS"] = re.sub(r"--xla_force_host_platform_device_count=\S+", "", env.get("XLA_FLAGS", ""))

@@ -21,7 +21,6 @@ import math
 import time
 
 import numpy as np
-
 from _cold import answer, cold_child, cpu_seconds
 
 O0, O1 = 1.1, 2.3

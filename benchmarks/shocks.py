@@ -24,7 +24,6 @@ import argparse
 import time
 
 import numpy as np
-
 from _cold import answer, cold_child
 
 

@@ -11,8 +11,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402, F401
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402, F401
 
 import gearjax as gj  # noqa: E402
 from gearjax import plot  # noqa: E402

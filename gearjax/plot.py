@@ -7,10 +7,9 @@ Axes are labelled with symbols and units: nondimensional by default (x̄ = x/b, 
 
 from __future__ import annotations
 
-import numpy as np
-
 import matplotlib.pyplot as plt
 import matplotlib.ticker
+import numpy as np
 
 __all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
            "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",

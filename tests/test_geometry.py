@@ -5,7 +5,6 @@ mesh refused by name."""
 import math
 
 import numpy as np
-
 import pytest
 
 import gearjax as gj

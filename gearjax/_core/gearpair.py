@@ -7,7 +7,8 @@ import math
 import equinox as eqx
 import numpy as np
 
-from . import model as _model, pitch as _pitch
+from . import model as _model
+from . import pitch as _pitch
 from . import validate as v
 from .model import Model
 
