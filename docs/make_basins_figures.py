@@ -25,8 +25,10 @@ def report(name, ds):
     print(f"{name}: {ds.attrs['method']} in {ds.attrs['wall_time_s']:.1f} s; "
           + ", ".join(f"{ds['label'].values[a]} {100 * float(ds['fraction'][a]):.2f} %"
                       for a in range(ds.sizes["attractor"]))
-          + f"; S_b {ds.attrs['basin_entropy']:.3f}, S_bb {ds.attrs['boundary_basin_entropy']:.3f}, "
-          f"alpha {ds.attrs['uncertainty_exponent']:.3f} ± {ds.attrs['uncertainty_exponent_error']:.3f}"
+          + f"; S_b {ds.attrs['basin_entropy']:.3f}, "
+          f"S_bb {ds.attrs['boundary_basin_entropy']:.3f}, "
+          f"alpha {ds.attrs['uncertainty_exponent']:.3f} ± "
+          f"{ds.attrs['uncertainty_exponent_error']:.3f}"
           + (f", boundary cells {100 * ds.attrs['boundary_fraction']:.1f} %"
              if "boundary_fraction" in ds.attrs else ""))
 

@@ -38,8 +38,9 @@ def _summary(ds, name):
     done = ds["computed"].values
     n = ds["n_attractors"].values
     print(f"{name}: {ds.sizes['attractor']} identities, labels "
-          f"{sorted(set(ds['label'].values.ravel()) - {''})}; multi-stable {np.mean(n[done] > 1):.2f}, "
-          f"no smooth attractor {ds.attrs['no_desired']} points, safe {ds['safe'].values.mean():.2f}")
+          f"{sorted(set(ds['label'].values.ravel()) - {''})}; multi-stable "
+          f"{np.mean(n[done] > 1):.2f}, no smooth attractor {ds.attrs['no_desired']} points, safe "
+          f"{ds['safe'].values.mean():.2f}")
     p1, p2 = ds.attrs["p1"], ds.attrs["p2"]
     bs = ds["basin_stability"].values
     for j, v in enumerate(ds[p2].values):

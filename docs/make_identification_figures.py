@@ -22,9 +22,11 @@ KAPPA, PHI = (0.25, 0.1), (0.3, -1.0)
 def case(rms, Fm, name, title):
     pair = gj.GearPair(Zp=ZP, Zg=ZG, Fm=Fm, omega_m=8000.0, stiffness_harmonics=KAPPA,
                        stiffness_phases=PHI, te_harmonics=(1e-6,), te_phases=(0.5,),
-                       delta_p=gj.pitch.random(ZP, rms, seed=1), delta_g=gj.pitch.random(ZG, rms, seed=2))
+                       delta_p=gj.pitch.random(ZP, rms, seed=1),
+                       delta_g=gj.pitch.random(ZG, rms, seed=2))
     m = pair.nondim()
-    rec = gj.synthetic_record(pair, [float(m.Fm) + 1.0, 0.0], SKIP + pair.r, 16, noise=0.2e-6, seed=3)
+    rec = gj.synthetic_record(pair, [float(m.Fm) + 1.0, 0.0], SKIP + pair.r, 16, noise=0.2e-6,
+                              seed=3)
     i = SKIP * 16
     rec = gj.TERecord(rec.t[i:] - rec.t[i], rec.values[i:], omega_m=rec.omega_m, first_mesh=SKIP)
     tpl = pair.replace(stiffness_harmonics=(KAPPA[0] / 2, 0.0), stiffness_phases=(0.0, 0.0),
@@ -33,7 +35,8 @@ def case(rms, Fm, name, title):
     print(name, f)
     print(f.summary().split("\n  ")[0])
     c = pair.delta_g.mean()
-    e = np.concatenate([f.value("delta_p") - (pair.delta_p - c), f.value("delta_g") - (pair.delta_g - c)])
+    e = np.concatenate([f.value("delta_p") - (pair.delta_p - c),
+                        f.value("delta_g") - (pair.delta_g - c)])
     tr = np.concatenate([KAPPA, PHI, pair.delta_p - c, pair.delta_g - c])
     z = (f.table["value"].to_numpy() - tr) / f.table["se"].to_numpy()
     print(f"  deviations RMS error {np.sqrt(np.mean(e**2)) * 1e6:.4f} um, kappa error "

@@ -50,7 +50,8 @@ def claim_i(res):
     plot.bifurcation(d_mac, ax=axs[2], title="1 μm pinion deviation (r = 21): macro section Σ_M")
     for ax in axs:
         ax.set_xlabel("Δk / k0 = κ1")
-    fig.suptitle("Claim (i): bifurcation against the stiffness fluctuation, Ω = 2, ζ = 0.05, F̄ = 0.3")
+    fig.suptitle("Claim (i): bifurcation against the stiffness fluctuation, Ω = 2, ζ = 0.05, F̄ = "
+                 "0.3")
     fig.savefig(OUT / "seed_i_kappa.png", dpi=110)
     plt.close(fig)
     rows = []
@@ -58,7 +59,8 @@ def claim_i(res):
         rows.append({"kappa1": float(k), "perfect": counts(d_perf["label"].values[j]),
                      "pitch": counts(d_mic["label"].values[j]),
                      "pitch_clusters": sorted(set(int(c) for c in d_mic["n_clusters"].values[j])),
-                     "macro_distinct_points": int(len(np.unique(np.round(d_mac["x"].values[j], 6))))})
+                     "macro_distinct_points":
+                         int(len(np.unique(np.round(d_mac["x"].values[j], 6))))})
     res["i"] = rows
 
 
@@ -75,7 +77,8 @@ def claim_ii(res):
             mo = gj.classify(m, ys, n_transient=1092, n_keep=2 * m.r)
             rows.append({"Omega": Om, "F_N": F, "labels": counts(mo.label),
                          "n_clusters": sorted(set(int(c) for c in mo.n_clusters)),
-                         "cluster_spread_b": [round(float(s), 3) for s in np.unique(np.round(mo.cluster_spread, 3))],
+                         "cluster_spread_b": [round(float(s), 3) for s in
+                                              np.unique(np.round(mo.cluster_spread, 3))],
                          "lost": round(float(np.mean(mo.contact[:, 1])), 3),
                          "back": round(float(np.mean(mo.contact[:, 2])), 3),
                          "impacts_per_mesh": round(float(np.mean(mo.impacts)), 3),
@@ -137,8 +140,8 @@ def claim_v(res):
         if bds["fraction"].values[a] > 0.01:
             n = 3 * m.r
             axs[1].plot(np.asarray(tr.tau)[: 32 * n] / float(m.T), x[: 32 * n], lw=0.8,
-                        label=f"{rows[-1]['label']} ({100 * rows[-1]['fraction']:.0f} % of the grid): "
-                        f"lost contact {100 * c[1]:.0f} %, back side {100 * c[2]:.1f} %")
+                        label=f"{rows[-1]['label']} ({100 * rows[-1]['fraction']:.0f} % of the "
+                        f"grid): lost contact {100 * c[1]:.0f} %, back side {100 * c[2]:.1f} %")
     axs[1].axhline(1, color="0.6", lw=0.5)
     axs[1].axhline(-1, color="0.6", lw=0.5)
     axs[1].set_xlabel("mesh")

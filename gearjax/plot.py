@@ -11,8 +11,8 @@ import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
 
-__all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification", "verdict",
-           "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
+__all__ = ["time_trace", "sections", "phase_portrait", "spectrum", "motion", "identification",
+           "verdict", "bifurcation", "basins", "fit", "branches", "dendrogram", "mesh_stiffness",
            "operating_map", "tolerance", "fatal_shocks", "run_up", "signature", "diagnosis"]
 
 _CONTACT_COLOURS = {1: "tab:blue", 0: "tab:orange", -1: "tab:red"}
@@ -46,7 +46,8 @@ def time_trace(traj, model=None, *, si: bool = False, ax=None, show_contact: boo
         for state, colour in _CONTACT_COLOURS.items():
             sel = c == state
             if np.any(sel):
-                ax.scatter(tau[sel], x[sel], s=3, color=colour, label=_CONTACT_NAMES[state], zorder=2)
+                ax.scatter(tau[sel], x[sel], s=3, color=colour, label=_CONTACT_NAMES[state],
+                           zorder=2)
         ax.legend(loc="upper right", fontsize=7, markerscale=3, frameon=False)
     ax.axhline(lvl, color="k", lw=0.5, ls=":")
     ax.axhline(-lvl, color="k", lw=0.5, ls=":")
@@ -185,7 +186,8 @@ def verdict(mo, multiline: bool = False) -> str:
     return head + ("\n" if multiline else "; ") + f"contact lost {c[1]:.0%}, back-side {c[2]:.0%}"
 
 
-def identification(mo, traj=None, spec=None, model=None, *, si: bool = False, max_order: float = 3.0):
+def identification(mo, traj=None, spec=None, model=None, *, si: bool = False,
+                   max_order: float = 3.0):
     """The identification figure: Σ_μ against Σ_M with the verdict; with a trajectory, its
     phase portrait; with a spectrum, the DTE spectrum in mesh orders. Returns the figure."""
     panels = 1 + (traj is not None) + (spec is not None)
@@ -276,7 +278,8 @@ def basins(ds, *, ax=None, title=None, points: bool = True):
     cmap = ListedColormap(colours)
     dx, dv = xs[1] - xs[0], vs[1] - vs[0]
     ax.imshow(b + 2, origin="lower", cmap=cmap, vmin=-0.5, vmax=A + 1.5, interpolation="nearest",
-              aspect="auto", extent=(xs[0] - dx / 2, xs[-1] + dx / 2, vs[0] - dv / 2, vs[-1] + dv / 2))
+              aspect="auto",
+              extent=(xs[0] - dx / 2, xs[-1] + dx / 2, vs[0] - dv / 2, vs[-1] + dv / 2))
     from matplotlib.patches import Patch
 
     handles = []
@@ -308,7 +311,8 @@ def basins(ds, *, ax=None, title=None, points: bool = True):
     ax.set_ylabel(ds["v"].attrs.get("label", ds["v"].attrs.get("long_name", "v")))
     if title is None:
         title = (f"basins ({ds.attrs.get('method')}, {ds.attrs.get('section')} section, "
-                 f"r = {ds.attrs.get('r')}); S_b = {ds.attrs.get('basin_entropy', float('nan')):.3f}")
+                 f"r = {ds.attrs.get('r')}); S_b = "
+                 f"{ds.attrs.get('basin_entropy', float('nan')):.3f}")
     if title:
         ax.set_title(title, fontsize=9)
     return ax
@@ -330,7 +334,8 @@ def fit(result, truth=None, *, meshes: int | None = 24, fig=None):
     ax = fig.add_subplot(gs[0, :])
     sel = slice(None) if meshes is None else (np.asarray(r.t) - r.t[0]) < meshes * T_m
     ax.plot(t_ms[sel], np.asarray(r.record)[sel] * 1e6, ".", ms=2.5, color="0.35", label="record")
-    ax.plot(t_ms[sel], np.asarray(r.model)[sel] * 1e6, "-", lw=1.0, color="C3", label="fitted model")
+    ax.plot(t_ms[sel], np.asarray(r.model)[sel] * 1e6, "-", lw=1.0, color="C3",
+            label="fitted model")
     ax.set_ylabel(("TE" if r.quantity == "te" else "DTE") + " [μm]")
     ax.set_xlabel("t [ms]")
     ax.legend(fontsize=7, loc="upper right")
@@ -399,7 +404,8 @@ def branches(*brs, ax=None, variable: str = "x", labels=None):
         lab = labels[j] if labels else f"n = {br.attrs.get('n')}"
         for k in range(len(P) - 1):
             both = st[k] and st[k + 1]
-            ax.plot(P[k:k + 2], Y[k:k + 2], "-" if both else "--", color=col, lw=1.4 if both else 1.0,
+            ax.plot(P[k:k + 2], Y[k:k + 2], "-" if both else "--", color=col,
+                    lw=1.4 if both else 1.0,
                     label=lab if k == 0 else None)
         for e in json.loads(br.attrs.get("events", "[]")):
             if variable == "amplitude":
@@ -460,7 +466,8 @@ def dendrogram(track, *, branches=(), sweep=None, ax=None, variable: str = "ampl
                 widths.append(0.6 + (max_width - 0.6) * 0.5 * (F[i, g] + F[i + 1, g]))
                 seen.setdefault(L[i, g], cols[-1])
         if segs:
-            ax.add_collection(LineCollection(segs, colors=cols, linewidths=widths, capstyle="round"))
+            ax.add_collection(LineCollection(segs, colors=cols, linewidths=widths,
+                                             capstyle="round"))
         alone = [i for i in np.nonzero(pres[:, g])[0]
                  if not (i > 0 and pres[i - 1, g]) and not (i + 1 < len(P) and pres[i + 1, g])]
         for i in alone:
@@ -796,7 +803,8 @@ def signature(*sigs, labels=None, fig=None):
         ax.set_title(f"{lab}\n{s.label}: p = {s.micro_period}, r = {s.r}, c = {s.n_clusters} "
                      f"[{shown}]", fontsize=8)
         ax.set_xlabel(f"x̄ at phase {s.phase:g} of the mesh")
-        ax.set_ylabel(f"x̄ {s.delay:g} mesh later" if s.coordinates == "delay" else "x̄' (per unit τ)")
+        ax.set_ylabel(f"x̄ {s.delay:g} mesh later" if s.coordinates == "delay"
+                      else "x̄' (per unit τ)")
         ax.legend(fontsize=6, loc="best")
     return fig
 

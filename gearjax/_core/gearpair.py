@@ -200,7 +200,8 @@ class GearPair(eqx.Module):
         for bad in ("k0", "stiffness_harmonics", "stiffness_phases"):
             if bad in fields:
                 raise ValueError(f"{bad} is derived by from_contact_ratio and may not be given")
-        k0, kappa, phi = stiffness_from_contact_ratio(contact_ratio, k_single, k_double, n_harmonics)
+        k0, kappa, phi = stiffness_from_contact_ratio(contact_ratio, k_single, k_double,
+                                                      n_harmonics)
         return cls(k0=k0, stiffness_harmonics=kappa, stiffness_phases=phi, **fields)
 
     @classmethod
@@ -231,7 +232,8 @@ class GearPair(eqx.Module):
             raise ValueError(f"geometry must be a gj.GearGeometry, got {type(geometry).__name__}")
         if not geometry.normal_backlash > 0:
             raise ValueError("the drawing has no backlash (normal backlash 0): give "
-                             "thickness_allowance or a center_distance beyond the zero-backlash one")
+                             "thickness_allowance or a center_distance beyond the zero-backlash "
+                             "one")
         T = float(v.finite_array("torque", torque, ndim=0))
         w = v.positive("speed", speed, "rad/s (pinion)")
         t, k, _ = _geo.mesh_stiffness_waveform(geometry, int(samples))
@@ -252,7 +254,8 @@ class GearPair(eqx.Module):
         return cls(Zp=z1, Zg=z2, m_eq=geometry.m_eq, k0=k0, zeta=damping_ratio,
                    backlash=geometry.normal_backlash, Fm=T / geometry.base_radius[0],
                    omega_m=z1 * w, stiffness_harmonics=kappa, stiffness_phases=phi,
-                   te_harmonics=te, te_phases=te_phi, delta_p=dp if dp is not None else np.zeros(z1),
+                   te_harmonics=te, te_phases=te_phi,
+                   delta_p=dp if dp is not None else np.zeros(z1),
                    delta_g=dg if dg is not None else np.zeros(z2), geometry=geometry)
 
     @property
@@ -337,7 +340,8 @@ class GearPair(eqx.Module):
         kind = data.pop("gearjax", "GearPair")
         units = data.pop("units", "SI")
         if kind != "GearPair" or units != "SI":
-            raise ValueError(f"from_json: expected a GearPair in SI units, got {kind!r} in {units!r}")
+            raise ValueError(f"from_json: expected a GearPair in SI units, got {kind!r} in "
+                             f"{units!r}")
         unknown = sorted(set(data) - set(cls._FIELDS) - {"geometry"})
         if unknown:
             raise ValueError(f"from_json: unknown GearPair field(s) {unknown}; allowed: "

@@ -9,8 +9,9 @@ distance, the tip shortening that keeps the standard bottom clearance, the under
 the theoretical one, issue 34) and the form circles, the length of the path of contact (from
 the form circle of an undercut gear) and the transverse contact ratio ε_α, the
 circumferential backlash at the working pitch circle from the tooth-thickness allowances and
-the centre-distance deviation, and the mass moments of inertia of the gear bodies (discs at the root circle, with a bore)
-with the equivalent mass m_eq = I₁ I₂ / (I₁ r_b2² + I₂ r_b1²) of MODEL.md §1.
+the centre-distance deviation, and the mass moments of inertia of the gear bodies (discs at
+the root circle, with a bore) with the equivalent mass m_eq = I₁ I₂ / (I₁ r_b2² + I₂ r_b1²) of
+MODEL.md §1.
 
 The mesh stiffness of ISO 6336-1 method B (c′, c_γα) is `iso6336_stiffness`. All lengths are
 in metres, angles in radians unless a name says degrees, E in Pa, density in kg/m³.
@@ -133,14 +134,15 @@ class GearGeometry:
             raise ValueError(f"pressure_angle_deg must be in (10, 35) degrees, got {a!r}")
         set_("pressure_angle_deg", a)
         set_("profile_shift", self._pair("profile_shift", self.profile_shift, None))
-        set_("thickness_allowance", self._pair("thickness_allowance", self.thickness_allowance, 0.0))
+        set_("thickness_allowance",
+             self._pair("thickness_allowance", self.thickness_allowance, 0.0))
         set_("bore", self._pair("bore", self.bore, 0.0))
         for name in ("addendum_factor", "dedendum_factor"):
             set_(name, v.positive(name, getattr(self, name), ""))
         set_("root_radius_factor", v.nonnegative("root_radius_factor", self.root_radius_factor))
         if self.dedendum_factor <= self.addendum_factor:
-            raise ValueError(f"dedendum_factor must exceed addendum_factor (bottom clearance > 0), got "
-                             f"{self.dedendum_factor!r} <= {self.addendum_factor!r}")
+            raise ValueError("dedendum_factor must exceed addendum_factor (bottom clearance > 0), "
+                             f"got {self.dedendum_factor!r} <= {self.addendum_factor!r}")
         self._check_rack()
         if self.center_distance is not None:
             set_("center_distance", v.positive("center_distance", self.center_distance, "m"))
@@ -165,8 +167,8 @@ class GearGeometry:
 
     def _check_rack(self):
         if self.rack_flank_depth <= 0:
-            raise ValueError(f"root_radius_factor = {self.root_radius_factor!r} leaves the generating "
-                             f"rack no straight flank: h*_f − ρ*_f (1 − sin α) = "
+            raise ValueError(f"root_radius_factor = {self.root_radius_factor!r} leaves the "
+                             "generating rack no straight flank: h*_f − ρ*_f (1 − sin α) = "
                              f"{self.rack_flank_depth:.4f} (allowed: > 0)")
 
     # -- derived ----------------------------------------------------------------------
@@ -219,7 +221,8 @@ class GearGeometry:
         m (x₁ + x₂) − (a_w,0 − a) at the zero-backlash distance (≥ 0)."""
         a0 = self.reference_center_distance * math.cos(self.alpha) / \
             math.cos(self.zero_backlash_pressure_angle)
-        return max(0.0, self.module * sum(self.profile_shift) - (a0 - self.reference_center_distance))
+        return max(0.0,
+                   self.module * sum(self.profile_shift) - (a0 - self.reference_center_distance))
 
     @property
     def tip_radius(self) -> tuple:
@@ -412,7 +415,8 @@ class GearGeometry:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise ValueError(f"unknown GearGeometry fields {sorted(unknown)}; allowed: {sorted(names)}")
+            raise ValueError(f"unknown GearGeometry fields {sorted(unknown)}; allowed: "
+                             f"{sorted(names)}")
         kw: dict = {k: (tuple(val) if isinstance(val, list) else val) for k, val in d.items()}
         return cls(**kw)
 
@@ -606,7 +610,8 @@ def _undercut_form_roll(g: GearGeometry, k: int) -> float:
         raise ValueError(f"root_radius_factor = {g.root_radius_factor!r} is too large for gear {k} "
                          f"(z = {g.teeth[k]}, profile_shift[{k}] = {g.profile_shift[k]!r}): the "
                          "centre of the undercutting rack's tip round lies beyond the reference "
-                         f"circle (allowed: ρ*_f < h*_f − x = {g.dedendum_factor - g.profile_shift[k]:.4f})")
+                         "circle (allowed: ρ*_f < h*_f − x = "
+                         f"{g.dedendum_factor - g.profile_shift[k]:.4f})")
     # how far the flank end passes the interference point (roll distance): the angles
     # between the two curves shrink as its cube, below round-off when it is under 2e-4 r_b,
     # where the form point's roll distance tends to half of it (to 2e-4 of it there)
@@ -780,11 +785,12 @@ def loaded_transmission_error(g: GearGeometry, force: float, tip_relief=None, n:
             Ca, La = (float(v.finite_array(f"tip_relief[{i}]", tip_relief[i], ndim=0))
                       for i in range(2))
         except (TypeError, IndexError):
-            raise ValueError(f"tip_relief must be (depth C_a, length L_a) in m, got {tip_relief!r}") \
-                from None
+            raise ValueError("tip_relief must be (depth C_a, length L_a) in m, got "
+                             f"{tip_relief!r}") from None
         if not (Ca >= 0 and 0 < La <= g.path_of_contact / 2):
             raise ValueError(f"tip_relief must have a depth C_a >= 0 and a length 0 < L_a <= half "
-                             f"the path of contact ({g.path_of_contact / 2:.4g} m), got {tip_relief!r}")
+                             f"the path of contact ({g.path_of_contact / 2:.4g} m), got "
+                             f"{tip_relief!r}")
     t, rho, K, on, (_, start, end) = _pairs(g, n)
     E = np.zeros_like(rho)
     if tip_relief is not None:

@@ -122,7 +122,8 @@ class Model(eqx.Module):
         dg = v.per_tooth("delta_g", delta_g, self.Zg, "Zg")
         r_found = _pitch.combination_period(dp, dg)
         if r is not None and int(r) != r_found:
-            raise ValueError(f"r = {r!r} does not match the deviations' combination period {r_found}")
+            raise ValueError(f"r = {r!r} does not match the deviations' combination period "
+                             f"{r_found}")
         self.r = r_found
         self.Omega = jnp.asarray(Omega, dtype=float)
         self.zeta = jnp.asarray(zeta, dtype=float)
@@ -194,8 +195,8 @@ class Model(eqx.Module):
         if unknown:
             raise ValueError(f"unknown Model field(s) {sorted(unknown)}; allowed: {names}")
         scalars = {"Omega": v.positive, "zeta": v.nonnegative}
-        if fields and set(fields) <= {"Omega", "zeta", "Fm"} and not v.is_traced(tuple(fields.values())) \
-                and not v.is_traced(self):
+        if fields and set(fields) <= {"Omega", "zeta", "Fm"} \
+                and not v.is_traced(tuple(fields.values())) and not v.is_traced(self):
             # only scalars that no other check involves: validate them alone (a diagram
             # builds hundreds of models; a full rebuild is ~3 ms each)
             new = copy.copy(self)

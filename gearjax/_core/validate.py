@@ -87,7 +87,8 @@ def harmonics(amp_name: str, amp, phase_name: str, phase, *, nonneg: bool = True
     a = np.atleast_1d(finite_array(amp_name, amp))
     p = np.atleast_1d(finite_array(phase_name, phase)) if phase is not None else np.zeros_like(a)
     if a.ndim != 1:
-        raise ValueError(f"{amp_name} must be a 1-d sequence of harmonic amplitudes, got shape {a.shape}")
+        raise ValueError(f"{amp_name} must be a 1-d sequence of harmonic amplitudes, got shape "
+                         f"{a.shape}")
     if p.shape != a.shape:
         raise ValueError(
             f"{phase_name} must have one phase per harmonic ({len(a)} in {amp_name}), got {len(p)}"

@@ -109,7 +109,8 @@ def _monotonic(name, th, valid, unit_scale, unit):
     tv = th[iv]
     s = np.sign(tv[-1] - tv[0])
     if s == 0:
-        raise ValueError(f"{name} does not turn: it starts and ends at {tv[0] / unit_scale!r} {unit}")
+        raise ValueError(f"{name} does not turn: it starts and ends at {tv[0] / unit_scale!r} "
+                         f"{unit}")
     d = s * np.diff(tv)
     if np.any(d <= 0):
         j = int(np.argmax(d <= 0))

@@ -164,11 +164,11 @@ def _predict(prob: _Problem, theta, states, smooth=None):
     y0 = states / rb
     if smooth is None:
         solver = Solver(substeps=prob.substeps)
-        tab = _engine._tables(model, prob.substeps)
-        mesh = lambda y, k: _engine._dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
+        tab = _engine.tables(model, prob.substeps)
+        mesh = lambda y, k: _engine.dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
     else:
         solver = Solver(switch="smooth", smooth_width=smooth[0], smooth_steps=smooth[1])
-        mesh = lambda y, k: _engine._dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
+        mesh = lambda y, k: _engine.dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
 
     def group(st, rs, k0):
         def step(carry, inp):
@@ -218,7 +218,8 @@ def _jacobian(prob, theta, states):
     t_st = jnp.concatenate([jnp.zeros((P,) + states.shape),
                             jnp.broadcast_to(jnp.eye(2)[:, None, None, :], (2,) + states.shape)])
     f = lambda th, st: _residual(prob, th, st)  # noqa: E731
-    r, jac = jax.vmap(lambda a, b: jax.jvp(f, (theta, states), (a, b)), out_axes=(None, 0))(t_th, t_st)
+    r, jac = jax.vmap(lambda a, b: jax.jvp(f, (theta, states), (a, b)),
+                      out_axes=(None, 0))(t_th, t_st)
     jac = jnp.where(jnp.isfinite(jac), jac, 0.0)
     return r, jac[:P], jac[P:]
 
@@ -714,7 +715,8 @@ def _responses(Ad, Bd, Uall, known, spm):
 def _harmonic_columns(template, M, spm):
     """(columns (M·spm, 2 n_h) of cos, sin of the mesh harmonics 1..n_h, n_h)."""
     jj = np.tile(np.arange(spm), M)
-    n_h = max(np.asarray(template.stiffness_harmonics).size, np.asarray(template.te_harmonics).size, 1)
+    n_h = max(np.asarray(template.stiffness_harmonics).size,
+              np.asarray(template.te_harmonics).size, 1)
     harm = []
     for n in range(1, n_h + 1):
         harm += [np.cos(2 * np.pi * n * jj / spm), np.sin(2 * np.pi * n * jj / spm)]
@@ -728,7 +730,8 @@ def _gauge_columns(G, template, dev_fields, gauge):
         Zgau = template.Zp if gauge == "delta_p" else template.Zg
         basis = _zero_sum_basis(Zgau)
         full = np.eye(G.shape[1])
-        T_map = np.concatenate([full[:, :off], full[:, off:off + Zgau] @ basis, full[:, off + Zgau:]], axis=1)
+        T_map = np.concatenate([full[:, :off], full[:, off:off + Zgau] @ basis,
+                                full[:, off + Zgau:]], axis=1)
         return G @ T_map, T_map
     return G, np.eye(G.shape[1])
 
@@ -865,7 +868,8 @@ def _check_arguments(record, template, free, gauge, initial, gradient, segment_m
                      max_iterations, round_iterations, tol, smooth_widths):
     """(the checked free fields, the smoothing widths as floats); raises on a bad argument."""
     if not isinstance(record, TERecord):
-        raise TypeError(f"record must be a gj.TERecord (see gj.load_record), got {type(record).__name__}")
+        raise TypeError("record must be a gj.TERecord (see gj.load_record), got "
+                        f"{type(record).__name__}")
     if not isinstance(template, GearPair):
         raise TypeError(f"template must be a gj.GearPair, got {type(template).__name__}")
     free = _check_free(free, template)
@@ -875,7 +879,8 @@ def _check_arguments(record, template, free, gauge, initial, gradient, segment_m
         raise ValueError(f"initial must be 'auto', 'linear' or 'template', got {initial!r}")
     if gradient not in ("exact", "smooth"):
         raise ValueError(f"gradient must be 'exact' or 'smooth', got {gradient!r}")
-    for name, val, lo in (("segment_meshes", segment_meshes, 1), ("max_iterations", max_iterations, 1),
+    for name, val, lo in (("segment_meshes", segment_meshes, 1),
+                          ("max_iterations", max_iterations, 1),
                           ("round_iterations", round_iterations, 1)):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
             raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
@@ -883,7 +888,8 @@ def _check_arguments(record, template, free, gauge, initial, gradient, segment_m
         raise ValueError(f"tol must be > 0, got {tol!r}")
     widths = tuple(float(w) for w in np.atleast_1d(smooth_widths))
     if gradient == "smooth" and (not widths or any(not w > 0 for w in widths)):
-        raise ValueError(f"smooth_widths must be positive widths (units of b), got {smooth_widths!r}")
+        raise ValueError("smooth_widths must be positive widths (units of b), got "
+                         f"{smooth_widths!r}")
     return free, widths
 
 
@@ -972,7 +978,8 @@ def _layout(record, template, free, gauge_used, segment_meshes, schedule):
     S = -(-n_whole // L_final)
     pad = S * L_final - n_whole
     have = np.isfinite(x_all)  # missing samples (dropouts) carry no weight
-    data = np.concatenate([np.where(have, x_all, 0.0), np.zeros((pad, spm))]).reshape(S, L_final, spm)
+    data = np.concatenate([np.where(have, x_all, 0.0),
+                           np.zeros((pad, spm))]).reshape(S, L_final, spm)
     mask = np.concatenate([have.astype(float), np.zeros((pad, spm))]).reshape(S, L_final, spm)
     real = np.arange(S * L_final).reshape(S, L_final) < n_whole
     states_data = np.concatenate([_segment_states(x_dte, spm, 1, n_whole, h),
@@ -1309,7 +1316,8 @@ def _reporter(progress):
     t0 = time.perf_counter()
 
     def rep(it, loss):
-        sys.stderr.write(f"fit: iteration {it:4d}  loss {loss:.6e}  {time.perf_counter() - t0:7.1f} s\n")
+        sys.stderr.write(f"fit: iteration {it:4d}  loss {loss:.6e}  "
+                         f"{time.perf_counter() - t0:7.1f} s\n")
         sys.stderr.flush()
 
     return rep

@@ -75,7 +75,8 @@ class TERecord:
         dt = np.diff(t)
         if np.any(dt <= 0):
             i = int(np.argmax(dt <= 0))
-            raise ValueError(f"t must be increasing: t[{i + 1}] = {t[i + 1]!r} <= t[{i}] = {t[i]!r}")
+            raise ValueError(f"t must be increasing: t[{i + 1}] = {t[i + 1]!r} <= "
+                             f"t[{i}] = {t[i]!r}")
         h = (t[-1] - t[0]) / (len(t) - 1)
         dev = float(np.max(np.abs(dt - h)) / h)
         if dev > 1e-6:
@@ -86,7 +87,8 @@ class TERecord:
         except (TypeError, ValueError):
             raise ValueError(f"omega_m must be a number (rad/s), got {omega_m!r}") from None
         if not (math.isfinite(w) and w > 0):
-            raise ValueError(f"omega_m must be a positive finite mesh frequency (rad/s), got {omega_m!r}")
+            raise ValueError("omega_m must be a positive finite mesh frequency (rad/s), got "
+                             f"{omega_m!r}")
         T_m = 2 * math.pi / w
         span = t[-1] - t[0] + h
         if span < 2 * T_m * (1 - 1e-9):
@@ -260,7 +262,8 @@ def load_record(path, *, omega_m, quantity: str | None = None, unit: str | None 
             f_unit = str(z["unit"]) if "unit" in keys else None
         f_q = q[0]
     elif path.suffix in (".csv", ".txt"):
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        lines = [ln for ln in path.read_text().splitlines()
+                 if ln.strip() and not ln.startswith("#")]
         if not lines:
             raise ValueError(f"{path.name}: empty file")
         header = [h.strip().lower() for h in lines[0].split(",")]
@@ -339,4 +342,5 @@ def synthetic_record(pair, y0, n_meshes: int, samples_per_mesh: int = 32, *, noi
     vals = x * float(m.b)
     if noise > 0:
         vals = vals + np.random.default_rng(seed).normal(0.0, noise, len(vals))
-    return TERecord(t, vals, quantity=quantity, unit="m", omega_m=pair.omega_m, first_mesh=int(start))
+    return TERecord(t, vals, quantity=quantity, unit="m", omega_m=pair.omega_m,
+                    first_mesh=int(start))

@@ -43,7 +43,8 @@ def _fit_example():
     Zp, Zg = 19, 21
     truth = gj.GearPair(Zp=Zp, Zg=Zg, Fm=2000.0, omega_m=8000.0, stiffness_harmonics=(0.25, 0.1),
                         stiffness_phases=(0.3, -1.0), te_harmonics=(1e-6,), te_phases=(0.5,),
-                        delta_p=gj.pitch.random(Zp, 1e-6, seed=1) + gj.pitch.damaged_tooth(Zp, 7, 8e-6),
+                        delta_p=gj.pitch.random(Zp, 1e-6, seed=1)
+                        + gj.pitch.damaged_tooth(Zp, 7, 8e-6),
                         delta_g=gj.pitch.random(Zg, 1e-6, seed=2))
     m = truth.nondim()
     full = gj.synthetic_record(truth, [float(m.Fm) + 1.0, 0.0], 60 + truth.r, 16, noise=0.2e-6,
@@ -116,11 +117,13 @@ def _sweep_sentence(sw):
     parts = [f"Jump and hysteresis: sweeping Ω from {lo:g} to {hi:g} and back (each value starting "
              f"from the previous end state),"]
     if ups:
-        parts.append("the run-up jumps " + ", ".join(f"{a} → {b} at Ω ≈ {w:.3g}" for w, a, b in ups))
+        parts.append("the run-up jumps "
+                     + ", ".join(f"{a} → {b} at Ω ≈ {w:.3g}" for w, a, b in ups))
     else:
         parts.append("the run-up never jumps")
     if downs:
-        parts.append("and the run-down " + ", ".join(f"{a} → {b} at Ω ≈ {w:.3g}" for w, a, b in downs))
+        parts.append("and the run-down "
+                     + ", ".join(f"{a} → {b} at Ω ≈ {w:.3g}" for w, a, b in downs))
     else:
         parts.append("and the run-down never jumps")
     wide = [iv for iv in hyst if iv[1] > iv[0]]
@@ -161,8 +164,9 @@ def _dendrogram_sentence(tr):
         if e["type"] in ("birth", "death"):
             other = e.get("previous", e.get("next"))
             a, b = sorted((other, e["param"]))
-            said.append(f"{e['label']} #{e['attractor']} {'born' if e['type'] == 'birth' else 'dies'} "
-                        f"between Ω = {a:.3g} and {b:.3g}")
+            said.append(f"{e['label']} #{e['attractor']} "
+                        f"{'born' if e['type'] == 'birth' else 'dies'} between Ω = {a:.3g} and "
+                        f"{b:.3g}")
     k = int(n_alive.max())
     where = p[n_alive == k]
     return (f"Dendrogram: tracking the attractors over Ω {p[0]:g}–{p[-1]:g} ("
@@ -220,7 +224,8 @@ def run(args) -> int:
     # is mostly compilation, which leaves the GIL to the main thread
     fit_job = None
     if args.fit and not getattr(args, "sequential", False):
-        fit_job = _Background(_identify)  # a daemon thread: Ctrl-C or an error ends the demo at once
+        # a daemon thread: Ctrl-C or an error ends the demo at once
+        fit_job = _Background(_identify)
 
     mo, traj = _sections(report, out, case)
     sw = _sweep(report, out, show, values) if values is not None else None
@@ -241,7 +246,8 @@ def run(args) -> int:
     text = _summary_text(case, mo, report, wall)
     (out / "summary.txt").write_text(text)
     print(text)
-    print("wrote " + ", ".join(str(out / n) for n in report.names + ["summary.txt", "summary.json"]))
+    print("wrote " + ", ".join(str(out / n)
+                               for n in report.names + ["summary.txt", "summary.json"]))
     return 0
 
 
@@ -438,7 +444,8 @@ def _summary(case, mo, sw, bds, tr, res, report, wall):
         "impacts_per_mesh": float(mo.impacts), "status": _status(mo),
         "motion": {"label": str(mo.label), "micro_period": int(mo.micro_period),
                    "macro_period": int(mo.macro_period), "n_clusters": int(mo.n_clusters),
-                   "cluster_sizes": _cluster_sizes(mo), "cluster_spread_b": float(mo.cluster_spread),
+                   "cluster_sizes": _cluster_sizes(mo),
+                   "cluster_spread_b": float(mo.cluster_spread),
                    "residual": float(mo.residual)},
         "dte_range_um": [float(model.to_si(x=np.nanmin(micro[:, 0])).x),
                          float(model.to_si(x=np.nanmax(micro[:, 0])).x)],
@@ -454,7 +461,8 @@ def _summary(case, mo, sw, bds, tr, res, report, wall):
         summary["dendrogram_events"] = json.loads(tr.attrs["events"])
     if res is not None:
         worst, dp, se, k1, k1se = _fitted_tooth(res)
-        summary["fit_damaged_tooth"] = {"worst_pinion_tooth": worst, "converged": bool(res.converged),
+        summary["fit_damaged_tooth"] = {"worst_pinion_tooth": worst,
+                                        "converged": bool(res.converged),
                                         "delta_p_um": float(dp[worst] * 1e6),
                                         "se_um": float(se[worst] * 1e6),
                                         "kappa1": float(k1), "kappa1_se": float(k1se)}
@@ -533,7 +541,8 @@ def _overview(path, preset, pair, model, mo, traj, sw, bds, tr, res, truth):
                 .split(": ", 1)[-1], fontsize=9)
     if sw is not None:
         _draw_sweep(sw, b, small=True)
-        b.set_title("(b) run-up / run-down over Ω: jumps (dotted) and hysteresis (grey)", fontsize=9)
+        b.set_title("(b) run-up / run-down over Ω: jumps (dotted) and hysteresis (grey)",
+                    fontsize=9)
     else:
         b.set_axis_off()
     if bds is not None:

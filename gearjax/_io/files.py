@@ -36,7 +36,8 @@ def save(ds, path, format: str | None = None) -> Path:
     if format is None:
         format = "netcdf" if path.suffix == ".nc" else "npz"
     if format not in ("npz", "netcdf"):
-        raise ValueError(f"format must be 'npz' or 'netcdf' (or None: from the suffix), got {format!r}")
+        raise ValueError("format must be 'npz' or 'netcdf' (or None: from the suffix), got "
+                         f"{format!r}")
     if format == "npz" and path.suffix != ".npz":
         path = path.with_suffix(path.suffix + ".npz")
     attrs = {**dict(ds.attrs), "gearjax_file_format": FILE_FORMAT, "gearjax_saved_by": _version()}
@@ -45,7 +46,8 @@ def save(ds, path, format: str | None = None) -> Path:
         for name in list(out.data_vars) + list(out.coords):
             if out[name].dtype.kind == "O":
                 out[name] = out[name].astype(str)
-        out.attrs = {k: (int(v) if isinstance(v, (bool, np.bool_)) else v) for k, v in attrs.items()}
+        out.attrs = {k: (int(v) if isinstance(v, (bool, np.bool_)) else v)
+                     for k, v in attrs.items()}
         return _atomic(path, lambda tmp: out.to_netcdf(tmp, engine="h5netcdf"))
     arrays, meta = {}, {"attrs": attrs, "vars": {}, "coords": {}}
     for kind, items in (("vars", ds.data_vars), ("coords", ds.coords)):
@@ -122,7 +124,8 @@ def load(path):
     try:
         z = np.load(path, allow_pickle=False)
     except (ValueError, OSError) as exc:
-        raise ValueError(f"{str(path)!r} is not a gearjax result file (.npz or .nc): {exc}") from exc
+        raise ValueError(f"{str(path)!r} is not a gearjax result file (.npz or .nc): "
+                         f"{exc}") from exc
     with z:
         if "__meta__" not in getattr(z, "files", ()):
             raise ValueError(f"{str(path)!r} is not a gearjax result file: no __meta__ entry "
