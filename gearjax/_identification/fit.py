@@ -164,11 +164,11 @@ def _predict(prob: _Problem, theta, states, smooth=None):
     y0 = states / rb
     if smooth is None:
         solver = Solver(substeps=prob.substeps)
-        tab = _engine.tables(model, prob.substeps)
-        mesh = lambda y, k: _engine.dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
+        tab = _engine._tables(model, prob.substeps)
+        mesh = lambda y, k: _engine._dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
     else:
         solver = Solver(switch="smooth", smooth_width=smooth[0], smooth_steps=smooth[1])
-        mesh = lambda y, k: _engine.dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
+        mesh = lambda y, k: _engine._dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
 
     def group(st, rs, k0):
         def step(carry, inp):
