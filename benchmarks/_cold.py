@@ -63,19 +63,23 @@ class Timeline:
         (the rest of the window: the run and the host's own work)}."""
         spans = [s for s in self.spans if s[2] >= t0 and s[3] <= t1]
         top = [s for s in spans if not any(o is not s and o[0] == "trace" == s[0] and o[4] == s[4]
-                                           and o[2] <= s[2] and s[3] <= o[3] and o[3] - o[2] > s[3] - s[2]
+                                           and o[2] <= s[2] and s[3] <= o[3]
+                                           and o[3] - o[2] > s[3] - s[2]
                                            for o in spans)]
         progs = {}
         for stage, name, a, b, th in top:
-            p = progs.setdefault(name, {"trace": 0.0, "lower": 0.0, "compile": 0.0, "n": 0, "bg": False})
+            p = progs.setdefault(name, {"trace": 0.0, "lower": 0.0, "compile": 0.0, "n": 0,
+                                        "bg": False})
             p[stage] += b - a
             p["n"] += stage == "compile"
             p["bg"] |= th != main_thread
-        rows = sorted(([k, v["trace"], v["lower"], v["compile"], v["n"], v["bg"]] for k, v in progs.items()),
+        rows = sorted(([k, v["trace"], v["lower"], v["compile"], v["n"], v["bg"]]
+                       for k, v in progs.items()),
                       key=lambda r: -(r[1] + r[2] + r[3]))
         big = [r for r in rows if r[1] + r[2] + r[3] >= 0.1]
         small = [r for r in rows if r[1] + r[2] + r[3] < 0.1]
-        return {"programs": big, "small": [sum(r[4] for r in small), sum(r[1] + r[2] + r[3] for r in small)],
+        return {"programs": big, "small": [sum(r[4] for r in small),
+                                           sum(r[1] + r[2] + r[3] for r in small)],
                 "busy": _union([(s[2], s[3]) for s in top]),
                 "main_busy": _union([(s[2], s[3]) for s in top if s[4] == main_thread])}
 

@@ -136,7 +136,8 @@ def _run(args, old=None):
     if old:
         env["PYTHONPATH"] = old
     try:
-        p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True, env=env)
+        p = subprocess.run([sys.executable, __file__] + args, capture_output=True, text=True,
+                           env=env)
     finally:
         shutil.rmtree(cache, ignore_errors=True)
     if p.returncode:
@@ -233,7 +234,8 @@ def main():
                     help="pynamicalsys on an N x N Duffing grid beside gearjax's (0: skip; "
                     "about 15 s for 50, 240 s for 200)")
     ap.add_argument("--peer-transient", type=int, default=200)
-    ap.add_argument("--peer-one", nargs=3, metavar=("N", "TRANSIENT", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--peer-one", nargs=3, metavar=("N", "TRANSIENT", "OUT"),
+                    help=argparse.SUPPRESS)
     ap.add_argument("--cold", type=int, default=0, metavar="K",
                     help="only the cold start: the bistable 200² brute force in K fresh processes "
                     "with empty caches (and the --old checkout's, alternating), each with its "
@@ -273,10 +275,11 @@ def main():
                 if args.old and args.old_fractions else None
             print(f"\nduffing5 (x'' + 0.08x' + x³ = 0.2 cos t): basin_fractions of {n} random "
                   f"states in [-3, 3]²: {r['wall']:.1f} s cold (target <= 30 s)"
-                  + (f", baseline runner {old['wall']:.1f} s ({old['wall'] / r['wall']:.1f}x)" if old
-                     else ", baseline runner (issue 24, measured before the change) 176 s")
+                  + (f", baseline runner {old['wall']:.1f} s ({old['wall'] / r['wall']:.1f}x)"
+                     if old else ", baseline runner (issue 24, measured before the change) 176 s")
                   + f"; {r['integrator']}")
-            print("  " + ", ".join(f"{lab} {100 * f:.2f} %" for lab, f in zip(r["labels"], r["fractions"]))
+            print("  " + ", ".join(f"{lab} {100 * f:.2f} %"
+                                   for lab, f in zip(r["labels"], r["fractions"]))
                   + f"; unresolved {100 * r['unresolved']:.2f} %, mean steps {r['steps']:.1f}")
             continue
         res = {m: _run(["--one", case, m, str(n), f"{tmp}/{case}_{m}.npz"]) for m in methods}
@@ -294,7 +297,8 @@ def main():
             r = res[m]
             cold_t, warm_t = targets[(case, m)]
             extra = f", boundary cells redone {100 * r['boundary']:.1f} %" if m == "cell" else ""
-            line = f"  {m:5s} {r['wall']:6.1f} s cold" + (f" (target <= {cold_t} s)" if cold_t else "")
+            line = (f"  {m:5s} {r['wall']:6.1f} s cold"
+                    + (f" (target <= {cold_t} s)" if cold_t else ""))
             if r.get("warm") is not None:
                 line += f", {r['warm']:.2f} s warm" + (f" (target <= {warm_t} s)" if warm_t else "")
             if m in olds:
@@ -307,17 +311,20 @@ def main():
             if case == "gear" and r.get("breakdown"):
                 print_breakdown(r["breakdown"], indent="        ")
             if m in olds:
-                print(f"        labels equal to the baseline runner's on "
-                      f"{100 * _agreement(gj.load(f'{tmp}/{case}_{m}_old.npz'), gj.load(f'{tmp}/{case}_{m}.npz')):.3f} % "
+                same = _agreement(gj.load(f"{tmp}/{case}_{m}_old.npz"),
+                                  gj.load(f"{tmp}/{case}_{m}.npz"))
+                print(f"        labels equal to the baseline runner's on {100 * same:.3f} % "
                       "of points")
         if r.get("integrator"):
             print(f"  integrator: {res['brute']['integrator']}")
         if case == "duffing_auto":
             fixed = _run(["--one", "duffing", "brute", str(n), f"{tmp}/duffing_fixed.npz"])
             fa, fb = sorted(res["brute"]["fractions"]), sorted(fixed["fractions"])
+            largest = (max(abs(x - y) for x, y in zip(fa, fb)) if len(fa) == len(fb)
+                       else float("nan"))
             print(f"  fractions {fa} against the fixed 64 steps' {fb}: largest difference "
-                  f"{max(abs(x - y) for x, y in zip(fa, fb)) if len(fa) == len(fb) else float('nan'):.4f}"
-                  " (target <= 0.005); baseline (issue 24, adaptive solver): 88-121 s")
+                  f"{largest:.4f} (target <= 0.005); baseline (issue 24, adaptive solver): "
+                  "88-121 s")
             continue
         z = np.load(f"{tmp}/{case}_base.npz")
         lab_b = ds["label"].values[ds["basin"].values]
@@ -328,7 +335,8 @@ def main():
         print(f"  gj.classify on every point (extrapolated from a sample, compile "
               f"{base['compile']:.1f} s) {base['extrapolated']:7.1f} s: "
               f"{base['extrapolated'] / res['brute']['wall']:.1f}x the brute force; on "
-              f"{int(settled.sum())} sampled points with a period {100 * agree_cls:.2f} % same label")
+              f"{int(settled.sum())} sampled points with a period {100 * agree_cls:.2f} % same "
+              "label")
         if "cell" in res:
             dc = gj.load(f"{tmp}/{case}_cell.npz")
             print(f"  brute vs cell mapping: {100 * _agreement(ds, dc):.2f} % of points agree")
@@ -374,8 +382,9 @@ def _cold_start(k, old, n):
                   f"{np.median([r['warm'] for r in rs]):.2f} s warm "
                   f"({np.median([r['warm_cpu'] for r in rs]):.2f} s CPU)")
     if old:
-        print(f"labels equal on {100 * _agreement(gj.load(f'{tmp}/b.npz'), gj.load(f'{tmp}/t.npz')):.3f} "
-              "% of points")
+        print("labels equal on "
+              f"{100 * _agreement(gj.load(f'{tmp}/b.npz'), gj.load(f'{tmp}/t.npz')):.3f} % of "
+              "points")
 
 
 def _saved_agreement(ds):
@@ -401,9 +410,9 @@ def _peer_comparison(n, transient, tmp):
     peer = _run(["--peer-one", str(n), str(transient), f"{tmp}/peer.npy"])
     basin = gj.load(f"{tmp}/peer_ours.npz")["basin"].values
     agree, n_clusters = _peer_agreement(basin, np.load(f"{tmp}/peer.npy"))
-    print(f"\npeer, Duffing {n} x {n} (64 fixed steps per period both: RK4 there, Dopri8 here): pynamicalsys 1.7 "
-          f"(DBSCAN on the stroboscopic map after {transient} periods) {peer['wall']:.1f} s, "
-          f"{n_clusters} clusters; gearjax brute {ours['wall']:.1f} s (ratio "
+    print(f"\npeer, Duffing {n} x {n} (64 fixed steps per period both: RK4 there, Dopri8 here): "
+          f"pynamicalsys 1.7 (DBSCAN on the stroboscopic map after {transient} periods) "
+          f"{peer['wall']:.1f} s, {n_clusters} clusters; gearjax brute {ours['wall']:.1f} s (ratio "
           f"{peer['wall'] / ours['wall']:.1f}x); labels agree on {100 * agree:.2f} % of points")
 
 

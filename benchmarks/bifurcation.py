@@ -3,7 +3,7 @@
     python benchmarks/bifurcation.py            # 400 values x 16 ICs x (300 + 64) meshes, r = 1
     python benchmarks/bifurcation.py --quick    # 40 values
     python benchmarks/bifurcation.py --warm-cache   # use the persistent compilation cache as is
-    python benchmarks/bifurcation.py --gpu      # on the GPU where one is present (float64 and float32)
+    python benchmarks/bifurcation.py --gpu      # on the GPU where one is present (float64, float32)
 
 The issue's configuration: preset `perfect_p2` (r = 1), 400 values of Ω, 16 initial
 conditions, 300 transient + 64 kept meshes, default accuracy, labels by `gj.classify` (λ_max
@@ -47,7 +47,8 @@ def _worker(args):
 
     def run():
         if args.path == "new":
-            return gj.bifurcation(m, "Omega", vals, ics=ics, n_transient=300, n_keep=64)["label"].values
+            return gj.bifurcation(m, "Omega", vals, ics=ics, n_transient=300,
+                                  n_keep=64)["label"].values
         solver = gj.Solver(substeps=max(subs))  # the previous path: one value at a time
         return np.stack([np.asarray(gj.classify(m.replace(Omega=float(v)), ics, 300, 64,
                                                 solver=solver).label).astype(str) for v in vals])
@@ -101,11 +102,14 @@ def main():
             out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
             res[path] = json.loads(out.strip().splitlines()[-1])
             res[path]["labels"] = np.load(lab)
-            print(f"[{lo}, {hi}] {path}: {res[path]['cold']:.1f} s first call, {res[path]['warm']:.1f} s "
-                  f"second call ({res[path]['platform']}, substep groups {res[path]['subs']})", flush=True)
+            print(f"[{lo}, {hi}] {path}: {res[path]['cold']:.1f} s first call, "
+                  f"{res[path]['warm']:.1f} s second call ({res[path]['platform']}, substep groups "
+                  f"{res[path]['subs']})",
+                  flush=True)
         rows.append((lo, hi, target, res))
     n = args.values * args.ics * 364
-    print(f"\n{args.values} values x {args.ics} ICs x (300 + 64) meshes = {n:.3g} trajectory-meshes per range")
+    print(f"\n{args.values} values x {args.ics} ICs x (300 + 64) meshes = {n:.3g} "
+          "trajectory-meshes per range")
     print("first call = including compilation (and tracing); second call = the same work again in "
           "the same process")
     print(f"{'range':12s} {'first call':>11s} {'target':>7s} {'baseline':>9s} {'ratio':>6s} | "

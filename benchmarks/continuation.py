@@ -40,9 +40,9 @@ def dendrogram():
     for v in vals:
         gj.basin_fractions(m.replace(Omega=float(v)), ics, solver=solver)
     base = time.perf_counter() - t0
-    print(f"dendrogram: 100 values x 256 states in {wall:.1f} s incl. compile ({wall / 50:.2f} of the "
-          f"50 s target of issue 24); baseline (basin_fractions value by value, compiled already) {base:.1f} s, "
-          f"ratio {wall / base:.2f}; {tr.sizes['attractor']} attractors, "
+    print(f"dendrogram: 100 values x 256 states in {wall:.1f} s incl. compile ({wall / 50:.2f} of "
+          "the 50 s target of issue 24); baseline (basin_fractions value by value, compiled "
+          f"already) {base:.1f} s, ratio {wall / base:.2f}; {tr.sizes['attractor']} attractors, "
           + ", ".join(f"{e['type']} {e.get('label', e.get('to'))} at {e['param']:.4f}" for e in ev))
 
 
@@ -56,7 +56,8 @@ def main():
     br = gj.continue_orbit(m, orb, "Omega", 2.2, ds=0.02, ds_max=0.05)
     t1 = time.perf_counter()
     pd = [i for i, e in enumerate(json.loads(br.attrs["events"])) if e["type"] == "period-doubling"]
-    print(f"P-1 branch: {br.sizes['point']} points in {t1 - t0:.1f} s (incl. compile); doublings at "
+    print(f"P-1 branch: {br.sizes['point']} points in {t1 - t0:.1f} s (incl. compile); "
+          "doublings at "
           + ", ".join(f"{json.loads(br.attrs['events'])[i]['param']:.10f}" for i in pd))
     folds = []
     for ds_max in (0.04, 0.013):

@@ -21,7 +21,8 @@ from pathlib import Path
 def run(out, cache, *extra):
     env = dict(os.environ, XDG_CACHE_HOME=str(cache), GEARJAX_PROGRESS="0")
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "gearjax._io.cli", "demo", "--out", str(out), *extra],
+    proc = subprocess.run([sys.executable, "-m", "gearjax._io.cli", "demo", "--out", str(out),
+                           *extra],
                           env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t
     if proc.returncode:
@@ -33,7 +34,8 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for name, extra in (("threaded (default)", ()), ("sequential (baseline)", ("--sequential",))):
+        for name, extra in (("threaded (default)", ()),
+                            ("sequential (baseline)", ("--sequential",))):
             cache = tmp / f"cache-{len(rows)}"
             cold, s = run(tmp / "cold", cache, *extra)
             warm, _ = run(tmp / "warm", cache, *extra)

@@ -128,23 +128,26 @@ def main():
     t0 = time.perf_counter()
     base = gj.fit(uniform(healthy, 3, n), tpl)
     print(f"baseline fit of the healthy record ({n} meshes): {time.perf_counter() - t0:.1f} s, "
-          f"s = {base.sigma * 1e6:.3f} um, deviation error {centred_error(base, healthy) * 1e6:.4f} um")
+          f"s = {base.sigma * 1e6:.3f} um, deviation error "
+          f"{centred_error(base, healthy) * 1e6:.4f} um")
     base.save(tmp / "base")
-    res = {k: cold_child(__file__, k, str(tmp / "base"), n) for k in ("fit", "diagnose", "encoders")}
+    res = {k: cold_child(__file__, k, str(tmp / "base"), n)
+           for k in ("fit", "diagnose", "encoders")}
     f, d, e = res["fit"], res["diagnose"], res["encoders"]
     print(f"\n{'case':<36s} {'cold s':>8s} {'warm s':>8s}")
     print(f"{'fit (the baseline)':<36s} {f['cold']:8.1f} {f['warm']:8.1f}")
     print(f"{'diagnose, uniform record':<36s} {d['cold']:8.1f} {d['warm']:8.1f}")
     print(f"{'diagnose, encoder record':<36s} {e['cold']:8.1f} {e['warm']:8.1f}   "
           f"(+ encoders and order tracking {e['encoders_s']:.1f} s)")
-    print(f"ratio diagnose / fit: cold {d['cold'] / f['cold']:.2f}, warm {d['warm'] / f['warm']:.2f}")
+    print(f"ratio diagnose / fit: cold {d['cold'] / f['cold']:.2f}, warm "
+          f"{d['warm'] / f['warm']:.2f}")
     for name, r in (("uniform", d), ("encoders", e)):
         print(f"\n{name}: flagged {r['flagged']}; tooth 7 change {r['change'] * 1e6:+.4f} ± "
               f"{r['se'] * 1e6:.4f} um (true +{DAMAGE * 1e6:.1f}; "
               f"{(r['change'] - DAMAGE) / r['se']:+.2f} se)")
         print(f"  {r['sentence']}")
-    print(f"\ndeviation accuracy (rms, each gear's offset removed): uniform {d['error'] * 1e6:.4f} um, "
-          f"encoders ±{100 * e['speed']:.2f} % speed, {e['missing']} missing samples: "
+    print(f"\ndeviation accuracy (rms, each gear's offset removed): uniform {d['error'] * 1e6:.4f} "
+          f"um, encoders ±{100 * e['speed']:.2f} % speed, {e['missing']} missing samples: "
           f"{e['error'] * 1e6:.4f} um (ratio {e['error'] / d['error']:.2f})")
 
 

@@ -61,7 +61,8 @@ def _gearjax_rates(B, N):
     t_v = _timeit(lambda: run_vmap(ys).block_until_ready())
     diff = float(np.nanmax(np.abs(np.asarray(run_vmap(ys)) - y)))
     same = bool(np.array_equal(np.asarray(run_vmap(ys)), y, equal_nan=True))
-    return B * N / t_b, B * N / t_v, compile_s, y, diff if not same else 0.0, len(jax.devices()), same
+    return (B * N / t_b, B * N / t_v, compile_s, y, diff if not same else 0.0, len(jax.devices()),
+            same)
 
 
 def main():
@@ -86,7 +87,8 @@ def main():
     if args.rates_only:  # the one-device figures, in a process of their own
         import json
 
-        r = _gearjax_rates(args.batch if not args.quick else 512, args.meshes if not args.quick else 20)
+        r = _gearjax_rates(args.batch if not args.quick else 512,
+                           args.meshes if not args.quick else 20)
         print(json.dumps({"batch": r[0], "vmap": r[1], "compile": r[2], "devices": r[5]}))
         return
     if not args.warm_cache:  # "compile" means a first run on a new machine
@@ -108,7 +110,8 @@ def main():
 
     import gearjax as gj
 
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64 = {jax.config.jax_enable_x64}")
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64 = "
+          f"{jax.config.jax_enable_x64}")
     m = gj.presets.seed().nondim()
     B, N = args.batch, args.meshes
     rng = np.random.default_rng(0)
@@ -124,7 +127,8 @@ def main():
     import subprocess
 
     env = dict(os.environ, GEARJAX_CPU_DEVICES="1")
-    env["XLA_FLAGS"] = re.sub(r"--xla_force_host_platform_device_count=\S+", "", env.get("XLA_FLAGS", ""))
+    env["XLA_FLAGS"] = re.sub(r"--xla_force_host_platform_device_count=\S+", "",
+                              env.get("XLA_FLAGS", ""))
     one = json.loads(subprocess.run(
         [sys.executable, __file__, "--rates-only"] + (["--quick"] if args.quick else []),
         env=env, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
@@ -210,22 +214,25 @@ def main():
     print(f"seed case, Omega = 1, batch {B} x {N} meshes (diffrax batch {Bd}, scipy {n_ref} "
           "trajectories; rates are per trajectory-mesh)")
     print(f"{'method':54s} {'traj-meshes/s':>14s} {'max |err|':>11s}")
-    print(f"{'gearjax default (exact switch, batch, ' + str(n_dev) + ' devices)':54s} {rate_gj:14.4g} {err_gj:11.2e}")
+    print(f"{'gearjax default (exact switch, batch, ' + str(n_dev) + ' devices)':54s} "
+          f"{rate_gj:14.4g} {err_gj:11.2e}")
     same = "same bits" if vmap_same else f"max diff {err_gv:.1e}"
     print(f"{'gearjax under jax.vmap (' + same + ')':54s} {rate_gv:14.4g}")
     print(f"{'gearjax batch, one device (GEARJAX_CPU_DEVICES=1)':54s} {one['batch']:14.4g}")
     print(f"{'gearjax under jax.vmap, one device':54s} {one['vmap']:14.4g}")
-    print(f"{'scipy solve_ivp DOP853 + events, rtol 1e-10 (per traj)':54s} {rate_sc:14.4g} {err_sc:11.2e}")
+    print(f"{'scipy solve_ivp DOP853 + events, rtol 1e-10 (per traj)':54s} {rate_sc:14.4g} "
+          f"{err_sc:11.2e}")
     print(f"{'diffrax Tsit5 + PID rtol 1e-10 + jump_ts (vmap)':54s} {rate_d:14.4g} {err_d:11.2e}")
     print()
     print(f"ratio gearjax / scipy DOP853   : {rate_gj / rate_sc:10.1f}x   (target >= 1000x)")
     print(f"ratio gearjax / diffrax vmap   : {rate_gj / rate_d:10.1f}x   (target >= 30x)")
-    print(f"gearjax rate (default)         : {rate_gj:10.4g}    (target >= 800,000 /s; median of 3)")
+    print(f"gearjax rate (default)         : {rate_gj:10.4g}    "
+          "(target >= 800,000 /s; median of 3)")
     print(f"gearjax rate (one device)      : {one['batch']:10.4g}")
     print(f"vmap / batch                   : {rate_gv / rate_gj:10.3f}     (target within 10 %)")
     print(f"gearjax compile + first run    : {compile_s:10.2f} s  (target <= 10 s)")
-    print(f"scaling: time(N/2)/time(N) = {t_halfN / t_gj:.3f}, time(B/2)/time(B) = {t_halfB / t_gj:.3f} "
-          "(linear: 0.5)")
+    print(f"scaling: time(N/2)/time(N) = {t_halfN / t_gj:.3f}, time(B/2)/time(B) = "
+          f"{t_halfB / t_gj:.3f} (linear: 0.5)")
     print(f"mesh_map accuracy over {len(errs)} random cases (regions visited {sorted(visited)}, "
           f"Omega 0.1-3): max {errs.max():.2e}, median {np.median(errs):.2e} (target <= 1e-8)")
 

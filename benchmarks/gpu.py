@@ -89,8 +89,8 @@ def main():
 
     platforms = {d.platform for d in jax.devices()}
     if "gpu" not in platforms:
-        print(f"no GPU present (jax {jax.__version__} sees {sorted(platforms)}): nothing to measure here; "
-              "run this on a machine with a GPU and jax[cuda12] installed")
+        print(f"no GPU present (jax {jax.__version__} sees {sorted(platforms)}): nothing to "
+              "measure here; run this on a machine with a GPU and jax[cuda12] installed")
         return 0
     res = {}
     for name, x64 in (("float64", "1"), ("float32", "0")):

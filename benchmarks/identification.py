@@ -75,9 +75,10 @@ def run(pair, n_meshes, noise, label, **kw):
     e = errors(pair, f.value("delta_p"), f.value("delta_g"), f.value("stiffness_harmonics"),
                f.value("stiffness_phases"))
     cov = coverage(pair, f)
-    print(f"{label:<34s} dev {e[0] * 1e6:7.4f} um (guess {e0[0] * 1e6:6.3f}, x{e0[0] / max(e[0], 1e-30):8.1f})"
-          f"  kappa {e[1]:.2e}  phi {e[2]:.2e} rad  3-sigma {cov:5.2f}  conv {f.converged!s:5s}"
-          f"  it {f.iterations:3d}  {wall:6.1f} s ({wall / 120:.2f} of 2 min)  lost {f.contact_lost:.2f}",
+    print(f"{label:<34s} dev {e[0] * 1e6:7.4f} um (guess {e0[0] * 1e6:6.3f}, "
+          f"x{e0[0] / max(e[0], 1e-30):8.1f})  kappa {e[1]:.2e}  phi {e[2]:.2e} rad  3-sigma "
+          f"{cov:5.2f}  conv {f.converged!s:5s}  it {f.iterations:3d}  {wall:6.1f} s "
+          f"({wall / 120:.2f} of 2 min)  lost {f.contact_lost:.2f}",
           flush=True)
     return f, wall
 
@@ -104,19 +105,21 @@ def main():
         run(rat, r, 0.2e-6, "rattling, noise 0.2 um")
         run(rat, r, 1e-6, "rattling, noise 1 um")
     for name, pair, ref in (("forward contact", fwd, f_ref), ("rattling", truth(3e-6, 30.0), None)):
-        print(f"-- smoothed switch (reverse mode) against exact (forward mode), {name}, one cycle, 0.2 um")
+        print(f"-- smoothed switch (reverse mode) against exact (forward mode), {name}, one cycle, "
+              "0.2 um")
         if ref is None:
             ref, _ = run(pair, r, 0.2e-6, f"exact, {name}")
         rec = record(pair, r, 0.2e-6)
         t0 = time.perf_counter()
         sm = gj.fit(rec, template(pair), initial="template", gradient="smooth")
         wall = time.perf_counter() - t0
-        bias = (sm.table["value"].to_numpy() - ref.table["value"].to_numpy()) / ref.table["se"].to_numpy()
+        bias = ((sm.table["value"].to_numpy() - ref.table["value"].to_numpy())
+                / ref.table["se"].to_numpy())
         e = errors(pair, sm.value("delta_p"), sm.value("delta_g"), sm.value("stiffness_harmonics"),
                    sm.value("stiffness_phases"))
         print(f"smooth, {name}: bias against exact max {np.max(np.abs(bias)):.2f} sigma, rms "
-              f"{np.sqrt(np.mean(bias**2)):.2f} sigma; dev error {e[0] * 1e6:.4f} um, kappa {e[1]:.2e}, "
-              f"phi {e[2]:.2e}; {wall:.1f} s; exact loss {loss(sm, pair):.4g} against "
+              f"{np.sqrt(np.mean(bias**2)):.2f} sigma; dev error {e[0] * 1e6:.4f} um, kappa "
+              f"{e[1]:.2e}, phi {e[2]:.2e}; {wall:.1f} s; exact loss {loss(sm, pair):.4g} against "
               f"{loss(ref, pair):.4g} at the exact optimum; converged {sm.converged}", flush=True)
 
 

@@ -60,7 +60,8 @@ def _map(n, n_ics, rows=None, workers=0):
 def _baseline(n, n_ics, sample):
     gj, m, ics, params = _setup(n, n_ics)
     rng = np.random.default_rng(1)
-    pts = [(float(rng.choice(params["Omega"])), float(rng.choice(params["Fm"]))) for _ in range(sample + 1)]
+    pts = [(float(rng.choice(params["Omega"])), float(rng.choice(params["Fm"])))
+           for _ in range(sample + 1)]
     t = time.perf_counter()
     gj.basin_fractions(m.replace(Omega=pts[0][0], Fm=pts[0][1]), ics)
     first = time.perf_counter() - t
@@ -82,12 +83,13 @@ def main():
     n, n_ics, sample = (10, 64, 10) if a.quick else (40, 256, 40)
     got = cold_child(__file__, "map", n, n_ics)
     base = cold_child(__file__, "baseline", n, n_ics, sample)
-    print(f"operating map {n} x {n}, {n_ics} states per point ({got['trajectories']} trajectories), "
-          f"neighboring_p2 (r = 21):")
+    print(f"operating map {n} x {n}, {n_ics} states per point ({got['trajectories']} "
+          "trajectories), neighboring_p2 (r = 21):")
     print(f"  gj.operating_map        {got['time']:8.1f} s  (cold, compilation included; "
           f"target <= 600 s for 40 x 40 x 256)")
-    print(f"  point-by-point baseline {base['estimate']:8.1f} s  (first point {base['first']:.1f} s, "
-          f"then {base['per_point']:.3f} s a point over {sample} sampled points)")
+    print(f"  point-by-point baseline {base['estimate']:8.1f} s  "
+          f"(first point {base['first']:.1f} s, then {base['per_point']:.3f} s a point over "
+          f"{sample} sampled points)")
     print(f"  ratio baseline / map    {base['estimate'] / got['time']:8.2f}")
     print(f"  {got['attractors']} attractor identities, labels {got['labels']}; multistable at "
           f"{100 * got['multistable']:.0f} % of the points, safe at {100 * got['safe']:.0f} %")

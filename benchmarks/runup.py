@@ -29,7 +29,8 @@ O0, O1 = 1.1, 2.3
 def _model(name):
     import gearjax as gj
 
-    return (gj.presets.perfect_p2() if name == "perfect_p2" else gj.presets.neighboring_p2()).nondim()
+    return (gj.presets.perfect_p2() if name == "perfect_p2"
+            else gj.presets.neighboring_p2()).nondim()
 
 
 def _old_program(omega_fn, n, spm, rtol, atol, k0):
@@ -187,12 +188,12 @@ def main():
         for r, b in zip(new, old):
             print(f"  rate {r['rate']:.0e}: {r['meshes']:6d} meshes, gj.run_up {r['wall']:6.2f} s "
                   f"(CPU {r['cpu']:6.2f} s), old {b['wall']:6.2f} s (CPU {b['cpu']:6.2f} s): "
-                  f"x{b['cpu'] / r['cpu']:.2f} in CPU; jumps at Ω {np.round(r['jumps'], 3).tolist()}, "
-                  f"old {np.round(b['jumps'], 3).tolist()}")
+                  f"x{b['cpu'] / r['cpu']:.2f} in CPU; jumps at Ω "
+                  f"{np.round(r['jumps'], 3).tolist()}, old {np.round(b['jumps'], 3).tolist()}")
         t = time.perf_counter()
         e_new, e_old = _accuracy(name, new[0]), _accuracy(name, old[0])
-        print(f"  rate {new[0]['rate']:.0e}, each of its {new[0]['meshes'] - 1} meshes against scipy "
-              f"DOP853 with events (rtol 1e-12) from the path's own state: largest error "
+        print(f"  rate {new[0]['rate']:.0e}, each of its {new[0]['meshes'] - 1} meshes against "
+              "scipy DOP853 with events (rtol 1e-12) from the path's own state: largest error "
               f"gj.run_up {e_new:.1e}, old {e_old:.1e} ({time.perf_counter() - t:.0f} s)")
 
 

@@ -34,7 +34,8 @@ def main():
 
     import gearjax as gj
 
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64 = {jax.config.jax_enable_x64}")
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64 = "
+          f"{jax.config.jax_enable_x64}")
     pair = gj.presets.get(args.preset)
     m = pair.nondim()
     r = m.r
@@ -64,16 +65,19 @@ def main():
     agree = all(s.label == mo.label[i] and int(s.n_clusters) == int(mo.n_clusters[i])
                 for i, s in enumerate(singles))
 
-    print(f"\npreset {args.preset!r}: r = {r}, Omega = {float(m.Omega):.3g}; {B} initial conditions, "
-          f"{n_trans} transient + {n_keep} kept meshes ({B * (n_trans + n_keep):.3g} trajectory-meshes)")
+    print(f"\npreset {args.preset!r}: r = {r}, Omega = {float(m.Omega):.3g}; {B} initial "
+          f"conditions, {n_trans} transient + {n_keep} kept meshes ({B * (n_trans + n_keep):.3g} "
+          "trajectory-meshes)")
     print(f"labels: {mo.counts()}")
-    print(f"{'gj.classify, whole batch, first call (with compile)':58s} {t_first:8.2f} s   (target < 30 s)")
+    print(f"{'gj.classify, whole batch, first call (with compile)':58s} {t_first:8.2f} s   "
+          "(target < 30 s)")
     print(f"{'gj.classify, whole batch, second call':58s} {t_warm:8.2f} s")
     print(f"{'  of which engine (gj.poincare)':58s} {t_engine:8.2f} s")
     print(f"{'  of which analysis of the points (gj.analyse_points)':58s} {t_analysis:8.2f} s")
-    print(f"{'baseline: one at a time (x ' + str(B) + ', from ' + str(k) + ')':58s} {t_one * B:8.2f} s")
-    print(f"ratio one-at-a-time / batch: {t_one * B / t_warm:.1f}x; batch labels equal one-at-a-time "
-          f"labels on the {k} checked: {agree}")
+    print(f"{'baseline: one at a time (x ' + str(B) + ', from ' + str(k) + ')':58s} "
+          f"{t_one * B:8.2f} s")
+    print(f"ratio one-at-a-time / batch: {t_one * B / t_warm:.1f}x; batch labels equal "
+          f"one-at-a-time labels on the {k} checked: {agree}")
 
 
 if __name__ == "__main__":

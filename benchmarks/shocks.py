@@ -122,23 +122,25 @@ def _print(name, new, old, fine, fine_sample):
         first = "cold" if i == 0 else "1st call"
         print(f"\n{name} {nw['line']} ({nw['integrator'] or 'its own solver'}):")
         c, w = nw["cold"], nw["warm"]
-        print(f"  new default (1e-3) MFS {c['mfs']:.4f} -> {c['dest']:<9} {c['time']:7.1f} s {first}, "
-              f"{w['time']:.1f} s warm, {w['states']} shocked states")
+        print(f"  new default (1e-3) MFS {c['mfs']:.4f} -> {c['dest']:<9} {c['time']:7.1f} s "
+              f"{first}, {w['time']:.1f} s warm, {w['states']} shocked states")
         c = od["cold"]
-        print(f"  old default (32)   MFS {c['mfs']:.4f} -> {c['dest']:<9} {c['time']:7.1f} s {first}")
+        print(f"  old default (32)   MFS {c['mfs']:.4f} -> {c['dest']:<9} {c['time']:7.1f} s "
+              f"{first}")
         f = nw["fine"]
         print(f"  new fine ({fine:g})  MFS {f['mfs']:.4f}              {f['time']:7.1f} s warm, "
               f"{f['states']} shocked states")
         if od["fine"] is not None:
             f = od["fine"]
-            part = "" if fine_sample is None else f" ({od['fine_directions']} of the directions: {fine_sample})"
+            part = ("" if fine_sample is None
+                    else f" ({od['fine_directions']} of the directions: {fine_sample})")
             print(f"  old fine (3000)    MFS {f['mfs']:.4f}              {f['time']:7.1f} s{part}")
             if fine_sample is not None:
                 s = np.asarray(nw["warm"]["shock"])[np.asarray(fine_sample)]
                 print(f"    new default on those directions: {np.round(s, 4).tolist()}; "
                       f"old fine: {np.round(f['shock'], 4).tolist()}")
-        print(f"  basin_fractions of {nw['bf_states']} states on the lines (warm): {nw['bf_time']:.1f} s, "
-              f"the new scan of as many {nw['warm']['time']:.1f} s")
+        print(f"  basin_fractions of {nw['bf_states']} states on the lines (warm): "
+              f"{nw['bf_time']:.1f} s, the new scan of as many {nw['warm']['time']:.1f} s")
         print(f"  ratio old / new, default, {first}: {od['cold']['time'] / nw['cold']['time']:.1f}")
 
 

@@ -31,7 +31,8 @@ def main():
 
     import gearjax as gj
 
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64 = {jax.config.jax_enable_x64}")
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}; float64 = "
+          f"{jax.config.jax_enable_x64}")
     m = gj.presets.chaos().nondim()
     B, N = args.batch, args.meshes
     rng = np.random.default_rng(0)
@@ -54,13 +55,16 @@ def main():
     print(f"{'gj.iterate (last state only)':52s} {t_it:8.2f} s")
     print(f"{'gj.lyapunov_spectrum, both, renormalise every mesh':52s} {t_l1:8.2f} s   "
           f"ratio {t_l1 / t_it:5.2f} (target <= 3)")
-    print(f"{'gj.lyapunov_spectrum, both, renormalise every 8':52s} {t_l8:8.2f} s   ratio {t_l8 / t_it:5.2f}")
-    print(f"{'gj.largest_lyapunov, renormalise every mesh':52s} {t_ll:8.2f} s   ratio {t_ll / t_it:5.2f}")
+    print(f"{'gj.lyapunov_spectrum, both, renormalise every 8':52s} {t_l8:8.2f} s   ratio "
+          f"{t_l8 / t_it:5.2f}")
+    print(f"{'gj.largest_lyapunov, renormalise every mesh':52s} {t_ll:8.2f} s   ratio "
+          f"{t_ll / t_it:5.2f}")
     print(f"median exponents {lam} per unit tau; max |sum + 2 zeta| = "
           f"{np.nanmax(np.abs(L1.exponents.sum(1) + 2 * float(m.zeta))):.2e}; "
           f"median error {np.nanmedian(L1.error[:, 0]):.2e}; "
-          f"max |lambda_1(every 8) - lambda_1(every 1)| = {np.nanmax(np.abs(L8.exponents[:, 0] - L1.exponents[:, 0])):.1e}; "
-          f"status ok {int(np.sum(L1.status == 0))}/{B}")
+          "max |lambda_1(every 8) - lambda_1(every 1)| = "
+          f"{np.nanmax(np.abs(L8.exponents[:, 0] - L1.exponents[:, 0])):.1e}; status ok "
+          f"{int(np.sum(L1.status == 0))}/{B}")
 
 
 if __name__ == "__main__":

@@ -80,13 +80,13 @@ def main():
           f"21/26 drawing at 80 N m, Ω = 1.6, {a.harmonics} stiffness harmonic(s):")
     print(f"  gj.tolerance_study      {got['time']:8.1f} s  (cold, compilation included; target "
           f"<= 300 s for 4 x 32 x 256)")
-    print(f"  set-by-set baseline     {base['estimate']:8.1f} s  (first set {base['first']:.1f} s, then "
-          f"{base['per_set']:.2f} s a set over {sample} sampled sets)")
+    print(f"  set-by-set baseline     {base['estimate']:8.1f} s  (first set {base['first']:.1f} s, "
+          f"then {base['per_set']:.2f} s a set over {sample} sampled sets)")
     print(f"  ratio baseline / study  {base['estimate'] / got['time']:8.2f}")
     for k, gr in enumerate(got["grades"]):
         print(f"  class {gr:>2}: r = {got['r'][k]:.0f}, mean basin stability of the smooth motion "
-              f"{got['mean_bs'][k]:.3f} ± {got['mean_bs_err'][k]:.3f}, worst set {got['worst'][k]:.3f}, "
-              f"P(smooth N-1 only) {got['p_only'][k]:.2f}")
+              f"{got['mean_bs'][k]:.3f} ± {got['mean_bs_err'][k]:.3f}, worst set "
+              f"{got['worst'][k]:.3f}, P(smooth N-1 only) {got['p_only'][k]:.2f}")
 
 
 if __name__ == "__main__":
