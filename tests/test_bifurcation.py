@@ -186,7 +186,8 @@ def test_cli_bifurcation_writes_data_and_figure_and_reuses_chunks(tmp_path):
     assert _cli.main(args) == 0
     ds = gj.load(out / "bifurcation.npz")
     assert ds["x"].shape[:2] == (4, 4) and (out / "bifurcation.png").stat().st_size > 0
-    assert sorted(p.name for p in (out / "chunks").glob("chunk_*")) == ["chunk_0000.npz", "chunk_0001.npz"]
+    assert sorted(p.name for p in (out / "chunks").glob("chunk_*")) == \
+        ["chunk_0000.npz", "chunk_0001.npz"]
     # a second run reuses the finished chunks (as after Ctrl-C) and gives the same data
     assert _cli.main(args) == 0
     assert gj.load(out / "bifurcation.npz").equals(ds)
@@ -198,7 +199,8 @@ def test_cli_bifurcation_writes_data_and_figure_and_reuses_chunks(tmp_path):
     toml.write_text('preset = "perfect_p2"\nparam = "Omega"\nstart = 2.0\nstop = 2.0\nnum = 1\n'
                     f'ics = 4\nn_transient = 50\nout = "{tmp_path / "t"}"\n')
     assert _cli.main(["bifurcation", "--config", str(toml)]) == 0
-    assert gj.load(tmp_path / "t" / "bifurcation.npz").equals(gj.load(tmp_path / "c" / "bifurcation.npz"))
+    assert gj.load(tmp_path / "t" / "bifurcation.npz").equals(
+        gj.load(tmp_path / "c" / "bifurcation.npz"))
     cfg.write_text(json.dumps({"param": "Omega", "colour": "red"}))
     assert _cli.main(["bifurcation", "--config", str(cfg)]) == 2
     assert _cli.main(["bifurcation", "--preset", "perfect_p2", "--param", "speed", "--start", "1",

@@ -34,7 +34,8 @@ def test_demo_writes_report(tmp_path):
     assert summary["status"] == "ok"
     # neighbouring period-2 motion: p = 2r, two clusters of r points on Σ_μ
     mo = summary["motion"]
-    assert (mo["label"], mo["micro_period"], mo["macro_period"], mo["n_clusters"]) == ("N-2", 42, 2, 2)
+    assert (mo["label"], mo["micro_period"], mo["macro_period"], mo["n_clusters"]) == \
+        ("N-2", 42, 2, 2)
     assert mo["cluster_sizes"] == [21, 21]
     # one sentence per result, each in summary.txt
     text = (out / "summary.txt").read_text()
@@ -92,7 +93,8 @@ def test_demo_default_shows_every_phenomenon(tmp_path):
     big = np.asarray(bds["fraction"].values) > 0.1
     labels = set(np.asarray(bds["label"].values)[big].tolist())
     assert labels == {"N-1", "N-2"}
-    lost = dict(zip(np.asarray(bds["label"].values)[big], np.asarray(bds["contact_lost"].values)[big]))
+    lost = dict(zip(np.asarray(bds["label"].values)[big],
+                    np.asarray(bds["contact_lost"].values)[big]))
     assert lost["N-1"] < 0.01 < 0.2 < lost["N-2"]
     ev = s["dendrogram_events"]
     births = [e["param"] for e in ev if e["type"] == "birth" and e["label"] == "N-2"]
@@ -145,7 +147,8 @@ def test_cli_resumes_after_a_real_sigint(tmp_path, capsys):
     # run could finish between the first chunk and the signal)
     args = ["bifurcation", "--param", "Omega", "--start", "1.6", "--stop", "2.2", "--num", "24",
             "--ics", "4", "--n-transient", "3000", "--n-keep", "16", "--chunk", "1"]
-    cmd = [sys.executable, "-c", "import sys; from gearjax._io.cli import main; sys.exit(main(sys.argv[1:]))",
+    cmd = [sys.executable, "-c", "import sys; from gearjax._io.cli import main; "
+                                 "sys.exit(main(sys.argv[1:]))",
            *args]
     env = {**os.environ, "GEARJAX_CPU_DEVICES": "1"}
     out = tmp_path / "run"

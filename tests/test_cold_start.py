@@ -43,7 +43,8 @@ def test_a_cold_brute_force_compiles_its_programs_side_by_side(tmp_path):
     assert res["labels"] == ["P-1", "P-1"]
     spans = {}
     for name, start, end, thread in res["spans"]:
-        spans.setdefault(name.removeprefix("jit(").removesuffix(")"), []).append((start, end, thread))
+        spans.setdefault(name.removeprefix("jit(").removesuffix(")"), []).append(
+            (start, end, thread))
     # only the device program and the window program: no programs for host arrays
     assert sorted(spans) == ["advance", "window"], sorted(spans)
     assert len(spans["advance"]) == 1 and len(spans["window"]) == 1

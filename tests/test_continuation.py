@@ -149,7 +149,8 @@ def _scipy_fold(y, w):
         Phi = z[2:].reshape(2, 2)
         acc = (DUF["gamma"] * np.cos(s) - DUF["delta"] * w * v - DUF["alpha"] * x
                - DUF["beta"] * x**3) / w**2
-        A = np.array([[0.0, 1.0], [(-DUF["alpha"] - 3 * DUF["beta"] * x**2) / w**2, -DUF["delta"] / w]])
+        A = np.array([[0.0, 1.0], [(-DUF["alpha"] - 3 * DUF["beta"] * x**2) / w**2,
+                                   -DUF["delta"] / w]])
         return np.concatenate([[v, acc], (A @ Phi).reshape(-1)])
 
     def F(q):
@@ -166,7 +167,8 @@ def _scipy_fold(y, w):
 
 
 def test_duffing_frequency_response_folds_match_scipy_and_the_middle_branch_is_unstable():
-    fs = gj.ForcedSystem(_duffing_field, 2 * np.pi, {"w": 0.8}, steps_per_period=128, name="Duffing")
+    fs = gj.ForcedSystem(_duffing_field, 2 * np.pi, {"w": 0.8}, steps_per_period=128,
+                         name="Duffing")
     orb = gj.find_periodic_orbit(fs, np.array([1.0, 0.0]), 1)
     br = gj.continue_orbit(fs, orb, "w", 2.0, ds=0.05, ds_max=0.3, max_points=400)
     assert br.attrs["stop_reason"] == "stop reached"

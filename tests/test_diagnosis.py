@@ -146,7 +146,8 @@ def test_load_encoders_csv_and_npz(tmp_path):
     tach_g[:len(e["tacho_g"])] = e["tacho_g"]
     rows = ["# a rig record", "t,theta_p[deg],theta_g[deg],tacho,tacho_g"]
     for i in range(n):
-        vals = (e["t"][i], np.degrees(e["theta_p"][i]), np.degrees(e["theta_g"][i]), tach[i], tach_g[i])
+        vals = (e["t"][i], np.degrees(e["theta_p"][i]), np.degrees(e["theta_g"][i]), tach[i],
+                tach_g[i])
         cells = ["" if np.isnan(v) else repr(float(v)) for v in vals]
         rows.append(",".join(cells))
     (tmp_path / "rig.csv").write_text("\n".join(rows) + "\n")
@@ -191,8 +192,8 @@ def _bad(kind):
     elif kind == "tacho_g_gcd":
         kw.update(teeth=(18, 21), base_radii=(0.018, 0.021))
         kw["theta_p"] = e["theta_p"] * ZP / 18
-        kw["tacho"] = np.interp(0.4 * ZP / 18 + 2 * math.pi * np.arange(1, 10), kw["theta_p"], e["t"],
-                                right=np.nan)
+        kw["tacho"] = np.interp(0.4 * ZP / 18 + 2 * math.pi * np.arange(1, 10), kw["theta_p"],
+                                e["t"], right=np.nan)
         kw["tacho"] = kw["tacho"][np.isfinite(kw["tacho"])]
         kw["theta_g"] = (0.018 * kw["theta_p"] - _te_true(e["phi"])) / 0.021
         # the gear's tooth 0 one mesh after a pinion tooth-0 mesh: 1 is not a multiple of gcd 3
@@ -223,7 +224,8 @@ def test_bad_encoder_records(kind, match):
 def test_missed_encoder_pulse_and_bad_lines_are_refused():
     t = np.cumsum(np.full(200, 1e-4))
     bad = np.delete(t, 50)
-    with pytest.raises(ValueError, match=r"pulses_g: the interval after pulse 49 .* a missed pulse"):
+    with pytest.raises(ValueError,
+                       match=r"pulses_g: the interval after pulse 49 .* a missed pulse"):
         gj.TERecord.from_pulses(t, bad, lines=(100, 100), base_radii=(RP, RP), teeth=(ZP, ZP))
     with pytest.raises(ValueError, match=r"lines must be \(N_p, N_g\)"):
         gj.TERecord.from_pulses(t, t, lines=(100, 0.5), base_radii=(RP, RP), teeth=(ZP, ZP))
@@ -308,7 +310,8 @@ def baseline():
 
 def _unchanged(d, damaged):
     t = d.table
-    return ~((t["part"] == "pinion tooth") & (t["index"] == 7)) if damaged else np.ones(len(t), bool)
+    return (~((t["part"] == "pinion tooth") & (t["index"] == 7)) if damaged
+            else np.ones(len(t), bool))
 
 
 def test_damaged_tooth_found_and_nothing_else(baseline, tmp_path):
@@ -348,7 +351,8 @@ def test_diagnose_bad_inputs(baseline):
     e = _encoders(n_mesh=60)
     other = gj.TERecord.from_encoders(e["t"], e["theta_p"] * ZP / 17, e["theta_g"] * ZG / 23,
                                       base_radii=(0.017, 0.023), teeth=(17, 23))
-    with pytest.raises(ValueError, match="baseline is for a 19/21 pair but the record .* 17/23 teeth"):
+    with pytest.raises(ValueError,
+                       match="baseline is for a 19/21 pair but the record .* 17/23 teeth"):
         gj.diagnose(other, baseline)
     import dataclasses
 
@@ -404,7 +408,8 @@ def test_encoder_record_with_speed_wander_fits_as_well_as_a_uniform_record(basel
     tach = np.interp(2 * np.pi * ZP * np.arange(4, 30), ph, t_all, right=np.nan)
     tach_g = np.interp(2 * np.pi * ZG * np.arange(4, 30), ph, t_all, right=np.nan)
     rec = gj.TERecord.from_encoders(t, thp, thg, base_radii=(RP, RG), teeth=(ZP, ZG),
-                                    tacho=tach[np.isfinite(tach)], tacho_g=tach_g[np.isfinite(tach_g)],
+                                    tacho=tach[np.isfinite(tach)],
+                                    tacho_g=tach_g[np.isfinite(tach_g)],
                                     samples_per_mesh=16)
     assert rec.speed_fluctuation == pytest.approx(0.01, rel=0.1)
     assert rec.first_mesh in (SKIP, SKIP + 1)

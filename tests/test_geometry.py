@@ -87,8 +87,9 @@ def test_json_round_trip():
     (dict(teeth=(4, 30)), r"teeth\[0\] must be >= 5"),
     (dict(teeth=(20,)), "teeth must be two integers"),
     (dict(pressure_angle_deg=40.0), r"pressure_angle_deg must be in \(10, 35\)"),
-    (dict(teeth=(12, 30)), r"profile_shift\[0\] = 0.0 undercuts gear 0 \(z = 12\) beyond the practical "
-                           r"limit: allowed x >= 0\.1170"),
+    (dict(teeth=(12, 30)),
+     r"profile_shift\[0\] = 0.0 undercuts gear 0 \(z = 12\) beyond the practical limit: "
+     r"allowed x >= 0\.1170"),
     (dict(teeth=(12, 30), profile_shift=(1.2, 0.0)), "pointed teeth"),
     (dict(center_distance=0.040), "below the zero-backlash distance"),
     (dict(bore=(0.05, 0.0)), r"bore\[0\]"),
@@ -140,11 +141,13 @@ def test_fourier_series_to_its_stated_bound(waveform):
     for tol in (0.1, 0.05, 0.02):
         k0, kappa, phi, err = stiffness_harmonics(t, k, tol=tol)
         assert err <= tol and k0 == pytest.approx(k.mean(), rel=1e-12)
-        series = k0 * (1 + np.sum(kappa[:, None] * np.cos(2 * np.pi * np.arange(1, len(kappa) + 1)[:, None]
-                                                           * t[None] + phi[:, None]), axis=0))
+        series = k0 * (1 + np.sum(kappa[:, None]
+                                  * np.cos(2 * np.pi * np.arange(1, len(kappa) + 1)[:, None]
+                                           * t[None] + phi[:, None]), axis=0))
         assert np.sqrt(np.mean((series - k) ** 2)) / k0 == pytest.approx(err, rel=1e-9)
         # the fewest: one harmonic less misses the bound
-        assert stiffness_harmonics(t, k, n_harmonics=len(kappa) - 1)[3] > tol if len(kappa) > 1 else True
+        assert stiffness_harmonics(t, k, n_harmonics=len(kappa) - 1)[3] > tol \
+            if len(kappa) > 1 else True
     # the fundamental's phase: the centre of the double-contact zone, as the rectangular wave
     assert phi[0] == pytest.approx(-math.pi * (g.contact_ratio - 1), abs=0.05)
 
@@ -152,7 +155,8 @@ def test_fourier_series_to_its_stated_bound(waveform):
 from gearjax._core.geometry import pitch_from_grade, pitch_tolerances  # noqa: E402
 
 
-@pytest.mark.parametrize("m, z, grade", [(2e-3, 21, 5), (2e-3, 21, 8), (5e-3, 60, 6), (1e-3, 100, 4)])
+@pytest.mark.parametrize("m, z, grade",
+                         [(2e-3, 21, 5), (2e-3, 21, 8), (5e-3, 60, 6), (1e-3, 100, 4)])
 def test_pitch_tolerances_are_the_standards_formulas(m, z, grade):
     g = gj.GearGeometry(module=m, teeth=(z, z + 7), face_width=0.02)
     tol = pitch_tolerances(g, grade)
@@ -207,7 +211,8 @@ def test_gear_pair_from_geometry_runs_through_the_analyses(tmp_path):
     # the drawing is recorded, in the JSON too; a field it determines drops it
     back = gj.GearPair.from_json(pair.to_json(tmp_path / "pair.json"))
     assert gj.GearGeometry.from_json(back.geometry) == g
-    assert pair.replace(zeta=0.08).geometry == pair.geometry and pair.replace(k0=1e8).geometry is None
+    assert (pair.replace(zeta=0.08).geometry == pair.geometry
+            and pair.replace(k0=1e8).geometry is None)
     graded = gj.GearPair.from_geometry(g, torque=40.0, speed=1000.0, grade=6)
     assert graded.r == 546 and np.ptp(graded.delta_p) > 0
     with pytest.raises(ValueError, match="no backlash"):
@@ -248,7 +253,8 @@ def test_loaded_transmission_error_and_tip_relief():
             rho = start + (t[i] + j) * g.base_pitch
             if rho <= end:
                 c = hertz + tooth_compliance(g, 0, rho)[0] + tooth_compliance(g, 1, line - rho)[0]
-                e = Ca * (min(max((rho - (end - La)) / La, 0), 1) + min(max((start + La - rho) / La, 0), 1))
+                e = Ca * (min(max((rho - (end - La)) / La, 0), 1)
+                          + min(max((start + La - rho) / La, 0), 1))
                 springs.append((g.youngs_modulus * g.face_width / c, e))
         lo, hi = 0.0, 1e-3
         for _ in range(200):
@@ -324,7 +330,8 @@ def _trochoid_form_radius(m, z, x, alpha, h_tip):
     h = m * (h_tip - x)
     e = s / 2 + h * math.tan(alpha)
     R_t = lambda p: math.hypot(e - r * p, r - h)  # noqa: E731
-    gap = lambda p: math.atan2(e - r * p, r - h) + p - _flank_angle(m, z, x, alpha, R_t(p))  # noqa: E731
+    gap = lambda p: (math.atan2(e - r * p, r - h) + p  # noqa: E731
+                     - _flank_angle(m, z, x, alpha, R_t(p)))
     ps = np.linspace(e / r, (e + math.sqrt(r * r - (r - h) ** 2)) / r, 4001)
     on = [R_t(p) > rb for p in ps]
     vals = [gap(p) if o else np.nan for p, o in zip(ps, on)]
@@ -406,7 +413,8 @@ def test_standard_17_tooth_pinion_is_accepted_with_an_undercut_warning():
     # pairs within the theoretical limit warn of nothing
     with warnings.catch_warnings():
         warnings.simplefilter("error", gj.UndercutWarning)
-        for teeth, x in (((18, 23), (0.0, 0.0)), ((21, 26), (0.0, 0.0)), ((17, 23), (x_th + 1e-4, 0.0)),
+        for teeth, x in (((18, 23), (0.0, 0.0)), ((21, 26), (0.0, 0.0)),
+                         ((17, 23), (x_th + 1e-4, 0.0)),
                          ((12, 24), (0.6, 0.36)), ((14, 23), (_limits(14)[1], 0.0))):
             g = gj.GearGeometry(module=4e-3, teeth=teeth, face_width=20e-3, profile_shift=x)
             assert g.undercut == (False, False)
@@ -423,7 +431,8 @@ def test_pinion_beyond_the_practical_limit_is_refused_by_name():
     with pytest.raises(ValueError, match=r"profile_shift\[1\] = -0\.2 undercuts gear 1 \(z = 16\)"):
         gj.GearGeometry(module=4e-3, teeth=(16, 16), face_width=20e-3, profile_shift=(0.2, -0.2))
     with pytest.warns(gj.UndercutWarning, match=r"gear 0 \(z = 12"):
-        gj.GearGeometry(module=4e-3, teeth=(12, 23), face_width=20e-3, profile_shift=(x_pr + 1e-12, 0.0))
+        gj.GearGeometry(module=4e-3, teeth=(12, 23), face_width=20e-3,
+                        profile_shift=(x_pr + 1e-12, 0.0))
     # an undercut pinion closer in than the reference distance (x₁ + x₂ < 0): the wheel's tip
     # goes deeper than the rack went, so a tip below the base circle is interference
     x1 = _limits(40)[1] - 0.01
@@ -467,7 +476,8 @@ def test_undercut_form_circle_is_continuous_at_the_theoretical_limit():
         ratios = []
         for d in ds:
             with pytest.warns(gj.UndercutWarning):
-                g = gj.GearGeometry(module=4e-3, teeth=(z, 60), face_width=0.02, profile_shift=(x_th - d, 0.0))
+                g = gj.GearGeometry(module=4e-3, teeth=(z, 60), face_width=0.02,
+                                    profile_shift=(x_th - d, 0.0))
             roll = math.sqrt(g.form_radius[0] ** 2 - g.base_radius[0] ** 2)
             ratios.append(roll / (d * 4e-3 / math.sin(A20)))
         # the departure from 1/2 vanishes with d, linearly (0.18 d at 20°): no step anywhere
@@ -483,7 +493,8 @@ def _eps_by_hand(g, R_form1):
     ra1, ra2 = g.tip_radius
     line = g.working_center_distance * math.sin(g.working_pressure_angle)
     start = max(line - math.sqrt(ra2 ** 2 - rb2 ** 2), math.sqrt(R_form1 ** 2 - rb1 ** 2))
-    return (math.sqrt(ra1 ** 2 - rb1 ** 2) - start) / (math.pi * g.module * math.cos(g.alpha)), start
+    return ((math.sqrt(ra1 ** 2 - rb1 ** 2) - start) / (math.pi * g.module * math.cos(g.alpha)),
+            start)
 
 
 def test_contact_ratio_of_an_undercut_pinion_starts_at_its_form_circle():

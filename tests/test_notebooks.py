@@ -9,7 +9,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # identification last: it fits the demo's example, whose compiled programs the demo test
 # (test_cli.py, started at the same time on the other worker) leaves in the disk cache
-NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"), key=lambda p: (p.stem == "identification", p.name))
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"),
+                   key=lambda p: (p.stem == "identification", p.name))
 
 
 # the design tutorials run minutes of maps, studies and shocks: the slow set runs them

@@ -22,10 +22,12 @@ from hypothesis import strategies as st
 import gearjax as gj
 
 SOLVER = gj.Solver(substeps=16)
-SET = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+SET = settings(max_examples=8, deadline=None,
+               suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 models = st.builds(
-    lambda Om, z, Fm, k1, phi, e1: gj.Model(Omega=Om, zeta=z, Fm=Fm, kappa=(k1,), phi=(phi,), e=(e1,)),
+    lambda Om, z, Fm, k1, phi, e1: gj.Model(Omega=Om, zeta=z, Fm=Fm, kappa=(k1,), phi=(phi,),
+                                            e=(e1,)),
     st.floats(1.2, 2.4), st.floats(0.01, 0.12), st.floats(0.05, 0.6), st.floats(0.0, 0.4),
     st.floats(-math.pi, math.pi), st.floats(0.0, 0.3))
 states = st.lists(st.tuples(st.floats(-2.0, 4.0), st.floats(-2.0, 2.0)), min_size=8, max_size=8)
@@ -91,10 +93,12 @@ def test_a_batch_gives_the_one_state_results(m, ys):
 
 
 floats = st.floats(allow_nan=True, allow_infinity=False, width=64)
-words = st.text(alphabet=st.characters(codec="ascii", categories=("L", "N")), min_size=0, max_size=6)
+words = st.text(alphabet=st.characters(codec="ascii", categories=("L", "N")), min_size=0,
+                max_size=6)
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(x=st.lists(floats, min_size=1, max_size=6), labels=st.lists(words, min_size=1, max_size=6),
        n=st.integers(-5, 5), note=words)
 def test_save_load_round_trip_both_formats(x, labels, n, note, tmp_path_factory):

@@ -44,7 +44,8 @@ def test_load_csv_and_npz(tmp_path):
     t = np.arange(200) * (2 * math.pi / w / 50)
     x = 3.0 + np.sin(w * t)
     csv = tmp_path / "rec.csv"
-    csv.write_text("# a test record\nt,dte[um]\n" + "\n".join(f"{a:.17g},{b:.17g}" for a, b in zip(t, x)))
+    csv.write_text("# a test record\nt,dte[um]\n"
+                   + "\n".join(f"{a:.17g},{b:.17g}" for a, b in zip(t, x)))
     rec = gj.load_record(csv, omega_m=w)
     np.testing.assert_allclose(rec.values, x * 1e-6, rtol=1e-15)
     assert rec.quantity == "dte" and rec.n_meshes == pytest.approx(4.0)

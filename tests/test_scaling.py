@@ -28,8 +28,9 @@ def _one_and_two_devices(tmp_path, *mode):
         flags = re.sub(r"--xla_force_host_platform_device_count=\S+", "", env.get("XLA_FLAGS", ""))
         env["XLA_FLAGS"] = (flags + f" --xla_force_host_platform_device_count={n}").strip()
         env["JAX_PLATFORMS"] = "cpu"
-        procs[n] = subprocess.Popen([sys.executable, str(SCRIPT), str(tmp_path / f"d{n}.npz"), *mode],
-                                    env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs[n] = subprocess.Popen([sys.executable, str(SCRIPT), str(tmp_path / f"d{n}.npz"),
+                                     *mode], env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
     for n, p in procs.items():
         out, err = p.communicate(timeout=900)
         assert p.returncode == 0, err[-3000:]
@@ -115,7 +116,8 @@ def _with_a_worker_killed(client, run):
 def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster, monkeypatch):
     lc, client = cluster
     m = gj.presets.perfect_p2().nondim()
-    monkeypatch.setattr(gj._analyses.bifurcation, "BATCH_TRAJECTORIES", 8)  # 2 values per chunk: 3 chunks
+    # 2 values per chunk: 3 chunks
+    monkeypatch.setattr(gj._analyses.bifurcation, "BATCH_TRAJECTORIES", 8)
     # 3000 transient meshes: a chunk runs long enough for the killer's 50 ms poll to find
     # its worker busy even with every program compiled (with 40 the whole run could finish
     # between two polls, and the kill never happened)
@@ -125,7 +127,8 @@ def test_bifurcation_on_a_cluster_equals_local_and_survives_a_killed_worker(clus
     for name in ("x", "v", "label", "contact_lost", "status"):
         np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
     # a worker killed while it runs a chunk: Dask reruns its chunk elsewhere, same results
-    again = _with_a_worker_killed(client, lambda: gj.bifurcation(m, "Omega", VALS, client=client, **kw))
+    again = _with_a_worker_killed(
+        client, lambda: gj.bifurcation(m, "Omega", VALS, client=client, **kw))
     assert again.attrs["complete"] == 1
     np.testing.assert_array_equal(local["x"].values, again["x"].values)
     np.testing.assert_array_equal(local["label"].values, again["label"].values)
@@ -171,7 +174,8 @@ def test_cli_scheduler_runs_the_chunks_on_the_cluster(cluster, tmp_path, capsys)
     assert _cli.main(args + ["--out", str(tmp_path / "remote"), "--scheduler",
                              lc.scheduler_address]) == 0
     assert "on the Dask cluster" in capsys.readouterr().err
-    a, b = gj.load(tmp_path / "local" / "bifurcation.npz"), gj.load(tmp_path / "remote" / "bifurcation.npz")
+    a, b = (gj.load(tmp_path / "local" / "bifurcation.npz"),
+            gj.load(tmp_path / "remote" / "bifurcation.npz"))
     np.testing.assert_array_equal(a["x"].values, b["x"].values)
     np.testing.assert_array_equal(a["label"].values, b["label"].values)
     assert sorted(p.name for p in (tmp_path / "remote" / "chunks").glob("*.npz")) == \
@@ -193,7 +197,8 @@ def test_inside_a_users_shard_map_the_batch_is_not_split_again():
     mesh = Mesh(np.array(jax.devices()), ("u",))
     f = jax.shard_map(lambda y: gj.iterate(m, y, 5, last_only=True).y, mesh=mesh,
                       in_specs=P("u"), out_specs=P("u"), check_vma=False)
-    np.testing.assert_array_equal(np.asarray(f(ys)), np.asarray(gj.iterate(m, ys, 5, last_only=True).y))
+    np.testing.assert_array_equal(np.asarray(f(ys)),
+                                  np.asarray(gj.iterate(m, ys, 5, last_only=True).y))
 
 
 @pytest.mark.slow  # the cluster path of tracking; bifurcation's and basins' stay in the default run
@@ -211,7 +216,8 @@ def test_tracking_on_a_cluster_equals_local_and_survives_a_killed_worker(cluster
     assert remote.attrs["events"] == local.attrs["events"]
     for name in ("present", "label", "fraction", "fate", "points_x", "amplitude"):
         np.testing.assert_array_equal(local[name].values, remote[name].values, err_msg=name)
-    assert any(e["type"] == "death" and e["label"] == "P-1" for e in json.loads(local.attrs["events"]))
+    assert any(e["type"] == "death" and e["label"] == "P-1"
+               for e in json.loads(local.attrs["events"]))
 
 
 @pytest.mark.slow  # the cluster path of tracking; bifurcation's and basins' stay in the default run

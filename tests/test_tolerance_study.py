@@ -15,7 +15,8 @@ G = gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
 # coexist for the perfect pair at Ω = 1.6, 80 N m
 PAIR = gj.GearPair.from_geometry(G, torque=80.0, speed=1.0, n_harmonics=1)
 POINT = {"omega_m": 1.6 * PAIR.omega_n}
-ICS = np.stack([np.random.default_rng(5).uniform(-2, 4, 32), np.random.default_rng(6).uniform(-2, 2, 32)], 1)
+ICS = np.stack([np.random.default_rng(5).uniform(-2, 4, 32),
+                np.random.default_rng(6).uniform(-2, 2, 32)], 1)
 KW = dict(ics=ICS)
 
 
@@ -31,7 +32,8 @@ def test_zero_deviation_limit_is_the_perfect_pair(study):
     assert not ds["finished"].values[0, 1]  # the perfect class is one set
     pair = PAIR.replace(omega_m=POINT["omega_m"])
     bf = gj.basin_fractions(pair.nondim(), ICS)
-    assert {"P-1", "P-2"} <= set(bf["label"].values) and ds["desired_label"].values[0, 0, 0] == "P-1"
+    assert {"P-1", "P-2"} <= set(bf["label"].values) \
+        and ds["desired_label"].values[0, 0, 0] == "P-1"
     assert ds["n_attractors"].values[0, 0, 0] == bf.sizes["attractor"]
     # the smooth attractor of the perfect pair (if any) and its basin fraction, exactly
     got = ds["basin_stability"].values[0, 0, 0]
@@ -50,9 +52,11 @@ def test_sets_are_the_grade_statistics_sets_and_summaries_follow(study):
     assert np.all(ds["r"].values[1] == 546)
     bs = ds["basin_stability"].values[1, :, 0]
     assert ds["mean_basin_stability"].values[1, 0] == pytest.approx(bs.mean(), rel=1e-12)
-    assert ds["mean_basin_stability_error"].values[1, 0] == pytest.approx(bs.std(ddof=1) / np.sqrt(2), rel=1e-12)
+    assert ds["mean_basin_stability_error"].values[1, 0] == \
+        pytest.approx(bs.std(ddof=1) / np.sqrt(2), rel=1e-12)
     assert ds["worst_set"].values[1, 0] == int(np.argmin(bs))
-    assert ds["p_smooth_only"].values[1, 0] == pytest.approx(ds["smooth_only"].values[1, :, 0].mean())
+    assert ds["p_smooth_only"].values[1, 0] == \
+        pytest.approx(ds["smooth_only"].values[1, :, 0].mean())
     # one graded set by hand: the same attractors as basin_fractions of that pair
     dp, dg = gj.pitch.from_grade(G, 6, 0, seed=2), gj.pitch.from_grade(G, 6, 1, seed=3)
     pair = PAIR.replace(omega_m=POINT["omega_m"], delta_p=dp, delta_g=dg)
@@ -96,7 +100,8 @@ def test_resume_and_the_figure(study, monkeypatch, tmp_path):
     ((PAIR, [], 2, POINT), KW, "grades is empty"),
     ((PAIR, [6], 0, POINT), KW, "n_sets must be an integer >= 1"),
     ((PAIR, [6], 2, []), KW, "points must be a dict of parameter values"),
-    ((PAIR, [6], 2, {"omega_m": np.nan}), KW, "points: every entry must be a parameter name and a finite"),
+    ((PAIR, [6], 2, {"omega_m": np.nan}), KW,
+     "points: every entry must be a parameter name and a finite"),
     ((PAIR, [6], 2, {"speed": 1.0}), KW, "unknown param 'speed'"),
     ((G, [6], 2, POINT), dict(ics=ICS), "needs torque and speed"),
     ((G, [6], 2, POINT), dict(ics=ICS, torque=40.0), "needs speed"),

@@ -188,7 +188,8 @@ def test_recovery_time_of_a_linear_system_is_its_closed_form():
         # swing of the Euclidean norm about its envelope e^{−ζt} (a factor 1 ± ζ: ±1 in τ)
         t_exact = math.log(s / eps) / zeta
         t = ds["time"].values[i, 0]
-        assert np.all((t >= t_exact - 1.0 / (1 - zeta)) & (t <= t_exact + T + 1.0 / (1 - zeta))), (s, t, t_exact)
+        assert np.all((t >= t_exact - 1.0 / (1 - zeta))
+                      & (t <= t_exact + T + 1.0 / (1 - zeta))), (s, t, t_exact)
         assert ds["median_meshes"].values[i] == pytest.approx(np.median(ds["meshes"].values[i]))
     # bigger shocks take longer: log(2)/ζ = 13.9 more per doubling, within a period
     dm = np.diff(ds["median_meshes"].values) * T
@@ -296,7 +297,8 @@ def _ramp_mesh_reference(m, O0, rate, j, y):
     def harm(name, phase_name, p, deriv=False):
         c, ph = np.asarray(getattr(m, name), float), np.asarray(getattr(m, phase_name), float)
         n = np.arange(1, len(c) + 1)
-        return float(-np.sum(n * c * np.sin(n * p + ph)) if deriv else np.sum(c * np.cos(n * p + ph)))
+        return float(-np.sum(n * c * np.sin(n * p + ph)) if deriv
+                     else np.sum(c * np.cos(n * p + ph)))
 
     def phase(t):
         return O0 * t + 0.5 * rate * t * t
@@ -335,7 +337,8 @@ def _ramp_mesh_reference(m, O0, rate, j, y):
         t, y = sol.t[-1], sol.y[:, -1]
         if sol.status != 1:
             continue
-        i = min((k for k, te in enumerate(sol.t_events) if len(te)), key=lambda k: sol.t_events[k][0])
+        i = min((k for k, te in enumerate(sol.t_events) if len(te)),
+                key=lambda k: sol.t_events[k][0])
         t, y, lvl = sol.t_events[i][0], sol.y_events[i][0], evs[i][1]
         if lvl is None:
             xdir = -xdir  # past a maximum the next extremum is a minimum, and conversely
@@ -424,7 +427,8 @@ def test_run_up_jump_moves_to_the_sweep_as_the_rate_goes_to_zero():
     (dict(omega=(1.5, 2.2), rate=-1e-3), "rate must be a positive number"),
     (dict(omega=(1.5, 1.5), rate=1e-3), "omega must be two different positive"),
     (dict(omega=(1.5,), rate=1e-3), r"omega must be \(start, stop\)"),
-    (dict(profile=lambda t: 1.6 - 0.01 * t, duration=200.0), "profile must give a finite, positive"),
+    (dict(profile=lambda t: 1.6 - 0.01 * t, duration=200.0),
+     "profile must give a finite, positive"),
     (dict(profile=lambda t: 1.6, duration=-1.0), "duration must be"),
 ])
 def test_run_up_bad_input(kw, msg):
@@ -436,15 +440,17 @@ def test_cli_runup_in_a_subprocess_exits_0(tmp_path):
     import subprocess
     import sys
 
-    cmd = [sys.executable, "-c", "from gearjax._io.cli import run; run()", "runup", "--start", "1.8",
+    cmd = [sys.executable, "-c", "from gearjax._io.cli import run; run()", "runup",
+           "--start", "1.8",
            "--stop", "2.0", "--rates", "1e-3", "--sweep-step", "0.05", "--out", str(tmp_path / "r")]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
-    assert "rate 0.001 per tau^2" in p.stdout and (tmp_path / "r" / "runup.png").stat().st_size > 5000
+    assert ("rate 0.001 per tau^2" in p.stdout
+            and (tmp_path / "r" / "runup.png").stat().st_size > 5000)
     ds = gj.load(tmp_path / "r" / "runup_0.npz")
     assert ds["Omega"].values[0] == pytest.approx(1.8) and ds["Omega"].values[-1] <= 2.0
-    p = subprocess.run(cmd[:4] + ["--rates", "0", "--out", str(tmp_path / "bad")], capture_output=True,
-                       text=True, timeout=600)
+    p = subprocess.run(cmd[:4] + ["--rates", "0", "--out", str(tmp_path / "bad")],
+                       capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "rate must be a positive number" in p.stderr
 
 
