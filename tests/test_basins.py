@@ -151,7 +151,8 @@ def test_duffing_against_scipy():
     # points whose four neighbours agree (off the boundary), a random sample of them
     inner = np.zeros_like(b, bool)
     c = b[1:-1, 1:-1]
-    inner[1:-1, 1:-1] = (b[:-2, 1:-1] == c) & (b[2:, 1:-1] == c) & (b[1:-1, :-2] == c) & (b[1:-1, 2:] == c)
+    inner[1:-1, 1:-1] = ((b[:-2, 1:-1] == c) & (b[2:, 1:-1] == c) & (b[1:-1, :-2] == c)
+                         & (b[1:-1, 2:] == c))
     cand = np.argwhere(inner)
     assert len(cand) >= 20
     pick = cand[np.random.default_rng(0).choice(len(cand), 8, replace=False)]

@@ -104,12 +104,14 @@ def test_te_and_dte_records_of_one_motion_give_one_fit(forward):
     pair, rec, fit = forward
     te = _record(pair, "te")
     np.testing.assert_allclose(te.values - rec.values,
-                               1e-6 * np.cos(pair.omega_m * (te.t + SKIP * 2 * math.pi / pair.omega_m)
-                                             + 0.5), atol=1e-17)
+                               1e-6 * np.cos(pair.omega_m
+                                             * (te.t + SKIP * 2 * math.pi / pair.omega_m) + 0.5),
+                               atol=1e-17)
     fit_te = gj.fit(te, _template(pair), initial="template")
     assert fit_te.quantity == "te"
     se = fit.table["se"].to_numpy()
-    assert np.max(np.abs(fit_te.table["value"].to_numpy() - fit.table["value"].to_numpy()) / se) < 1e-3
+    assert np.max(np.abs(fit_te.table["value"].to_numpy() - fit.table["value"].to_numpy())
+                  / se) < 1e-3
     # the te fit's model is a TE: record − model is the same noise
     np.testing.assert_allclose(fit_te.residual, fit.residual, atol=1e-3 * NOISE)
 
@@ -248,13 +250,15 @@ def test_cli_fit_writes_pair_table_and_figure(forward, tmp_path, capsys):
 
     pair, rec, fit = forward
     csv = tmp_path / "run.csv"
-    csv.write_text("t,dte[um]\n" + "\n".join(f"{a:.17g},{b * 1e6:.17g}" for a, b in zip(rec.t, rec.values)))
+    csv.write_text("t,dte[um]\n" + "\n".join(f"{a:.17g},{b * 1e6:.17g}"
+                                             for a, b in zip(rec.t, rec.values)))
     tpl = tmp_path / "pair.json"
     _template(pair).to_json(tpl)
     pair.to_json(tmp_path / "truth.json")
     out = tmp_path / "fit"
     rc = _cli.main(["fit", str(csv), "--template", str(tpl), "--first-mesh", str(SKIP),
-                    "--initial", "template", "--truth", str(tmp_path / "truth.json"), "--out", str(out)])
+                    "--initial", "template", "--truth", str(tmp_path / "truth.json"), "--out",
+                    str(out)])
     assert rc == 0
     for name in ("pair.json", "parameters.csv", "residual.npz", "summary.txt", "fit.png"):
         assert (out / name).stat().st_size > 0
@@ -264,7 +268,8 @@ def test_cli_fit_writes_pair_table_and_figure(forward, tmp_path, capsys):
     assert "iteration" in capsys.readouterr().err  # progress per iteration
     rc = _cli.main(["fit", str(csv), "--template", str(tmp_path / "nope.json"), "--out", str(out)])
     assert rc == 2 and "no such file" in capsys.readouterr().err
-    rc = _cli.main(["fit", str(csv), "--template", str(tpl), "--first-mesh", "x", "--out", str(out)])
+    rc = _cli.main(["fit", str(csv), "--template", str(tpl), "--first-mesh", "x", "--out",
+                    str(out)])
     assert rc == 2 and "--first-mesh must be a mesh index" in capsys.readouterr().err
 
 

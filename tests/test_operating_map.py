@@ -11,7 +11,8 @@ import gearjax as gj
 from gearjax._design import operating as _op
 
 M = gj.presets.neighboring_p2().nondim()  # r = 21: N-1 and N-2 coexist over the map
-ICS = np.stack([np.random.default_rng(3).uniform(-2, 4, 48), np.random.default_rng(4).uniform(-2, 2, 48)], 1)
+ICS = np.stack([np.random.default_rng(3).uniform(-2, 4, 48),
+                np.random.default_rng(4).uniform(-2, 2, 48)], 1)
 PARAMS = {"Omega": [1.5, 1.6, 1.7, 1.8], "Fm": [0.5, 0.56]}
 
 
@@ -79,7 +80,8 @@ def _manual_bs(ds, rule):
 
 def test_safe_mask_follows_the_thresholds(small):
     ds, _ = small
-    smooth = lambda d, i, j, a: (d["macro_period"].values[i, j, a] >= 1 and d["contact_loss"].values[i, j, a] == 0  # noqa: E731
+    smooth = lambda d, i, j, a: (d["macro_period"].values[i, j, a] >= 1  # noqa: E731
+                                 and d["contact_loss"].values[i, j, a] == 0
                                  and d["back_contact"].values[i, j, a] == 0)
     pick, bs = _manual_bs(ds, smooth)
     np.testing.assert_array_equal(ds["desired"].values, pick)
@@ -89,7 +91,9 @@ def test_safe_mask_follows_the_thresholds(small):
     for t in (0.0, 0.3, 0.6, 1.0):
         got = gj.assess_map(ds, thresholds={"basin_stability": t})
         np.testing.assert_array_equal(got["safe"].values, (pick >= 0) & (bs >= t))
-    amp = np.where(pick >= 0, np.take_along_axis(ds["amplitude"].values, np.maximum(pick, 0)[..., None], -1)[..., 0], np.inf)
+    amp = np.where(pick >= 0, np.take_along_axis(ds["amplitude"].values,
+                                                 np.maximum(pick, 0)[..., None], -1)[..., 0],
+                   np.inf)
     cut = float(np.median(amp[pick >= 0]))
     got = gj.assess_map(ds, thresholds={"basin_stability": 0.0, "amplitude": cut})
     np.testing.assert_array_equal(got["safe"].values, (pick >= 0) & (amp <= cut))
@@ -142,7 +146,8 @@ def test_resume_after_an_interruption_is_bit_for_bit(small, monkeypatch):
         gj.operating_map(M, {"Omega": [1.5, 1.6], "Fm": [0.5]}, ics=ICS, directory=d / "run")
     # and the map saves and loads
     path = gj.save(ds, d / "map.npz")
-    np.testing.assert_array_equal(gj.load(path)["basin_stability"].values, ds["basin_stability"].values)
+    np.testing.assert_array_equal(gj.load(path)["basin_stability"].values,
+                                  ds["basin_stability"].values)
 
 
 def _toy():
@@ -157,11 +162,14 @@ def _toy():
     (dict(params={"Omega": [1.5]}), ValueError, "params must be a dict of two"),
     (dict(params={"Omega": [1.5], 3: [1.0]}), ValueError, "params keys must be parameter names"),
     (dict(params={"Omega": [], "Fm": [1.0]}), ValueError, r"params\['Omega'\]: values is empty"),
-    (dict(params={"Omega": [1.5, np.nan], "Fm": [1.0]}), ValueError, r"params\['Omega'\]: values must be finite"),
+    (dict(params={"Omega": [1.5, np.nan], "Fm": [1.0]}), ValueError,
+     r"params\['Omega'\]: values must be finite"),
     (dict(params={"Omega": [1.5], "speed": [1.0]}), ValueError, "unknown param 'speed'"),
     (dict(thresholds={"bs": 0.9}), ValueError, "unknown threshold 'bs'; allowed: basin_stability"),
-    (dict(thresholds={"basin_stability": 1.5}), ValueError, r"thresholds\['basin_stability'\] must be a number in \[0, 1\]"),
-    (dict(thresholds={"amplitude": -1.0}), ValueError, r"thresholds\['amplitude'\] must be a number >= 0"),
+    (dict(thresholds={"basin_stability": 1.5}), ValueError,
+     r"thresholds\['basin_stability'\] must be a number in \[0, 1\]"),
+    (dict(thresholds={"amplitude": -1.0}), ValueError,
+     r"thresholds\['amplitude'\] must be a number >= 0"),
     (dict(desired="violent"), ValueError, "desired must be 'smooth' or a callable"),
     (dict(thresholds=[0.9]), ValueError, "thresholds must be a dict"),
 ])
@@ -173,7 +181,8 @@ def test_bad_input_is_named(kw, exc, msg):
 
 
 def test_an_impact_threshold_for_a_system_without_contact_is_refused():
-    with pytest.raises(ValueError, match=r"thresholds\['impacts'\] cannot apply: .* has no contact"):
+    with pytest.raises(ValueError,
+                       match=r"thresholds\['impacts'\] cannot apply: .* has no contact"):
         gj.operating_map(_toy(), {"c": [0.1, 0.2], "d": [0.0]}, ics=np.zeros((4, 2)),
                          thresholds={"impacts": 0.0})
 
@@ -204,12 +213,14 @@ def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
     import subprocess
     import sys
 
-    (tmp_path / "drawing.json").write_text(gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
-                                                           thickness_allowance=(20e-6, 20e-6)).to_json())
+    (tmp_path / "drawing.json").write_text(
+        gj.GearGeometry(module=2e-3, teeth=(21, 26), face_width=0.02,
+                        thickness_allowance=(20e-6, 20e-6)).to_json())
     cmd = [sys.executable, "-c", "from gearjax._io.cli import run; run()", "map"]
     base = ["--p1", "Omega", "1.5", "1.8", "3", "--p2", "Fm", "0.5", "0.6", "2", "--ics", "16"]
     out = tmp_path / "preset"
-    p = subprocess.run(cmd + base + ["--out", str(out)], capture_output=True, text=True, timeout=600)
+    p = subprocess.run(cmd + base + ["--out", str(out)], capture_output=True, text=True,
+                       timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "safe points:" in p.stdout and (out / "map.png").stat().st_size > 10_000
     ds = gj.load(out / "map.npz")
@@ -220,7 +231,8 @@ def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
     p = subprocess.run(cmd + ["--p1", "Omega", "a", "2", "3", "--out", str(tmp_path / "bad")],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "--p1 Omega a 2 3: LO and HI must be numbers" in p.stderr
-    p = subprocess.run(cmd + ["--geometry", str(tmp_path / "drawing.json"), "--out", str(tmp_path / "bad")],
+    p = subprocess.run(cmd + ["--geometry", str(tmp_path / "drawing.json"),
+                              "--out", str(tmp_path / "bad")],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 2 and "--geometry needs --torque" in p.stderr
 

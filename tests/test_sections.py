@@ -102,7 +102,8 @@ def test_n1_tight_cluster_scales_with_the_deviation():
         assert mo.label == "N-1" and int(mo.micro_period) == 3 and int(mo.n_clusters) == 1
     # a tight cluster, of a size proportional to the deviation (small-perturbation limit)
     assert float(mo1.cluster_spread) < 0.1
-    np.testing.assert_allclose(float(mo1.cluster_spread) / float(mo2.cluster_spread), 2.0, rtol=0.05)
+    np.testing.assert_allclose(float(mo1.cluster_spread) / float(mo2.cluster_spread), 2.0,
+                               rtol=0.05)
     # and the perfect pair is P-1 at the cluster's centre
     mo0 = gj.classify(_perfect_p1(), ICS[0])
     assert mo0.label == "P-1"
@@ -149,7 +150,8 @@ def test_chaotic_and_diverging_cases():
     both = gj.classify(m, jnp.array([[10.0, 0.0], [-8.0, 3.0]]))
     assert list(both.label) == ["diverged"] * 2 and list(both.status) == [1, 1]
     # a diverging member does not affect the others of a batch
-    mixed = gj.classify(_perfect_p1(), jnp.array([[1.5, 0.0], [jnp.nan, 0.0], [3.0, 0.0], [0.0, 0.0]]))
+    mixed = gj.classify(_perfect_p1(),
+                        jnp.array([[1.5, 0.0], [jnp.nan, 0.0], [3.0, 0.0], [0.0, 0.0]]))
     assert list(mixed.label) == ["P-1", "diverged", "P-1", "P-1"]
 
 
@@ -226,7 +228,8 @@ def test_bad_arguments_name_the_field():
 def test_spectrum_amplitudes_and_orders():
     spm, n = 32, 42
     tau = np.arange(n * spm) / spm  # in meshes (T = 1 for this synthetic record)
-    x = 0.7 * np.cos(2 * np.pi * 1.0 * tau) + 0.2 * np.cos(2 * np.pi * (1 + 2 / 21) * tau + 0.3) + 5.0
+    x = (0.7 * np.cos(2 * np.pi * 1.0 * tau) + 0.2 * np.cos(2 * np.pi * (1 + 2 / 21) * tau + 0.3)
+         + 5.0)
     traj = gj.Trajectory(tau=tau, x=x, v=np.zeros_like(x), contact=np.ones(x.size, int),
                          mesh=np.repeat(np.arange(n), spm), status=np.asarray(0))
     s = gj.spectrum(traj, window=None)
@@ -292,7 +295,8 @@ def test_large_cluster_sets_kd_path_equals_prims_tree():
     rng = np.random.default_rng(7)
     for _ in range(25):
         p, nc = int(rng.integers(20, 256)), int(rng.integers(1, 12))
-        x = rng.uniform(-3, 3, (nc, 2))[rng.integers(0, nc, p)] + rng.normal(size=(p, 2)) * rng.uniform(0.005, 0.08)
+        x = (rng.uniform(-3, 3, (nc, 2))[rng.integers(0, nc, p)]
+             + rng.normal(size=(p, 2)) * rng.uniform(0.005, 0.08))
         thr = float(rng.uniform(0.05, 0.4))
         ids, count, sizes, diam = _clusters(x[None], np.array([thr]))
         kd = _clusters_kd(x, thr)

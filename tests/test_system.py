@@ -81,9 +81,11 @@ def test_a_subclass_that_leaves_an_abstract_method_out_fails_at_construction():
 
 
 def test_bad_input_names_the_dimension_and_the_parameters():
-    with pytest.raises(ValueError, match=r"y0 must be a state of Chain \(dimension 4\).*got shape \(2,\)"):
+    with pytest.raises(ValueError,
+                       match=r"y0 must be a state of Chain \(dimension 4\).*got shape \(2,\)"):
         gj.classify(S, np.zeros(2))
-    with pytest.raises(ValueError, match=r"unknown param 'k2' for Chain; allowed: \['k1', 'kc', 'c', 'F'\]"):
+    with pytest.raises(ValueError,
+                       match=r"unknown param 'k2' for Chain; allowed: \['k1', 'kc', 'c', 'F'\]"):
         gj.with_parameter(S, "k2", 1.0)
     assert gj.parameter_names(S) == ["k1", "kc", "c", "F"]
     assert gj.with_parameter(S, "F", 2.0).F == 2.0
@@ -243,7 +245,8 @@ def _import_graph(root):
                     base = []
                 else:
                     continue
-                base = base + [p for p in (node.module or "").split(".") if p][0 if node.level else 1:]
+                base = base + [p for p in (node.module or "").split(".")
+                               if p][0 if node.level else 1:]
                 for a in node.names:  # `from .x import y`: y may be a module of x
                     sub = ".".join(base + [a.name])
                     deps.add(sub if sub in files else ".".join(base))
