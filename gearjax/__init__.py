@@ -80,10 +80,18 @@ from ._core import pitch  # noqa: E402,F401  (gj.pitch)
 from ._systems import gear as _gear  # noqa: E402,F401  (registers gj.Model and gj.GearPair as systems)
 from ._systems.gear import GearSystem as GearSystem  # noqa: E402
 from ._systems.base import AbstractSystem as AbstractSystem  # noqa: E402
+from ._systems.capabilities import AbstractClearances as AbstractClearances  # noqa: E402
+from ._systems.capabilities import AbstractDeviceStepper as AbstractDeviceStepper  # noqa: E402
+from ._systems.capabilities import AbstractObservable as AbstractObservable  # noqa: E402
+from ._systems.capabilities import AbstractRefinable as AbstractRefinable  # noqa: E402
+from ._systems.capabilities import AbstractSolved as AbstractSolved  # noqa: E402
+from ._systems.capabilities import AbstractValueBatching as AbstractValueBatching  # noqa: E402
+from ._systems.capabilities import Clearance as Clearance  # noqa: E402
 from . import presets  # noqa: E402,F401  (gj.presets)
 from ._analyses.basins import basin_entropy as basin_entropy  # noqa: E402
 from ._analyses.basins import basin_fractions as basin_fractions  # noqa: E402
 from ._analyses.basins import basins as basins  # noqa: E402
+from ._analyses.basins import RunnerSettings as RunnerSettings  # noqa: E402
 from ._analyses.basins import uncertainty_exponent as uncertainty_exponent  # noqa: E402
 from ._analyses.bifurcation import bifurcation as bifurcation  # noqa: E402
 from ._io.files import load as load  # noqa: E402
@@ -157,9 +165,10 @@ from ._version import __version__  # noqa: E402,F401
 
 
 def __getattr__(name):
-    # gj.plot is imported on first use, so `import gearjax` does not pull in matplotlib
-    if name == "plot":
+    # gj.plot is imported on first use, so `import gearjax` does not pull in matplotlib;
+    # gj.internal too (the internal API, above the design layer: the package never uses it)
+    if name in ("plot", "internal"):
         import importlib
 
-        return importlib.import_module(".plot", __name__)
+        return importlib.import_module("." + name, __name__)
     raise AttributeError(f"module 'gearjax' has no attribute {name!r}")

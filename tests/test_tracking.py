@@ -192,8 +192,8 @@ def test_cli_continue_writes_branches_with_both_doublings(tmp_path):
 def test_the_seeds_wave_adds_an_attractor_the_fixed_states_miss(death):
     # Ω = 1.8: P-1 and P-2 coexist. Fixed states on the P-2 alone find only the P-2 in the
     # first wave; seeds on the P-1 (as from the previous value) add it in the second.
-    from gearjax._analyses.basins import _settings
-    from gearjax._analyses.tracking import _value_fates, _with_seeds
+    from gearjax._analyses.basins import resolve_settings
+    from gearjax._analyses.tracking import value_fates, _with_seeds
     from gearjax._systems.base import as_system
 
     labels = list(death["label"].values[0])
@@ -203,11 +203,11 @@ def test_the_seeds_wave_adds_an_attractor_the_fixed_states_miss(death):
         return p[np.isfinite(p).all(1)]
 
     fixed, seeds = pts(labels.index("P-2")), pts(labels.index("P-1"))[:4]
-    sys = as_system(M.replace(Omega=1.8), gj.Solver(substeps=gj.auto_substeps(M.replace(Omega=1.8))))
-    cfg = _settings(sys, "macro", 0, None, len(fixed) + 8 * 4, 3000, 100, (2, 4), None, 0.05,
-                    256, 512)
-    fate, cat_json = _value_fates(sys, fixed, cfg, 0.02)
-    assert [e["label"] for e in gj._analyses.basins._Catalogue.from_json(cat_json).items] == ["P-2"]
+    sys = as_system(M.replace(Omega=1.8),
+                    gj.Solver(substeps=gj.auto_substeps(M.replace(Omega=1.8))))
+    cfg = resolve_settings(gj.RunnerSettings(), sys, len(fixed) + 8 * 4)
+    fate, cat_json = value_fates(sys, fixed, cfg, 0.02)
+    assert [e["label"] for e in gj._analyses.basins.Catalogue.from_json(cat_json).items] == ["P-2"]
     assert (fate == 0).all()
     items = _with_seeds(sys, fixed, cfg, 0.02, cat_json, seeds)
     assert [e["label"] for e in items] == ["P-2", "P-1"]

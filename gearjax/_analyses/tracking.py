@@ -29,15 +29,17 @@ import warnings
 
 import numpy as np
 
-from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _check_section,
-                      _ic_coords, _point_vars,
-                      _fates, _hausdorff, _Runner, _settings)
+from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, check_section,
+                      ic_coords, point_vars,
+                      _fates, _hausdorff, Runner, resolve_settings)
+from .basins.settings import RunnerSettings, settings_from
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
 from .common import check_step_tol, initial_states, result_attrs
-from .._core.engine import _pow2ceil
+from .._core.engine import pow2ceil
 from .._systems.base import as_system, with_parameter
+from .._systems.capabilities import swing
 
 __all__ = ["track_attractors"]
 
@@ -53,10 +55,10 @@ def _grid_states(grid):
     return np.stack([X.ravel(), V.ravel()], 1)
 
 
-def _fixed_step_of_values(systems, arr, step_tol):
+def fixed_step_of_values(systems, arr, step_tol):
     """The automatic fixed step (`auto_fixed_step`) for the systems of every value: chosen
     at the first and the last value, the larger step count for all. (systems, note)."""
-    from .._systems.forced import auto_fixed_step, _with_steps
+    from .._systems.forced import auto_fixed_step, with_steps
 
     check_step_tol(step_tol)
     first, note = auto_fixed_step(systems[0], arr, step_tol)
@@ -66,10 +68,12 @@ def _fixed_step_of_values(systems, arr, step_tol):
     if last is systems[-1]:  # the target not met at the last value: adaptive for all
         return systems, note_l
     N = max(first.steps_per_period, last.steps_per_period)
-    return [_with_steps(s, N) for s in systems], (note if N == first.steps_per_period else note_l)
+    return [with_steps(s, N) for s in systems], (note if N == first.steps_per_period else note_l)
 
 
-def _initial_states(sys0, ics, grid, rng_seed):
+def tracking_states(sys0, ics, grid, rng_seed):
+    """The fixed initial states of a tracking run: the points of ``grid``, or ``ics`` (256
+    random states of the system's default box when None); not both (a ValueError)."""
     if grid is not None and ics is not None:
         raise ValueError("give ics or grid, not both")
     if grid is not None:
@@ -85,7 +89,7 @@ def _distance(a, b):
     return _hausdorff(a, b) / max(1.0, float(np.max(np.ptp(both, axis=0))))
 
 
-def _match(prev, items, limit):
+def match_attractors(prev, items, limit):
     """One-to-one matching of the previous value's attractors ``prev`` {gid: macro points}
     to this value's catalogue ``items``, closest pairs first, distance <= limit:
     {local index: gid}."""
@@ -115,7 +119,7 @@ def _continue(prev, fraction, items, owners, fates, limit):
     new attractor) the nearer (the distance of `_distance`), then the larger basin. A
     previous attractor whose seeds landed only on attractors continued by others has merged
     into the one most of its seeds (then the nearer) reached; it dies there. The distance
-    decides alone, up to ``limit`` (as `_match`), between the previous attractors none of
+    decides alone, up to ``limit`` (as `match_attractors`), between the previous attractors none of
     whose seeds landed (diverged, unresolved, or no seeds) and the new attractors left
     without an identity."""
     owners, fates = np.asarray(owners, int), np.asarray(fates, int)
@@ -141,7 +145,7 @@ def _continue(prev, fraction, items, owners, fates, limit):
             merged[g] = ids[a]  # every a it reached is taken (else it would have one)
     landed = {g for g, _ in share}
     rest = [a for a in range(len(items)) if a not in ids]
-    by_distance = _match({g: p for g, p in prev.items() if g not in landed},
+    by_distance = match_attractors({g: p for g, p in prev.items() if g not in landed},
                          [items[a] for a in rest], limit)
     ids.update({rest[k]: g for k, g in by_distance.items()})
     return ids, merged
@@ -157,18 +161,18 @@ def _swings(sys, items, start, amplitude_meshes):
         # amplitude_meshes and powers of two keep the compiled shapes few
         p = int(e["micro_period"]) if e["periodic"] else 0
         W = max(int(amplitude_meshes), p, sys.r)
-        groups.setdefault(_pow2ceil(W), []).append(a)
+        groups.setdefault(pow2ceil(W), []).append(a)
     for W, idx in groups.items():
         y = np.stack([np.atleast_2d(np.asarray(items[a]["macro"]))[0] for a in idx])
         B = 8 * max(1, -(-len(idx) // 8))
         pad = np.zeros((B, y.shape[1]))
         pad[: len(idx)] = y
-        amp = np.asarray(sys.swing(pad, start, W, spm=64))[: len(idx)]
+        amp = np.asarray(swing(sys, pad, start, W, spm=64))[: len(idx)]
         out[idx] = amp
     return out
 
 
-def _value_fates(sys, arr, cfg, cell):
+def value_fates(sys, arr, cfg, cell):
     """The first wave at one value: the early-stopping brute force from the fixed states
     alone. Returns (fates (B,), catalogue JSON). A pure function of its arguments, the same
     here or on a Dask worker, and independent of every other value."""
@@ -176,37 +180,37 @@ def _value_fates(sys, arr, cfg, cell):
     return np.asarray(fate), runner.cat.to_json()
 
 
-def _seeded(sys, arr, cfg, cell, cat_json, seed_pts):
+def seeded_fates(sys, arr, cfg, cell, cat_json, seed_pts):
     """The second wave at one value: the catalogue of the first wave, and the attractors
     that seeds (points of the previous value's attractors) reach beyond it, on the same
     fate grid. Returns (the catalogue's items, the fate of each seed: its catalogue
     index, −1 diverged, −2 unresolved)."""
-    cat = _Catalogue.from_json(cat_json)
+    cat = Catalogue.from_json(cat_json)
     if not len(seed_pts):
         return cat.items, np.zeros(0, int)
-    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg, cat, capacity=len(arr))
+    runner = Runner(sys, box_grid(sys, cfg, cell, arr), cfg, cat, capacity=len(arr))
     seed_pts = np.asarray(seed_pts).reshape(len(seed_pts), -1)
     fates, _ = runner.run(seed_pts, quick=np.ones(len(seed_pts), bool))
     return runner.cat.items, np.asarray(fates, int)
 
 
 def _with_seeds(sys, arr, cfg, cell, cat_json, seed_pts):
-    """The catalogue's items of `_seeded` (the second wave), without the seeds' fates."""
-    return _seeded(sys, arr, cfg, cell, cat_json, seed_pts)[0]
+    """The catalogue's items of `seeded_fates` (the second wave), without the seeds' fates."""
+    return seeded_fates(sys, arr, cfg, cell, cat_json, seed_pts)[0]
 
 
 def _first_waves(client, systems, arr, cfg, cell):
-    """Yield (value index, `_value_fates`) in value order: computed here one after another,
+    """Yield (value index, `value_fates`) in value order: computed here one after another,
     or on the workers of a Dask ``client`` (all submitted at once, taken in order as they
     arrive; a worker that dies is replaced and its values rerun)."""
     if client is None:
         for i, sys in enumerate(systems):
-            yield i, _value_fates(sys, arr, cfg, cell)
+            yield i, value_fates(sys, arr, cfg, cell)
         return
     from .._core.distributed import as_completed_chunks
 
     done, nxt = {}, 0
-    for i, res in as_completed_chunks(client, _value_fates, [(s,) for s in systems],
+    for i, res in as_completed_chunks(client, value_fates, [(s,) for s in systems],
                                       (arr, cfg, cell), keys=list(range(len(systems)))):
         done[i] = res
         while nxt in done:
@@ -214,13 +218,16 @@ def _first_waves(client, systems, arr, cfg, cell):
             nxt += 1
 
 
+#: the runner's knobs `track_attractors` took as flat keywords before `gj.RunnerSettings`
+_LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_tol", "cell",
+           "chaos_steps", "lyapunov_meshes", "step_tol")
+
+
 def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: int = 4,
-                     match_distance: float = 0.3, section: str = "macro", start: int = 0,
-                     solver=None, amplitude_meshes: int = 64, batch: int | None = None,
-                     max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
-                     n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
-                     chaos_steps: int = 256, lyapunov_meshes: int = 512, rng_seed: int = 0,
-                     progress: bool = False, client=None, step_tol: float | None = 1e-9):
+                     match_distance: float = 0.3, section: str | None = None,
+                     max_meshes: int | None = None, settings: RunnerSettings | None = None,
+                     solver=None, amplitude_meshes: int = 64, rng_seed: int = 0,
+                     progress: bool = False, client=None, **legacy):
     """Find the attractors of ``system`` at every value of ``param`` and follow them across
     the values: births, deaths, coexistence and basin fractions.
 
@@ -241,12 +248,14 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
       two attractors at consecutive values for them to be the same attractor: the
       Hausdorff distance divided by max(1, the extent of the two sets) (state units, b for
       a gear model).
-    - the rest: as for `gj.basin_fractions` (the finding of attractors at one value), and
-      ``amplitude_meshes``: the window of the DTE amplitude of non-periodic attractors.
-    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
-      accuracy target of the automatic fixed step (chosen at the first and the last value,
-      the larger count serving all; see `gj.basins`; None: the adaptive solver). The
-      choice is in the attrs (``integrator``).
+    - ``section``, ``max_meshes`` and ``settings`` (a `gj.RunnerSettings`, the runner's
+      other knobs; flat keywords for them still work, with a DeprecationWarning): as for
+      `gj.basin_fractions` (the finding of attractors at one value); ``amplitude_meshes``:
+      the window of the DTE amplitude of non-periodic attractors.
+    - ``settings.step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``,
+      the accuracy target of the automatic fixed step (chosen at the first and the last
+      value, the larger count serving all; see `gj.basins`; None: the adaptive solver).
+      The choice is in the attrs (``integrator``).
     - ``client``: a ``dask.distributed.Client``: the first wave of every value runs on the
       cluster's workers (see below), with the same results as a local run.
 
@@ -266,11 +275,15 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     ``fate`` (global attractor, −1 diverged, −2 unresolved); per value
     ``diverged_fraction``/``unresolved_fraction``. attrs ``events``: a JSON list of births,
     deaths and label changes (type, attractor, param, the neighbouring value, labels; a
-    death by merger also ``merged_into``, the attractor it merged into).
+    death by merger also ``merged_into``, the attractor it merged into);
+    ``runner_settings`` (the `gj.RunnerSettings` it ran with, as JSON).
     Interrupting (Ctrl-C) returns the values finished so far with ``attrs["complete"] = 0``.
     """
     import xarray as xr
 
+    rs = settings_from(settings, legacy, "track_attractors", _LEGACY, section=section,
+                       max_meshes=max_meshes)
+    cell = rs.cell
     if not isinstance(param, str):
         raise ValueError(f"param must be a string naming a parameter, got {param!r}")
     vals = _values(values)
@@ -278,18 +291,17 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     models = [with_parameter(system, param, float(v)) for v in vals]
     solver = _common_solver(models, solver)
     sys0 = as_system(models[0], solver)
-    arr = _initial_states(sys0, ics, grid, rng_seed)
-    seeds = _check_tracking(seeds, match_distance, cell)
-    _check_section(sys0, section, "brute")
-    cfg = _settings(sys0, section, start, batch, len(arr) + 8 * seeds, max_meshes,
-                    discover_meshes, stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
+    arr = tracking_states(sys0, ics, grid, rng_seed)
+    seeds = check_tracking(seeds, match_distance, cell)
+    check_section(sys0, rs.section, "brute")
+    cfg = resolve_settings(rs, sys0, len(arr) + 8 * seeds)
     if client is not None:
         from .._core.distributed import check_client
 
         check_client(client)
     systems = [as_system(m, solver) for m in models]
-    systems, integrator = _fixed_step_of_values(systems, arr, step_tol)
-    track = _Tracker(vals, len(arr), seeds, match_distance, amplitude_meshes)
+    systems, integrator = fixed_step_of_values(systems, arr, rs.step_tol)
+    track = Tracker(vals, len(arr), seeds, match_distance, amplitude_meshes)
     bar = _Progress(len(vals), f"track {param}", progress)
     complete = True
     try:
@@ -297,7 +309,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
             # the second wave: seeds (classified after one window: they start on or near an
             # attractor) on the first wave's catalogue; the fixed states' fates stand
             pts, owners = track.seed_points()
-            items, landed = _seeded(systems[i], arr, cfg, cell, cat_json, pts)
+            items, landed = seeded_fates(systems[i], arr, cfg, cell, cat_json, pts)
             track.add(i, systems[i], cfg, items, fate, landed=(owners, landed))
             bar.step()
     except KeyboardInterrupt:
@@ -306,13 +318,15 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
                       "values", stacklevel=2)
         if not track.rows:
             raise
-    return _dataset(xr, system, param, vals[: len(track.rows)], arr, track.rows, track.events,
-                    track.next_gid, cfg,
-                    dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
-                         amplitude_meshes=int(amplitude_meshes)), complete, integrator)
+    ds = _dataset(xr, system, param, vals[: len(track.rows)], arr, track.rows, track.events,
+                  track.next_gid, cfg,
+                  dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
+                       amplitude_meshes=int(amplitude_meshes)), complete, integrator)
+    ds.attrs["runner_settings"] = rs.to_json()
+    return ds
 
 
-def _check_tracking(seeds, match_distance, cell):
+def check_tracking(seeds, match_distance, cell):
     """``seeds`` as an int, after checking it and the two distances."""
     seeds = int(seeds) if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) \
         else seeds
@@ -325,7 +339,7 @@ def _check_tracking(seeds, match_distance, cell):
     return seeds
 
 
-class _Tracker:
+class Tracker:
     """The attractors followed across the values: global identities (``gid``), the rows of
     each value finished so far, and the events (births, deaths, label changes)."""
 
@@ -359,7 +373,7 @@ class _Tracker:
         if not i:
             ids = {}
         elif landed is None:
-            ids = _match(self.prev, items, self.match_distance)
+            ids = match_attractors(self.prev, items, self.match_distance)
         else:
             ids, merged = _continue(self.prev, self.prev_fraction, items, *landed,
                                     self.match_distance)
@@ -445,12 +459,12 @@ def _dataset(xr, system, param, vals, arr, rows, events, n_att, cfg, extra, comp
     dims = (param, "attractor")
     data = {"present": (dims, present), "label": (dims, label.astype(str)),
             **{k: (dims, v) for k, v in f.items()}, **{k: (dims, v) for k, v in ints.items()},
-            **_point_vars(dims, pts_all),
+            **point_vars(dims, pts_all),
             "fate": ((param, "ic"), np.stack([r[1] for r in rows]).astype(np.int32)),
             "diverged_fraction": ((param,), np.array([r[2] for r in rows])),
             "unresolved_fraction": ((param,), np.array([r[3] for r in rows]))}
     ds = xr.Dataset(data, coords={param: vals, "attractor": np.arange(A), "point": np.arange(S),
-                                  "ic": np.arange(B), **_ic_coords(arr)})
+                                  "ic": np.arange(B), **ic_coords(arr)})
     ds.attrs.update(result_attrs(
         "tracking", system, complete=complete, param=param, events=json.dumps(events),
         **({"integrator": integrator} if integrator else {}),

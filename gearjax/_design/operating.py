@@ -28,14 +28,16 @@ import warnings
 
 import numpy as np
 
-from .._analyses.basins import _check_section, _ic_coords, _point_vars, _settings
+from .._analyses.basins import check_section, ic_coords, point_vars, resolve_settings
+from .._analyses.basins.settings import RunnerSettings, settings_from
 from .._analyses.common import (ChunkStore, Progress, check_values, common_solver, describe,
                                 result_attrs)
-from .._analyses.tracking import (_check_tracking, _fixed_step_of_values, _initial_states,
-                                  _match, _seeded, _Tracker, _value_fates)
+from .._analyses.tracking import (check_tracking, fixed_step_of_values, tracking_states,
+                                  match_attractors, seeded_fates, Tracker, value_fates)
 from .._core import validate as _validate
-from .._core.engine import _pow2ceil
+from .._core.engine import pow2ceil
 from .._systems.base import as_system, with_parameter
+from .._systems.capabilities import AbstractClearances, contact_points, step_extremes
 
 __all__ = ["operating_map", "assess_map"]
 
@@ -55,12 +57,12 @@ def _at(system, p1, v1, p2, v2):
     pair before it is made nondimensional, so that a field the scaling depends on (k0,
     m_eq) and one it scales (ω_m) combine correctly."""
     from .._core.gearpair import GearPair
-    from .._systems.gear import _PAIR_SCALARS
+    from .._systems.gear import PAIR_SCALARS
 
     if isinstance(system, GearPair):
-        if p1 in _PAIR_SCALARS:
+        if p1 in PAIR_SCALARS:
             return with_parameter(system.replace(**{p1: float(v1)}), p2, v2)
-        if p2 in _PAIR_SCALARS:
+        if p2 in PAIR_SCALARS:
             return with_parameter(system.replace(**{p2: float(v2)}), p1, v1)
     return with_parameter(with_parameter(system, p1, v1), p2, v2)
 
@@ -80,20 +82,20 @@ def _attractor_stats(sys, items, start, meshes, spm):
         groups.setdefault(p * -(-16 // p) if p else int(meshes), []).append(a)
     for W, idx in groups.items():
         y = np.stack([np.atleast_2d(np.asarray(items[a]["macro"]))[0] for a in idx])
-        pad = np.zeros((_pow2ceil(len(idx)), y.shape[1]))  # few shapes, little padding
+        pad = np.zeros((pow2ceil(len(idx)), y.shape[1]))  # few shapes, little padding
         pad[: len(idx)] = y
         # the states at every step of the window, then every step sampled at once
-        pts, _, c, imp = sys.section_points(pad, start, W, 1)
+        pts, _, c, imp = contact_points(sys, pad, start, W, 1)
         starts = np.asarray(pts)[: len(idx)].reshape(-1, y.shape[1])
         N = len(starts)
-        flat = np.zeros((_pow2ceil(N), y.shape[1]))
+        flat = np.zeros((pow2ceil(N), y.shape[1]))
         flat[:N] = np.where(np.isfinite(starts), starts, 0.0)
         ks = np.zeros(len(flat), np.int64)
         ks[:N] = np.tile(start + np.arange(W), len(idx))
-        hi, lo = (np.asarray(v)[:N].reshape(len(idx), W) for v in sys.step_extremes(flat, ks, spm))
+        hi, lo = (np.asarray(v)[:N].reshape(len(idx), W) for v in step_extremes(sys, flat, ks, spm))
         bad = ~np.all(np.isfinite(starts.reshape(len(idx), W, -1)), axis=(1, 2))
         amp[idx] = np.where(bad, np.nan, 0.5 * (hi.max(1) - lo.min(1)))
-        if sys.has_contact:
+        if isinstance(sys, AbstractClearances):
             contact[idx] = np.asarray(c)[: len(idx)]
             impacts[idx] = np.asarray(imp)[: len(idx)]
     return amp, contact, impacts
@@ -103,18 +105,18 @@ def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, spm, 
     """One row of the map: the systems of every p1 value at one p2 value, their attractors
     found from the states ``arr`` and tracked along p1. Returns (fates (P1, B) in row-local
     identities, diverged (P1,), unresolved (P1,), the attractors as JSON: per p1 value a
-    list of entries with their row-local ``gid``, by continuation: `_Tracker.add` with
+    list of entries with their row-local ``gid``, by continuation: `Tracker.add` with
     the seeds' fates). A pure function of its arguments: the same here or on a Dask
     worker, and independent of every other row."""
-    track = _Tracker(np.arange(len(systems), dtype=float), len(arr), seeds, match_distance,
+    track = Tracker(np.arange(len(systems), dtype=float), len(arr), seeds, match_distance,
                      amplitude_meshes)
     out = []
     for i, sys in enumerate(systems):
-        fate, cat_json = _value_fates(sys, arr, cfg, cell)
+        fate, cat_json = value_fates(sys, arr, cfg, cell)
         # the seeds of every attractor of the previous point, on the fixed states'
         # catalogue: where they land is the identity (as gj.track_attractors)
         pts, owners = track.seed_points()
-        items, landed = _seeded(sys, arr, cfg, cell, cat_json, pts)
+        items, landed = seeded_fates(sys, arr, cfg, cell, cat_json, pts)
         amp, contact, impacts = _attractor_stats(sys, items, cfg.start, amplitude_meshes, spm)
         track.swings = lambda *_, amp=amp: amp
         track.add(i, sys, cfg, items, fate, landed=(owners, landed))
@@ -179,7 +181,7 @@ def _join_rows(rows, P1, match_distance):
         for i in range(P1):
             prev = {(j - 1, e["gid"]): np.asarray(e["points"], float) for e in rows[j - 1][i]}
             items = [{"macro": e["points"]} for e in rows[j][i]]
-            for a, node in _match(prev, items, match_distance).items():
+            for a, node in match_attractors(prev, items, match_distance).items():
                 uf.join(node, (j, rows[j][i][a]["gid"]))
     gid = {}
     for j in sorted(rows):
@@ -190,14 +192,17 @@ def _join_rows(rows, P1, match_distance):
     return {n: gid[uf.root(n)] for n in uf.parent}
 
 
+#: the runner's knobs `operating_map` took as flat keywords before `gj.RunnerSettings`
+_LEGACY = ("start", "discover_meshes", "stop_after", "n_keep", "match_tol", "cell",
+           "chaos_steps", "lyapunov_meshes", "step_tol")
+
+
 def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth",
                   thresholds: dict | None = None, seeds: int = 4, match_distance: float = 0.3,
-                  section: str = "macro", start: int = 0, solver=None,
-                  amplitude_meshes: int = 64, amplitude_samples: int = 32, max_meshes: int = 3000, discover_meshes: int = 100,
-                  stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
-                  cell: float = 0.02, chaos_steps: int = 256, lyapunov_meshes: int = 512,
-                  rng_seed: int = 0, progress: bool = False, client=None, directory=None,
-                  step_tol: float | None = 1e-9):
+                  section: str | None = None, max_meshes: int | None = None,
+                  settings: RunnerSettings | None = None, solver=None,
+                  amplitude_meshes: int = 64, amplitude_samples: int = 32, rng_seed: int = 0,
+                  progress: bool = False, client=None, directory=None, **legacy):
     """The attractor map of ``system`` over two parameters: which motions exist where, how
     much of the state space each takes, the basin stability of the desired (smooth) motion
     and a safe mask.
@@ -215,7 +220,9 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
       (see `assess_map`, which applies them; they are not part of the stored run).
     - ``seeds``, ``match_distance``: as for `gj.track_attractors` (along a row, the seeds'
       fates carry the identities and the distance decides only where they do not; the
-      distance alone joins the rows); the rest as for `gj.basin_fractions`. The amplitude
+      distance alone joins the rows); ``section``, ``max_meshes`` and ``settings`` (a
+      `gj.RunnerSettings`; flat keywords for its other knobs still work, with a
+      DeprecationWarning) as for `gj.basin_fractions`. The amplitude
       and contact statistics of each attractor are taken over whole periods of a periodic
       attractor (at least 16 meshes) and over ``amplitude_meshes`` meshes of another, the
       amplitude from ``amplitude_samples`` samples per mesh (32: within 0.5 % of the peak
@@ -236,11 +243,15 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     (p1, p2) ``n_attractors``, ``chaos``, ``diverged_fraction``, ``unresolved_fraction``,
     ``computed`` (False for rows an interrupted run did not finish) and what `assess_map` adds
     (``desired``, ``basin_stability`` ± ``basin_stability_error``, ``worst``,
-    ``worst_amplitude``, ``worst_impacts``, ``safe``); per (p1, p2, ic) the ``fate``.
+    ``worst_amplitude``, ``worst_impacts``, ``safe``); per (p1, p2, ic) the ``fate``;
+    ``attrs["runner_settings"]``, the `gj.RunnerSettings` it ran with (JSON).
     Interrupting (Ctrl-C) returns the finished rows with ``attrs["complete"] = 0``.
     """
     import xarray as xr
 
+    rs = settings_from(settings, legacy, "operating_map", _LEGACY, section=section,
+                       max_meshes=max_meshes)
+    cell = rs.cell
     (p1, v1), (p2, v2) = _check_params(params)
     for name in (p1, p2):
         with_parameter(system, name, float((v1 if name == p1 else v2)[0]))  # checks the name
@@ -249,13 +260,12 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     solver = common_solver(flat, solver)
     systems = [as_system(m, solver) for m in flat]
     sys0 = systems[0]
-    arr = _initial_states(sys0, ics, grid, rng_seed)
-    seeds = _check_tracking(seeds, match_distance, cell)
-    _check_section(sys0, section, "brute")
-    _check_assess(sys0.has_contact, type(sys0).__name__, desired, thresholds)
-    cfg = _settings(sys0, section, start, None, len(arr) + 8 * seeds, max_meshes,
-                    discover_meshes, stop_after, n_keep, match_tol, chaos_steps, lyapunov_meshes)
-    systems, integrator = _fixed_step_of_values(systems, arr, step_tol)
+    arr = tracking_states(sys0, ics, grid, rng_seed)
+    seeds = check_tracking(seeds, match_distance, cell)
+    check_section(sys0, rs.section, "brute")
+    _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired, thresholds)
+    cfg = resolve_settings(rs, sys0, len(arr) + 8 * seeds)
+    systems, integrator = fixed_step_of_values(systems, arr, rs.step_tol)
     P1, P2 = len(v1), len(v2)
     rows_sys = [systems[j * P1:(j + 1) * P1] for j in range(P2)]
     amplitude_samples = _validate.count("amplitude_samples", amplitude_samples, 2)
@@ -313,6 +323,7 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
         bar.close()
     ds = _dataset(xr, system, sys0, p1, v1, p2, v2, arr, rows, float(match_distance), cfg,
                   extra, complete, integrator)
+    ds.attrs["runner_settings"] = rs.to_json()
     return assess_map(ds, desired=desired, thresholds=thresholds)
 
 
@@ -389,17 +400,17 @@ def _dataset(xr, system, sys0, p1, v1, p2, v2, arr, raw, match_distance, cfg, ex
     lab = label.astype(str)
     data = {"present": (dims, present), "label": (dims, lab),
             **{k: (dims, v) for k, v in f.items()}, **{k: (dims, v) for k, v in ints.items()},
-            **_point_vars(dims, pts_all),
+            **point_vars(dims, pts_all),
             "n_attractors": ((p1, p2), present.sum(-1).astype(np.int32)),
             "chaos": ((p1, p2), np.any(lab == "chaos", axis=-1)),
             "computed": ((p1, p2), computed),
             "diverged_fraction": ((p1, p2), dv), "unresolved_fraction": ((p1, p2), un),
             "fate": ((p1, p2, "ic"), fate)}
     ds = xr.Dataset(data, coords={p1: v1, p2: v2, "attractor": np.arange(A),
-                                  "point": np.arange(S), "ic": np.arange(B), **_ic_coords(arr)})
+                                  "point": np.arange(S), "ic": np.arange(B), **ic_coords(arr)})
     ds.attrs.update(result_attrs(
         "operating_map", system, prepared=sys0, complete=complete, p1=p1, p2=p2, n_ics=int(B),
-        has_contact=int(bool(sys0.has_contact)),
+        has_contact=int(isinstance(sys0, AbstractClearances)),
         settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
         **({"integrator": integrator} if integrator else {}),
         units="x, v and amplitude nondimensional (units of b) for a gear model"))

@@ -19,12 +19,14 @@ import warnings
 
 import numpy as np
 
-from .._analyses.basins import _Catalogue, _check_section, _settings
+from .._analyses.basins import Catalogue, check_section, resolve_settings
+from .._analyses.basins.settings import RunnerSettings, settings_from
 from .._analyses.common import ChunkStore, Progress, describe, initial_states, result_attrs
-from .._analyses.tracking import _value_fates
+from .._analyses.tracking import value_fates
 from .._core import validate as _validate
 from .._systems.base import as_system, with_parameter
 from .operating import _attractor_stats, _check_assess, is_smooth
+from .._systems.capabilities import AbstractClearances
 
 __all__ = ["tolerance_study"]
 
@@ -94,9 +96,9 @@ def _check_points(points):
 def _at_point(pair, point):
     """The nondimensional model of ``pair`` at an operating point: SI fields of the pair
     (omega_m, Fm [N], …) set on the pair, the other names (Omega, kappa1, …) on its model."""
-    from .._systems.gear import _PAIR_SCALARS
+    from .._systems.gear import PAIR_SCALARS
 
-    si = {k: float(v) for k, v in point.items() if k in _PAIR_SCALARS}
+    si = {k: float(v) for k, v in point.items() if k in PAIR_SCALARS}
     model = pair.replace(**si).nondim() if si else pair.nondim()
     for k, v in point.items():
         if k not in si:
@@ -123,9 +125,9 @@ def _one_set(pair, geometry, grade, j, seed, points, arr, cfg_kw, cell, meshes, 
     out = []
     for point in points:
         sys = as_system(_at_point(p, point))
-        cfg = _settings(sys, **cfg_kw)
-        fate, cat_json = _value_fates(sys, arr, cfg, cell)
-        items = _Catalogue.from_json(cat_json).items
+        cfg = resolve_settings(sys=sys, **cfg_kw)
+        fate, cat_json = value_fates(sys, arr, cfg, cell)
+        items = Catalogue.from_json(cat_json).items
         amp, contact, impacts = _attractor_stats(sys, items, cfg.start, meshes, spm)
         out.append({"attractors": [
             {"label": e["label"], "fraction": float(np.mean(fate == a)), "amplitude": float(amp[a]),
@@ -137,14 +139,30 @@ def _one_set(pair, geometry, grade, j, seed, points, arr, cfg_kw, cell, meshes, 
     return int(combination_period(dp, dg)), json.dumps(out)
 
 
+#: the runner's knobs `tolerance_study` took as flat keywords before `gj.RunnerSettings`
+_LEGACY = ("discover_meshes", "stop_after", "n_keep", "match_tol", "cell", "chaos_steps",
+           "lyapunov_meshes")
+
+
+def _key_settings(rs, n_states):
+    """The runner's settings in the resume key of a directory, as they were written before
+    `gj.RunnerSettings` (the same key for the same settings; fields added since only when
+    they are not their defaults)."""
+    key = dict(section=rs.section, start=rs.start, batch=rs.batch, N=n_states,
+               max_meshes=rs.max_meshes, discover_meshes=rs.discover_meshes,
+               stop_after=list(rs.stop_after), n_keep=rs.n_keep, match_tol=rs.match_tol,
+               chaos_steps=rs.chaos_steps, lyapunov_meshes=rs.lyapunov_meshes)
+    if rs.attractor_cell != RunnerSettings().attractor_cell:
+        key["attractor_cell"] = rs.attractor_cell
+    return key
+
+
 def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=None,
                     damping_ratio: float = 0.05, ics=None, desired="smooth",
-                    thresholds: dict | None = None, seed: int = 0, section: str = "macro",
-                    max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
-                    n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
-                    chaos_steps: int = 256, lyapunov_meshes: int = 512,
+                    thresholds: dict | None = None, seed: int = 0, section: str | None = None,
+                    max_meshes: int | None = None, settings: RunnerSettings | None = None,
                     amplitude_meshes: int = 64, amplitude_samples: int = 32, rng_seed: int = 0,
-                    progress: bool = False, client=None, directory=None):
+                    progress: bool = False, client=None, directory=None, **legacy):
     """How the accuracy grade moves the dynamics: over ``n_sets`` manufactured gear sets
     per class, at every operating point, the attractors and the basin stability of the
     smooth motion.
@@ -163,8 +181,11 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
       an array (B, 2), the same for every set and point; ``desired`` and ``thresholds``: as
       for `gj.assess_map` (the smooth motion by default; a set is *safe* at a point when
       the thresholds hold).
-    - the rest: as for `gj.basin_fractions`; ``client`` and ``directory`` as for
-      `gj.operating_map` (sets run on Dask workers; finished sets kept for a resume).
+    - ``section``, ``max_meshes`` and ``settings`` (a `gj.RunnerSettings`; flat keywords
+      for its other knobs still work, with a DeprecationWarning; its ``step_tol`` is not
+      used: a gear pair has its own engine): as for `gj.basin_fractions`; ``client`` and
+      ``directory`` as for `gj.operating_map` (sets run on Dask workers; finished sets kept
+      for a resume).
 
     **Returns** an ``xarray.Dataset`` with dims (grade, set, point): ``r`` (grade, set);
     ``n_attractors``, ``smooth_only`` (the desired attractor is the only one and has macro
@@ -173,12 +194,15 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
     point): ``p_smooth_only`` ± ``p_smooth_only_error`` (binomial), ``mean_basin_stability``
     ± ``mean_basin_stability_error`` (the standard error of the mean over sets),
     ``p_safe``, ``worst_set`` (the set of smallest basin stability) and
-    ``worst_basin_stability``; ``r_median`` (grade). attrs: the tolerances of each class.
+    ``worst_basin_stability``; ``r_median`` (grade). attrs: the tolerances of each class
+    and ``runner_settings`` (the `gj.RunnerSettings` it ran with, as JSON).
     """
     import xarray as xr
 
     from .._core.geometry import pitch_tolerances
 
+    rs = settings_from(settings, legacy, "tolerance_study", _LEGACY, section=section,
+                       max_meshes=max_meshes)
     grades = _check_grades(grades)
     n_sets = _validate.count("n_sets", n_sets, 1)
     pts = _check_points(points)
@@ -193,18 +217,19 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
     for p in pts[1:]:
         _at_point(pair, p)  # names checked before any work
     arr = initial_states(ics, sys0, default=256, rng_seed=rng_seed, finite=True)
-    _check_section(sys0, section, "brute")
-    th = _check_assess(sys0.has_contact, type(sys0).__name__, desired, thresholds)
-    cfg_kw = dict(section=section, start=0, batch=None, N=len(arr), max_meshes=max_meshes,
-                  discover_meshes=discover_meshes, stop_after=stop_after, n_keep=n_keep,
-                  match_tol=match_tol, chaos_steps=chaos_steps, lyapunov_meshes=lyapunov_meshes)
-    _settings(sys0, **cfg_kw)  # checks the settings once
+    check_section(sys0, rs.section, "brute")
+    th = _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired,
+                       thresholds)
+    cfg_kw = dict(settings=rs, n_states=len(arr))
+    resolve_settings(sys=sys0, **cfg_kw)  # checks the settings once
+    cell = rs.cell
     meshes = _validate.count("amplitude_meshes", amplitude_meshes, 1)
     spm = _validate.count("amplitude_samples", amplitude_samples, 2)
     jobs = [(gi, j) for gi, g in enumerate(grades) for j in range(1 if g == PERFECT else n_sets)]
     store = None
     if directory is not None:
-        key = {"grades": grades, "n_sets": n_sets, "points": pts, "seed": seed, "settings": cfg_kw,
+        key = {"grades": grades, "n_sets": n_sets, "points": pts, "seed": seed,
+               "settings": _key_settings(rs, len(arr)),
                "cell": float(cell), "meshes": meshes, "spm": spm,
                "ics": hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest(),
                "pair": hashlib.sha256(describe(pair).encode()).hexdigest()}
@@ -247,8 +272,10 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
             raise
     finally:
         bar.close()
-    return _dataset(xr, pair, sys0, grades, n_sets, pts, jobs, done, arr, desired, th, geometry,
-                    complete)
+    ds = _dataset(xr, pair, sys0, grades, n_sets, pts, jobs, done, arr, desired, th, geometry,
+                  complete)
+    ds.attrs["runner_settings"] = rs.to_json()
+    return ds
 
 
 def _desired(entries, desired, contact):
@@ -274,7 +301,7 @@ def _dataset(xr, pair, sys0, grades, n_sets, pts, jobs, done, arr, desired, th, 
     lab = np.full(shape, "", dtype=object)
     w_amp, w_imp = np.full(shape, np.nan), np.full(shape, np.nan)
     have = np.zeros((G, S), bool)
-    contact = bool(sys0.has_contact)
+    contact = isinstance(sys0, AbstractClearances)
     for c, (rr, js) in done.items():
         gi, j = jobs[c]
         have[gi, j] = True

@@ -18,8 +18,9 @@ import warnings
 
 import numpy as np
 
-from .._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _Runner
-from .._analyses.basins.runner import _Settings
+from .._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, Runner
+from .._analyses.basins.runner import ResolvedSettings, resolve_settings
+from .._analyses.basins.settings import RunnerSettings, settings_from
 from .._analyses.common import check_step_tol, describe, result_attrs
 from .._core import validate as _validate
 from .._systems.base import as_system
@@ -41,7 +42,7 @@ def _attractor(system, attractor, which, solver=None):
         raise ValueError("attractor: that result was computed for another system or other "
                          "parameter values than this one; compute it for this system "
                          "(gj.basin_fractions(system, ics))")
-    cat = _Catalogue.from_json(attrs["catalogue"])
+    cat = Catalogue.from_json(attrs["catalogue"])
     labels = [e["label"] for e in cat.items]
     if isinstance(which, str):
         hits = [a for a, lab in enumerate(labels) if lab == which]
@@ -57,10 +58,38 @@ def _attractor(system, attractor, which, solver=None):
     if not cat.items[a]["periodic"]:
         raise ValueError(f"attractor {a} ({labels[a]}) is not periodic: shocks are defined from "
                          "the points of a periodic orbit (MODEL.md §7)")
-    cfg = _Settings(**{k: (tuple(v) if isinstance(v, list) else v)
-                       for k, v in json.loads(attrs["settings"]).items()
-                       if k in {f.name for f in dataclasses.fields(_Settings)}})
+    cfg = ResolvedSettings(**{k: (tuple(v) if isinstance(v, list) else v)
+                              for k, v in json.loads(attrs["settings"]).items()
+                              if k in {f.name for f in dataclasses.fields(ResolvedSettings)}})
     return as_system(system, solver), cfg, cat, a
+
+
+def _with_settings(fn, sys, saved, settings, rs):
+    """The runner's settings of the shocks: those the attractor was found with (``saved``)
+    when ``settings`` is None, else ``settings`` resolved (on the attractor's section and
+    start, which its catalogue's points belong to; its batch where settings leave it
+    None)."""
+    if settings is None:
+        return saved
+    for k in ("section", "start"):
+        if getattr(rs, k) != getattr(saved, k):
+            raise ValueError(f"{fn}: settings.{k} = {getattr(rs, k)!r}, but the attractor was "
+                             f"found with {k} = {getattr(saved, k)!r} (its catalogue's points "
+                             f"belong to it); allowed: {k}={getattr(saved, k)!r}")
+    return resolve_settings(rs if rs.batch is not None else rs.replace(batch=saved.batch),
+                            sys, 0)
+
+
+def _public(sys, cfg, rs):
+    """The `gj.RunnerSettings` a shock study ran with: the runner's ``cfg`` (resolving it
+    again gives ``cfg``), with the ``cell`` and ``step_tol`` of ``rs``."""
+    step = sys.section_step(cfg.section)
+    return RunnerSettings(
+        section=cfg.section, start=cfg.start, batch=cfg.batch, max_meshes=cfg.max_steps * step,
+        discover_meshes=cfg.discover_steps * step, stop_after=tuple(cfg.stop_after),
+        n_keep=cfg.n_keep, match_tol=cfg.match_tol, chaos_steps=cfg.chaos_steps,
+        lyapunov_meshes=cfg.lyapunov_meshes, attractor_cell=cfg.attractor_cell, cell=rs.cell,
+        step_tol=rs.step_tol).to_json()
 
 
 def _orbit(sys, entry, start):
@@ -68,7 +97,7 @@ def _orbit(sys, entry, start):
     Σ_M point at mesh ``start``, and p."""
     p = int(entry["micro_period"])
     y0 = np.atleast_2d(np.asarray(entry["macro"], float))[:1]
-    pts, st, _, _ = sys.section_points(y0, start, p, 1)
+    pts, st = sys.section_points(y0, start, p, 1)
     return np.asarray(pts)[0], p
 
 
@@ -100,13 +129,13 @@ class _Fates:
     """Fates of shocked states (phase index, state) through one runner: its records sized
     for ``capacity`` states, so every call of at most that many runs the same compiled
     program. A state at mesh phase k is first carried (−k) mod r meshes, to the phase at
-    which the runner's trajectories enter, by that same program (`_Runner.map_states`); for
+    which the runner's trajectories enter, by that same program (`Runner.map_states`); for
     r = 1 nothing is carried."""
 
     def __init__(self, sys, cfg, cat, cell, box, capacity):
         self.start, self.capacity = cfg.start, int(capacity)
-        self.runner = _Runner(sys, _box_grid(sys, cfg, cell, box), cfg,
-                              _Catalogue.from_json(cat.to_json()), capacity=self.capacity)
+        self.runner = Runner(sys, box_grid(sys, cfg, cell, box), cfg,
+                              Catalogue.from_json(cat.to_json()), capacity=self.capacity)
         self.states = self.calls = 0  # shocked states run, runner batches
 
     def __call__(self, phase, y):
@@ -221,8 +250,8 @@ def _round_size(lines):
 
 def shock_robustness(system, attractor, which=0, *, directions="torque", n_directions: int = 64,
                      max_shock: float = 4.0, resolution: float | None = None, tol: float = 1e-4,
-                     phases=None, cell: float = 0.02, solver=None,
-                     step_tol: float | None = 1e-9, n_scan: int | None = None):
+                     phases=None, settings: RunnerSettings | None = None, solver=None,
+                     n_scan: int | None = None, **legacy):
     """The smallest shock that tips an attractor over, for every mesh phase of its orbit and
     every direction asked for.
 
@@ -243,8 +272,12 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
       each round). The step is absolute, so the answer does not change when max_shock grows.
     - ``n_scan``: deprecated (a DeprecationWarning): read as resolution = max_shock / n_scan.
     - ``phases``: the mesh phases of the orbit's period to shock (default: all of them).
-    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
+    - ``settings``: a `gj.RunnerSettings`: None (default) runs the shocks with the
+      runner's settings the attractor was found with, ``cell`` 0.02 and ``step_tol`` 1e-9;
+      given, its fields are used (its section and start must be the attractor's). Its
+      ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
       automatic fixed step chosen on the shocked states (as in `gj.basin_fractions`).
+      ``cell=`` and ``step_tol=`` as flat keywords still work, with a DeprecationWarning.
 
     The work: every line's scan points up to its first change, in runner batches of up to
     16384 states (65536 beyond 64 lines) (all lines together, one compiled program for the scan and every
@@ -265,7 +298,10 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
     import time
 
     t0 = time.perf_counter()
+    rs = settings_from(settings, legacy, "shock_robustness", ("cell", "step_tol"))
     sys, cfg, cat, a = _attractor(system, attractor, which, solver)
+    cfg = _with_settings("shock_robustness", sys, cfg, settings, rs)
+    cell, step_tol = rs.cell, rs.step_tol
     entry = cat.items[a]
     d = np.atleast_2d(np.asarray(entry["macro"], float)).shape[1]
     E, names = _directions(directions, d, _validate.count("n_directions", n_directions, 1))
@@ -278,7 +314,8 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
     R, W = _round_size(len(ph) * len(E))
     box = np.concatenate([orbit] + [np.asarray(e["reg_points"], float).reshape(-1, d)
                                     for e in cat.items])
-    fates = _Fates(sys, dataclasses.replace(cfg, batch=W), cat, float(cell), box, capacity=R)
+    cfg = dataclasses.replace(cfg, batch=W)
+    fates = _Fates(sys, cfg, cat, float(cell), box, capacity=R)
     J = int(math.ceil(max_shock / h * (1 - 1e-12)))
     first, dest, n_scan_rounds = _scan(fates, orbit, ph, E, a, h, J, R)
     found = first > 0
@@ -290,6 +327,7 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
                 shocked_states=int(fates.states), runner_batches=int(fates.calls),
                 scan_rounds=int(n_scan_rounds), refine_rounds=int(n_refine),
                 batch_states=int(R), working_set=int(W), integrator=integrator or "",
+                runner_settings=_public(sys, cfg, rs),
                 wall_time_s=time.perf_counter() - t0)
     return _shock_dataset(system, sys, entry, a, ph, E, names, orbit,
                           (np.where(live, hi, np.nan), np.where(live, lo, np.nan)), dest, live,
@@ -355,7 +393,7 @@ def _shock_dataset(system, sys, entry, a, ph, E, names, orbit, shock, dest, live
 
 def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
                   n_directions: int = 64, eps: float = 0.01, max_meshes: int = 2000,
-                  phases=None, cell: float = 0.02, solver=None):
+                  phases=None, settings: RunnerSettings | None = None, solver=None, **legacy):
     """How long the pair takes to come back to an attractor after a shock it survives.
 
     For every mesh phase of the attractor's orbit (``phases``, default all), every direction
@@ -363,7 +401,10 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     mesh by mesh: its recovery time is the first mesh after the shock at which its distance
     to the orbit's state of the same phase is below ``eps`` (state units), within
     ``max_meshes``. A state that does not come back gets the attractor it ends on instead
-    (from the runner, as in `shock_robustness`).
+    (from the runner, as in `shock_robustness`, with its ``settings``: a
+    `gj.RunnerSettings`, None for the attractor's; ``cell=`` as a flat keyword still works,
+    with a DeprecationWarning). ``max_meshes`` here is the recovery window, not the
+    runner's (``settings.max_meshes``).
 
     **Returns:** an ``xarray.Dataset`` over (shock, phase, direction): ``meshes`` (the
     recovery time in meshes, −1 if not within ``max_meshes``), ``time`` (in the system's
@@ -372,7 +413,10 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     (shock,) the median and largest recovery time over the phases and directions."""
     import xarray as xr
 
+    rs = settings_from(settings, legacy, "recovery_time", ("cell",))
     sys, cfg, cat, a = _attractor(system, attractor, which, solver)
+    cfg = _with_settings("recovery_time", sys, cfg, settings, rs)
+    cell = rs.cell
     entry = cat.items[a]
     orbit, p = _orbit(sys, entry, cfg.start)
     d = orbit.shape[1]
@@ -391,7 +435,7 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     meshes = np.full((S, P, M), -1, np.int64)
     for i, k in enumerate(ph):  # one phase at a time: the states share their start mesh
         y = Y[:, i].reshape(-1, d)
-        pts, st, _, _ = sys.section_points(y, cfg.start + int(k), max_meshes + 1, 1)
+        pts, st = sys.section_points(y, cfg.start + int(k), max_meshes + 1, 1)
         pts = np.asarray(pts)  # (B, max_meshes + 1, d): the state at the start of each mesh
         ref = orbit[(int(k) + np.arange(max_meshes + 1)) % p]
         dist = np.linalg.norm(pts - ref[None], axis=-1)
@@ -427,5 +471,6 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
         coords={"shock": sz, "phase": ph, "direction": names, "dim": list(sys.state_names)})
     ds.attrs.update(result_attrs("recovery_time", system, prepared=sys, attractor=a,
                                  label=entry["label"], eps=float(eps), max_meshes_tried=max_meshes,
+                                 runner_settings=_public(sys, cfg, rs),
                                  time_unit=sys.time_unit))
     return ds

@@ -36,8 +36,20 @@ from .grid import DIVERGED_FATE as DIVERGED_FATE
 from .grid import UNRESOLVED_FATE as UNRESOLVED_FATE
 from .metrics import basin_entropy as basin_entropy
 from .metrics import uncertainty_exponent as uncertainty_exponent
+from .settings import RunnerSettings as RunnerSettings
 
-# the internal names other analyses use (tracking), and tests that reach the runner
-from .api import _axis, _box_grid, _fates, _ic_coords, _point_vars  # noqa: E402,F401
-from .catalogue import _Catalogue, _hausdorff  # noqa: E402,F401
-from .runner import _check_choice, _check_section, _Runner, _settings  # noqa: E402,F401
+# the runner, its catalogue and helpers: the internal API of the basin tools, used by the
+# tracking and the design layer (re-exported by `gearjax.internal`)
+from .api import box_grid as box_grid
+from .api import ic_coords as ic_coords
+from .api import point_vars as point_vars
+from .catalogue import Catalogue as Catalogue
+from .runner import Runner as Runner
+from .runner import check_section as check_section
+
+# private names the tracking (of the same subpackage) uses
+from .api import _axis, _fates  # noqa: E402,F401
+from .catalogue import _hausdorff  # noqa: E402,F401
+from .runner import _check_choice  # noqa: E402,F401
+from .runner import ResolvedSettings, resolve_settings  # noqa: E402,F401
+from .settings import settings_from  # noqa: E402,F401

@@ -16,11 +16,12 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
-from ..common import ChunkStore, check_step_tol, initial_states, result_attrs
+from ..common import ChunkStore, initial_states, result_attrs
 from ..._systems.forced import auto_fixed_step
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
-from .catalogue import _Catalogue
-from .runner import _Runner, _check_choice, _check_section, _phases, _settings
+from .catalogue import Catalogue
+from .runner import Runner, _check_choice, check_section, _phases, resolve_settings
+from .settings import RunnerSettings, settings_from
 from .cellmap import _cell_map
 from .metrics import basin_entropy, uncertainty_exponent
 
@@ -52,14 +53,20 @@ def _state_names(sys, plane=(0, 1)):
     return (names[plane[0]], names[plane[1]]), (units[plane[0]], units[plane[1]])
 
 
+#: the runner's knobs `basins` took as flat keywords before `gj.RunnerSettings` (still
+#: read, with a DeprecationWarning)
+_BASINS_LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_tol",
+                  "chaos_steps", "lyapunov_meshes", "attractor_cell", "step_tol")
+_FRACTIONS_LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_tol",
+                     "cell", "chaos_steps", "lyapunov_meshes", "step_tol")
+
+
 def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "brute",
-           section: str = "macro", start: int = 0, solver: Solver | None = None,
-           batch: int | None = None, max_meshes: int = 3000, discover_meshes: int = 100,
-           stop_after=(2, 4), n_keep: int | None = None, match_tol: float = 0.05,
-           margin: float = 0.5, chaos_steps: int = 256, lyapunov_meshes: int = 512,
-           entropy_box: int = 5, cell_steps: int | None = None, attractor_cell: float = 0.01,
+           section: str | None = None, max_meshes: int | None = None,
+           settings: RunnerSettings | None = None, solver: Solver | None = None,
+           margin: float = 0.5, entropy_box: int = 5, cell_steps: int | None = None,
            directory=None, chunk: int | None = None, progress: bool = False, client=None,
-           plane=(0, 1), fixed=None, step_tol: float | None = 1e-9):
+           plane=(0, 1), fixed=None, **legacy):
     """Basins of attraction on a grid of initial states (x̄, x̄') at the start of mesh ``start``
     — or on a 2-d slice of a d-dimensional state space.
 
@@ -80,19 +87,17 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     - ``section``: ``"macro"`` (default; the map of r meshes, whose steady motions are
       fixed sets) or ``"micro"`` (one mesh per step; for r > 1 the fate grid holds one copy
       per mesh phase). Both are the same when r = 1.
-    - ``batch``: trajectories advanced together (default from the grid size, 256–4096).
     - ``max_meshes``: a trajectory with no verdict after this many meshes is labelled
-      unresolved (−2); ``discover_meshes``: meshes after which an unstopped trajectory
-      is classified as a candidate attractor (and again every as many meshes).
-    - ``stop_after``: (consecutive section steps in cells of one attractor, in basin cells
-      of one fate) before a trajectory stops.
-    - ``n_keep``: micro points classified per candidate (default max(64, 4 r), as
-      `gj.classify`); ``match_tol``: section point sets of periodic attractors closer than
-      this (Hausdorff, state units) are the same attractor.
+      unresolved (−2) (default 3000).
+    - ``settings``: a `gj.RunnerSettings`, the runner's other knobs (``start``, ``batch``,
+      ``discover_meshes``, ``stop_after``, ``n_keep``, ``match_tol``, ``chaos_steps``,
+      ``lyapunov_meshes``, ``attractor_cell``, ``step_tol``; its ``cell`` is not used
+      here: the fate grid is the basin grid's). ``section`` and ``max_meshes`` are
+      also keywords here (None: the settings' value); those other knobs given as flat
+      keywords still work, with a DeprecationWarning. Grid point (i, j) is the state at
+      the start of mesh ``settings.start``.
     - ``margin``: the fate grid extends the basin grid by this fraction of its size on
       every side (states outside it are never looked up, only integrated).
-    - ``attractor_cell``: the cell size (state units) of the grid that marks the points of
-      periodic attractors; a trajectory must come this close to stop on an attractor.
     - ``cell_steps``: section steps per cell-mapping step (default: at least 8 meshes), so
       that the map contracts more than a cell across a step.
     - ``directory``: write each chunk of ``chunk`` grid points there as it finishes and
@@ -101,8 +106,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     - ``client``: a ``dask.distributed.Client`` (brute force only): the chunks after the
       first run on the cluster's workers, with the same results as here (see
       docs/scaling.md).
-    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
-      accuracy target of the automatic fixed step: the smallest count of fixed Dopri8
+    - ``settings.step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``,
+      the accuracy target of the automatic fixed step: the smallest count of fixed Dopri8
       steps per period (8, 16, … 2048) whose period map agrees with twice as many steps to
       ``step_tol`` · max(1, |y|) on a sample of the grid states and their images, checked
       against the adaptive solver; where none does, or the field has switches, the
@@ -114,23 +119,25 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     attractor ``label`` (as `gj.classify` names it), ``fraction``, ``fraction_error``
     (binomial standard error over the grid points), ``micro_period``, ``macro_period``,
     ``n_clusters``, ``lyapunov``, ``contact_*``, ``impacts`` and the representative
-    section points ``points_x``, ``points_v`` on Σ_M (NaN-padded); attrs with the settings,
-    the system, the basin entropy, the uncertainty exponent, the shared cells and, for cell
-    mapping, the boundary and sink fractions.
+    section points ``points_x``, ``points_v`` on Σ_M (NaN-padded); attrs with the settings
+    (``runner_settings``: the `gj.RunnerSettings` it ran with, as JSON), the system, the
+    basin entropy, the uncertainty exponent, the shared cells and, for cell mapping, the
+    boundary and sink fractions.
     """
+    rs = settings_from(settings, legacy, "basins", _BASINS_LEGACY, section=section,
+                       max_meshes=max_meshes)
+    section = rs.section
     _check_choice("method", method, ("brute", "cell"))
     x = _axis("x", x)
     v = _axis("v", v)
     sys = as_system(system, solver)
     d = 2 if sys.dim is None else int(sys.dim)
     plane, base = _slice(sys, d, plane, fixed)
-    check_step_tol(step_tol)
     _check_basins(sys, d, method, section, margin, client)
     xs = np.linspace(*x)
     vs = np.linspace(*v)
     N = len(xs) * len(vs)
-    cfg = _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
-                    match_tol, chaos_steps, lyapunov_meshes, attractor_cell)
+    cfg = resolve_settings(rs, sys, N)
     grid = _fate_grid(sys, cfg, xs, vs, margin) if d == 2 else \
         _slice_fate_grid(sys, cfg, xs, vs, margin, plane, base)
     step = sys.section_step(section)
@@ -140,7 +147,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     X, V = np.meshgrid(xs, vs)
     ics = np.repeat(base[None], X.size, axis=0)
     ics[:, plane[0]], ics[:, plane[1]] = X.ravel(), V.ravel()
-    sys, integrator = auto_fixed_step(sys, ics, step_tol)
+    sys, integrator = auto_fixed_step(sys, ics, rs.step_tol)
     shape = (len(vs), len(xs))
     settings = {"method": method, "section": section, "x": list(x), "v": list(v),
                 **({"plane": list(plane), "fixed": base.tolist()} if d > 2 else {}),
@@ -166,6 +173,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
                   cat, settings, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
     ds.attrs.update(_device_attrs())
+    ds.attrs["runner_settings"] = rs.to_json()
     if integrator:
         ds.attrs["integrator"] = integrator
     ds.attrs["wall_time_s"] = wall
@@ -177,7 +185,7 @@ def _check_basins(sys, d, method, section, margin, client):
         raise ValueError(f"method='cell' maps the whole state space on the grid, which needs a "
                          f"2-d state; the system's state has {d} dimensions (allowed for a "
                          "slice: method='brute')")
-    _check_section(sys, section, method)
+    check_section(sys, section, method)
     if not (isinstance(margin, (int, float)) and 0 <= margin <= 4):
         raise ValueError(f"margin must be a number in [0, 4], got {margin!r}")
     if client is not None:
@@ -194,7 +202,7 @@ def _by_cell_mapping(sys, grid, cfg, ics, xs, vs, shape, cell_steps):
     catalogue, shared cells, the attrs of the method)."""
     N = len(ics)
     gfate = np.full(N, UNRESOLVED_FATE)
-    runner = _Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
+    runner = Runner(sys, grid, cfg, topo=(shape, gfate, grid.index(ics)))
     cgrid_fate, boundary, sink, n_groups = _cell_map(runner, xs, vs, cell_steps)
     fate = cgrid_fate.ravel().copy()
     used = np.full(N, cell_steps)
@@ -320,7 +328,7 @@ def _run_chunks(sys, grid, cfg, ics, shape, pieces, store, bar, client):
     try:
         res0 = saved(0)
         if res0 is None:
-            res0 = _basin_chunk(sys, grid, cfg, _Catalogue().to_json(), fate, ics, shape, pieces[0], bar)
+            res0 = _basin_chunk(sys, grid, cfg, Catalogue().to_json(), fate, ics, shape, pieces[0], bar)
             write(0, res0)
         else:
             bar.step(len(pieces[0]))
@@ -360,13 +368,13 @@ def _merge_chunks(sys, grid, cfg, ics, shape, pieces, results, complete):
     fate = np.full(len(ics), UNRESOLVED_FATE)
     used = np.zeros(len(ics), int)
     # merge in chunk order: the first chunk's catalogue, then each chunk's new attractors
-    cat = _Catalogue.from_json(results[0][2]) if 0 in results else _Catalogue()
+    cat = Catalogue.from_json(results[0][2]) if 0 in results else Catalogue()
     n0 = len(cat)
     for c in sorted(results):
         f, u, cj = results[c]
         mapping = np.arange(max(n0, 1))
         if c:
-            items_c = _Catalogue.from_json(cj).items
+            items_c = Catalogue.from_json(cj).items
             mapping = np.zeros(len(items_c), int)
             for a, e in enumerate(items_c):
                 if a < n0:
@@ -389,7 +397,7 @@ def _basin_chunk(sys, grid, cfg, cat_json, fate, ics, shape, idx, bar=None):
     """One chunk of the brute force: the runner restored from (catalogue, finished fates),
     run on the grid points ``idx``. Returns (fates, meshes used, catalogue JSON). A pure
     function of its arguments: the same here or on a Dask worker."""
-    runner = _restored(sys, grid, cfg, _Catalogue.from_json(cat_json), fate, ics, shape)
+    runner = _restored(sys, grid, cfg, Catalogue.from_json(cat_json), fate, ics, shape)
     f, u = runner.run(ics[idx], progress=bar, gidx=idx)
     return np.asarray(f), np.asarray(u), runner.cat.to_json()
 
@@ -397,7 +405,7 @@ def _basin_chunk(sys, grid, cfg, cat_json, fate, ics, shape, idx, bar=None):
 def _restored(sys, grid, cfg, cat, fate, ics, shape):
     """A runner in the state rebuilt from saved data alone: the catalogue's cells and the
     interior grid points among the finished ones."""
-    runner = _Runner(sys, grid, cfg, _Catalogue.from_json(cat.to_json()),
+    runner = Runner(sys, grid, cfg, Catalogue.from_json(cat.to_json()),
                      topo=(shape, fate.copy(), grid.index(ics)))
     runner.claim_interior(np.nonzero(fate >= 0)[0])
     return runner
@@ -479,7 +487,7 @@ def _device_attrs(runner=None):
                           "queue is split; the working set carries over)"}
 
 
-def _point_vars(dims, pts):
+def point_vars(dims, pts):
     """Attractor points (…, point, d) as dataset variables: ``points_x``/``points_v`` for a
     2-d state (the plane of the gear model), ``points`` (…, point, state) otherwise."""
     if pts.shape[-1] == 2:
@@ -488,7 +496,9 @@ def _point_vars(dims, pts):
     return {"points": (dims + ("point", "state"), pts)}
 
 
-def _ic_coords(arr):
+def ic_coords(arr):
+    """Initial states (B, d) as dataset coordinates over ``ic``: ``x0``/``v0`` for a 2-d
+    state, ``y0`` (ic, state) otherwise."""
     if arr.shape[1] == 2:
         return {"x0": ("ic", arr[:, 0]), "v0": ("ic", arr[:, 1])}
     return {"y0": (("ic", "state"), arr)}
@@ -496,16 +506,16 @@ def _ic_coords(arr):
 
 def _fates(sys, arr, cfg, cell):
     """The early-stopping brute force on states ``arr`` (B, d) with a fate grid of
-    ``cell``-sized cells over their bounding box, doubled (`_box_grid`): (runner, fates,
+    ``cell``-sized cells over their bounding box, doubled (`box_grid`): (runner, fates,
     steps used)."""
-    runner = _Runner(sys, _box_grid(sys, cfg, cell, arr), cfg)
+    runner = Runner(sys, box_grid(sys, cfg, cell, arr), cfg)
     fate, used = runner.run(arr)
     return runner, fate, used
 
 
-def _box_grid(sys, cfg, cell, box):
-    """The fate grid of `_fates`: ``cell``-sized cells over the bounding box of the states
-    ``box``, doubled."""
+def box_grid(sys, cfg, cell, box):
+    """The fate grid of a run of `Runner` from the states ``box`` (B, d): ``cell``-sized
+    cells over their bounding box, doubled."""
     lo, hi = box.min(0), box.max(0)
     span = np.maximum(hi - lo, 10 * cell)
     lo, hi = lo - span / 2, hi + span / 2
@@ -514,32 +524,32 @@ def _box_grid(sys, cfg, cell, box):
                  _phases(sys, cfg.section))
 
 
-def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
-                    solver: Solver | None = None, batch: int | None = None,
-                    max_meshes: int = 3000, discover_meshes: int = 100, stop_after=(2, 4),
-                    n_keep: int | None = None, match_tol: float = 0.05, cell: float = 0.02,
-                    chaos_steps: int = 256, lyapunov_meshes: int = 512,
-                    step_tol: float | None = 1e-9):
-    """Monte Carlo basin fractions from arbitrary initial states ``ics`` (B, 2) at the start
-    of mesh ``start``, by the same early-stopping brute force as `basins` (fate grid of
-    ``cell``-sized cells over the states' bounding box, doubled). ``step_tol``: the
-    automatic fixed step of a smooth `gj.ForcedSystem`, as in `basins`.
+def basin_fractions(system, ics, *, section: str | None = None, max_meshes: int | None = None,
+                    settings: RunnerSettings | None = None, solver: Solver | None = None,
+                    **legacy):
+    """Monte Carlo basin fractions from arbitrary initial states ``ics`` (B, d) at the start
+    of mesh ``settings.start``, by the same early-stopping brute force as `basins` (fate
+    grid of ``settings.cell``-sized cells over the states' bounding box, doubled).
+    ``settings``: a `gj.RunnerSettings` (``section`` and ``max_meshes`` also keywords
+    here, None: the settings' value; the other knobs as flat keywords still work, with a
+    DeprecationWarning); ``settings.step_tol``: the automatic fixed step of a smooth
+    `gj.ForcedSystem`, as in `basins`.
 
     **Returns:** an ``xarray.Dataset``: ``fate`` (ic) (attractor index, −1 diverged, −2
     unresolved), per attractor ``label``, ``fraction`` and ``fraction_error`` (the
     binomial standard error sqrt(f (1 − f) / B)), periods, λ_max and section points; attrs
-    ``diverged_fraction`` and ``unresolved_fraction`` with their errors.
+    ``diverged_fraction`` and ``unresolved_fraction`` with their errors, and
+    ``runner_settings`` (the `gj.RunnerSettings` it ran with, as JSON).
     """
+    rs = settings_from(settings, legacy, "basin_fractions", _FRACTIONS_LEGACY,
+                       section=section, max_meshes=max_meshes)
     sys = as_system(system, solver)
     arr = initial_states(ics, sys, finite=True)
     d = arr.shape[1]
-    sys, integrator = auto_fixed_step(sys, arr, check_step_tol(step_tol))
-    if not (isinstance(cell, (int, float)) and math.isfinite(cell) and cell > 0):
-        raise ValueError(f"cell must be a positive number (state units), got {cell!r}")
-    _check_section(sys, section, "brute")
-    cfg = _settings(sys, section, start, batch, len(arr), max_meshes, discover_meshes, stop_after,
-                    n_keep, match_tol, chaos_steps, lyapunov_meshes)
-    runner, fate, used = _fates(sys, arr, cfg, cell)
+    sys, integrator = auto_fixed_step(sys, arr, rs.step_tol)
+    check_section(sys, rs.section, "brute")
+    cfg = resolve_settings(rs, sys, len(arr))
+    runner, fate, used = _fates(sys, arr, cfg, rs.cell)
     cat = runner.cat
     A, B = len(cat), len(arr)
     frac = np.array([np.mean(fate == a) for a in range(A)])
@@ -557,10 +567,11 @@ def basin_fractions(system, ics, *, section: str = "macro", start: int = 0,
          "micro_period": (("attractor",), np.array([e["micro_period"] for e in cat.items], int)),
          "macro_period": (("attractor",), np.array([e["macro_period"] for e in cat.items], int)),
          "lyapunov": (("attractor",), np.array([e["lyapunov"] for e in cat.items], float)),
-         **_point_vars(("attractor",), pts)},
-        coords={**_ic_coords(arr), "attractor": np.arange(A), "point": np.arange(npts)},
+         **point_vars(("attractor",), pts)},
+        coords={**ic_coords(arr), "attractor": np.arange(A), "point": np.arange(npts)},
         attrs={**result_attrs("basin_fractions", system, prepared=sys),
-               "section": section, "start": int(start), "r": int(sys.r),
+               "section": rs.section, "start": int(rs.start), "r": int(sys.r),
+               "runner_settings": rs.to_json(),
                "diverged_fraction": fd, "diverged_fraction_error": math.sqrt(fd * (1 - fd) / B),
                "unresolved_fraction": fu, "shared_cells": int(runner.shared),
                "settings": json.dumps(dataclasses.asdict(cfg)), "catalogue": cat.to_json(),

@@ -1,5 +1,5 @@
 """The early-stopping brute force, host side: settings, the catalogue's verdicts on
-candidates (`_Runner.confirm`), and the loop of device calls (`_DeviceRun`) around the
+candidates (`Runner.confirm`), and the loop of device calls (`_DeviceRun`) around the
 device-resident program of `device.py`, which steps the working set, looks it up in the fate
 grid and stops and refills it; the host sees the batch only at candidate steps.
 """
@@ -19,7 +19,8 @@ from ..._core.engine import DIVERGED, OK
 from ..sections import Section, classify_section
 from ..._systems.base import AbstractSystem
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid, _claim
-from .catalogue import _Catalogue, _merge, _settled
+from .catalogue import Catalogue, _merge, _settled
+from .settings import RunnerSettings
 from . import device
 
 
@@ -31,12 +32,16 @@ def _check_choice(name, value, allowed):
 
 @eqx.filter_jit
 def _points(sys, y, k0, n, step):
-    pts, st, _, _ = sys.section_points(y, k0, n, step)
+    pts, st = sys.section_points(y, k0, n, step)
     return pts, st
 
 
 @dataclasses.dataclass
-class _Settings:
+class ResolvedSettings:
+    """A `RunnerSettings` resolved for one system and number of states
+    (`resolve_settings`): meshes in section steps, ``batch`` and ``n_keep`` given. Its
+    fields are the ``attrs["settings"]`` of the results (the shocks read them back)."""
+
     section: str
     start: int
     batch: int
@@ -50,12 +55,12 @@ class _Settings:
     attractor_cell: float
 
 
-class _Runner:
+class Runner:
     """Runs batches of initial conditions through the early-stopping brute force, sharing
     one fate grid and one catalogue."""
 
-    def __init__(self, sys: AbstractSystem, grid: _Grid, cfg: _Settings, catalogue=None, topo=None,
-                 capacity=None):
+    def __init__(self, sys: AbstractSystem, grid: _Grid, cfg: ResolvedSettings, catalogue=None,
+                 topo=None, capacity=None):
         self.sys, self.grid, self.cfg = sys, grid, cfg
         # the states one run holds at most, for the device's record shapes (one compiled
         # program for every run of this runner: a basin grid's chunks, redo, cell map)
@@ -77,7 +82,7 @@ class _Runner:
         # every basin-grid point has a basin cell of its own (the device's claims need it)
         self.own_cells = topo is not None and _injective(topo[2])
         self._mapper = None  # the device run of map_states
-        self.cat = catalogue if catalogue is not None else _Catalogue()
+        self.cat = catalogue if catalogue is not None else Catalogue()
         self.shared = 0
         self.calls = self.steps = 0  # device calls and steps of the working set, all runs
         for a, e in enumerate(self.cat.items):
@@ -273,38 +278,29 @@ class _Runner:
         return _DeviceRun(self, np.asarray(ics, float), progress, gidx, quick).run()
 
 
-def _settings(sys, section, start, batch, N, max_meshes, discover_meshes, stop_after, n_keep,
-              match_tol, chaos_steps, lyapunov_meshes, attractor_cell=0.01):
-    step = sys.section_step(section)
+def resolve_settings(settings: RunnerSettings, sys: AbstractSystem, n_states: int
+                     ) -> ResolvedSettings:
+    """The runner's settings for ``sys`` and ``n_states`` initial states from the public
+    `RunnerSettings` (checked there): the defaults that depend on them (``batch``,
+    ``n_keep``), the system's checks (``n_keep`` >= 2 r) and the meshes in section steps."""
+    s = settings
+    step = sys.section_step(s.section)
+    batch = s.batch
     if batch is None:
-        batch = 1 << max(8, min(12, int(math.floor(math.log2(max(N // 16, 1))))))
-    batch = _validate.count("batch", batch, 1)
-    max_meshes = _validate.count("max_meshes", max_meshes, 1)
-    discover_meshes = _validate.count("discover_meshes", discover_meshes, 1)
-    try:
-        sa = tuple(int(s) for s in stop_after)
-        assert len(sa) == 2 and min(sa) >= 1
-    except (TypeError, ValueError, AssertionError):
-        raise ValueError(f"stop_after must be two integers >= 1 (attractor hits, basin hits), "
-                         f"got {stop_after!r}") from None
-    if n_keep is None:
-        n_keep = max(64, 4 * sys.r)
+        batch = 1 << max(8, min(12, int(math.floor(math.log2(max(n_states // 16, 1))))))
+    n_keep = max(64, 4 * sys.r) if s.n_keep is None else s.n_keep
     n_keep = _validate.count("n_keep", n_keep, 2 * sys.r)
-    if not (isinstance(match_tol, (int, float)) and math.isfinite(match_tol) and match_tol > 0):
-        raise ValueError(f"match_tol must be a positive number (state units), got {match_tol!r}")
-    start = _validate.count("start", start, 0)
-    if not (isinstance(attractor_cell, (int, float)) and math.isfinite(attractor_cell)
-            and attractor_cell > 0):
-        raise ValueError(f"attractor_cell must be a positive number (state units), got {attractor_cell!r}")
-    return _Settings(attractor_cell=float(attractor_cell), section=section, start=start, batch=batch,
-                     max_steps=max(1, -(-max_meshes // step)),
-                     discover_steps=max(2, -(-discover_meshes // step)), stop_after=sa,
-                     n_keep=n_keep, match_tol=float(match_tol),
-                     chaos_steps=_validate.count("chaos_steps", chaos_steps, 16),
-                     lyapunov_meshes=_validate.count("lyapunov_meshes", lyapunov_meshes, 20))
+    return ResolvedSettings(
+        attractor_cell=s.attractor_cell, section=s.section, start=s.start, batch=batch,
+        max_steps=max(1, -(-s.max_meshes // step)),
+        discover_steps=max(2, -(-s.discover_meshes // step)), stop_after=s.stop_after,
+        n_keep=n_keep, match_tol=s.match_tol, chaos_steps=s.chaos_steps,
+        lyapunov_meshes=s.lyapunov_meshes)
 
 
-def _check_section(sys, section, method):
+def check_section(sys, section, method):
+    """Check ``section`` ('macro' or 'micro') for ``method`` ('brute' or 'cell'): a
+    ValueError naming the value and what is allowed."""
     _check_choice("section", section, ("macro", "micro"))
     if section == "micro" and sys.r > 1 and method == "cell" and sys.r > 64:
         raise ValueError(f"section='micro' cell mapping holds r = {sys.r} copies of the grid (one "
@@ -358,8 +354,8 @@ def _store(codes):
 
 
 class _DeviceRun:
-    """One `_Runner.run`: the device program called until every state has a fate; between
-    calls the host classifies the candidates (`_Runner.confirm`) and extends the
+    """One `Runner.run`: the device program called until every state has a fate; between
+    calls the host classifies the candidates (`Runner.confirm`) and extends the
     catalogue and the fate grid."""
 
     def __init__(self, runner, ics, progress, gidx, quick):
@@ -450,7 +446,7 @@ class _DeviceRun:
         return (np.asarray(w.fate)[:N].astype(int), np.asarray(w.used)[:N].astype(int))
 
     def map(self, states, k0, n):
-        """`_Runner.map_states` in slices of the working shape."""
+        """`Runner.map_states` in slices of the working shape."""
         rn, plan = self.rn, self.plan
         W = rn.cfg.batch
         q = self.q._replace(mode=self._shared(np.asarray(np.int64(1))))
