@@ -36,6 +36,7 @@ nav:
       - Identification: api/identification.md
       - Figures (gj.plot): api/plot.md
       - Command line: api/cli.md
+      - Internal API (gearjax.internal): api/internal.md
   - Performance: performance.md
   - Seed reproduction: report_seed.md
 exclude_docs: |

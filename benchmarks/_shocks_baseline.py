@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from gearjax._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, _box_grid, _Catalogue, _Runner
+from gearjax._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, Runner
 from gearjax._analyses.common import result_attrs
 from gearjax._core import validate as _validate
 
@@ -41,8 +41,8 @@ class _Fates:
 
     def __init__(self, sys, cfg, cat, cell, box, capacity, start, p):
         self.sys, self.start, self.p = sys, start, p
-        self.runner = _Runner(sys, _box_grid(sys, cfg, cell, box), cfg,
-                              _Catalogue.from_json(cat.to_json()), capacity=capacity)
+        self.runner = Runner(sys, box_grid(sys, cfg, cell, box), cfg,
+                              Catalogue.from_json(cat.to_json()), capacity=capacity)
 
     def __call__(self, phase, y):
         y = np.asarray(y, float)

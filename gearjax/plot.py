@@ -125,9 +125,9 @@ def spectrum(spec, *, ax=None, max_order: float = 3.0, shaft_marks: bool = True,
                                    (spec.Zg, "tab:green", "gear", ymin * 1.3)):
             k = np.arange(1, 4) / Z
             cs = np.arange(0, int(max_order) + 1) if centres is None else np.asarray(centres, float)
-            q = np.concatenate([qq + np.concatenate([-k, k]) for qq in cs])
-            q = q[(q > 0) & (q <= max_order)]
-            ax.plot(q, np.full_like(q, y), "|", color=colour, ms=7,
+            qs = np.concatenate([qq + np.concatenate([-k, k]) for qq in cs])
+            qs = qs[(qs > 0) & (qs <= max_order)]
+            ax.plot(qs, np.full_like(qs, y), "|", color=colour, ms=7,
                     label=f"centre ± k/{Z} ({name} shaft orders, k ≤ 3)")
         ax.set_ylim(ymin, ymax)
         ax.legend(loc="upper right", fontsize=7, frameon=False)
@@ -456,7 +456,7 @@ def dendrogram(track, *, branches=(), sweep=None, ax=None, variable: str = "ampl
     F = np.asarray(track["fraction"].values, float)
     L = np.asarray(track["label"].values).astype(str)
     pres = np.asarray(track["present"].values, bool)
-    seen = {}
+    seen: dict[str, str] = {}
     for g in range(pres.shape[1]):
         segs, cols, widths = [], [], []
         for i in range(len(P) - 1):
@@ -468,7 +468,7 @@ def dendrogram(track, *, branches=(), sweep=None, ax=None, variable: str = "ampl
         if segs:
             ax.add_collection(LineCollection(segs, colors=cols, linewidths=widths,
                                              capstyle="round"))
-        alone = [i for i in np.nonzero(pres[:, g])[0]
+        alone = [i for i in np.nonzero(pres[:, g])[0].tolist()
                  if not (i > 0 and pres[i - 1, g]) and not (i + 1 < len(P) and pres[i + 1, g])]
         for i in alone:
             c = _LABEL_COLOURS.get(L[i, g], "tab:brown")

@@ -104,7 +104,7 @@ def test_resume_equals_uninterrupted(tmp_path, monkeypatch, toy_brute):
     assert np.array_equal(full["label"].values[full["basin"].values],
                           toy_brute["label"].values[toy_brute["basin"].values])
     calls = {"n": 0}
-    orig = _basins._Runner.run
+    orig = _basins.Runner.run
 
     def dies(self, ics, progress=None, gidx=None):
         calls["n"] += 1
@@ -112,11 +112,11 @@ def test_resume_equals_uninterrupted(tmp_path, monkeypatch, toy_brute):
             raise KeyboardInterrupt
         return orig(self, ics, progress, gidx)
 
-    monkeypatch.setattr(_basins._Runner, "run", dies)
+    monkeypatch.setattr(_basins.Runner, "run", dies)
     with pytest.warns(UserWarning, match="interrupted"):
         part = _basins.basins(fs, **GRID, **KW, directory=tmp_path / "b", chunk=150)
     assert part.attrs["complete"] == 0 and np.sum(part["basin"].values == -2) > 0
-    monkeypatch.setattr(_basins._Runner, "run", orig)
+    monkeypatch.setattr(_basins.Runner, "run", orig)
     again = _basins.basins(fs, **GRID, **KW, directory=tmp_path / "b", chunk=150)
     assert again.attrs["complete"] == 1
     for name in ("basin", "steps", "points_x", "points_v", "fraction"):

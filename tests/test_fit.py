@@ -168,8 +168,8 @@ def test_forward_mode_derivatives_through_kinks_match_finite_differences():
     def out(p):
         mm = gj.Model(ZP, ZG, Omega=m.Omega, zeta=m.zeta, Fm=m.Fm, kappa=p[:2], phi=m.phi, e=m.e,
                       psi=m.psi, delta_p=m.delta_p.at[0].set(p[2]), delta_g=m.delta_g, r=0)
-        tab = _engine._tables(mm, 16)
-        ys, R, status, _ = _engine._dense(tab, mm, y0 + p[3] * jnp.array([1.0, 0.0]), 0, 6, 8,
+        tab = _engine.tables(mm, 16)
+        ys, R, status, _ = _engine.dense(tab, mm, y0 + p[3] * jnp.array([1.0, 0.0]), 0, 6, 8,
                                           solver)
         return ys[..., 0].reshape(-1), R.reshape(-1)
 

@@ -179,3 +179,131 @@ def test_status_names_are_the_engines_codes():
     for bad in (4, [0, -1], "ok", 0.5):
         with pytest.raises(ValueError, match=r"codes must be status codes \(0 OK, 1 DIVERGED"):
             gj.status_names(bad)
+
+
+def _unit(parts):
+    """The house unit of a module of the package, given its dotted parts below ``gearjax``:
+    the subpackage (``_core``, ``_systems``, ...) or the top-level module itself (``plot``,
+    ``presets``, ...; ``""`` is the front door)."""
+    return parts[0] if parts else ""
+
+
+def _private(name):
+    return name.startswith("_") and not name.endswith("__")
+
+
+def _private_crossings(root):
+    """[(file, line, name)]: the underscore names of one unit of the package that another
+    unit reaches, read from the package's code at any depth: (1) ``from <other unit> import
+    _x`` (relative or absolute, or a private module on the way); (2) ``alias._x`` (or
+    ``alias.y._x``) where alias is a module or object imported from another unit; (3)
+    ``gj._x`` chains through the front door (``import gearjax as gj``). Dunder names
+    (``__version__``) are public."""
+    modules = set()
+    for dirpath, _, names in os.walk(root):
+        for f in names:
+            if f.endswith(".py"):
+                rel = os.path.relpath(os.path.join(dirpath, f), root)[:-3].split(os.sep)
+                modules.add(tuple(rel[:-1] if rel[-1] == "__init__" else rel))
+    found = []
+    for mod in sorted(modules, key=".".join):
+        is_pkg = os.path.isfile(os.path.join(root, *mod, "__init__.py"))
+        path = os.path.join(root, *mod, "__init__.py") if is_pkg else \
+            os.path.join(root, *mod[:-1], mod[-1] + ".py")
+        rel = os.path.relpath(path, root).replace(os.sep, "/")
+        own, pkg = _unit(mod), list(mod if is_pkg else mod[:-1])
+        tree = ast.parse(open(path, encoding="utf-8").read())
+        bound = {}  # name -> True where it is bound to something of another unit
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = pkg[: len(pkg) - (node.level - 1)] + (node.module or "").split(".")
+                elif node.module.split(".")[0] == "gearjax":
+                    base = node.module.split(".")[1:]
+                else:
+                    continue
+                base = [p for p in base if p]
+                for a in node.names:
+                    target = base + [a.name] if tuple(base + [a.name]) in modules else base
+                    if _unit(target) == own:
+                        continue
+                    bound[a.asname or a.name] = True
+                    names = target[1:] + ([] if target != base else [a.name])
+                    found += [(rel, node.lineno, n) for n in names if _private(n)][:1]
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    parts = a.name.split(".")
+                    if parts[0] == "gearjax":
+                        target = parts[1:] if a.asname else []
+                        if _unit(target) != own or not target:
+                            bound[a.asname or "gearjax"] = True
+                        found += [(rel, node.lineno, n) for n in parts[2:] if _private(n)][:1]
+        inner = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and id(node) not in inner:
+                chain, line = [], node.lineno
+                while isinstance(node, ast.Attribute):
+                    chain.insert(0, node.attr)
+                    node = node.value
+                if isinstance(node, ast.Name) and bound.get(node.id):
+                    bad = [c for c in chain if _private(c)]
+                    if bad:
+                        found.append((rel, line, f"{node.id}." + ".".join(chain)))
+    return found
+
+
+def test_the_crossing_check_sees_every_kind(tmp_path):
+    pkg = tmp_path / "gearjax"
+    for d in ("_core", "_design", "_analyses/basins"):
+        (pkg / d).mkdir(parents=True)
+    for f in ("__init__.py", "_core/__init__.py", "_core/engine.py", "_analyses/__init__.py",
+              "_analyses/basins/__init__.py", "_design/__init__.py", "_version.py"):
+        (pkg / f).write_text("")
+    (pkg / "_core" / "own.py").write_text(
+        "from . import engine\nfrom .engine import _inner\nx = engine._inner\n")
+    (pkg / "_design" / "op.py").write_text(
+        "from .._analyses.basins import _Runner, Runner as R\n"
+        "from gearjax._core import engine\n"
+        "from .. import _version\n"
+        "from .._version import __version__\n"
+        "import gearjax._core.engine as eng\n"
+        "def f():\n"
+        "    import gearjax as gj\n"
+        "    from gearjax._core.engine import _pow2ceil as p2\n"
+        "    return (engine._iterate, eng.OK, eng._tables.x, R._check, R.run, gj.basins,\n"
+        "            gj._analyses.basins.Runner, gj.__version__)\n")
+    found = sorted(_private_crossings(str(pkg)))
+    assert found == [
+        ("_design/op.py", 1, "_Runner"), ("_design/op.py", 8, "_pow2ceil"),
+        ("_design/op.py", 9, "R._check"),
+        ("_design/op.py", 9, "eng._tables.x"), ("_design/op.py", 9, "engine._iterate"),
+        ("_design/op.py", 10, "gj._analyses.basins.Runner")], found
+
+
+def test_no_underscore_name_crosses_a_subpackage():
+    found = _private_crossings(os.path.dirname(gj.__file__))
+    assert not found, "underscore names across units of the package (file, line, name):\n" + \
+        "\n".join(f"  {f}:{n}: {name}" for f, n, name in sorted(found))
+
+
+def test_the_internal_api_is_documented_and_re_exports_the_layers_names():
+    import inspect
+    import sys
+
+    import gearjax.internal as internal
+    from gearjax._core import engine
+
+    names = [n for n in vars(internal) if not n.startswith("_")]
+    assert len(names) > 40 and "may change between minor versions" in internal.__doc__
+    page = open(os.path.join(os.path.dirname(__file__), "..", "docs", "api", "internal.md"),
+                encoding="utf-8").read()
+    for n in names:  # each: described in the module's text, the very object of its own module
+        obj = getattr(internal, n)
+        assert f"`{n}`" in internal.__doc__, n
+        if inspect.isclass(obj) or inspect.isfunction(obj):
+            assert obj.__module__.startswith("gearjax._"), (n, obj.__module__)
+            assert getattr(sys.modules[obj.__module__], n) is obj, n
+            assert inspect.getdoc(obj), f"{n} has no docstring"
+            assert f"::: gearjax.internal.{n}\n" in page, f"{n} is not on docs/api/internal.md"
+    assert set(engine.__internal__) <= set(names)
+    assert gj.internal is internal

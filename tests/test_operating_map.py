@@ -240,13 +240,13 @@ def test_cli_map_in_a_subprocess_exits_0_and_resumes(tmp_path):
 def test_attractor_amplitude_is_the_sequential_swing(small):
     # the map's amplitudes come from every mesh of the window sampled at once; the
     # sequential dense swing over the same window gives the same number
-    from gearjax._analyses.basins import _Catalogue, basin_fractions
+    from gearjax._analyses.basins import Catalogue, basin_fractions
     from gearjax._systems.base import as_system
 
     m = M.replace(Omega=1.7, Fm=0.5)
     s = as_system(m)
     bf = basin_fractions(m, ICS)
-    items = _Catalogue.from_json(bf.attrs["catalogue"]).items
+    items = Catalogue.from_json(bf.attrs["catalogue"]).items
     amp, contact, impacts = _op._attractor_stats(s, items, 0, 64, 32)
     for a, e in enumerate(items):
         p = int(e["micro_period"])

@@ -290,7 +290,7 @@ def test_large_cluster_sets_kd_path_equals_prims_tree():
     # sets of more than 256 points (neighbouring motions of long combination cycles) go
     # through the KD-tree path; on sets Prim's vectorised tree also takes (p <= 256) both
     # give the same clusters, numbered alike, the same sizes and diameter
-    from gearjax._analyses.sections import _clusters, _clusters_kd
+    from gearjax._analyses.sections import clusters, _clusters_kd
 
     rng = np.random.default_rng(7)
     for _ in range(25):
@@ -298,7 +298,7 @@ def test_large_cluster_sets_kd_path_equals_prims_tree():
         x = (rng.uniform(-3, 3, (nc, 2))[rng.integers(0, nc, p)]
              + rng.normal(size=(p, 2)) * rng.uniform(0.005, 0.08))
         thr = float(rng.uniform(0.05, 0.4))
-        ids, count, sizes, diam = _clusters(x[None], np.array([thr]))
+        ids, count, sizes, diam = clusters(x[None], np.array([thr]))
         kd = _clusters_kd(x, thr)
         np.testing.assert_array_equal(ids[0], kd[0])
         assert count[0] == kd[1]

@@ -294,8 +294,11 @@ def test_the_package_has_no_import_cycles():
     assert importers and all(m.startswith("_io.") for m in importers), importers
     assert not importers & mods[""], importers & mods[""]
     assert reach == {}, f"private names reached through the front door: {reach}"
-    layers = ["_core", "_systems", "_analyses", "_identification", "_design", "presets", "plot",
-              "_io"]
+    # gearjax.internal re-exports the names the design layer builds on: above it, and no
+    # module of the package imports it
+    layers = ["_core", "_systems", "_analyses", "_identification", "_design", "internal",
+              "presets", "plot", "_io"]
+    assert "internal" in mods and not [m for m, d in mods.items() if "internal" in d]
     rank = {m: next((i for i, n in enumerate(layers) if m.startswith(n)), len(layers))
             for m in mods if m}
     for m, deps in mods.items():  # a layer imports only from the layers below it (or its own)

@@ -222,7 +222,7 @@ def _candidates(r: int, W: int, max_period: int | None) -> list[int]:
     return [n * r for n in range(1, n_max + 1)]
 
 
-def _clusters(pts, thr):
+def clusters(pts, thr):
     """Single-linkage clusters at distance ``thr`` (G,) of point sets (G, p, 2), by Prim's
     minimum spanning tree (vectorised over G). Returns cluster ids (G, p), cluster counts
     (G,), sizes (G, p) in descending order (zero-padded) and the largest cluster diameter (G,).
@@ -260,7 +260,7 @@ def _clusters(pts, thr):
 
 
 def _clusters_kd(x, thr):
-    """`_clusters` of one point set (p, d): the connected components of the graph joining
+    """`clusters` of one point set (p, d): the connected components of the graph joining
     points at most ``thr`` apart (single linkage at ``thr``), numbered as Prim's tree from
     point 0 meets them — it finishes a component before it crosses an edge longer than
     ``thr``, and enters next the component nearest to those it has."""
@@ -341,7 +341,7 @@ def analyse_points(points, r: int, *, tol: float = 1e-6, cluster_tol: float = 0.
         chunk = max(1, int(2.5e6 // (p * p)))  # (chunk, p, p) distances: kept in cache
         for a in range(0, len(sel), chunk):
             idx = sel[a:a + chunk]
-            ids, count, sz, diam = _clusters(safe[idx, :p], cluster_tol * scale[idx])
+            ids, count, sz, diam = clusters(safe[idx, :p], cluster_tol * scale[idx])
             n_clusters[idx] = count
             ids_all[idx] = np.tile(ids, (1, W // p + 1))[:, :W]
             sizes[idx, :p] = sz

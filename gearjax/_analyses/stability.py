@@ -39,7 +39,7 @@ def _states(y0, d=None):
     if y0.ndim not in (1, 2) or (d is not None and y0.shape[-1] != d):
         want = f"({d},) or (B, {d})" if d else "(d,) or (B, d)"
         raise ValueError(f"y0 must have shape {want}; got {y0.shape}")
-    return _engine._finite_single(y0)
+    return _engine.finite_single(y0)
 
 
 _check_int = _validate.count

@@ -39,6 +39,7 @@ def client_from(scheduler):
 
 
 def check_client(client):
+    """``client`` itself if it is a ``dask.distributed.Client``, else a TypeError."""
     _require()
     from distributed import Client
 

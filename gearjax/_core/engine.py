@@ -52,6 +52,11 @@ from .model import Model
 from .status import Status
 
 __all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate", "auto_substeps"]
+# the engine's internal API: what the other layers (the systems, the analyses, the fit) build
+# on, re-exported with the rest of it by `gearjax.internal` (may change between minor versions)
+__internal__ = ["Tables", "tables", "resolve", "check_state", "finite_single", "iterate_jit",
+                "iterate_impl", "mesh_count", "window", "dense", "dense_smooth", "sharded",
+                "devices", "inside_manual_mesh", "pow2ceil"]
 
 # status codes, per trajectory: plain ints in the device programs, named by `Status`
 OK, DIVERGED, NONFINITE, EVENT_OVERFLOW = (int(Status.OK), int(Status.DIVERGED),
@@ -149,7 +154,8 @@ class Trajectory(NamedTuple):
     status: jax.Array
 
 
-def _pow2ceil(x: float) -> int:
+def pow2ceil(x: float) -> int:
+    """The smallest power of two >= x (1 for x <= 1): padded batch sizes, few shapes."""
     return 1 << max(0, math.ceil(math.log2(max(x, 1.0))))
 
 
@@ -168,10 +174,14 @@ def auto_substeps(model: Model) -> int:
     n_h = max(model.kappa.shape[0], model.e.shape[0], model.f.shape[0], 1)
     w_max = max(math.sqrt(kmax), n_h * Omega)
     T = 2 * math.pi / Omega
-    return int(min(max(_pow2ceil(T * w_max / 1.0), 4), 4096))
+    return int(min(max(pow2ceil(T * w_max / 1.0), 4), 4096))
 
 
-def _resolve(model: Model, solver: Solver | None) -> tuple[Model, Solver]:
+def resolve(model: Model, solver: Solver | None) -> tuple[Model, Solver]:
+    """(the engine's view of ``model``, the solver with its substeps chosen): ``solver``
+    defaults to `Solver()`; a `gj.Model` is required (a TypeError otherwise); a concrete
+    model's leaves lose their weak types (new values never retrace); r is set to 0 (see
+    `_engine_view`)."""
     if solver is None:
         solver = Solver()
     if not isinstance(model, Model):
@@ -200,7 +210,9 @@ def _engine_view(model: Model) -> Model:
 # ---------------------------------------------------------------------------------------
 # Coefficient tables (shared by every trajectory of a model)
 # ---------------------------------------------------------------------------------------
-class _Tables(NamedTuple):
+class Tables(NamedTuple):
+    """The coefficient tables of a model's mesh (`tables`): shared by every trajectory."""
+
     rows: jax.Array  # (N, 2, 8, D): [lost, contact] × (Φ00 Φ01 Φ10 Φ11 p0 p1 q0 q1) coefficients
     end: jax.Array  # (N, 2, 8): the same rows at t = 1
     ecoef: jax.Array  # (N, D): e(s) coefficients
@@ -242,7 +254,9 @@ def _gauss_jordan(A, B):
     return M[..., n:]
 
 
-def _tables(model: Model, n_sub: int) -> _Tables:
+def tables(model: Model, n_sub: int) -> Tables:
+    """The coefficient tables of one mesh of ``model`` in ``n_sub`` substeps (pure, traced
+    with the model): build them once before a loop of many `iterate_impl` or `dense` calls."""
     dtype = jnp.result_type(float)
     h = model.T / n_sub
     t = jnp.asarray(_T, dtype)
@@ -280,7 +294,7 @@ def _tables(model: Model, n_sub: int) -> _Tables:
     ecoef = jnp.einsum("ml,nl->nm", jnp.asarray(_VMINV, dtype), e)
     B = jnp.asarray(_BERN, dtype)
     bern = jnp.einsum("jm,nrcm->nrcj", B, rows[:, :, jnp.array([0, 1, 4, 6]), :])
-    return _Tables(rows=rows, end=rows.sum(-1), ecoef=ecoef, bern=bern,
+    return Tables(rows=rows, end=rows.sum(-1), ecoef=ecoef, bern=bern,
                    ebern=jnp.einsum("jm,nm->nj", B, ecoef), h=h, e0=model.te(0.0))
 
 
@@ -560,7 +574,7 @@ def _substep(rows_j, end_j, ecoef_j, bern_j, ebern_j, h, delta, y, R, max_kinks,
     return y_end, R, acc, imp, ~done
 
 
-def _mesh_exact(tab: _Tables, model: Model, y, k, R_prev, max_kinks, record=False, n_sub=None):
+def _mesh_exact(tab: Tables, model: Model, y, k, R_prev, max_kinks, record=False, n_sub=None):
     """One mesh of the exact engine: returns (y_next, R_end, time[3], impacts, overflow[, rec]).
 
     ``n_sub`` (traced, optional): the substeps to run, the first ``n_sub`` rows of tables
@@ -627,8 +641,8 @@ def _mesh_smooth(model: Model, y, k, solver: Solver):
     return y1, R1
 
 
-def _dense_smooth(model: Model, y0, start, n_meshes: int, spm: int, solver: Solver):
-    """`_dense` for the smoothed switch: fixed Tsit5 steps (``solver.smooth_steps`` per mesh,
+def dense_smooth(model: Model, y0, start, n_meshes: int, spm: int, solver: Solver):
+    """`dense` for the smoothed switch: fixed Tsit5 steps (``solver.smooth_steps`` per mesh,
     a multiple of ``spm`` so every sample is a step end), reverse-mode differentiable."""
     T = model.T
     ts = T * jnp.arange(1, spm + 1) / spm
@@ -659,7 +673,9 @@ def _dense_smooth(model: Model, y0, start, n_meshes: int, spm: int, solver: Solv
 # ---------------------------------------------------------------------------------------
 # Public maps
 # ---------------------------------------------------------------------------------------
-def _check_state(y0, allow_batch=True):
+def check_state(y0, allow_batch=True):
+    """``y0`` as a float array, after checking its shape ((2,), or (B, 2) where
+    ``allow_batch``; a ValueError otherwise) and that a single state is finite."""
     y0 = jnp.asarray(y0)
     ok = y0.ndim == 1 or (allow_batch and y0.ndim == 2)
     if y0.shape[-1:] != (2,) or not ok:
@@ -668,10 +684,10 @@ def _check_state(y0, allow_batch=True):
             f"y0 must be a state (x̄, x̄') of shape {allowed}; got shape {y0.shape}. "
             "For other batch shapes use jax.vmap"
         )
-    return _finite_single(jnp.asarray(y0, dtype=jnp.result_type(float)))
+    return finite_single(jnp.asarray(y0, dtype=jnp.result_type(float)))
 
 
-def _finite_single(y0):
+def finite_single(y0):
     """A single concrete state must be finite (a ValueError naming y0 and its value); in a
     batch a non-finite state is flagged in the status instead, so it cannot stop the rest."""
     # numpy, not jnp: inside a jit trace every jnp operation is traced, constants included
@@ -695,7 +711,7 @@ def devices():
     return jax.devices()
 
 
-def _inside_manual_mesh():
+def inside_manual_mesh():
     """Whether we are inside a shard_map already (the caller's own, or ours): then the
     batch is a device's slice and is not split again."""
     try:
@@ -714,7 +730,7 @@ def sharded(fn, batched, shared):
     devs = devices()
     D = len(devs)
     B = jax.tree_util.tree_leaves(batched)[0].shape[0]
-    if D == 1 or B < D or _inside_manual_mesh():
+    if D == 1 or B < D or inside_manual_mesh():
         return fn(*batched, *shared)
     from jax.sharding import Mesh
     from jax.sharding import PartitionSpec as P
@@ -731,24 +747,27 @@ def sharded(fn, batched, shared):
 
 
 @eqx.filter_jit
-def _iterate(model, y0, start, n, last_only, solver):
+def iterate_jit(model, y0, start, n, last_only, solver):
+    """`iterate` without its checks, compiled (``eqx.filter_jit``): a resolved model and
+    solver (`resolve`), a checked state (`check_state`), ``n`` as `mesh_count` gives it; a
+    batch (B, 2) is spread over the devices (`sharded`)."""
     if y0.ndim == 2 and len(devices()) > 1:
         # a Python-int n shapes the output and stays closed over; a traced one is shared
         traced_n = (n,) if isinstance(n, jax.Array) else ()
-        return sharded(lambda y, m, s, *nn: _iterate_impl(m, y, s, *(nn or (n,)), last_only, solver),
+        return sharded(lambda y, m, s, *nn: iterate_impl(m, y, s, *(nn or (n,)), last_only, solver),
                        (y0,), (model, start, *traced_n))
-    return _iterate_impl(model, y0, start, n, last_only, solver)
+    return iterate_impl(model, y0, start, n, last_only, solver)
 
 
-def _iterate_impl(model, y0, start, n, last_only, solver, tab=None):
-    """`_iterate`'s body; ``tab``: the coefficient tables made elsewhere (once, before a
+def iterate_impl(model, y0, start, n, last_only, solver, tab=None):
+    """`iterate_jit`'s body; ``tab``: the coefficient tables made elsewhere (once, before a
     loop of many calls), else here."""
     _TRACES["iterate"] += 1
     dtype = y0.dtype
     bs = y0.shape[:-1]  # () for one state, (B,) for a batch sharing the model
     exact = solver.switch == "exact"
     if exact and tab is None:
-        tab = _tables(model, solver.substeps)
+        tab = tables(model, solver.substeps)
 
     def step(carry, k):
         y, R_prev, status, acc_tot, imp_tot = carry
@@ -809,16 +828,17 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ValueError(f"n (number of meshes) must be a positive integer, got {n!r}")
-    model, solver = _resolve(model, solver)
-    y0 = _check_state(y0)
-    args = (model, y0, jnp.asarray(start), _n_arg(n, last_only, solver), bool(last_only), solver)
+    model, solver = resolve(model, solver)
+    y0 = check_state(y0)
+    args = (model, y0, jnp.asarray(start), mesh_count(n, last_only, solver), bool(last_only),
+            solver)
     if y0.ndim == 1 and solver.switch == "exact":
         return _iterate_one(*args)
-    return _iterate(*args)
+    return iterate_jit(*args)
 
 
 def _iterate_one(model, y0, start, n, last_only, solver):
-    """`_iterate` for one state, with a batching rule: ``jax.vmap`` over the state alone
+    """`iterate_jit` for one state, with a batching rule: ``jax.vmap`` over the state alone
     (model, start and n shared) runs the batch path, which shares the coefficient tables and
     compacts the kink search, with the same results bit for bit; any other batching falls
     back to plain ``vmap``. Exact switch only (``custom_vmap`` has no reverse mode, which
@@ -827,7 +847,7 @@ def _iterate_one(model, y0, start, n, last_only, solver):
     n_static = None if isinstance(n, jax.Array) else int(n)  # a Python int shapes the output
 
     def one(dyn, y0, start, n):
-        return _iterate(eqx.combine(dyn, static), y0, start, n if n_static is None else n_static,
+        return iterate_jit(eqx.combine(dyn, static), y0, start, n if n_static is None else n_static,
                         last_only, solver)
 
     f = jax.custom_batching.custom_vmap(one)
@@ -849,16 +869,16 @@ def _iterate_one(model, y0, start, n, last_only, solver):
     return f(dyn, y0, start, jnp.asarray(0) if n_static is not None else n)
 
 
-def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None, n_sub=None):
+def window(model, y0, start, n_skip, n_keep: int, solver, tab=None, n_sub=None):
     """``n_skip`` meshes (may be traced) and then ``n_keep`` recorded ones, for a batch of
     states (B, 2), exact switch, in *one* loop (one copy of the mesh step to compile, where
-    a transient `_iterate` and a recording one compile two). Returns (states at the start of
+    a transient `iterate_jit` and a recording one compile two). Returns (states at the start of
     meshes start + n_skip … start + n_skip + n_keep − 1 (B, n_keep, 2), status (B,), contact
     fractions per kept mesh (B, n_keep, 3), impacts per kept mesh (B, n_keep)), the numbers
     of `gj.poincare` (transient, then a fresh recording run). ``tab``, ``n_sub``: tables
     made elsewhere, padded beyond ``n_sub`` substeps (traced; see `_mesh_exact`)."""
     bs = y0.shape[:-1]
-    tab = _tables(model, solver.substeps) if tab is None else tab
+    tab = tables(model, solver.substeps) if tab is None else tab
     dtype = y0.dtype
 
     def body(i, carry):
@@ -894,8 +914,8 @@ def _window(model, y0, start, n_skip, n_keep: int, solver, tab=None, n_sub=None)
     return buf, status, cbuf, ibuf
 
 
-def _n_arg(n, last_only, solver):
-    """The mesh count as `_iterate` takes it: traced (no recompile per n) where it can be."""
+def mesh_count(n, last_only, solver):
+    """The mesh count as `iterate_jit` takes it: traced (no recompile per n) where it can be."""
     if last_only and solver.switch == "exact":
         return jnp.asarray(n)  # may already be traced
     return int(n)
@@ -919,7 +939,7 @@ def macro_map(model: Model, y, n: int = 1, *, start=0, solver: Solver | None = N
     return iterate(model, y, int(n) * model.r, start, last_only=True, solver=solver).y
 
 
-def _dense(tab: _Tables, model: Model, y0, start, n_meshes: int, spm: int, solver: Solver):
+def dense(tab: Tables, model: Model, y0, start, n_meshes: int, spm: int, solver: Solver):
     """States at ``spm`` equally spaced samples in each of ``n_meshes`` meshes from mesh
     ``start`` (the first sample at the mesh start), for coefficient tables ``tab`` built with
     ``solver.substeps`` (a multiple of ``spm``) intervals per mesh. One trajectory; pure, and
@@ -928,7 +948,7 @@ def _dense(tab: _Tables, model: Model, y0, start, n_meshes: int, spm: int, solve
     Returns ``(ys (n, spm, 2), contact (n, spm), status, y_end)``: samples after a failure
     are NaN; ``y_end`` is the state at the end of the last mesh.
     """
-    assert solver.substeps is not None  # (a resolved solver: `_resolve` chose them)
+    assert solver.substeps is not None  # (a resolved solver: `resolve` chose them)
     q = solver.substeps // spm
 
     def step(carry, k):
@@ -950,8 +970,8 @@ def _dense(tab: _Tables, model: Model, y0, start, n_meshes: int, spm: int, solve
 @eqx.filter_jit
 def _simulate(model, y0, start, n_meshes, spm, solver):
     _TRACES["simulate"] += 1
-    tab = _tables(model, solver.substeps)
-    ys, Rs, status, _ = _dense(tab, model, y0, start, n_meshes, spm, solver)
+    tab = tables(model, solver.substeps)
+    ys, Rs, status, _ = dense(tab, model, y0, start, n_meshes, spm, solver)
     ks = start + jnp.arange(n_meshes)
     T = model.T
     j = jnp.arange(spm)
@@ -972,13 +992,13 @@ def simulate(model: Model, y0, n_meshes: int, samples_per_mesh: int = 32, start=
     for name, val in (("n_meshes", n_meshes), ("samples_per_mesh", samples_per_mesh)):
         if isinstance(val, bool) or int(val) != val or val < 1:
             raise ValueError(f"{name} must be a positive integer, got {val!r}")
-    model, solver = _resolve(model, solver)
+    model, solver = resolve(model, solver)
     if solver.switch != "exact":
         raise ValueError("simulate uses the exact switch; got solver.switch = 'smooth'")
     spm = int(samples_per_mesh)
-    _check_state(y0, allow_batch=False)
-    assert solver.substeps is not None  # (`_resolve` chose them)
+    check_state(y0, allow_batch=False)
+    assert solver.substeps is not None  # (`resolve` chose them)
     n_sub = spm * max(1, math.ceil(solver.substeps / spm))
     solver = dataclasses.replace(solver, substeps=n_sub)
-    y0 = _check_state(y0)
+    y0 = check_state(y0)
     return _simulate(model, y0, jnp.asarray(start), int(n_meshes), spm, solver)

@@ -74,7 +74,7 @@ class Signature:
 
 def _signal(source, pair, r, b):
     """(x (M, spm) in units of b, first mesh, spm, r, b [m], ω_n T_m, what it is)."""
-    from .._identification.fit import Fit, _mesh_layout
+    from .._identification.fit import Fit, mesh_layout
     from .._identification.record import TERecord
 
     if isinstance(source, Fit):
@@ -107,7 +107,7 @@ def _signal(source, pair, r, b):
     if isinstance(r, bool) or int(r) != r or r < 1:
         raise ValueError(f"r must be a combination period >= 1 (meshes), got {r!r}")
     first = 0 if rec.first_mesh is None else rec.first_mesh
-    spm, i0, mesh0, n_whole = _mesh_layout(rec, first)
+    spm, i0, mesh0, n_whole = mesh_layout(rec, first)
     x = rec.values[i0:i0 + n_whole * spm].reshape(n_whole, spm) / b
     return x, mesh0, spm, int(r), float(b), wnT, what
 
@@ -196,7 +196,7 @@ def signature(source, *, pair=None, r: int | None = None, b: float | None = None
 
     **Returns:** a `Signature`.
     """
-    from .._analyses.sections import _clusters
+    from .._analyses.sections import clusters
 
     if coordinates not in ("delay", "velocity"):
         raise ValueError(f"coordinates must be 'delay' or 'velocity', got {coordinates!r}")
@@ -230,7 +230,7 @@ def signature(source, *, pair=None, r: int | None = None, b: float | None = None
     if np.any(~np.isfinite(orbit)):
         raise ValueError("signature: some section points of the period are missing in every "
                          "repeat (dropouts); use a longer record")
-    ids, count, sizes, _ = _clusters(orbit[None], np.array([cluster_tol * scale]))
+    ids, count, sizes, _ = clusters(orbit[None], np.array([cluster_tol * scale]))
     return Signature(label=f"{'P' if r == 1 else 'N'}-{n}", micro_period=p, macro_period=n,
                      n_clusters=int(count[0]), cluster_sizes=tuple(int(s) for s in sizes[0] if s > 0),
                      orbit=orbit, cluster_id=ids[0], residual=float(ratio[n - 1]), **common)

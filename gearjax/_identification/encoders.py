@@ -304,7 +304,7 @@ def order_track(t, theta_p, theta_g, *, base_radii, teeth, tacho=None, tacho_g=N
     if detrend not in ("linear", "mean", None):
         raise ValueError(f"detrend must be 'linear', 'mean' or None, got {detrend!r}")
     t = _times("t", t)
-    notes = []
+    notes: list[str] = []
     thp, thg, valid = _encoder_angles(t, theta_p, theta_g, _ANGLE_UNITS[unit], unit, (Zp, Zg),
                                       ratio_tol, notes)
     # the angles, TE and mesh phase where both angles are known (NaN elsewhere)

@@ -53,6 +53,7 @@ import dataclasses
 import math
 import sys
 import time
+from typing import TYPE_CHECKING, Any
 
 import equinox as eqx
 import jax
@@ -65,6 +66,9 @@ from .._core.engine import Solver
 from .._core.gearpair import GearPair
 from .._core.model import Model
 from .record import TERecord
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["Fit", "fit", "first_guess", "FREE_FIELDS"]
 
@@ -164,11 +168,11 @@ def _predict(prob: _Problem, theta, states, smooth=None):
     y0 = states / rb
     if smooth is None:
         solver = Solver(substeps=prob.substeps)
-        tab = _engine._tables(model, prob.substeps)
-        mesh = lambda y, k: _engine._dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
+        tab = _engine.tables(model, prob.substeps)
+        mesh = lambda y, k: _engine.dense(tab, model, y, k, 1, prob.spm, solver)  # noqa: E731
     else:
         solver = Solver(switch="smooth", smooth_width=smooth[0], smooth_steps=smooth[1])
-        mesh = lambda y, k: _engine._dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
+        mesh = lambda y, k: _engine.dense_smooth(model, y, k, 1, prob.spm, solver)  # noqa: E731
 
     def group(st, rs, k0):
         def step(carry, inp):
@@ -341,7 +345,7 @@ class Fit:
     """
 
     pair: GearPair
-    table: object
+    table: pd.DataFrame
     covariance: np.ndarray
     loss_history: np.ndarray
     t: np.ndarray
@@ -492,7 +496,7 @@ def _check_free(free, template):
 
 
 def _blocks(free, template, gauge):
-    blocks = []
+    blocks: list[tuple[str, str, str | None, int]] = []
     done = set()
     for f in free:
         if f in done:
@@ -553,7 +557,7 @@ def _template_si(pair: GearPair) -> dict:
     return {n: jnp.asarray(getattr(pair, n), dtype=float) for n in names}
 
 
-def _mesh_layout(record: TERecord, first_mesh: int):
+def mesh_layout(record: TERecord, first_mesh: int):
     """(samples per mesh, index of the first sample of the first whole mesh, whole meshes)."""
     spm_f = record.samples_per_mesh
     spm = int(round(spm_f))
@@ -823,7 +827,7 @@ def fit(record: TERecord, template: GearPair,
     gauge_used = gauge if ("delta_p" in free and "delta_g" in free) else None
     lay = _layout(record, template.replace(omega_m=record.omega_m), free, gauge_used,
                   segment_meshes, schedule)
-    notes = []
+    notes: list[str] = []
     first, phase_scores = record.first_mesh, None
     if first is None:
         first, phase_scores = _search_phase(lay, notes)
@@ -957,7 +961,7 @@ class _Layout:
 def _layout(record, template, free, gauge_used, segment_meshes, schedule):
     """The `_Layout` of a fit of ``record``; raises when the record cannot carry the fit."""
     e_free = "te_harmonics" in free or "te_phases" in free
-    spm, i0, mesh0_rel, n_whole = _mesh_layout(record, 0)  # meshes counted from first_mesh
+    spm, i0, mesh0_rel, n_whole = mesh_layout(record, 0)  # meshes counted from first_mesh
     x_all, te_model = _data(record, template, spm, i0, n_whole, e_free)
     L_final = int(min(segment_meshes, n_whole))
     schedule = _schedule(schedule, L_final)
@@ -1077,7 +1081,8 @@ def _run_schedule(lay, first, prob, theta, states, max_iterations, opt, notes):
     of the last stage kept of the segment-length schedule."""
     schedule = lay.schedule
     history, it, evals = [], 0, 0
-    kept = w = r = val = g = N = done = None
+    w: Any = None  # the stage's results (arrays), set by the first stage
+    kept = r = val = g = N = done = w
     for q, L in enumerate(schedule):
         if q > 0:
             # the new segments start where old ones did: their start states carry over
@@ -1216,7 +1221,7 @@ def first_guess(record: TERecord, template: GearPair,
         raise ValueError(f"gauge must be 'delta_g' or 'delta_p', got {gauge!r}")
     gauge_used = gauge if ("delta_p" in free and "delta_g" in free) else None
     template = template.replace(omega_m=record.omega_m)
-    spm, i0, mesh0, n_whole = _mesh_layout(record, record.first_mesh)
+    spm, i0, mesh0, n_whole = mesh_layout(record, record.first_mesh)
     x, _ = _data(record, template, spm, i0, n_whole, "te_harmonics" in free or "te_phases" in free)
     guess, _ = _linear_guess(x, template, free, mesh0, spm, gauge_used)
     return template.replace(**{k: v for k, v in guess.items()})

@@ -306,7 +306,8 @@ def _sections(report, out, case):
     n_spec = r * max(1, -(-42 // r)) if r > 1 else 64
     traj_spec = gj.simulate(model, y_first, n_spec, samples_per_mesh=32, start=mo.first)
     first40 = np.asarray(traj_spec.mesh) < mo.first + 40
-    traj = type(traj_spec)(*(np.asarray(a)[first40] for a in traj_spec[:-1]), traj_spec.status)
+    traj = type(traj_spec)._make([*(np.asarray(a)[first40] for a in traj_spec[:-1]),
+                                  traj_spec.status])
     spec = gj.spectrum(traj_spec, model) if int(traj_spec.status) == gj.Status.OK else None
     fig = plot.identification(mo, traj_spec if spec is not None else None, spec, model)
     fig.savefig(out / "identification.png", dpi=130)

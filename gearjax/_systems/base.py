@@ -36,7 +36,7 @@ import numpy as np
 from jax import lax
 
 from .._core.engine import DIVERGED, NONFINITE, OK
-from .._core.engine import _finite_single as _finite_single
+from .._core.engine import finite_single as finite_single
 
 __all__ = ["AbstractSystem", "as_system", "register", "parameter_names", "with_parameter",
            "parameter_setter"]
@@ -144,12 +144,12 @@ class AbstractSystem(eqx.Module):
         if d is None:  # a system for states of any dimension (a gj.ForcedSystem without dim)
             if not ok:
                 raise ValueError(f"y0 must be a state (d,) or a batch (B, d); got shape {y0.shape}")
-            return _finite_single(y0)
+            return finite_single(y0)
         if not ok or y0.shape[-1] != d:
             allowed = f"({d},) or a batch (B, {d})" if allow_batch else f"({d},)"
             raise ValueError(f"y0 must be a state of {type(self).__name__} (dimension {d}) of "
                              f"shape {allowed}; got shape {y0.shape}")
-        return _finite_single(y0)
+        return finite_single(y0)
 
     # -- the map ------------------------------------------------------------------------
     def block(self, y, k0, n):

@@ -214,7 +214,7 @@ class ForcedSystem(AbstractSystem):
         """This system with period/spm as its step (the field is explicit in t), each
         sub-period taking ceil(steps_per_period / spm) fixed steps where steps are fixed."""
         sub = self if self.steps_per_period is None else \
-            _with_steps(self, -(-self.steps_per_period // int(spm)))
+            with_steps(self, -(-self.steps_per_period // int(spm)))
         return eqx.tree_at(lambda s: s.period, sub, self.period / spm)
 
     def step_extremes(self, y, k, spm: int = 32):
@@ -371,7 +371,7 @@ def _adaptive_maps(system, y, t0):
     return jax.vmap(lambda yy: _period_map(system, yy, jnp.zeros((), int))[0])(y)
 
 
-def _with_steps(system, N):
+def with_steps(system, N):
     """The system with ``steps_per_period = N`` (a static field: a new instance)."""
     import dataclasses
 
@@ -427,7 +427,7 @@ def auto_fixed_step(system, states, tol: float | None = 1e-9, periods: int = 4,
         return system, (f"adaptive (Dopri8, rtol {system.rtol:g}): no fixed step count up to "
                         f"{_AUTO_LAST} per period met step_tol {tol:g} (the difference of "
                         f"{_AUTO_LAST // 2} and {_AUTO_LAST} steps was {worst:.2g})")
-    fixed = _with_steps(system, N)
+    fixed = with_steps(system, N)
     # the adaptive solver as an independent check, on a few states
     few = y[:8]
     ref = np.asarray(_adaptive_maps(system, few, t0))

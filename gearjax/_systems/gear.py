@@ -96,7 +96,7 @@ class GearSystem(AbstractSystem):
                          rng.uniform(-2.0, 2.0, int(n))], 1)
 
     def check_state(self, y0, allow_batch: bool = True):
-        return _engine._check_state(y0, allow_batch)
+        return _engine.check_state(y0, allow_batch)
 
     def step(self, y, k):
         y1, st, _, _ = self.block_stats(y[None], k, 1)
@@ -105,7 +105,7 @@ class GearSystem(AbstractSystem):
     def block_stats(self, y, k0, n):
         """n meshes for a batch of states (B, 2) (or one state (2,)), ``n`` may be traced
         (one compilation for every n): the engine's batch path."""
-        it = _engine._iterate(self.model, y, k0, _engine._n_arg(n, True, self.solver),
+        it = _engine.iterate_jit(self.model, y, k0, _engine.mesh_count(n, True, self.solver),
                               True, self.solver)
         return it.y, it.status, it.contact, it.impacts
 
@@ -115,10 +115,10 @@ class GearSystem(AbstractSystem):
         if self.solver.switch != "exact":
             return super().stepper()
         model, solver = self.model, self.solver
-        tab = _engine._tables(model, solver.substeps)
+        tab = _engine.tables(model, solver.substeps)
 
         def fn(tab, y, k, n):
-            it = _engine._iterate_impl(model, y, k, n, True, solver, tab=tab)
+            it = _engine.iterate_impl(model, y, k, n, True, solver, tab=tab)
             return it.y, it.status, it.contact, it.impacts
 
         return tab, fn
@@ -126,7 +126,7 @@ class GearSystem(AbstractSystem):
     def section_points(self, y, first, n_keep: int, step: int):
         y = jnp.where(jnp.isfinite(y), y, 0.0)
         if step == 1:
-            it = _engine._iterate(self.model, y, jnp.asarray(first), n_keep, False, self.solver)
+            it = _engine.iterate_jit(self.model, y, jnp.asarray(first), n_keep, False, self.solver)
             pts = jnp.concatenate([y[..., None, :], it.y[..., :-1, :]], axis=-2)
             return (pts, it.status, jnp.mean(it.contact, axis=-2),
                     jnp.mean(it.impacts, axis=-1))
@@ -195,7 +195,8 @@ class GearSystem(AbstractSystem):
 
 _MODEL_SCALARS = ("Omega", "zeta", "Fm")
 _MODEL_HARMONICS = {"kappa": "phi", "phi": "kappa", "e": "psi", "psi": "e", "f": "chi", "chi": "f"}
-_PAIR_SCALARS = ("omega_m", "Fm", "zeta", "backlash", "k0", "m_eq")
+# the scalar parameters of a GearPair (`with_parameter`'s names that need no harmonic index)
+PAIR_SCALARS = ("omega_m", "Fm", "zeta", "backlash", "k0", "m_eq")
 _PAIR_HARMONICS = {"kappa": ("stiffness_harmonics", "stiffness_phases"),
                    "phi": ("stiffness_phases", "stiffness_harmonics"),
                    "e": ("te_harmonics", "te_phases"), "psi": ("te_phases", "te_harmonics"),
@@ -208,7 +209,7 @@ def parameter_names(system) -> list[str]:
     SI names for a `gj.GearPair` (``omega_m`` [rad/s], ``Fm`` [N], ``zeta``, ``backlash``
     [m], ``k0``, ``m_eq``, ``kappa1``, ``e1`` [m], …), and ``pitch_scale`` (a factor on all
     pitch deviations) for both. Harmonic names take an index n ≥ 1."""
-    base = list(_MODEL_SCALARS) if isinstance(system, Model) else list(_PAIR_SCALARS)
+    base = list(_MODEL_SCALARS) if isinstance(system, Model) else list(PAIR_SCALARS)
     return base + [f"{h}<n>" for h in _MODEL_HARMONICS] + ["pitch_scale"]
 
 
@@ -225,11 +226,11 @@ def _check_param(system, name):
     if not isinstance(name, str):
         raise ValueError(f"param must be a string naming a field, got {name!r}")
     h, n = _split(name)
-    scalars = _MODEL_SCALARS if isinstance(system, Model) else _PAIR_SCALARS
+    scalars = _MODEL_SCALARS if isinstance(system, Model) else PAIR_SCALARS
     if name in scalars or name == "pitch_scale" or n is not None:
         return
     hint = ""
-    if isinstance(system, Model) and name in _PAIR_SCALARS:
+    if isinstance(system, Model) and name in PAIR_SCALARS:
         hint = " (an SI name: pass the gj.GearPair, or use the nondimensional name)"
     if isinstance(system, GearPair) and name in ("Omega",):
         hint = " (nondimensional: pass pair.nondim(), or sweep 'omega_m' in rad/s)"
@@ -274,7 +275,8 @@ def _macro_points(model, y0, start, n_keep, r, solver):
 
     def cycle(carry, j):
         y, status, acc, imp = carry
-        it = _engine._iterate(model, y, start + j * r, _engine._n_arg(r, True, solver), True, solver)
+        it = _engine.iterate_jit(model, y, start + j * r, _engine.mesh_count(r, True, solver),
+                                 True, solver)
         st = jnp.where(status == OK, it.status, status)
         return (it.y, st, acc + it.contact, imp + it.impacts), y  # the state at the cycle start
 
@@ -289,8 +291,8 @@ def _macro_points(model, y0, start, n_keep, r, solver):
 def _gear_extremes(model, y, k, spm, solver):
     sub = spm * max(1, -(-solver.substeps // spm))
     solver = dataclasses.replace(solver, substeps=sub)
-    tab = _engine._tables(model, sub)
-    ys = jax.vmap(lambda y0, k0: _engine._dense(tab, model, y0, k0, 1, spm, solver)[0])(y, k)
+    tab = _engine.tables(model, sub)
+    ys = jax.vmap(lambda y0, k0: _engine.dense(tab, model, y0, k0, 1, spm, solver)[0])(y, k)
     x = ys[..., 0].reshape(y.shape[0], -1)
     return jnp.max(x, axis=-1), jnp.min(x, axis=-1)
 
@@ -299,8 +301,8 @@ def _gear_extremes(model, y, k, spm, solver):
 def _gear_swing(model, y, k0, n, spm, solver):
     sub = spm * max(1, -(-solver.substeps // spm))
     solver = dataclasses.replace(solver, substeps=sub)
-    tab = _engine._tables(model, sub)
-    ys = jax.vmap(lambda y0: _engine._dense(tab, model, y0, k0, n, spm, solver)[0])(y)
+    tab = _engine.tables(model, sub)
+    ys = jax.vmap(lambda y0: _engine.dense(tab, model, y0, k0, n, spm, solver)[0])(y)
     x = ys[..., 0].reshape(y.shape[0], -1)
     return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
 
@@ -381,14 +383,14 @@ def sections_stacked(stacked: GearSystem, y0, n_transient: int, n_keep: int, sta
 def _stacked_tables(models, n_sub):
     # value by value (lax.map, not vmap): the same numbers however many values share the
     # call (a batched matrix product rounds by its batch size)
-    return lax.map(lambda m: _engine._tables(m, n_sub), models)
+    return lax.map(lambda m: _engine.tables(m, n_sub), models)
 
 
 @eqx.filter_jit
 def _stacked_sections(models, tabs, y0, start, n_transient, n_keep, n_sub, solver):
     def run(models, tabs, y0, start, n_transient, n_sub):
         def one(model, tab):
-            pts, st, contact, impacts = _engine._window(model, y0, start, n_transient, n_keep,
+            pts, st, contact, impacts = _engine.window(model, y0, start, n_transient, n_keep,
                                                         solver, tab, n_sub)
             return pts, st, jnp.mean(contact, axis=-2), jnp.mean(impacts, axis=-1)
 
@@ -422,7 +424,7 @@ def _model_setter(system, name):
 def _prepare(system, solver=None) -> GearSystem:
     if isinstance(system, GearPair):
         system = system.nondim()
-    model, solver = _engine._resolve(system, solver)
+    model, solver = _engine.resolve(system, solver)
     return GearSystem(model=model, solver=solver, r_=int(system.r))
 
 

@@ -17,7 +17,7 @@ def _hausdorff(a, b):
     return max(d.min(axis=1).max(), d.min(axis=0).max())
 
 
-class _Catalogue:
+class Catalogue:
     """Confirmed attractors: label, periods, clusters, λ_max, section points."""
 
     def __init__(self):

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..._core.engine import OK
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
-from .runner import _Runner
+from .runner import Runner
 
 
 def _groups(f):
@@ -27,7 +27,7 @@ def _groups(f):
     return m[g]
 
 
-def _cell_map(runner: _Runner, xs, vs, cell_steps):
+def _cell_map(runner: Runner, xs, vs, cell_steps):
     cfg = runner.cfg
     nx, nv = len(xs), len(vs)
     dx, dv = xs[1] - xs[0], vs[1] - vs[0]

@@ -163,7 +163,7 @@ _FEW = 128
 
 
 def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
-    """`_Runner.finished` on the device: record fates ``f`` of basin-grid points ``g``
+    """`Runner.finished` on the device: record fates ``f`` of basin-grid points ``g``
     (−1: none), then claim as basin cells those of them and of their four neighbours whose
     fate is known and equal to every neighbour's. The basin cells of distinct grid points
     are distinct, so the claims of one call never conflict with each other. The finished
@@ -371,7 +371,7 @@ def split_over(W: int) -> int:
     """The devices the working set of W slots is split over: all of `devices` when they
     divide W (one device otherwise, or inside a caller's shard_map)."""
     D = len(_engine.devices())
-    return D if D > 1 and W % D == 0 and not _engine._inside_manual_mesh() else 1
+    return D if D > 1 and W % D == 0 and not _engine.inside_manual_mesh() else 1
 
 
 def _mesh(W):
@@ -381,7 +381,7 @@ def _mesh(W):
     device or inside a caller's shard_map."""
     from jax.sharding import Mesh
 
-    if len(_engine.devices()) == 1 or _engine._inside_manual_mesh():
+    if len(_engine.devices()) == 1 or _engine.inside_manual_mesh():
         return None
     return Mesh(np.array(_engine.devices()[:split_over(W)]), ("batch",))
 
