@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from gearjax._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, Runner
+from gearjax._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, Catalogue, Runner, box_grid
 from gearjax._analyses.common import result_attrs
 from gearjax._core import validate as _validate
 

@@ -290,7 +290,7 @@ def test_large_cluster_sets_kd_path_equals_prims_tree():
     # sets of more than 256 points (neighbouring motions of long combination cycles) go
     # through the KD-tree path; on sets Prim's vectorised tree also takes (p <= 256) both
     # give the same clusters, numbered alike, the same sizes and diameter
-    from gearjax._analyses.sections import clusters, _clusters_kd
+    from gearjax._analyses.sections import _clusters_kd, clusters
 
     rng = np.random.default_rng(7)
     for _ in range(25):

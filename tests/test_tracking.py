@@ -193,7 +193,7 @@ def test_the_seeds_wave_adds_an_attractor_the_fixed_states_miss(death):
     # Ω = 1.8: P-1 and P-2 coexist. Fixed states on the P-2 alone find only the P-2 in the
     # first wave; seeds on the P-1 (as from the previous value) add it in the second.
     from gearjax._analyses.basins import resolve_settings
-    from gearjax._analyses.tracking import value_fates, _with_seeds
+    from gearjax._analyses.tracking import _with_seeds, value_fates
     from gearjax._systems.base import as_system
 
     labels = list(death["label"].values[0])
