@@ -10,11 +10,14 @@ micro map), one forcing period for a `gj.ForcedSystem`, whatever the subclass sa
 system of your own. The macro map is ``r`` steps (``r`` = 1 unless the system has a longer
 combination period).
 
-A new system is one subclass (see docs/architecture.md): it must implement ``dim``,
-``step_time`` and ``step`` (one step of one state, with a status); everything else has a
-default that a subclass may override for speed or meaning (``block_stats`` for a batch
-path of its own, contact statistics, state names and units, its parameter naming). A
-subclass that leaves an abstract member out fails at construction, naming it.
+A new system is one subclass (see docs/architecture.md and docs/new_system.md): it must
+implement ``dim``, ``step_time`` and ``step`` (one step of one state, with a status); the
+rest of the core contract has defaults a subclass may override for speed or meaning
+(``block`` for a batch path of its own, state names and units, its parameter naming).
+Anything beyond the core — clearances and their contact statistics, the observable of a
+severity, several values per call, a solver — is a *capability* the system declares by
+inheriting it (`gearjax/_systems/capabilities.py`). A subclass that leaves an abstract
+member out fails at construction, naming it.
 
 User-level objects that are not systems themselves (a `gj.Model`, a `gj.GearPair`) are
 turned into one by `as_system` through `register` — the gear family registers itself in
@@ -27,7 +30,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable
 
 import equinox as eqx
 import jax
@@ -53,12 +56,21 @@ class AbstractSystem(eqx.Module):
     - ``step(y, k)``: one step of one state y (d,) from step index k (a traced integer):
       returns ``(y_next, status)``, status ``gj.Status.OK`` (0) or a failure code of `gj.Status`.
 
-    **May override** (defaults in brackets): ``r`` [1], ``time_unit`` ["t"],
-    ``state_names`` [y0, y1, …], ``state_units`` [""], ``has_contact`` [False],
-    ``bound`` [1e8: a state beyond it is diverged], ``block_stats`` [``step`` in a loop,
-    vmapped over the batch], ``section_points``, ``swing``, ``default_state`` [zeros],
-    ``describe``, and the parameter naming ``parameter_names`` / ``parameter`` /
-    ``with_parameter`` / ``parameter_setter`` [the module's scalar float fields].
+    **May override** (defaults in brackets) — the rest of the core contract:
+
+    - time: ``r`` [1], ``time_unit`` ["t"], ``step_name`` ["step"], ``section_step``;
+    - names: ``state_names`` [y0, y1, …], ``state_units``, ``state_labels``;
+    - states: ``bound`` [1e8: a state beyond it is diverged], ``check_state``,
+      ``default_state`` [zeros], ``random_states`` [refused];
+    - the map of a batch: ``block`` [``step`` in a loop, vmapped], ``section_points``;
+    - parameters (one mechanism): ``parameter_names`` / ``check_parameter`` /
+      ``parameter`` / ``parameter_unit`` / ``with_parameter`` / ``parameter_setter`` [the
+      module's scalar float fields];
+    - ``describe`` (result attributes).
+
+    Everything else is a capability (`gj.AbstractClearances`, `gj.AbstractObservable`,
+    `gj.AbstractRefinable`, `gj.AbstractValueBatching`, `gj.AbstractSolved`,
+    `gj.AbstractDeviceStepper`).
     """
 
     # -- what a subclass must say ---------------------------------------------------------
@@ -85,11 +97,6 @@ class AbstractSystem(eqx.Module):
     @property
     def time_unit(self) -> str:
         return "t"
-
-    @property
-    def has_contact(self) -> bool:
-        """Whether contact fractions and impacts are defined (gear models)."""
-        return False
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -154,84 +161,20 @@ class AbstractSystem(eqx.Module):
     # -- the map ------------------------------------------------------------------------
     def block(self, y, k0, n):
         """n steps from step index k0 for a batch of states (B, d) (or one state (d,)):
-        (y_n, status). A failed trajectory is NaN from its failure on and flagged."""
-        y1, st, _, _ = self.block_stats(y, k0, n)
-        return y1, st
-
-    def stepper(self):
-        """``(prep, fn)`` for a loop of many calls of a batch's steps (the basins' device
-        program): ``prep`` is computed once before the loop, ``fn(prep, y, k, n)`` is n
-        steps (n traced) of states (B, d) from step index k with the results of
-        ``block_stats(y, k, n)``. Default: nothing to prepare, ``block_stats``. A subclass
-        whose step needs tables (the gear engine's) builds them in ``prep``."""
-        return None, lambda _, y, k, n: self.block_stats(y, k, n)
-
-    def block_stats(self, y, k0, n):
-        """`block` plus contact fractions (…, 3) and impacts (…) over the n steps (NaN and
-        0 for a system without contact states). Default: ``step`` in a loop per state."""
+        (y_n, status). A failed trajectory is NaN from its failure on and flagged.
+        Default: ``step`` in a loop per state, vmapped over the batch (a system with a
+        faster batch path of its own overrides it)."""
         single = y.ndim == 1
         yb = y[None] if single else y
         y1, st = jax.vmap(lambda yy: _steps(self, yy, k0, n))(yb)
-        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
-        impacts = jnp.zeros(yb.shape[:1], int)
-        if single:
-            return y1[0], st[0], contact[0], impacts[0]
-        return y1, st, contact, impacts
+        return (y1[0], st[0]) if single else (y1, st)
 
     def section_points(self, y, first, n_keep: int, step: int):
         """The states at the start of steps first, first + step, … (n_keep of them) from
-        ``y`` (the state at step ``first``): (points (…, n_keep, d), status, contact
-        (…, 3), impacts per step (…)). Non-finite starting states are replaced by 0 (their
-        status is already failed)."""
+        ``y`` (B, d) (the states at step ``first``): (points (B, n_keep, d), status (B,)).
+        Non-finite starting states are replaced by 0 (their status is already failed)."""
         y = jnp.where(jnp.isfinite(y), y, 0.0)
-        single = y.ndim == 1
-        yb = y[None] if single else y
-        pts, st = _points(self, yb, jnp.asarray(first), int(n_keep), int(step))
-        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
-        impacts = jnp.full(yb.shape[:1], jnp.nan, yb.dtype)
-        if single:
-            return pts[0], st[0], contact[0], impacts[0]
-        return pts, st, contact, impacts
-
-    def swing(self, y, k0, n: int, spm: int = 32):
-        """Half the peak-to-peak of the first state component over ``n`` steps from step
-        ``k0`` for states (B, d) -> (B,), NaN for a trajectory that fails. Default: sampled
-        once per step (a subclass that can sample within a step overrides it)."""
-        pts, st = _points(self, y, jnp.asarray(k0), int(n), 1)
-        x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
-        return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
-
-    def step_extremes(self, y, k, spm: int = 32):
-        """The largest and smallest first state component over one step from each state
-        ``y`` (N, d) at its own step ``k`` (N,): (max (N,), min (N,)), NaN for a step that
-        fails. Steps are independent, so a long window is one batch of its step-start
-        states (`swing` is the sequential form). Default: the step's two ends (a subclass
-        that can sample within a step overrides it)."""
-        y1, st = jax.vmap(lambda yy, kk: _steps(self, yy, kk, 1))(y, jnp.asarray(k))
-        a = jnp.where(st == OK, y[:, 0], jnp.nan)
-        b = jnp.where(st == OK, y1[:, 0], jnp.nan)
-        return jnp.maximum(a, b), jnp.minimum(a, b)
-
-    # -- several parameter values in one call -------------------------------------------
-    #: the name of the program whose lowering starts the tangent program's compilation in
-    #: the background during a diagram (`_stability.prewarm_tangents`); None: no prewarm
-    prewarm_after: ClassVar[str | None] = None
-
-    @staticmethod
-    def plan_values(systems):
-        """How the systems of a diagram (one per parameter value) may share calls: (groups of
-        indices that may run in one call, an argument shared by every call). Default: one
-        group, nothing shared."""
-        return [list(range(len(systems)))], None
-
-    @staticmethod
-    def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
-        """Σ_μ points of every system from the same states y0 (B, d) after ``n_transient``
-        steps, in one call: numpy (points (P, B, n_keep, d), NaN after a failure; status
-        (P, B); contact (P, B, 3); impacts (P, B)); ``size`` is the padded chunk size,
-        ``shared`` the argument of `plan_values`. Default None: no batched path, the
-        analysis takes the values one by one (`gj.poincare`)."""
-        return None
+        return _points(self, y, jnp.asarray(first), int(n_keep), int(step))
 
     # -- parameters ---------------------------------------------------------------------
     def parameter_names(self) -> list[str]:
@@ -293,8 +236,7 @@ def _steps(system, y, k0, n):
 def _points(system, y, first, n_keep, step):
     def body(carry, j):
         yy, st = carry
-        y1, s1, _, _ = system.block_stats(jnp.where(jnp.isfinite(yy), yy, 0.0),
-                                          first + j * step, step)
+        y1, s1 = system.block(jnp.where(jnp.isfinite(yy), yy, 0.0), first + j * step, step)
         st = jnp.where(st == OK, s1, st)
         return (y1, st), yy
 

@@ -29,7 +29,8 @@ import optimistix as optx
 from jax import lax
 
 from .._core.engine import EVENT_OVERFLOW, NONFINITE, OK
-from .base import AbstractSystem, Setter
+from .base import Setter
+from .capabilities import AbstractObservable, AbstractRefinable
 
 __all__ = ["ForcedSystem"]
 
@@ -100,7 +101,7 @@ def _field_dim(field, args, dim):
         "dimension)")
 
 
-class ForcedSystem(AbstractSystem):
+class ForcedSystem(AbstractObservable, AbstractRefinable):
     """A periodically forced ODE y' = field(t, y, args), forcing period ``period``.
 
     **Fields:**
@@ -126,6 +127,11 @@ class ForcedSystem(AbstractSystem):
     of ``args`` when it is a dict.
 
     Exponents of a ForcedSystem are per unit ``t`` (or per period on request).
+
+    Capabilities: `gj.AbstractObservable` (the observable is y[0]; a subclass overrides
+    ``observable``) and `gj.AbstractRefinable` (sub-periods: amplitudes and contact
+    statistics are sampled within a period). A subclass that adds `gj.AbstractClearances`
+    (``clearances`` and ``contact_side``) gets contact statistics sampled the same way.
     """
 
     field: Callable = eqx.field(static=True)
@@ -199,39 +205,22 @@ class ForcedSystem(AbstractSystem):
                        state_units=list(self.state_units))
         return out
 
-    def swing(self, y, k0, n: int, spm: int = 32):
-        """Half the peak-to-peak of y[0] over n periods, sampled spm times per period (the
-        period map over sub-periods of period/spm: the field is explicit in t). With fixed
-        steps, a sub-period takes ceil(steps_per_period / spm) of them (a step no longer
-        than the period map's, not steps_per_period per sub-period)."""
-        from .base import _points
+    # capabilities: the observable y[0] (a subclass overrides `observable`), sampled
+    # within a period through `refined` (the field is explicit in t)
+    @property
+    def observable_name(self) -> str:
+        return self.state_names[0] if self.dim else "y[0]"
 
-        pts, st = _points(self._sub_periods(spm), y, jnp.asarray(k0) * spm, int(n) * spm, 1)
-        x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
-        return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+    def observable(self, y):
+        return y[0]
 
-    def _sub_periods(self, spm):
+    def refined(self, spm: int) -> ForcedSystem:
         """This system with period/spm as its step (the field is explicit in t), each
-        sub-period taking ceil(steps_per_period / spm) fixed steps where steps are fixed."""
+        sub-period taking ceil(steps_per_period / spm) fixed steps where steps are fixed
+        (a step no longer than the period map's)."""
         sub = self if self.steps_per_period is None else \
             with_steps(self, -(-self.steps_per_period // int(spm)))
         return eqx.tree_at(lambda s: s.period, sub, self.period / spm)
-
-    def step_extremes(self, y, k, spm: int = 32):
-        """The largest and smallest y[0] over one period from each state ``y`` (N, d) at its
-        own period ``k`` (N,), sampled at spm + 1 instants of the period (both ends
-        included): (max (N,), min (N,)), NaN for a period that fails. (The base class
-        samples a step's two ends only, which for the period map misses the whole swing.)"""
-        from .base import _points
-
-        sub, spm = self._sub_periods(spm), int(spm)
-
-        def one(yy, kk):
-            pts, st = _points(sub, yy[None], kk * spm, spm + 1, 1)
-            x = jnp.where(st[0] == OK, pts[0, :, 0], jnp.nan)
-            return jnp.max(x), jnp.min(x)
-
-        return jax.vmap(one)(jnp.asarray(y), jnp.asarray(k))
 
     def default_state(self):
         if self.dim is None:

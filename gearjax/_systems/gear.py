@@ -22,19 +22,24 @@ from .._core import engine as _engine
 from .._core.engine import OK, Solver
 from .._core.gearpair import GearPair
 from .._core.model import Model
-from .base import AbstractSystem, Family, Setter, register
+from .base import Family, Setter, register
+from .capabilities import (GEAR_MESH, AbstractClearances, AbstractDeviceStepper,
+                           AbstractObservable, AbstractSolved, AbstractValueBatching)
 
 __all__ = ["GearSystem", "parameter_names", "with_parameter", "stack_systems", "take",
            "sections_stacked"]
 
 
-class GearSystem(AbstractSystem):
+class GearSystem(AbstractClearances, AbstractObservable, AbstractValueBatching,
+                 AbstractSolved, AbstractDeviceStepper):
     """A prepared gear model: the engine's model, its solver and its combination period.
 
     - ``model``: the engine view of a `gj.Model`; ``solver``: its `gj.Solver`.
     - the step is one mesh (T = 2π/Ω in τ), the state (x̄, x̄') in units of b and b per
-      unit τ; r meshes make the combination cycle (Σ_M); contact fractions (forward,
-      lost, back) and back-side impacts are defined.
+      unit τ; r meshes make the combination cycle (Σ_M).
+    - capabilities: one clearance, the mesh (columns forward, lost, back; the engine's
+      exact time fractions and entries into contact); the observable x̄ (the DTE);
+      several values per engine call; its `gj.Solver`; the engine's tables built once.
     """
 
     model: Model
@@ -58,8 +63,20 @@ class GearSystem(AbstractSystem):
         return "tau"
 
     @property
-    def has_contact(self) -> bool:
-        return True
+    def clearances(self):
+        return (GEAR_MESH,)
+
+    @property
+    def observable_name(self) -> str:
+        return "x̄ = x/b (DTE over half backlash)"
+
+    def observable(self, y):
+        return y[0]
+
+    def with_solver(self, solver) -> GearSystem:
+        """This model stepping with ``solver`` (its substeps resolved for the model)."""
+        model, solver = _engine.resolve(self.model, solver)
+        return GearSystem(model=model, solver=solver, r_=self.r_)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -99,12 +116,22 @@ class GearSystem(AbstractSystem):
         return _engine.check_state(y0, allow_batch)
 
     def step(self, y, k):
-        y1, st, _, _ = self.block_stats(y[None], k, 1)
+        y1, st, _, _ = self._stats(y[None], k, 1)
         return y1[0], st[0]
 
-    def block_stats(self, y, k0, n):
-        """n meshes for a batch of states (B, 2) (or one state (2,)), ``n`` may be traced
-        (one compilation for every n): the engine's batch path."""
+    def block(self, y, k0, n):
+        """n meshes for a batch of states (B, 2) (or one state (2,)): the engine's batch
+        path (``n`` may be traced: one compilation for every n)."""
+        y1, st, _, _ = self._stats(y, k0, n)
+        return y1, st
+
+    def contact_block(self, y, k0, n, spm: int = 16):
+        """n meshes of states (B, 2): the engine's exact contact time fractions (B, 1, 3)
+        and entries into contact (B, 1) (``spm`` unused: nothing is sampled)."""
+        y1, st, c, imp = self._stats(y, k0, n)
+        return y1, st, c[..., None, :], imp[..., None]
+
+    def _stats(self, y, k0, n):
         it = _engine.iterate_jit(self.model, y, k0, _engine.mesh_count(n, True, self.solver),
                               True, self.solver)
         return it.y, it.status, it.contact, it.impacts
@@ -113,7 +140,7 @@ class GearSystem(AbstractSystem):
         """The engine's coefficient tables once, then the engine's batch path with them
         (the numbers of ``block_stats``); the smoothed switch: the default."""
         if self.solver.switch != "exact":
-            return super().stepper()
+            return None, lambda _, y, k, n: self._stats(y, k, n)
         model, solver = self.model, self.solver
         tab = _engine.tables(model, solver.substeps)
 
@@ -124,6 +151,12 @@ class GearSystem(AbstractSystem):
         return tab, fn
 
     def section_points(self, y, first, n_keep: int, step: int):
+        pts, st, _, _ = self.contact_points(y, first, n_keep, step)
+        return pts, st
+
+    def contact_points(self, y, first, n_keep: int, step: int):
+        """The engine's one pass: points, status, contact fractions (…, 3) and entries
+        into contact per mesh (…)."""
         y = jnp.where(jnp.isfinite(y), y, 0.0)
         if step == 1:
             it = _engine.iterate_jit(self.model, y, jnp.asarray(first), n_keep, False, self.solver)

@@ -1,0 +1,346 @@
+"""Capabilities: what a system may have beyond the core contract, declared by inheriting.
+
+`AbstractSystem` is the small contract every system keeps (a step map of a batch with a
+status, its time scales, names and parameters). Anything else an analysis may need is a
+*capability*: an abstract class a system inherits beside `AbstractSystem`, in the manner
+of diffrax's ``AbstractAdaptiveSolver`` beside ``AbstractSolver``. An analysis asks for a
+capability with `require` (or `isinstance`), never for a class, and a system without it
+is refused by a TypeError that names the capability missing.
+
+- `AbstractClearances`: clearances (a gear mesh, a bearing's radial play, …), one row per
+  clearance with three named columns (closed one side, free, closed the other side), and
+  the contact statistics of a batch of steps.
+- `AbstractObservable`: the observable whose amplitude a severity uses (the DTE of a gear
+  pair), declared, not "the first state component".
+- `AbstractRefinable`: the same system with a step ``spm`` times shorter (a forced ODE:
+  the field is explicit in time), so that defaults can sample within a step.
+- `AbstractValueBatching`: several parameter values in one call (bifurcation diagrams).
+- `AbstractSolved`: a system that has a solver of its own (the gear engine's `gj.Solver`).
+- `AbstractDeviceStepper`: tables built once before a loop of many batch steps.
+
+The functions at the end are the seam the analyses call: `contact_block`,
+`contact_points`, `contact_columns`, `swing`, `step_extremes`, `stepper`.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import Any, ClassVar
+
+import equinox as eqx
+
+import jax
+import jax.numpy as jnp
+
+from .._core.engine import OK
+from .base import AbstractSystem, _points, _steps
+
+__all__ = ["Clearance", "AbstractClearances", "AbstractObservable", "AbstractRefinable",
+           "AbstractValueBatching", "AbstractSolved", "AbstractDeviceStepper", "require",
+           "has", "contact_columns", "contact_block", "contact_points", "swing",
+           "step_extremes", "stepper", "CAPABILITIES"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Clearance:
+    """One clearance of a system: its ``name`` and the names of its three states, the
+    middle one free (no contact). ``impact_sides``: the columns whose entry from the free
+    state counts as an impact (both closed sides by default)."""
+
+    name: str
+    columns: tuple[str, str, str] = ("closed_minus", "free", "closed_plus")
+    impact_sides: tuple[int, ...] = (0, 2)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"Clearance name must be a non-empty string, got {self.name!r}")
+        if len(tuple(self.columns)) != 3:
+            raise ValueError(f"Clearance {self.name!r}: columns must be three names (closed "
+                             f"one side, free, closed the other side), got {self.columns!r}")
+        if not set(self.impact_sides) <= {0, 2}:
+            raise ValueError(f"Clearance {self.name!r}: impact_sides must be columns 0 and/or "
+                             f"2 (the closed sides), got {self.impact_sides!r}")
+
+
+#: the gear mesh: forward (drive-side) contact, contact lost, back-side contact
+GEAR_MESH = Clearance("mesh", ("forward", "lost", "back"), (0, 2))
+
+
+class AbstractClearances(AbstractSystem):
+    """Capability: the system has clearances, and contact statistics per clearance.
+
+    **To implement:** ``clearances`` (a tuple of `Clearance`) and ``contact_side(y)``: for
+    one state (d,), the column each clearance is in, an integer array (C,) of 0, 1 (free)
+    or 2. **May override:** ``contact_block`` (the default samples ``contact_side`` at
+    ``spm`` instants of each step where the system is `AbstractRefinable`, else at the
+    step's end) — the gear engine gives the exact time fractions instead.
+    """
+
+    @property
+    @abc.abstractmethod
+    def clearances(self) -> tuple[Clearance, ...]:
+        """The clearances, one row of the contact statistics each."""
+
+    def contact_side(self, y):
+        """The column (0, 1 free, 2) each clearance is in at state y (d,): int (C,)."""
+        raise NotImplementedError(f"{type(self).__name__} declares clearances but neither "
+                                  "contact_side nor contact_block")
+
+    def contact_block(self, y, k0, n, spm: int = 16):
+        """n steps of states (B, d) from step k0: (y_n, status, fractions (B, C, 3) of the
+        time in each column, impacts (B, C): entries into an impact side over the n
+        steps). Default: ``contact_side`` sampled ``spm`` times a step."""
+        return _sampled_contacts(self, y, k0, n, spm)
+
+    def contact_points(self, y, first, n_keep: int, step: int):
+        """`section_points` with the contact statistics of the run: (points (B, n_keep,
+        d), status (B,), contact (B, 3C) (the rows side by side), impacts per step (B,)
+        (all clearances')). Default: the points, then `contact_block` over the same
+        steps."""
+        pts, st = self.section_points(y, first, n_keep, step)
+        _, _, fr, imp = self.contact_block(y, first, n_keep * step)
+        return (pts, st, fr.reshape(fr.shape[:1] + (-1,)),
+                jnp.sum(imp, axis=-1) / (n_keep * step))
+
+
+class AbstractObservable(AbstractSystem):
+    """Capability: the scalar observable whose amplitude severities use (the DTE of a gear
+    pair). **To implement:** ``observable(y)`` of one state (d,) and ``observable_name``.
+    **May override:** ``swing`` and ``step_extremes`` (defaults sample the observable at
+    ``spm`` instants of a step where the system is `AbstractRefinable`, else at its ends)."""
+
+    @property
+    @abc.abstractmethod
+    def observable_name(self) -> str:
+        """What the observable is, with its unit (labels, attrs)."""
+
+    @abc.abstractmethod
+    def observable(self, y):
+        """The observable of one state y (d,): a scalar."""
+
+    def swing(self, y, k0, n: int, spm: int = 32):
+        """Half the observable's peak-to-peak over ``n`` steps from step ``k0`` for states
+        (B, d) -> (B,), NaN for a trajectory that fails."""
+        sub, per = _refined(self, spm)
+        pts, st = _points(sub, y, jnp.asarray(k0) * per, int(n) * per, 1)
+        x = jnp.where((st == OK)[:, None], jax.vmap(jax.vmap(self.observable))(pts), jnp.nan)
+        return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
+    def step_extremes(self, y, k, spm: int = 32):
+        """The observable's largest and smallest value over one step from each state y (N,
+        d) at its own step k (N,): (max (N,), min (N,)), NaN for a step that fails, sampled
+        at per + 1 instants (both ends)."""
+        sub, per = _refined(self, spm)
+
+        def one(yy, kk):
+            pts, st = _points(sub, yy[None], kk * per, per + 1, 1)
+            x = jnp.where(st[0] == OK, jax.vmap(self.observable)(pts[0]), jnp.nan)
+            return jnp.max(x), jnp.min(x)
+
+        return jax.vmap(one)(jnp.asarray(y), jnp.asarray(k))
+
+
+class AbstractRefinable(AbstractSystem):
+    """Capability: the same system with steps ``spm`` times shorter (step index k of the
+    refined system is sub-step k of this one), for sampling within a step."""
+
+    @abc.abstractmethod
+    def refined(self, spm: int) -> AbstractSystem:
+        """This system with step_time / spm as its step."""
+
+
+class AbstractValueBatching(AbstractSystem):
+    """Capability: several parameter values in one call (the bifurcation diagram's path).
+
+    ``plan_values(systems)``: (groups of indices that may share a call, an argument shared
+    by every call); ``sections_of_values(systems, size, shared, y0, n_transient,
+    n_keep)``: numpy (points (P, B, n_keep, d), status (P, B), contact (P, B, 3C), impacts
+    (P, B)) or None to go value by value; ``prewarm_after``: the program whose lowering
+    starts the tangent program's compilation in the background (None: no prewarm)."""
+
+    prewarm_after: ClassVar[str | None] = None
+
+    @staticmethod
+    @abc.abstractmethod
+    def plan_values(systems):
+        """(groups of indices, shared argument) for the systems of a diagram."""
+
+    @staticmethod
+    @abc.abstractmethod
+    def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
+        """Σ_μ points of every system from the same states, in one call (or None)."""
+
+
+class AbstractSolved(AbstractSystem):
+    """Capability: a system with a solver of its own (``solver``; ``with_solver``)."""
+
+    solver: eqx.AbstractVar[Any]
+
+    @abc.abstractmethod
+    def with_solver(self, solver) -> AbstractSystem:
+        """This system stepping with ``solver``."""
+
+
+class AbstractDeviceStepper(AbstractSystem):
+    """Capability: ``stepper()`` -> ``(prep, fn)`` for a loop of many batch steps (the
+    basins' device program): ``prep`` is computed once before the loop, ``fn(prep, y, k,
+    n)`` is n steps (n traced) of states (B, d) from step k with the results of the seam's
+    `contact_block` (contact (B, 3C), impacts (B,))."""
+
+    @abc.abstractmethod
+    def stepper(self):
+        """(prep, fn) of the device loop."""
+
+
+#: the capability classes by name (refusals, docs)
+CAPABILITIES = {c.__name__: c for c in (AbstractClearances, AbstractObservable,
+                                        AbstractRefinable, AbstractValueBatching,
+                                        AbstractSolved, AbstractDeviceStepper)}
+
+
+def has(system, capability) -> bool:
+    """Whether ``system`` declares ``capability`` (a capability class)."""
+    return isinstance(system, capability)
+
+
+def require(system, capability, what: str):
+    """``system`` if it declares ``capability``, else a TypeError naming ``what`` needs,
+    the capability missing and the system's class."""
+    if not isinstance(system, capability):
+        raise TypeError(f"{what} needs a system with the capability gj.{capability.__name__} "
+                        f"({(capability.__doc__ or '').split(':', 1)[-1].split('.')[0].strip()}"
+                        f"); a {type(system).__name__} does not declare it")
+    return system
+
+
+# ---------------------------------------------------------------------------------------
+# the seam the analyses call (defaults for a system without the capability)
+# ---------------------------------------------------------------------------------------
+def contact_columns(system) -> tuple[str, ...]:
+    """The names of the contact statistics' columns the analyses carry: the gear mesh's
+    (forward, lost, back) for one clearance named "mesh", "<clearance>.<column>" for
+    several, and the three of the gear mesh (NaN) for a system without clearances."""
+    if not isinstance(system, AbstractClearances):
+        return GEAR_MESH.columns
+    cl = system.clearances
+    if len(cl) == 1:
+        return tuple(cl[0].columns)
+    return tuple(f"{c.name}.{col}" for c in cl for col in c.columns)
+
+
+def contact_block(system, y, k0, n):
+    """n steps of states (B, d) (or one (d,)): (y_n, status, contact (…, 3C) (the
+    clearances' rows side by side; NaN (…, 3) without clearances), impacts (…) (all
+    clearances'))."""
+    single = y.ndim == 1
+    yb = y[None] if single else y
+    if isinstance(system, AbstractClearances):
+        y1, st, fr, imp = system.contact_block(yb, k0, n)
+        contact, impacts = fr.reshape(fr.shape[:1] + (-1,)), jnp.sum(imp, axis=-1)
+    else:
+        y1, st = system.block(yb, k0, n)
+        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
+        impacts = jnp.zeros(yb.shape[:1], int)
+    if single:
+        return y1[0], st[0], contact[0], impacts[0]
+    return y1, st, contact, impacts
+
+
+def contact_points(system, y, first, n_keep: int, step: int):
+    """The states at the start of steps first, first + step, … (n_keep) from states y:
+    (points (…, n_keep, d), status, contact (…, 3C) and impacts per step (…) averaged
+    over the run; NaN without clearances)."""
+    y = jnp.where(jnp.isfinite(y), y, 0.0)
+    single = y.ndim == 1
+    yb = y[None] if single else y
+    if isinstance(system, AbstractClearances):
+        pts, st, contact, impacts = system.contact_points(yb, first, n_keep, step)
+    else:
+        pts, st = system.section_points(yb, first, n_keep, step)
+        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
+        impacts = jnp.full(yb.shape[:1], jnp.nan, yb.dtype)
+    if single:
+        return pts[0], st[0], contact[0], impacts[0]
+    return pts, st, contact, impacts
+
+
+
+def swing(system, y, k0, n: int, spm: int = 32):
+    """Half the peak-to-peak of the system's observable (the first state component for a
+    system that declares none) over n steps: (B,)."""
+    if isinstance(system, AbstractObservable):
+        return system.swing(y, k0, n, spm)
+    pts, st = _points(system, y, jnp.asarray(k0), int(n), 1)
+    x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
+    return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
+
+def step_extremes(system, y, k, spm: int = 32):
+    """The observable's extremes over one step from each state (see
+    `AbstractObservable.step_extremes`; the first state component at the step's ends for a
+    system that declares no observable)."""
+    if isinstance(system, AbstractObservable):
+        return system.step_extremes(y, k, spm)
+    y1, st = jax.vmap(lambda yy, kk: _steps(system, yy, kk, 1))(y, jnp.asarray(k))
+    a = jnp.where(st == OK, y[:, 0], jnp.nan)
+    b = jnp.where(st == OK, y1[:, 0], jnp.nan)
+    return jnp.maximum(a, b), jnp.minimum(a, b)
+
+
+def stepper(system):
+    """``(prep, fn)`` of the basins' device loop: the system's own (`AbstractDeviceStepper`)
+    or nothing to prepare and `contact_block`."""
+    if isinstance(system, AbstractDeviceStepper):
+        return system.stepper()
+    return None, lambda _, y, k, n: contact_block(system, y, k, n)
+
+
+# ---------------------------------------------------------------------------------------
+def _refined(system, spm):
+    """(the system sampled within a step, samples per step): its refined form where it is
+    `AbstractRefinable`, else itself once per step."""
+    if isinstance(system, AbstractRefinable):
+        return system.refined(int(spm)), int(spm)
+    return system, 1
+
+
+def _sampled_contacts(system, y, k0, n, spm):
+    """The default `AbstractClearances.contact_block`: the side of each clearance at the
+    start of every sample of the n steps and at the end."""
+    sub, per = _refined(system, spm)
+    C = len(system.clearances)
+    pts, st = _points(sub, y, jnp.asarray(k0) * per, int(n) * per + 1, 1)
+    sides = jax.vmap(jax.vmap(system.contact_side))(jnp.where(jnp.isfinite(pts), pts, 0.0))
+    onehot = jax.nn.one_hot(sides, 3, dtype=pts.dtype)  # (B, S, C, 3)
+    frac = jnp.mean(onehot[:, 1:], axis=1) if n * per >= 1 else onehot[:, 0]
+    hit = jnp.zeros(sides.shape[:1] + (C,), int)
+    for i, c in enumerate(system.clearances):
+        into = jnp.isin(sides[:, 1:, i], jnp.asarray(c.impact_sides)) & (sides[:, :-1, i] == 1)
+        hit = hit.at[:, i].set(jnp.sum(into, axis=1))
+    y1 = pts[:, -1]
+    bad = (st != OK)[:, None, None]
+    return y1, st, jnp.where(bad, jnp.nan, frac), jnp.where(bad[..., 0], 0, hit)
+
+
+def plan_values(systems):
+    """(groups of indices that may share a call, an argument shared by every call) for the
+    systems of a diagram: theirs (`AbstractValueBatching`), or one group, nothing shared."""
+    if isinstance(systems[0], AbstractValueBatching):
+        return type(systems[0]).plan_values(systems)
+    return [list(range(len(systems)))], None
+
+
+def sections_of_values(systems, size, shared, y0, n_transient: int, n_keep: int):
+    """Σ_μ points of every system in one call (`AbstractValueBatching`), or None: the
+    analysis goes value by value."""
+    if isinstance(systems[0], AbstractValueBatching):
+        return type(systems[0]).sections_of_values(systems, size, shared, y0, n_transient,
+                                                   n_keep)
+    return None
+
+
+def prewarm_after(system):
+    """The program whose lowering starts the tangent program's compilation during a
+    diagram, or None (`AbstractValueBatching.prewarm_after`)."""
+    return type(system).prewarm_after if isinstance(system, AbstractValueBatching) else None
