@@ -51,7 +51,7 @@ class _Fates:
             sel = phase == k
             n = self.p - int(k)
             if n:
-                out[sel] = np.asarray(self.sys.block_stats(y[sel], self.start + int(k), n)[0])
+                out[sel] = np.asarray(self.sys.block(y[sel], self.start + int(k), n)[0])
             else:
                 out[sel] = y[sel]
         ok = np.all(np.isfinite(out), axis=1)

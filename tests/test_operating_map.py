@@ -253,7 +253,7 @@ def test_attractor_amplitude_is_the_sequential_swing(small):
         W = p * -(-16 // p) if e["periodic"] else 64
         y = np.atleast_2d(np.asarray(e["macro"]))[:1]
         assert amp[a] == pytest.approx(float(np.asarray(s.swing(y, 0, W, 32))[0]), rel=1e-9)
-        _, _, c, imp = s.section_points(y, 0, W, 1)
+        _, _, c, imp = s.contact_points(y, 0, W, 1)
         np.testing.assert_allclose(contact[a], np.asarray(c)[0], rtol=0, atol=1e-15)
     # a ForcedSystem samples its period (33 instants for spm = 32, both ends included):
     # the toy x'' + 0.1 x' + x = 0 against its closed form at the same instants

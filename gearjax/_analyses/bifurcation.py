@@ -21,6 +21,7 @@ from .common import common_solver as _common_solver
 from .common import describe as _describe  # noqa: F401 (tracking, basins)
 from .common import initial_states, result_attrs
 from .sections import classify
+from .._systems.capabilities import plan_values, prewarm_after, sections_of_values
 
 __all__ = ["bifurcation", "sweep"]
 
@@ -104,7 +105,7 @@ def _plan(models, ic, solver):
     solvers = _value_solvers(models, solver)
     systems = [as_system(m, s) for m, s in zip(models, solvers)]
     per_call = max(1, BATCH_TRAJECTORIES // len(ic))
-    groups, shared = type(systems[0]).plan_values(systems)
+    groups, shared = plan_values(systems)
     # one chunk size for every group (the largest group's, balanced), so the groups share
     # one compiled shape; a smaller group's last chunk is padded
     longest = max(len(idx) for idx in groups)
@@ -126,7 +127,7 @@ def _run_chunk(systems, size, shared, ic, n_transient, n_keep, scale, lyapunov):
 
     r = systems[0].r
     keep = max(n_keep, 2 * r) if scale == "micro" else max(n_keep * r, 2 * r)
-    out = type(systems[0]).sections_of_values(systems, size, shared, ic, n_transient, keep)
+    out = sections_of_values(systems, size, shared, ic, n_transient, keep)
     if out is None:  # no batched path: value by value
         secs = [poincare(s_j, jnp.asarray(ic), n_transient, keep, "micro") for s_j in systems]
     else:
@@ -149,13 +150,13 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
     rows of the values finished before the first unfinished one."""
     systems, chunks, n_max = _plan(models, ic, solver)
     args = (ic, n_transient, n_keep, scale, lyapunov)
-    after = type(systems[0]).prewarm_after
+    after = prewarm_after(systems[0])
     if client is None and lyapunov is not False and len(models) > 8 and after is not None:
         # the λ / shooting checks of the labels run in one tangent program per solver:
         # compile the largest group's while the first sections compile and run
         from .stability import prewarm_tangents
 
-        groups, _ = type(systems[0]).plan_values(systems)
+        groups, _ = plan_values(systems)
         warm = prewarm_tangents(systems[max(groups, key=len)[0]], after=after)
     else:
         warm = None

@@ -39,6 +39,7 @@ import numpy as np
 from .._core import engine as _engine
 from .._systems.base import as_system, common_solver, with_parameter
 from .._systems.base import parameter_setter as _setter
+from .._systems.capabilities import AbstractClearances, contact_block, contact_columns, swing
 
 __all__ = ["continue_orbit", "switch_branch"]
 
@@ -63,7 +64,7 @@ def _evaluate(base, setter, solver, steps, u):
 
     def G(u):
         sys = as_system(setter(base, u[d]), solver)
-        y1, st, contact, impacts = sys.block_stats(u[:d][None], jnp.asarray(0), steps)
+        y1, st, contact, impacts = contact_block(sys, u[:d][None], jnp.asarray(0), steps)
         g = y1[0] - u[:d]
         return g, (g, st[0], contact[0], impacts[0])
 
@@ -128,7 +129,7 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     sys0 = as_system(base, solver)
     steps = n * sys0.r
     corr = _Corrector(base, setter, solver, steps, y0.shape[0], tol, max_newton,
-                      gear=sys0.has_contact)
+                      gear=contact_columns(sys0) if isinstance(sys0, AbstractClearances) else None)
     direction = 1.0 if float(stop) > p0 else -1.0
     u, J, t, direction = _first_point(corr, y0, p0, stop, direction, _start)
     pts, events, stop_reason = _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max,
@@ -183,7 +184,8 @@ class _Corrector:
         self.base, self.setter, self.solver = base, setter, solver
         self.steps, self.steps_j = steps, jnp.asarray(steps)
         self.d, self.tol, self.max_newton = d, tol, max_newton
-        self.gear = gear  # contact fractions, impacts, grazing events and amplitudes
+        self.gear = gear  # the contact columns (None: no clearances): fractions, impacts,
+        # grazing events and amplitudes
         self.point_stats = {}  # contact fractions and impacts of corrected points
 
     def correct(self, u_pred, t):
@@ -367,13 +369,13 @@ def _branch_dataset(corr, pts):
         data["amplitude"] = (("point",), np.array([
             _amplitude(corr.base, corr.setter, corr.solver, corr.steps, p["u"]) for p in pts]))
     return xr.Dataset(data, coords={"param": (("point",), U[:, -1]),
-                                    **({"region": ["forward", "lost", "back"]} if corr.gear else {})})
+                                    **({"region": list(corr.gear)} if corr.gear else {})})
 
 
 def _amplitude(base, setter, solver, steps, u):
     """Half the peak-to-peak DTE x̄ over one period of the orbit (32 samples per mesh)."""
     sys = as_system(setter(base, jnp.asarray(u[-1])), solver)
-    return float(sys.swing(jnp.asarray(u[:-1])[None], 0, int(steps))[0])
+    return float(swing(sys, jnp.asarray(u[:-1])[None], 0, int(steps))[0])
 
 
 def switch_branch(system, branch, event: int, stop: float, *, h: float | None = None, **kw):

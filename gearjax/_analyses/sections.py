@@ -22,6 +22,7 @@ from .._core import validate as _validate
 from .._core.engine import OK, Solver
 from .._core.model import Model
 from .._systems.base import as_system
+from .._systems.capabilities import contact_points
 
 __all__ = ["Section", "Motion", "poincare", "classify", "analyse_points"]
 
@@ -82,7 +83,7 @@ def poincare(model: Model, y0, n_transient: int, n_keep: int, scale: str = "micr
     y, status = y0, None
     if n_transient:
         y, status = sys.block(y0, jnp.asarray(start), n_transient * step)
-    pts, st2, contact, impacts = sys.section_points(y, first, n_keep, step)
+    pts, st2, contact, impacts = contact_points(sys, y, first, n_keep, step)
     st = st2 if status is None else jnp.where(status == OK, st2, status)
     failed = np.asarray(st != OK)
     pts = np.asarray(pts)

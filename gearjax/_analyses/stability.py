@@ -352,7 +352,7 @@ def orbit_points(system, y, start, n):
     sys = as_system(system)
     y = jnp.asarray(y)
     if n - 1 > _REC or n < 1:
-        pts, _, _, _ = sys.section_points(y, start, n, 1)
+        pts, _ = sys.section_points(y, start, n, 1)
         return np.asarray(pts)
     _, _, _, _, st, rec = _tangents(sys, y, _eye_batch(y), start, max(n - 1, 0), 1, True)
     pts = np.concatenate([np.asarray(y)[:, None], np.moveaxis(np.asarray(rec)[: n - 1], 0, 1)], axis=1)

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..._core import engine as _engine
 from ..._core.engine import OK
+from ..._systems.capabilities import stepper as seam_stepper
 
 #: the code of a cell claimed by two fates (grid.py's _SHARED)
 _SHARED = -1
@@ -349,7 +350,7 @@ def _local_advance(plan: Plan, sys, w: Work, q: Queue, budget, verdict, ax=None)
     w = _admit_now(plan, w, q, ax)
     w = w._replace(cand=jnp.zeros_like(w.cand))
     go = _total(w.slot >= 0, ax) > 0
-    stepper = sys.stepper()  # its tables made once, before the loop
+    stepper = seam_stepper(sys)  # its tables made once, before the loop
 
     def cond(c):
         w, n, go = c
