@@ -215,7 +215,7 @@ class AbstractSystem(eqx.Module):
         """(system with the parameter present, a traceable setter (system, p) -> system,
         its value p0), for analyses that trace the parameter (continuation)."""
         self.check_parameter(name)
-        return self, Setter("scalar", name), self.parameter(name)
+        return self, Setter((name,)), self.parameter(name)
 
 
 def _steps(system, y, k0, n):
@@ -246,22 +246,28 @@ def _points(system, y, first, n_keep, step):
 
 @dataclasses.dataclass(frozen=True)
 class Setter:
-    """Sets one parameter inside a traced computation: ``setter(system, p)``. A value
-    object (equal setters hash equal), so jitted functions that take it as a static argument
-    compile once per parameter, not once per call."""
+    """Sets one parameter inside a traced computation: ``setter(system, p)``. ``path`` is
+    the way from the system to the parameter's leaf: attribute names, keys of a dict (a
+    string where the object is a dict) and indices of an array (an int): ``("Omega",)``,
+    ``("args", "F")``, ``("kappa", 0)``. A value object (equal setters hash equal), so
+    jitted functions that take it as a static argument compile once per parameter, not
+    once per call. It knows no system's layout: the system says the path."""
 
-    kind: str  # "scalar" (a field), "harmonic" (field[index]) or "args" (a key of .args)
-    field: str
-    index: int = -1
+    path: tuple
 
     def __call__(self, m, p):
-        if self.kind == "scalar":
-            return eqx.tree_at(lambda m: getattr(m, self.field), m, p)
-        if self.kind == "harmonic":
-            return eqx.tree_at(lambda m: getattr(m, self.field), m,
-                               getattr(m, self.field).at[self.index].set(p))
-        return eqx.tree_at(lambda s: s.args[self.field], m, p)
+        return _set_at(m, tuple(self.path), p)
 
+
+def _set_at(obj, path, p):
+    """``obj`` with the leaf at ``path`` replaced by p (functional: nothing is mutated)."""
+    head, rest = path[0], path[1:]
+    if isinstance(head, int) and not isinstance(head, bool):
+        return obj.at[head].set(p if not rest else _set_at(obj[head], rest, p))
+    if isinstance(obj, dict):
+        return {**obj, head: p if not rest else _set_at(obj[head], rest, p)}
+    new = p if not rest else _set_at(getattr(obj, head), rest, p)
+    return eqx.tree_at(lambda o: getattr(o, head), obj, new)
 
 
 # ---------------------------------------------------------------------------------------

@@ -247,7 +247,7 @@ class ForcedSystem(AbstractObservable, AbstractRefinable):
 
     def parameter_setter(self, name: str):
         self.check_parameter(name)
-        return self, Setter("args", name), self.parameter(name)
+        return self, Setter(("args", name)), self.parameter(name)
 
     @property
     def r(self) -> int:

@@ -444,12 +444,12 @@ def _model_setter(system, name):
         system = system.nondim()
     h, n = _split(name)
     if name in _MODEL_SCALARS:
-        return system, Setter("scalar", name), float(getattr(system, name))
+        return system, Setter((name,)), float(getattr(system, name))
     if n is not None and h in _MODEL_HARMONICS:
         arr = np.asarray(getattr(system, h))
         p0 = float(arr[n - 1]) if n <= arr.size else 0.0
         system = with_parameter(system, name, p0)  # pads the harmonics to length n
-        return system, Setter("harmonic", h, n - 1), p0
+        return system, Setter((h, n - 1)), p0
     raise ValueError(f"param {name!r}: continuation of a gj.Model takes one of "
                      f"{list(_MODEL_SCALARS)} or a harmonic such as 'kappa1', 'e1'")
 
