@@ -126,10 +126,17 @@ def test_a_plain_keyword_sets_a_field_the_settings_left_at_its_default():
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # plain keywords and settings= warn nothing
-        s = settings_from(SETTINGS, {}, "basins", section="micro", max_meshes=700)
-        assert s == SETTINGS.replace(section="micro", max_meshes=700)
-        assert settings_from(None, {}, "basins", section=None, max_meshes=None) == \
-            gj.RunnerSettings()
+        s = settings_from(SETTINGS, {}, "basins", section="micro", max_meshes=700,
+                          step_tol=None)
+        assert s == SETTINGS.replace(section="micro", max_meshes=700, step_tol=None)
+        # keywords at their defaults leave the settings' values
+        fine = SETTINGS.replace(section="micro", max_meshes=700, step_tol=1e-7)
+        assert settings_from(fine, {}, "basins", section="macro", max_meshes=3000,
+                             step_tol=1e-9) == fine
+        assert settings_from(None, {}, "basins", section="macro", max_meshes=3000,
+                             step_tol=1e-9) == gj.RunnerSettings()
+    with pytest.raises(ValueError, match="step_tol=1e-08 contradicts settings.step_tol=1e-07"):
+        settings_from(fine, {}, "basins", step_tol=1e-8)
 
 
 def test_shocks_take_the_attractors_settings_or_refuse_another_section(toy_pair):

@@ -220,13 +220,13 @@ def _first_waves(client, systems, arr, cfg, cell):
 
 #: the runner's knobs `track_attractors` took as flat keywords before `gj.RunnerSettings`
 _LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_tol", "cell",
-           "chaos_steps", "lyapunov_meshes", "step_tol")
+           "chaos_steps", "lyapunov_meshes")
 
 
 def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: int = 4,
-                     match_distance: float = 0.3, section: str | None = None,
-                     max_meshes: int | None = None, settings: RunnerSettings | None = None,
-                     solver=None, amplitude_meshes: int = 64, rng_seed: int = 0,
+                     match_distance: float = 0.3, section: str = "macro",
+                     max_meshes: int = 3000, step_tol: float | None = 1e-9,
+                     settings: RunnerSettings | None = None, solver=None, amplitude_meshes: int = 64, rng_seed: int = 0,
                      progress: bool = False, client=None, **legacy):
     """Find the attractors of ``system`` at every value of ``param`` and follow them across
     the values: births, deaths, coexistence and basin fractions.
@@ -248,12 +248,13 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
       two attractors at consecutive values for them to be the same attractor: the
       Hausdorff distance divided by max(1, the extent of the two sets) (state units, b for
       a gear model).
-    - ``section``, ``max_meshes`` and ``settings`` (a `gj.RunnerSettings`, the runner's
-      other knobs; flat keywords for them still work, with a DeprecationWarning): as for
-      `gj.basin_fractions` (the finding of attractors at one value); ``amplitude_meshes``:
-      the window of the DTE amplitude of non-periodic attractors.
-    - ``settings.step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``,
-      the accuracy target of the automatic fixed step (chosen at the first and the last
+    - ``section``, ``max_meshes``, ``step_tol`` and ``settings`` (a `gj.RunnerSettings`,
+      the runner's other knobs; flat keywords for them still work, with a
+      DeprecationWarning): as for `gj.basin_fractions` (the finding of attractors at one
+      value); ``amplitude_meshes``: the window of the DTE amplitude of non-periodic
+      attractors.
+    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
+      accuracy target of the automatic fixed step (chosen at the first and the last
       value, the larger count serving all; see `gj.basins`; None: the adaptive solver).
       The choice is in the attrs (``integrator``).
     - ``client``: a ``dask.distributed.Client``: the first wave of every value runs on the
@@ -282,7 +283,7 @@ def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: 
     import xarray as xr
 
     rs = settings_from(settings, legacy, "track_attractors", _LEGACY, section=section,
-                       max_meshes=max_meshes)
+                       max_meshes=max_meshes, step_tol=step_tol)
     cell = rs.cell
     if not isinstance(param, str):
         raise ValueError(f"param must be a string naming a parameter, got {param!r}")

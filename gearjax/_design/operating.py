@@ -194,13 +194,14 @@ def _join_rows(rows, P1, match_distance):
 
 #: the runner's knobs `operating_map` took as flat keywords before `gj.RunnerSettings`
 _LEGACY = ("start", "discover_meshes", "stop_after", "n_keep", "match_tol", "cell",
-           "chaos_steps", "lyapunov_meshes", "step_tol")
+           "chaos_steps", "lyapunov_meshes")
 
 
 def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth",
                   thresholds: dict | None = None, seeds: int = 4, match_distance: float = 0.3,
-                  section: str | None = None, max_meshes: int | None = None,
-                  settings: RunnerSettings | None = None, solver=None,
+                  section: str = "macro", max_meshes: int = 3000,
+                  step_tol: float | None = 1e-9, settings: RunnerSettings | None = None,
+                  solver=None,
                   amplitude_meshes: int = 64, amplitude_samples: int = 32, rng_seed: int = 0,
                   progress: bool = False, client=None, directory=None, **legacy):
     """The attractor map of ``system`` over two parameters: which motions exist where, how
@@ -220,10 +221,10 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
       (see `assess_map`, which applies them; they are not part of the stored run).
     - ``seeds``, ``match_distance``: as for `gj.track_attractors` (along a row, the seeds'
       fates carry the identities and the distance decides only where they do not; the
-      distance alone joins the rows); ``section``, ``max_meshes`` and ``settings`` (a
-      `gj.RunnerSettings`; flat keywords for its other knobs still work, with a
-      DeprecationWarning) as for `gj.basin_fractions`. The amplitude
-      and contact statistics of each attractor are taken over whole periods of a periodic
+      distance alone joins the rows); ``section``, ``max_meshes``, ``step_tol`` and
+      ``settings`` (a `gj.RunnerSettings`; flat keywords for its other knobs still work,
+      with a DeprecationWarning) as for `gj.basin_fractions`. The amplitude and contact
+      statistics of each attractor are taken over whole periods of a periodic
       attractor (at least 16 meshes) and over ``amplitude_meshes`` meshes of another, the
       amplitude from ``amplitude_samples`` samples per mesh (32: within 0.5 % of the peak
       of a motion at the mesh frequency).
@@ -250,7 +251,7 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     import xarray as xr
 
     rs = settings_from(settings, legacy, "operating_map", _LEGACY, section=section,
-                       max_meshes=max_meshes)
+                       max_meshes=max_meshes, step_tol=step_tol)
     cell = rs.cell
     (p1, v1), (p2, v2) = _check_params(params)
     for name in (p1, p2):

@@ -159,8 +159,8 @@ def _key_settings(rs, n_states):
 
 def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=None,
                     damping_ratio: float = 0.05, ics=None, desired="smooth",
-                    thresholds: dict | None = None, seed: int = 0, section: str | None = None,
-                    max_meshes: int | None = None, settings: RunnerSettings | None = None,
+                    thresholds: dict | None = None, seed: int = 0, section: str = "macro",
+                    max_meshes: int = 3000, settings: RunnerSettings | None = None,
                     amplitude_meshes: int = 64, amplitude_samples: int = 32, rng_seed: int = 0,
                     progress: bool = False, client=None, directory=None, **legacy):
     """How the accuracy grade moves the dynamics: over ``n_sets`` manufactured gear sets

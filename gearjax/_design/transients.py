@@ -250,7 +250,8 @@ def _round_size(lines):
 
 def shock_robustness(system, attractor, which=0, *, directions="torque", n_directions: int = 64,
                      max_shock: float = 4.0, resolution: float | None = None, tol: float = 1e-4,
-                     phases=None, settings: RunnerSettings | None = None, solver=None,
+                     phases=None, step_tol: float | None = 1e-9,
+                     settings: RunnerSettings | None = None, solver=None,
                      n_scan: int | None = None, **legacy):
     """The smallest shock that tips an attractor over, for every mesh phase of its orbit and
     every direction asked for.
@@ -273,11 +274,12 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
     - ``n_scan``: deprecated (a DeprecationWarning): read as resolution = max_shock / n_scan.
     - ``phases``: the mesh phases of the orbit's period to shock (default: all of them).
     - ``settings``: a `gj.RunnerSettings`: None (default) runs the shocks with the
-      runner's settings the attractor was found with, ``cell`` 0.02 and ``step_tol`` 1e-9;
-      given, its fields are used (its section and start must be the attractor's). Its
-      ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
-      automatic fixed step chosen on the shocked states (as in `gj.basin_fractions`).
-      ``cell=`` and ``step_tol=`` as flat keywords still work, with a DeprecationWarning.
+      runner's settings the attractor was found with and ``cell`` 0.02; given, its fields
+      are used (its section and start must be the attractor's). ``cell=`` as a flat
+      keyword still works, with a DeprecationWarning.
+    - ``step_tol`` (or ``settings.step_tol``): for a smooth `gj.ForcedSystem` without
+      ``steps_per_period``, the automatic fixed step chosen on the shocked states (as in
+      `gj.basin_fractions`).
 
     The work: every line's scan points up to its first change, in runner batches of up to
     16384 states (65536 beyond 64 lines) (all lines together, one compiled program for the scan and every
@@ -298,7 +300,7 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
     import time
 
     t0 = time.perf_counter()
-    rs = settings_from(settings, legacy, "shock_robustness", ("cell", "step_tol"))
+    rs = settings_from(settings, legacy, "shock_robustness", ("cell",), step_tol=step_tol)
     sys, cfg, cat, a = _attractor(system, attractor, which, solver)
     cfg = _with_settings("shock_robustness", sys, cfg, settings, rs)
     cell, step_tol = rs.cell, rs.step_tol

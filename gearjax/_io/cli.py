@@ -282,7 +282,7 @@ def _basins_cmd(args) -> int:
     kw = {}
     if args.max_meshes is not None:
         kw["max_meshes"] = int(args.max_meshes)
-    settings = gj.RunnerSettings(start=int(args.start), step_tol=step_tol,
+    settings = gj.RunnerSettings(start=int(args.start),
                                  batch=None if args.batch is None else int(args.batch))
     client = None
     if getattr(args, "scheduler", None):
@@ -293,7 +293,7 @@ def _basins_cmd(args) -> int:
     try:
         ds = gj.basins(system, x=x, v=v, method=args.method, section=args.section,
                        settings=settings, directory=directory, chunk=int(args.chunk),
-                       progress=True, **kw)
+                       progress=True, step_tol=step_tol, **kw)
     finally:
         if client is not None:
             client.close()
@@ -538,7 +538,7 @@ def _track(args, system, values):
     try:
         return gj.track_attractors(system, args.param, values, ics=int(args.ics),
                                    seeds=int(args.seeds), progress=True, client=client,
-                                   settings=gj.RunnerSettings(step_tol=_step_tol(args.step_tol)))
+                                   step_tol=_step_tol(args.step_tol))
     finally:
         if client is not None:
             client.close()
@@ -679,7 +679,7 @@ def _map_cmd(args) -> int:
     try:
         ds = gj.operating_map(system, {n1: v1, n2: v2}, ics=int(args.ics), seeds=int(args.seeds),
                               thresholds=th, directory=out / "rows", progress=True, client=client,
-                              settings=gj.RunnerSettings(step_tol=step_tol))
+                              step_tol=step_tol)
     finally:
         if client is not None:
             client.close()

@@ -56,13 +56,13 @@ def _state_names(sys, plane=(0, 1)):
 #: the runner's knobs `basins` took as flat keywords before `gj.RunnerSettings` (still
 #: read, with a DeprecationWarning)
 _BASINS_LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_tol",
-                  "chaos_steps", "lyapunov_meshes", "attractor_cell", "step_tol")
+                  "chaos_steps", "lyapunov_meshes", "attractor_cell")
 _FRACTIONS_LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_tol",
-                     "cell", "chaos_steps", "lyapunov_meshes", "step_tol")
+                     "cell", "chaos_steps", "lyapunov_meshes")
 
 
 def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "brute",
-           section: str | None = None, max_meshes: int | None = None,
+           section: str = "macro", max_meshes: int = 3000, step_tol: float | None = 1e-9,
            settings: RunnerSettings | None = None, solver: Solver | None = None,
            margin: float = 0.5, entropy_box: int = 5, cell_steps: int | None = None,
            directory=None, chunk: int | None = None, progress: bool = False, client=None,
@@ -91,10 +91,10 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
       unresolved (−2) (default 3000).
     - ``settings``: a `gj.RunnerSettings`, the runner's other knobs (``start``, ``batch``,
       ``discover_meshes``, ``stop_after``, ``n_keep``, ``match_tol``, ``chaos_steps``,
-      ``lyapunov_meshes``, ``attractor_cell``, ``step_tol``; its ``cell`` is not used
-      here: the fate grid is the basin grid's). ``section`` and ``max_meshes`` are
-      also keywords here (None: the settings' value); those other knobs given as flat
-      keywords still work, with a DeprecationWarning. Grid point (i, j) is the state at
+      ``lyapunov_meshes``, ``attractor_cell``; its ``cell`` is not used here: the fate
+      grid is the basin grid's). ``section``, ``max_meshes`` and ``step_tol`` are fields
+      of it and keywords here too (at its default, a keyword leaves the settings' value);
+      the other knobs given as flat keywords still work, with a DeprecationWarning. Grid point (i, j) is the state at
       the start of mesh ``settings.start``.
     - ``margin``: the fate grid extends the basin grid by this fraction of its size on
       every side (states outside it are never looked up, only integrated).
@@ -106,8 +106,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     - ``client``: a ``dask.distributed.Client`` (brute force only): the chunks after the
       first run on the cluster's workers, with the same results as here (see
       docs/scaling.md).
-    - ``settings.step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``,
-      the accuracy target of the automatic fixed step: the smallest count of fixed Dopri8
+    - ``step_tol``: for a smooth `gj.ForcedSystem` without ``steps_per_period``, the
+      accuracy target of the automatic fixed step: the smallest count of fixed Dopri8
       steps per period (8, 16, … 2048) whose period map agrees with twice as many steps to
       ``step_tol`` · max(1, |y|) on a sample of the grid states and their images, checked
       against the adaptive solver; where none does, or the field has switches, the
@@ -125,7 +125,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     boundary and sink fractions.
     """
     rs = settings_from(settings, legacy, "basins", _BASINS_LEGACY, section=section,
-                       max_meshes=max_meshes)
+                       max_meshes=max_meshes, step_tol=step_tol)
     section = rs.section
     _check_choice("method", method, ("brute", "cell"))
     x = _axis("x", x)
@@ -524,15 +524,15 @@ def box_grid(sys, cfg, cell, box):
                  _phases(sys, cfg.section))
 
 
-def basin_fractions(system, ics, *, section: str | None = None, max_meshes: int | None = None,
-                    settings: RunnerSettings | None = None, solver: Solver | None = None,
-                    **legacy):
+def basin_fractions(system, ics, *, section: str = "macro", max_meshes: int = 3000,
+                    step_tol: float | None = 1e-9, settings: RunnerSettings | None = None,
+                    solver: Solver | None = None, **legacy):
     """Monte Carlo basin fractions from arbitrary initial states ``ics`` (B, d) at the start
     of mesh ``settings.start``, by the same early-stopping brute force as `basins` (fate
     grid of ``settings.cell``-sized cells over the states' bounding box, doubled).
-    ``settings``: a `gj.RunnerSettings` (``section`` and ``max_meshes`` also keywords
-    here, None: the settings' value; the other knobs as flat keywords still work, with a
-    DeprecationWarning); ``settings.step_tol``: the automatic fixed step of a smooth
+    ``settings``: a `gj.RunnerSettings` (``section``, ``max_meshes`` and ``step_tol`` also
+    keywords here, as in `basins`; the other knobs as flat keywords still work, with a
+    DeprecationWarning); ``step_tol``: the automatic fixed step of a smooth
     `gj.ForcedSystem`, as in `basins`.
 
     **Returns:** an ``xarray.Dataset``: ``fate`` (ic) (attractor index, −1 diverged, −2
@@ -542,7 +542,7 @@ def basin_fractions(system, ics, *, section: str | None = None, max_meshes: int 
     ``runner_settings`` (the `gj.RunnerSettings` it ran with, as JSON).
     """
     rs = settings_from(settings, legacy, "basin_fractions", _FRACTIONS_LEGACY,
-                       section=section, max_meshes=max_meshes)
+                       section=section, max_meshes=max_meshes, step_tol=step_tol)
     sys = as_system(system, solver)
     arr = initial_states(ics, sys, finite=True)
     d = arr.shape[1]

@@ -69,9 +69,10 @@ class RunnerSettings:
     settings"), one frozen object for every function that runs it.
 
     ``gj.basins(m, settings=gj.RunnerSettings(discover_meshes=200, n_keep=128))``; the
-    knobs changed most, ``section`` and ``max_meshes``, are also plain keywords of those
-    functions (a keyword given there wins over a field left at its default; two different
-    values given are refused). Each field is checked when the object is made (a
+    knobs changed most, ``section``, ``max_meshes`` and ``step_tol``, are also plain
+    keywords of those functions, with the same defaults (a keyword set to another value
+    than its default wins over a field left at its default; two different values, one in
+    each place, are refused). Each field is checked when the object is made (a
     ValueError naming the field, the value and what is allowed); checks that need the
     system (``n_keep`` >= 2 r) run when a function resolves the settings for its system.
     Results record the settings they ran with in ``attrs["runner_settings"]``
@@ -180,7 +181,8 @@ _DEFAULTS = {f.name: f.default for f in dataclasses.fields(RunnerSettings)}
 
 def settings_from(settings, legacy, fn, allowed=_FIELDS, **keywords) -> RunnerSettings:
     """The settings function ``fn`` runs with: ``settings`` (None: the defaults), the
-    plain ``keywords`` (``section``, ``max_meshes``: None leaves the settings' value) and
+    plain ``keywords`` (``section``, ``max_meshes``, ``step_tol``: at its default, a
+    keyword leaves the settings' value) and
     the flat keywords of before in ``legacy`` (those of ``allowed``; a DeprecationWarning
     naming the replacement). A flat keyword together with ``settings``, or a plain keyword
     that contradicts a field the settings changed, is a ValueError; a keyword the function
@@ -202,7 +204,7 @@ def settings_from(settings, legacy, fn, allowed=_FIELDS, **keywords) -> RunnerSe
     base = RunnerSettings() if settings is None else settings
     kw = dict(legacy)
     for k, v in keywords.items():
-        if v is None:
+        if v == _DEFAULTS[k]:
             continue
         have = getattr(base, k)
         if have != _DEFAULTS[k] and have != v:
