@@ -252,7 +252,6 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
 
     rs = settings_from(settings, legacy, "operating_map", _LEGACY, section=section,
                        max_meshes=max_meshes, step_tol=step_tol)
-    cell = rs.cell
     (p1, v1), (p2, v2) = _check_params(params)
     for name in (p1, p2):
         with_parameter(system, name, float((v1 if name == p1 else v2)[0]))  # checks the name
@@ -262,7 +261,7 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     systems = [as_system(m, solver) for m in flat]
     sys0 = systems[0]
     arr = tracking_states(sys0, ics, grid, rng_seed)
-    seeds = check_tracking(seeds, match_distance, cell)
+    seeds = check_tracking(seeds, match_distance, rs.cell)
     check_section(sys0, rs.section, "brute")
     _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired, thresholds)
     cfg = resolve_settings(rs, sys0, len(arr) + 8 * seeds)
@@ -271,7 +270,7 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     rows_sys = [systems[j * P1:(j + 1) * P1] for j in range(P2)]
     amplitude_samples = _validate.count("amplitude_samples", amplitude_samples, 2)
     amplitude_meshes = _validate.count("amplitude_meshes", amplitude_meshes, 1)
-    extra = dict(seeds=seeds, match_distance=float(match_distance), cell=float(cell),
+    extra = dict(seeds=seeds, match_distance=float(match_distance), cell=rs.cell,
                  amplitude_meshes=amplitude_meshes, amplitude_samples=amplitude_samples)
     store = None
     if directory is not None:
@@ -296,7 +295,7 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
             else:
                 rows[j] = got
                 bar.step(P1)
-        args = (arr, cfg, float(cell), seeds, float(match_distance), int(amplitude_meshes),
+        args = (arr, cfg, rs.cell, seeds, float(match_distance), int(amplitude_meshes),
                 int(amplitude_samples))
         if client is None:
             gen = ((j, _row(rows_sys[j], *args, bar)) for j in todo)

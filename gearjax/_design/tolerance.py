@@ -222,7 +222,6 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
                        thresholds)
     cfg_kw = dict(settings=rs, n_states=len(arr))
     resolve_settings(sys=sys0, **cfg_kw)  # checks the settings once
-    cell = rs.cell
     meshes = _validate.count("amplitude_meshes", amplitude_meshes, 1)
     spm = _validate.count("amplitude_samples", amplitude_samples, 2)
     jobs = [(gi, j) for gi, g in enumerate(grades) for j in range(1 if g == PERFECT else n_sets)]
@@ -230,7 +229,7 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
     if directory is not None:
         key = {"grades": grades, "n_sets": n_sets, "points": pts, "seed": seed,
                "settings": _key_settings(rs, len(arr)),
-               "cell": float(cell), "meshes": meshes, "spm": spm,
+               "cell": rs.cell, "meshes": meshes, "spm": spm,
                "ics": hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest(),
                "pair": hashlib.sha256(describe(pair).encode()).hexdigest()}
         store = ChunkStore(directory, json.dumps(key, sort_keys=True), suffix=".json",
@@ -250,7 +249,7 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
             else:
                 done[c] = (got["r"], got["points"])
                 bar.step()
-        args = (seed, pts, arr, cfg_kw, float(cell), meshes, spm)
+        args = (seed, pts, arr, cfg_kw, rs.cell, meshes, spm)
         items = [(pair, geometry, grades[jobs[c][0]], jobs[c][1]) for c in todo]
         if client is None:
             gen = ((c, _one_set(*it, *args)) for c, it in zip(todo, items))
