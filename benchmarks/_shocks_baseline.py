@@ -42,7 +42,7 @@ class _Fates:
     def __init__(self, sys, cfg, cat, cell, box, capacity, start, p):
         self.sys, self.start, self.p = sys, start, p
         self.runner = Runner(sys, box_grid(sys, cfg, cell, box), cfg,
-                              Catalogue.from_json(cat.to_json()), capacity=capacity)
+                             Catalogue.from_json(cat.to_json()), capacity=capacity)
 
     def __call__(self, phase, y):
         y = np.asarray(y, float)

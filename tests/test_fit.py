@@ -170,7 +170,7 @@ def test_forward_mode_derivatives_through_kinks_match_finite_differences():
                       psi=m.psi, delta_p=m.delta_p.at[0].set(p[2]), delta_g=m.delta_g, r=0)
         tab = _engine.tables(mm, 16)
         ys, R, status, _ = _engine.dense(tab, mm, y0 + p[3] * jnp.array([1.0, 0.0]), 0, 6, 8,
-                                          solver)
+                                         solver)
         return ys[..., 0].reshape(-1), R.reshape(-1)
 
     p0 = jnp.array([KAPPA[0], KAPPA[1], float(m.delta_p[0]), 0.0])

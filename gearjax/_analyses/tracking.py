@@ -30,8 +30,8 @@ import warnings
 import numpy as np
 
 from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, check_section,
-                      ic_coords, point_vars,
-                      _fates, _hausdorff, Runner, resolve_settings)
+                     ic_coords, point_vars,
+                     _fates, _hausdorff, Runner, resolve_settings)
 from .basins.settings import RunnerSettings, settings_from
 from .common import Progress as _Progress
 from .common import check_values as _values
@@ -146,7 +146,7 @@ def _continue(prev, fraction, items, owners, fates, limit):
     landed = {g for g, _ in share}
     rest = [a for a in range(len(items)) if a not in ids]
     by_distance = match_attractors({g: p for g, p in prev.items() if g not in landed},
-                         [items[a] for a in rest], limit)
+                                   [items[a] for a in rest], limit)
     ids.update({rest[k]: g for k, g in by_distance.items()})
     return ids, merged
 

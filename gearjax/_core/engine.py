@@ -295,7 +295,7 @@ def tables(model: Model, n_sub: int) -> Tables:
     B = jnp.asarray(_BERN, dtype)
     bern = jnp.einsum("jm,nrcm->nrcj", B, rows[:, :, jnp.array([0, 1, 4, 6]), :])
     return Tables(rows=rows, end=rows.sum(-1), ecoef=ecoef, bern=bern,
-                   ebern=jnp.einsum("jm,nm->nj", B, ecoef), h=h, e0=model.te(0.0))
+                  ebern=jnp.einsum("jm,nm->nj", B, ecoef), h=h, e0=model.te(0.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -848,7 +848,7 @@ def _iterate_one(model, y0, start, n, last_only, solver):
 
     def one(dyn, y0, start, n):
         return iterate_jit(eqx.combine(dyn, static), y0, start, n if n_static is None else n_static,
-                        last_only, solver)
+                           last_only, solver)
 
     f = jax.custom_batching.custom_vmap(one)
 

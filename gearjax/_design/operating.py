@@ -109,7 +109,7 @@ def _row(systems, arr, cfg, cell, seeds, match_distance, amplitude_meshes, spm, 
     the seeds' fates). A pure function of its arguments: the same here or on a Dask
     worker, and independent of every other row."""
     track = Tracker(np.arange(len(systems), dtype=float), len(arr), seeds, match_distance,
-                     amplitude_meshes)
+                    amplitude_meshes)
     out = []
     for i, sys in enumerate(systems):
         fate, cat_json = value_fates(sys, arr, cfg, cell)

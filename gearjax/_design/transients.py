@@ -135,7 +135,7 @@ class _Fates:
     def __init__(self, sys, cfg, cat, cell, box, capacity):
         self.start, self.capacity = cfg.start, int(capacity)
         self.runner = Runner(sys, box_grid(sys, cfg, cell, box), cfg,
-                              Catalogue.from_json(cat.to_json()), capacity=self.capacity)
+                             Catalogue.from_json(cat.to_json()), capacity=self.capacity)
         self.states = self.calls = 0  # shocked states run, runner batches
 
     def __call__(self, phase, y):

@@ -406,7 +406,7 @@ def _restored(sys, grid, cfg, cat, fate, ics, shape):
     """A runner in the state rebuilt from saved data alone: the catalogue's cells and the
     interior grid points among the finished ones."""
     runner = Runner(sys, grid, cfg, Catalogue.from_json(cat.to_json()),
-                     topo=(shape, fate.copy(), grid.index(ics)))
+                    topo=(shape, fate.copy(), grid.index(ics)))
     runner.claim_interior(np.nonzero(fate >= 0)[0])
     return runner
 
