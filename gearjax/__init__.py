@@ -81,11 +81,14 @@ from ._systems import gear as _gear  # noqa: E402,F401  (registers gj.Model and 
 from ._systems.gear import GearSystem as GearSystem  # noqa: E402
 from ._systems.base import AbstractSystem as AbstractSystem  # noqa: E402
 from ._systems.capabilities import AbstractClearances as AbstractClearances  # noqa: E402
+from ._systems.capabilities import AbstractDenseOutput as AbstractDenseOutput  # noqa: E402
 from ._systems.capabilities import AbstractDeviceStepper as AbstractDeviceStepper  # noqa: E402
+from ._systems.capabilities import AbstractMeshing as AbstractMeshing  # noqa: E402
 from ._systems.capabilities import AbstractObservable as AbstractObservable  # noqa: E402
 from ._systems.capabilities import AbstractRefinable as AbstractRefinable  # noqa: E402
 from ._systems.capabilities import AbstractSolved as AbstractSolved  # noqa: E402
 from ._systems.capabilities import AbstractValueBatching as AbstractValueBatching  # noqa: E402
+from ._systems.capabilities import AbstractVariableSpeed as AbstractVariableSpeed  # noqa: E402
 from ._systems.capabilities import Clearance as Clearance  # noqa: E402
 from . import presets  # noqa: E402,F401  (gj.presets)
 from ._analyses.basins import basin_entropy as basin_entropy  # noqa: E402

@@ -24,6 +24,7 @@ from .._analyses.basins.settings import RunnerSettings, settings_from
 from .._analyses.common import check_step_tol, describe, result_attrs
 from .._core import validate as _validate
 from .._systems.base import as_system
+from .._systems.capabilities import AbstractMeshing, require
 from .._systems.forced import auto_fixed_step
 
 __all__ = ["shock_robustness", "recovery_time"]
@@ -101,13 +102,36 @@ def _orbit(sys, entry, start):
     return np.asarray(pts)[0], p
 
 
-def _directions(kind, d, n):
+def _torque(system, d):
+    """The unit direction (d,) of a torque impulse (MODEL.md §7: it changes the velocity
+    only): the system's `gj.AbstractMeshing.torque_direction` (x̄' of a gear pair); for a
+    system without that capability the second component of a 2-d (position, velocity)
+    state; any other system is refused with a TypeError naming the capability."""
+    if isinstance(system, AbstractMeshing):
+        return np.asarray(system.torque_direction, dtype=float).reshape(d)
+    if system is not None and d not in (2, None):
+        require(system, AbstractMeshing, f"directions='torque' (a {d}-d state: which "
+                                         "component a torque impulse changes)")
+    e = np.zeros(d)
+    e[1] = 1.0
+    return e
+
+
+def _check_torque(system, directions):
+    """Refuses ``directions='torque'`` for a system that cannot say what it means, before
+    anything is computed."""
+    if isinstance(directions, str) and directions == "torque":
+        sys = as_system(system)
+        if not isinstance(sys, AbstractMeshing) and sys.dim not in (2, None):
+            _torque(sys, sys.dim)
+
+
+def _directions(kind, d, n, system=None):
     """Unit direction vectors (m, d) and their names."""
     if isinstance(kind, str):
         if kind == "torque":  # a torque impulse changes the velocity only (MODEL.md §7)
-            e = np.zeros((2, d))
-            e[0, 1], e[1, 1] = 1.0, -1.0
-            return e, ["+v", "-v"]
+            e = _torque(system, d)
+            return np.stack([e, -e]), ["+v", "-v"]
         if kind == "all":
             if d != 2:
                 raise ValueError(f"directions='all' covers the state plane of a 2-d system; this "
@@ -262,8 +286,12 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
       label). The shocks' fates come from the same runner and settings, so "another
       attractor" means another entry of that catalogue (or a new one found from a shock).
     - ``directions``: ``"torque"`` (MODEL.md §7: a torque impulse changes x̄' only: the two
-      directions ±x̄'), ``"all"`` (``n_directions`` directions evenly around the state plane,
-      the Euclidean norm in (x̄, x̄')), or an array (m, d) of directions (normalised).
+      directions ±x̄'; the system's `gj.AbstractMeshing.torque_direction`, for a 2-d
+      system without that capability its second component, the velocity; any other
+      system is refused with a TypeError naming the capability), ``"all"``
+      (``n_directions`` directions evenly around the state plane of a 2-d system, the
+      Euclidean norm in (x̄, x̄')), or an array (m, d) of directions (normalised: any
+      system).
     - ``max_shock``: the largest shock tried (state units).
     - ``resolution``: the scan's step (state units, default 1e-3): the shocks
       ``resolution · j`` (j = 1, 2, … up to max_shock) are tried along each line until the
@@ -301,12 +329,13 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
 
     t0 = time.perf_counter()
     rs = settings_from(settings, legacy, "shock_robustness", ("cell",), step_tol=step_tol)
+    _check_torque(system, directions)
     sys, cfg, cat, a = _attractor(system, attractor, which, solver)
     cfg = _with_settings("shock_robustness", sys, cfg, settings, rs)
     cell, step_tol = rs.cell, rs.step_tol
     entry = cat.items[a]
     d = np.atleast_2d(np.asarray(entry["macro"], float)).shape[1]
-    E, names = _directions(directions, d, _validate.count("n_directions", n_directions, 1))
+    E, names = _directions(directions, d, _validate.count("n_directions", n_directions, 1), sys)
     max_shock = _validate.positive("max_shock", max_shock, "state units")
     h = _scan_step(resolution, n_scan, max_shock)
     tol = _validate.positive("tol", tol, "state units")
@@ -399,7 +428,9 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     """How long the pair takes to come back to an attractor after a shock it survives.
 
     For every mesh phase of the attractor's orbit (``phases``, default all), every direction
-    (as in `shock_robustness`) and every size in ``shocks``, the shocked state is followed
+    (as in `shock_robustness`: ``"torque"`` needs `gj.AbstractMeshing` beyond a 2-d state,
+    an array (m, d) works for any system) and every size in ``shocks``, the shocked state
+    is followed
     mesh by mesh: its recovery time is the first mesh after the shock at which its distance
     to the orbit's state of the same phase is below ``eps`` (state units), within
     ``max_meshes``. A state that does not come back gets the attractor it ends on instead
@@ -416,13 +447,14 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     import xarray as xr
 
     rs = settings_from(settings, legacy, "recovery_time", ("cell",))
+    _check_torque(system, directions)
     sys, cfg, cat, a = _attractor(system, attractor, which, solver)
     cfg = _with_settings("recovery_time", sys, cfg, settings, rs)
     cell = rs.cell
     entry = cat.items[a]
     orbit, p = _orbit(sys, entry, cfg.start)
     d = orbit.shape[1]
-    E, names = _directions(directions, d, _validate.count("n_directions", n_directions, 1))
+    E, names = _directions(directions, d, _validate.count("n_directions", n_directions, 1), sys)
     sz = np.asarray(shocks, dtype=float).reshape(-1)
     if sz.size == 0 or not np.all(np.isfinite(sz)) or np.any(sz < 0):
         raise ValueError(f"shocks must be shock sizes >= 0 (state units), got {shocks!r}")

@@ -41,8 +41,8 @@ from jax import lax
 from .._core.engine import DIVERGED, NONFINITE, OK
 from .._core.engine import finite_single as finite_single
 
-__all__ = ["AbstractSystem", "as_system", "register", "parameter_names", "with_parameter",
-           "parameter_setter"]
+__all__ = ["AbstractSystem", "AbstractSolved", "as_system", "register", "parameter_names",
+           "with_parameter", "parameter_setter"]
 
 
 class AbstractSystem(eqx.Module):
@@ -70,7 +70,8 @@ class AbstractSystem(eqx.Module):
 
     Everything else is a capability (`gj.AbstractClearances`, `gj.AbstractObservable`,
     `gj.AbstractRefinable`, `gj.AbstractValueBatching`, `gj.AbstractSolved`,
-    `gj.AbstractDeviceStepper`).
+    `gj.AbstractDeviceStepper`, `gj.AbstractDenseOutput`, `gj.AbstractVariableSpeed`,
+    `gj.AbstractMeshing`).
     """
 
     # -- what a subclass must say ---------------------------------------------------------
@@ -304,19 +305,36 @@ def _family(obj) -> Family | None:
 
 
 def _refuse(obj):
-    allowed = ", ".join(["gj.AbstractSystem (a subclass)"]
-                        + [f"gj.{c.__name__}" for c in _FAMILIES])
-    return TypeError(f"system must be a gj.Model or a gj.GearPair, got {type(obj).__name__}; "
-                     f"allowed: a gj.ForcedSystem, {allowed}")
+    families = ", ".join(f"a gj.{c.__name__}" for c in _FAMILIES)
+    return TypeError(f"system must be a gj.AbstractSystem (an instance of a subclass: "
+                     f"gj.ForcedSystem, a system of your own) or an object of a registered "
+                     f"family ({families or 'none registered'}), got {type(obj).__name__}")
+
+
+class AbstractSolved(AbstractSystem):
+    """Capability: a system with a solver of its own (``solver``; ``with_solver``)."""
+
+    solver: eqx.AbstractVar[Any]
+
+    @abc.abstractmethod
+    def with_solver(self, solver) -> AbstractSystem:
+        """This system stepping with ``solver``."""
 
 
 def as_system(system, solver=None) -> AbstractSystem:
-    """The `AbstractSystem` of ``system``: itself if it is one (``solver`` is then unused),
-    or the prepared system of a registered family (a `gj.Model`, a `gj.GearPair`: its
+    """The `AbstractSystem` of ``system``: itself if it is one (with ``solver`` where one
+    is given: the system must then be a `gj.AbstractSolved`, a TypeError otherwise), or
+    the prepared system of a registered family (a `gj.Model`, a `gj.GearPair`: its
     nondimensional model, with ``solver``). Anything else is refused with a TypeError
     naming the argument and what is allowed."""
     if isinstance(system, AbstractSystem):
-        return system
+        if solver is None:
+            return system
+        if not isinstance(system, AbstractSolved):
+            raise TypeError(f"solver={solver!r} is given, but a {type(system).__name__} does "
+                            "not declare the capability gj.AbstractSolved (a solver of its "
+                            "own): leave solver out for it")
+        return system.with_solver(solver)
     fam = _family(system)
     if fam is None:
         raise _refuse(system)

@@ -17,29 +17,32 @@ is refused by a TypeError that names the capability missing.
 - `AbstractValueBatching`: several parameter values in one call (bifurcation diagrams).
 - `AbstractSolved`: a system that has a solver of its own (the gear engine's `gj.Solver`).
 - `AbstractDeviceStepper`: tables built once before a loop of many batch steps.
+- `AbstractDenseOutput`: the states within a step of a system that cannot be refined.
+- `AbstractVariableSpeed`: an excitation whose speed varies in time (`gj.run_up`).
+- `AbstractMeshing`: a pair of toothed wheels in mesh: teeth, SI scales, static error and
+  the direction of a torque impulse (diagnosis, synthetic encoders, torque shocks).
 
 The functions at the end are the seam the analyses call: `contact_block`,
-`contact_points`, `contact_columns`, `swing`, `step_extremes`, `stepper`.
+`contact_points`, `contact_columns`, `swing`, `step_extremes`, `stepper`, `dense`.
 """
 
 from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import Any, ClassVar
-
-import equinox as eqx
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 
 from .._core.engine import OK
-from .base import AbstractSystem, _points, _steps
+from .base import AbstractSolved, AbstractSystem, _points, _steps
 
 __all__ = ["Clearance", "AbstractClearances", "AbstractObservable", "AbstractRefinable",
-           "AbstractValueBatching", "AbstractSolved", "AbstractDeviceStepper", "require",
+           "AbstractValueBatching", "AbstractSolved", "AbstractDeviceStepper",
+           "AbstractDenseOutput", "AbstractVariableSpeed", "AbstractMeshing", "require",
            "has", "contact_columns", "contact_block", "contact_points", "swing",
-           "step_extremes", "stepper", "CAPABILITIES"]
+           "step_extremes", "stepper", "dense", "check_dense", "CAPABILITIES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,16 +175,6 @@ class AbstractValueBatching(AbstractSystem):
         """Σ_μ points of every system from the same states, in one call (or None)."""
 
 
-class AbstractSolved(AbstractSystem):
-    """Capability: a system with a solver of its own (``solver``; ``with_solver``)."""
-
-    solver: eqx.AbstractVar[Any]
-
-    @abc.abstractmethod
-    def with_solver(self, solver) -> AbstractSystem:
-        """This system stepping with ``solver``."""
-
-
 class AbstractDeviceStepper(AbstractSystem):
     """Capability: ``stepper()`` -> ``(prep, fn)`` for a loop of many batch steps (the
     basins' device program): ``prep`` is computed once before the loop, ``fn(prep, y, k,
@@ -193,10 +186,85 @@ class AbstractDeviceStepper(AbstractSystem):
         """(prep, fn) of the device loop."""
 
 
+class AbstractDenseOutput(AbstractSystem):
+    """Capability: the states at evenly spaced instants within each step (``dense(y, k0,
+    n, spm)``: one state y (d,) from step k0, n steps -> samples (n, spm, d), the first at
+    each step's start), where the system cannot be refined (the gear engine's exact mesh).
+    A `gj.AbstractRefinable` system is sampled through ``refined`` instead (`dense`)."""
+
+    @abc.abstractmethod
+    def dense(self, y, k0, n: int, spm: int):
+        """Samples (n, spm, d) of one trajectory from state y (d,) at step k0."""
+
+
+class AbstractVariableSpeed(AbstractSystem):
+    """Capability: a system whose excitation runs at a speed that may vary in time (a
+    run-up through the mesh frequency).
+
+    ``speed``: the speed of the system (the gear: Ω = ω_m/ω_n); ``with_speed(value)``:
+    the system at another constant speed; ``speed_run(omega_fn, n, y0, k0, spm, rtol,
+    atol)``: n steps from state y0 (d,) at step k0, time 0, at the speed ``omega_fn(t)``
+    (t in ``time_unit``; a step is one cycle of the excitation's phase) -> numpy (samples
+    (n, spm, d) at evenly spaced phases of each step, their times (n, spm), the column of
+    each clearance at every sample (n, spm, C) (C = 0 without clearances), entries into an
+    impact side per step (n, C))."""
+
+    @property
+    @abc.abstractmethod
+    def speed(self) -> float:
+        """The speed of the excitation (the gear: Ω)."""
+
+    @abc.abstractmethod
+    def with_speed(self, value) -> AbstractSystem:
+        """This system at the constant speed ``value``."""
+
+    @abc.abstractmethod
+    def speed_run(self, omega_fn, n: int, y0, k0: int, spm: int, rtol: float, atol: float):
+        """n steps at the speed omega_fn(t): (samples, times, sides, impacts), numpy."""
+
+
+class AbstractMeshing(AbstractSystem):
+    """Capability: a pair of toothed wheels in mesh (the tooth layout and the scales a rig
+    measures in).
+
+    ``teeth``: (Z_p, Z_g); ``length_scale``: metres per unit of the displacement (the gear
+    pair: half the backlash b); ``time_scale``: seconds per unit of time (1/ω_n);
+    ``static_error(psi)``: the static transmission error at mesh phase ψ (units of
+    length_scale); ``torque_direction``: the unit vector (d,) of the state a torque impulse
+    changes (the velocity of the observable: x̄' of a gear pair). The combination period is
+    the core's ``r``, one step is one mesh."""
+
+    @property
+    @abc.abstractmethod
+    def teeth(self) -> tuple[int, int]:
+        """(Z_p, Z_g)."""
+
+    @property
+    @abc.abstractmethod
+    def length_scale(self) -> float:
+        """Metres per unit of the displacement."""
+
+    @property
+    @abc.abstractmethod
+    def time_scale(self) -> float:
+        """Seconds per unit of time."""
+
+    @abc.abstractmethod
+    def static_error(self, psi):
+        """The static transmission error at mesh phase psi (units of length_scale)."""
+
+    @property
+    @abc.abstractmethod
+    def torque_direction(self):
+        """The unit vector (d,) a torque impulse moves the state along."""
+
+
 #: the capability classes by name (refusals, docs)
 CAPABILITIES = {c.__name__: c for c in (AbstractClearances, AbstractObservable,
                                         AbstractRefinable, AbstractValueBatching,
-                                        AbstractSolved, AbstractDeviceStepper)}
+                                        AbstractSolved, AbstractDeviceStepper,
+                                        AbstractDenseOutput, AbstractVariableSpeed,
+                                        AbstractMeshing)}
 
 
 def has(system, capability) -> bool:
@@ -294,6 +362,31 @@ def stepper(system):
     if isinstance(system, AbstractDeviceStepper):
         return system.stepper()
     return None, lambda _, y, k, n: contact_block(system, y, k, n)
+
+
+def dense(system, y, k0, n: int, spm: int, what: str = "sampling within a step"):
+    """Samples (n, spm, d) of one trajectory from state y (d,) at step k0, evenly spaced
+    within each step, the first at its start: the system's own (`AbstractDenseOutput`), its
+    refined steps (`AbstractRefinable`), or the steps' starts alone (``spm`` = 1: the core
+    contract). Anything else is a TypeError naming the capabilities ``what`` needs."""
+    y = jnp.asarray(y)
+    check_dense(system, spm, what)
+    if isinstance(system, AbstractDenseOutput):
+        return system.dense(y, k0, int(n), int(spm))
+    sub, per = _refined(system, spm)
+    pts, _ = sub.section_points(y[None], jnp.asarray(k0) * per, int(n) * per, 1)
+    return pts[0].reshape(int(n), per, -1)
+
+
+def check_dense(system, spm: int, what: str = "sampling within a step"):
+    """``system`` if `dense` can sample it ``spm`` times a step, else the TypeError naming
+    the capabilities that needs (nothing is computed)."""
+    if int(spm) > 1 and not isinstance(system, (AbstractDenseOutput, AbstractRefinable)):
+        raise TypeError(f"{what} with spm = {spm} samples per step needs a system with the "
+                        "capability gj.AbstractDenseOutput (states within a step) or "
+                        f"gj.AbstractRefinable (shorter steps); a {type(system).__name__} "
+                        "declares neither (spm = 1 samples the steps' starts: the core)")
+    return system
 
 
 # ---------------------------------------------------------------------------------------

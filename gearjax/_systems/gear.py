@@ -22,16 +22,19 @@ from .._core import engine as _engine
 from .._core.engine import OK, Solver
 from .._core.gearpair import GearPair
 from .._core.model import Model
+from .._core.phase import phase_run
 from .base import Family, Setter, register
-from .capabilities import (GEAR_MESH, AbstractClearances, AbstractDeviceStepper,
-                           AbstractObservable, AbstractSolved, AbstractValueBatching)
+from .capabilities import (GEAR_MESH, AbstractClearances, AbstractDenseOutput,
+                           AbstractDeviceStepper, AbstractMeshing, AbstractObservable,
+                           AbstractSolved, AbstractValueBatching, AbstractVariableSpeed)
 
 __all__ = ["GearSystem", "parameter_names", "with_parameter", "stack_systems", "take",
            "sections_stacked"]
 
 
 class GearSystem(AbstractClearances, AbstractObservable, AbstractValueBatching,
-                 AbstractSolved, AbstractDeviceStepper):
+                 AbstractSolved, AbstractDeviceStepper, AbstractDenseOutput,
+                 AbstractVariableSpeed, AbstractMeshing):
     """A prepared gear model: the engine's model, its solver and its combination period.
 
     - ``model``: the engine view of a `gj.Model`; ``solver``: its `gj.Solver`.
@@ -39,7 +42,10 @@ class GearSystem(AbstractClearances, AbstractObservable, AbstractValueBatching,
       unit τ; r meshes make the combination cycle (Σ_M).
     - capabilities: one clearance, the mesh (columns forward, lost, back; the engine's
       exact time fractions and entries into contact); the observable x̄ (the DTE);
-      several values per engine call; its `gj.Solver`; the engine's tables built once.
+      several values per engine call; its `gj.Solver`; the engine's tables built once;
+      the engine's dense trajectory within a mesh; run-ups through the mesh frequency Ω
+      (the equation integrated in the mesh phase, `gearjax/_core/phase.py`); the tooth
+      layout, its SI scales (b, 1/ω_n), the static error and the torque direction x̄'.
     """
 
     model: Model
@@ -77,6 +83,56 @@ class GearSystem(AbstractClearances, AbstractObservable, AbstractValueBatching,
         """This model stepping with ``solver`` (its substeps resolved for the model)."""
         model, solver = _engine.resolve(self.model, solver)
         return GearSystem(model=model, solver=solver, r_=self.r_)
+
+    # dense output, run-ups and the tooth layout
+    def dense(self, y, k0, n: int, spm: int):
+        """Samples (n, spm, 2) of the engine's dense trajectory (`gj.simulate`) from one
+        state y at mesh k0."""
+        tr = _engine.simulate(self.model, y, int(n), samples_per_mesh=int(spm), start=k0,
+                              solver=self.solver)
+        return jnp.stack([tr.x, tr.v], -1).reshape(int(n), int(spm), 2)
+
+    @property
+    def speed(self) -> float:
+        return float(self.model.Omega)
+
+    def with_speed(self, value) -> GearSystem:
+        """The pair at the mesh frequency Ω = value, the substeps chosen again for it (the
+        solver's other settings kept)."""
+        model, solver = _engine.resolve(self.model.replace(Omega=float(value)),
+                                        dataclasses.replace(self.solver, substeps=None))
+        return GearSystem(model=model, solver=solver, r_=self.r_)
+
+    def speed_run(self, omega_fn, n: int, y0, k0: int, spm: int, rtol: float, atol: float):
+        """The gear equation integrated in the mesh phase (`gearjax._core.phase`): samples
+        (x̄, x̄'), τ, the mesh's column (0 forward, 1 lost, 2 back) and the located entries
+        into back-side contact."""
+        ys, u, imp = phase_run(self.model, omega_fn, int(n), y0, int(k0), int(spm), rtol, atol)
+        sides = np.where(u < -1, 2, np.where(np.abs(u) < 1, 1, 0))[..., None]
+        return ys[..., :2], ys[..., 2], sides, imp[:, None]
+
+    @property
+    def teeth(self) -> tuple[int, int]:
+        return int(self.model.Zp), int(self.model.Zg)
+
+    @property
+    def length_scale(self) -> float:
+        """b [m] (half the backlash; 1 for a model built without SI scales)."""
+        return float(self.model.b)
+
+    @property
+    def time_scale(self) -> float:
+        """1/ω_n [s]."""
+        return float(1.0 / self.model.omega_n)
+
+    def static_error(self, psi):
+        """e at mesh phase ψ (units of b)."""
+        return self.model.te(psi / self.model.Omega)
+
+    @property
+    def torque_direction(self):
+        """x̄' (a torque impulse changes the velocity only, MODEL.md §7)."""
+        return np.array([0.0, 1.0])
 
     @property
     def state_names(self) -> tuple[str, ...]:
