@@ -147,3 +147,20 @@ def test_shocks_take_the_attractors_settings_or_refuse_another_section(toy_pair)
         gj.recovery_time(TOY, new, [0.1], 0, settings=gj.RunnerSettings(start=2))
     with pytest.raises(TypeError, match="unexpected keyword argument 'discover_meshes'"):
         gj.shock_robustness(TOY, new, 0, discover_meshes=10)
+
+
+def test_a_shock_study_records_the_attractors_settings_resolved(toy_pair):
+    import json
+
+    from gearjax._analyses.basins import resolve_settings
+    from gearjax._systems.base import as_system
+
+    _, new, _ = toy_pair
+    rec = gj.recovery_time(TOY, new, [0.05], 0, max_meshes=40)
+    got = gj.RunnerSettings.from_attrs(rec)
+    # the runner's settings of the attractor's result, n_keep and batch filled in: they
+    # resolve to the same runner settings again
+    assert got == SETTINGS.replace(max_meshes=400, n_keep=64)
+    again = resolve_settings(got, as_system(TOY), 0).__dict__
+    assert again == {k: (tuple(v) if isinstance(v, list) else v)
+                     for k, v in json.loads(new.attrs["settings"]).items()}

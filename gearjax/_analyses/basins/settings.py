@@ -11,6 +11,7 @@ import dataclasses
 import json
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -157,7 +158,8 @@ class RunnerSettings:
         unknown = sorted(set(d) - names)
         if unknown:
             raise ValueError(f"RunnerSettings has no field(s) {unknown}; allowed: {sorted(names)}")
-        return cls(**{k: (tuple(v) if k == "stop_after" else v) for k, v in d.items()})
+        kw: dict[str, Any] = {k: (tuple(v) if k == "stop_after" else v) for k, v in d.items()}
+        return cls(**kw)
 
     @classmethod
     def from_json(cls, text: str) -> RunnerSettings:
