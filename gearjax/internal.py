@@ -3,9 +3,11 @@ system, a new analysis) may build on too, in the manner of ``equinox.internal``.
 
 **Stability.** Internal: these names are documented and tested, but they
 may change between minor versions of gearjax, without a deprecation period. The public
-API (``gj.*``) is what stays. The capability classes of the systems will join them. Everything here is defined in a subpackage of gearjax and
-re-exported; the package itself imports them from there, never from this module (this
-module sits above the design layer in the layers of docs/architecture.md).
+API (``gj.*``) is what stays. The capability classes themselves are public
+(``gj.AbstractClearances`` and the others); the seam functions that call them are here.
+Everything here is defined in a subpackage of gearjax and re-exported; the package itself
+imports them from there, never from this module (this module sits above the design layer in
+the layers of docs/architecture.md).
 
 **The basin runner** (`gearjax._analyses.basins`):
 
@@ -67,6 +69,20 @@ module sits above the design layer in the layers of docs/architecture.md).
 - `auto_fixed_step`, `with_steps`: the automatic fixed step of a `gj.ForcedSystem`, and
   the system with a given number of steps per period.
 - `PAIR_SCALARS`: the scalar parameters of a `gj.GearPair`.
+- `Setter`: sets one parameter inside a traced computation (a path to its leaf).
+
+**The seam of the capabilities** (`gearjax._systems.capabilities`): what an analysis calls
+so that a system with or without a capability gets the right thing.
+
+- `require`, `has`: a system checked for a capability (a TypeError naming the one
+  missing); whether it declares one. `CAPABILITIES`: the capability classes by name.
+- `contact_block`: n steps of a batch with the contact statistics (the clearances' rows
+  side by side; NaN without clearances); `contact_points`: the same for section points.
+- `contact_columns`: the names of those columns; `GEAR_MESH`: the gear mesh's clearance.
+- `swing`, `step_extremes`: the observable's amplitude over a window, and its extremes
+  over one step.
+- `stepper`: the device loop's (prep, fn) of a system.
+- `plan_values`, `sections_of_values`, `prewarm_after`: several parameter values per call.
 """
 
 from ._analyses.basins import DIVERGED_FATE as DIVERGED_FATE
@@ -111,10 +127,24 @@ from ._core.engine import sharded as sharded
 from ._core.engine import tables as tables
 from ._core.engine import window as window
 from ._identification.fit import mesh_layout as mesh_layout
+from ._systems.base import Setter as Setter
 from ._systems.base import as_system as as_system
 from ._systems.base import check_parameter as check_parameter
 from ._systems.base import common_solver as common_solver
 from ._systems.base import parameter_setter as parameter_setter
+from ._systems.capabilities import CAPABILITIES as CAPABILITIES
+from ._systems.capabilities import GEAR_MESH as GEAR_MESH
+from ._systems.capabilities import contact_block as contact_block
+from ._systems.capabilities import contact_columns as contact_columns
+from ._systems.capabilities import contact_points as contact_points
+from ._systems.capabilities import has as has
+from ._systems.capabilities import plan_values as plan_values
+from ._systems.capabilities import prewarm_after as prewarm_after
+from ._systems.capabilities import require as require
+from ._systems.capabilities import sections_of_values as sections_of_values
+from ._systems.capabilities import step_extremes as step_extremes
+from ._systems.capabilities import stepper as stepper
+from ._systems.capabilities import swing as swing
 from ._systems.forced import auto_fixed_step as auto_fixed_step
 from ._systems.forced import with_steps as with_steps
 from ._systems.gear import PAIR_SCALARS as PAIR_SCALARS

@@ -218,6 +218,37 @@ class AbstractSystem(eqx.Module):
         self.check_parameter(name)
         return self, Setter((name,)), self.parameter(name)
 
+    # -- members the core contract no longer has (kept working, with a warning) -----------
+    @property
+    def has_contact(self) -> bool:
+        """Deprecated: ``isinstance(system, gj.AbstractClearances)``."""
+        _moved("has_contact", "isinstance(system, gj.AbstractClearances)")
+        from .capabilities import AbstractClearances
+
+        return isinstance(self, AbstractClearances)
+
+    def block_stats(self, y, k0, n):
+        """Deprecated: `block`, or ``gj.internal.contact_block(system, y, k0, n)`` for the
+        contact statistics."""
+        _moved("block_stats", "gj.internal.contact_block(system, y, k0, n)")
+        from .capabilities import contact_block
+
+        return contact_block(self, y, k0, n)
+
+    def stepper(self):
+        """Deprecated: ``gj.internal.stepper(system)`` (`gj.AbstractDeviceStepper`)."""
+        _moved("stepper", "gj.internal.stepper(system)")
+        from .capabilities import stepper
+
+        return stepper(self)
+
+
+def _moved(name, instead):
+    import warnings
+
+    warnings.warn(f"AbstractSystem.{name} is deprecated (the core contract no longer has "
+                  f"it): use {instead}", DeprecationWarning, stacklevel=3)
+
 
 def _steps(system, y, k0, n):
     """n steps of one state with a sticky status; NaN from a failure on."""
