@@ -22,6 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .._systems.base import as_system
+from .._systems.capabilities import AbstractMeshing, AbstractVariableSpeed, require
+
 __all__ = ["Signature", "signature", "Diagnosis", "diagnose", "synthetic_encoders"]
 
 
@@ -90,13 +93,10 @@ def _signal(source, pair, r, b):
     else:
         raise TypeError(f"signature needs a gj.TERecord or a gj.Fit, got {type(source).__name__}")
     if pair is not None:
-        from .._core.gearpair import GearPair
-
-        if not isinstance(pair, GearPair):
-            raise TypeError(f"pair must be a gj.GearPair, got {type(pair).__name__}")
-        b = pair.backlash / 2 if b is None else b
-        r = pair.r if r is None else r
-        wnT = float(pair.nondim().T)
+        meshing = require(as_system(pair), AbstractMeshing, "signature's pair")
+        b = meshing.length_scale if b is None else b
+        r = meshing.r if r is None else r
+        wnT = float(meshing.step_time)  # ω_n T_m: one mesh in units of τ
     else:
         wnT = None
     if b is None or r is None:
@@ -177,8 +177,10 @@ def signature(source, *, pair=None, r: int | None = None, b: float | None = None
     **Arguments:**
     - ``source``: a `gj.TERecord` (with a whole number of samples per mesh: resample first)
       or a `gj.Fit` (its fitted model on the record: the signature to compare with).
-    - ``pair`` (a `gj.GearPair`: the backlash b and r), or ``b`` [m] and ``r``; a Fit gives
-      its own pair.
+    - ``pair`` (a `gj.GearPair`, or any system with the capability `gj.AbstractMeshing`:
+      its length scale b, its combination period r and its mesh period; another is refused
+      with a TypeError naming the capability), or ``b`` [m] and ``r``; a Fit gives its own
+      pair.
     - ``coordinates``: ``"delay"`` — the point of mesh k is (x̄ at ``phase``, x̄ ``delay``
       of a mesh later), both in units of b; or ``"velocity"`` — (x̄, x̄') at ``phase``, the
       velocity per unit τ from a local quadratic fit of 5 samples (needs ``pair`` for ω_n),
@@ -586,6 +588,11 @@ def synthetic_encoders(pair, n_meshes: int, *, speed_wander: float = 0.01,
                        n_transient: int = 300, seed: int = 0) -> dict:
     """Encoder signals of ``pair`` running at a wandering speed, as a rig records them.
 
+    ``pair``: a `gj.GearPair` (SI), or any system with the capabilities
+    `gj.AbstractVariableSpeed` (the run-up) and `gj.AbstractMeshing` (teeth, length and
+    time scales, static error; its times converted to s); another is refused with a
+    TypeError naming the capability missing.
+
     The mesh frequency is ω_m (1 + ``speed_wander`` sin(2π t / (``wander_meshes`` T_m)));
     the motion (settled over ``n_transient`` meshes at the mean speed) is integrated by
     `gj.run_up` (the mesh phase as the independent variable), so the samples, uniform in
@@ -602,11 +609,9 @@ def synthetic_encoders(pair, n_meshes: int, *, speed_wander: float = 0.01,
     from scipy.interpolate import CubicSpline
 
     from .._core import validate as _validate
-    from .._core.gearpair import GearPair
-    from .runup import run_up
 
-    if not isinstance(pair, GearPair):
-        raise TypeError(f"pair must be a gj.GearPair, got {type(pair).__name__}")
+    what = "synthetic_encoders"
+    sys = require(require(as_system(pair), AbstractVariableSpeed, what), AbstractMeshing, what)
     n_meshes = _validate.count("n_meshes", n_meshes, 2)
     spm = _validate.count("samples_per_mesh", samples_per_mesh, 2)
     a = float(speed_wander)
@@ -614,37 +619,25 @@ def synthetic_encoders(pair, n_meshes: int, *, speed_wander: float = 0.01,
         raise ValueError(f"speed_wander must be a relative amplitude in [0, 0.5), got {speed_wander!r}")
     if not (0 <= dropouts < 0.5):
         raise ValueError(f"dropouts must be a fraction of samples in [0, 0.5), got {dropouts!r}")
-    w, Tm = pair.omega_m, 2 * math.pi / pair.omega_m
-    Tw = float(wander_meshes) * Tm
-
-    def profile(t):
-        import jax.numpy as jnp
-
-        return w * (1 + a * jnp.sin(2 * math.pi * t / Tw))
-
     up = 4 * spm  # the phase-uniform samples the time-uniform ones are interpolated from
-    ds = run_up(pair, profile=profile, duration=(n_meshes + 1) * Tm, spm=up,
-                n_transient=n_transient)
-    k0 = int(ds["mesh"].values[0])
-    t_ph = np.asarray(ds["t"].values).reshape(-1)
-    x = np.asarray(ds["x"].values).reshape(-1)
-    nm = ds.sizes["mesh"]
+    t_ph, x, k0, Tm = _wandering_run(pair, sys, n_meshes, a, wander_meshes, up, n_transient)
+    nm = len(x) // up
     phi = 2 * math.pi * (np.arange(nm * up) / up)  # mesh phase from mesh k0's start
-    m = pair.nondim()
-    b = float(m.b)
-    s = (phi % (2 * math.pi)) / float(m.Omega)  # τ since the mesh began at the mean speed
-    te = (x + np.asarray(m.te(s))) * b  # the TE: DTE plus the static error e(φ)
+    b = sys.length_scale
+    # the TE: DTE plus the static error e(φ) at the mesh phase
+    te = (x + np.asarray(sys.static_error(phi % (2 * math.pi)))) * b
     t = np.arange(0.0, t_ph[-1], Tm / spm)
     t = t[t <= t_ph[-1]]
     phi_t = CubicSpline(t_ph, phi)(t)
     te_t = CubicSpline(phi, te)(phi_t)
     rng = np.random.default_rng(seed)
     te_t = te_t + (rng.normal(0.0, noise, len(t)) if noise > 0 else 0.0)
+    Zp, Zg = sys.teeth
     if base_radii is None:
         geo = _geometry(pair)
-        base_radii = _base_radii(geo) if geo is not None else (pair.Zp * 1e-3, pair.Zg * 1e-3)
+        base_radii = _base_radii(geo) if geo is not None else (Zp * 1e-3, Zg * 1e-3)
     Rp, Rg = (float(v) for v in base_radii)
-    thp = (phi_t + 2 * math.pi * k0) / pair.Zp
+    thp = (phi_t + 2 * math.pi * k0) / Zp
     thg = (Rp * thp - te_t) / Rg
     if dropouts > 0:
         lost = np.zeros(len(t), bool)
@@ -653,10 +646,36 @@ def synthetic_encoders(pair, n_meshes: int, *, speed_wander: float = 0.01,
             lost[i:i + int(rng.integers(1, 9))] = True
         thp, thg = np.where(lost, np.nan, thp), np.where(lost, np.nan, thg)
     ph_abs = phi + 2 * math.pi * k0
-    kp = np.arange(math.ceil(k0 / pair.Zp), (k0 + nm) // pair.Zp + 1) * pair.Zp
-    kg = np.arange(math.ceil(k0 / pair.Zg), (k0 + nm) // pair.Zg + 1) * pair.Zg
+    kp = np.arange(math.ceil(k0 / Zp), (k0 + nm) // Zp + 1) * Zp
+    kg = np.arange(math.ceil(k0 / Zg), (k0 + nm) // Zg + 1) * Zg
     tp = np.interp(2 * math.pi * kp, ph_abs, t_ph, left=np.nan, right=np.nan)
     tg = np.interp(2 * math.pi * kg, ph_abs, t_ph, left=np.nan, right=np.nan)
     return dict(t=t, theta_p=thp, theta_g=thg, tacho=tp[np.isfinite(tp)],
-                tacho_g=tg[np.isfinite(tg)], base_radii=(Rp, Rg), teeth=(pair.Zp, pair.Zg),
+                tacho_g=tg[np.isfinite(tg)], base_radii=(Rp, Rg), teeth=(Zp, Zg),
                 first_mesh=k0)
+
+
+def _wandering_run(pair, sys, n_meshes, a, wander_meshes, up, n_transient):
+    """`gj.run_up` at the mean speed ω_m (1 + a sin(2π t / (wander_meshes T_m))): (the
+    times [s] of its phase-uniform samples, x̄ at them (flat), the first mesh, T_m [s]). A
+    `gj.GearPair` runs in SI (its speed ω_m, t in s); another system in its own time unit,
+    converted to s by its `gj.AbstractMeshing.time_scale`."""
+    import jax.numpy as jnp
+
+    from .._core.gearpair import GearPair
+    from .runup import run_up
+
+    si = isinstance(pair, GearPair)
+    w, scale = (pair.omega_m, 1.0) if si else (sys.speed, sys.time_scale)
+    Tm = 2 * math.pi / w
+    Tw = float(wander_meshes) * Tm
+
+    def profile(t):
+        return w * (1 + a * jnp.sin(2 * math.pi * t / Tw))
+
+    ds = run_up(pair if si else sys, profile=profile, duration=(n_meshes + 1) * Tm, spm=up,
+                n_transient=n_transient)
+    t = ds["t"].values if si else ds[sys.time_unit].values * scale
+    x = ds[sys.state_names[0]].values
+    return (np.asarray(t).reshape(-1), np.asarray(x).reshape(-1), int(ds["mesh"].values[0]),
+            Tm * scale)

@@ -37,19 +37,22 @@ from .._analyses.tracking import (check_tracking, fixed_step_of_values, tracking
 from .._core import validate as _validate
 from .._core.engine import pow2ceil
 from .._systems.base import as_system, with_parameter
-from .._systems.capabilities import AbstractClearances, contact_points, step_extremes
+from .._systems.capabilities import (AbstractClearances, AbstractObservable, contact_points,
+                                     step_extremes)
 
 __all__ = ["operating_map", "assess_map"]
 
 #: the thresholds `assess_map` knows, with what each bounds
 THRESHOLDS = {
     "basin_stability": "the smallest basin stability of the desired attractor",
-    "amplitude": "the largest DTE amplitude of the desired attractor (state units)",
+    "amplitude": "the largest amplitude of the observable (the DTE of a gear) of the desired "
+                 "attractor (state units)",
     "impacts": "the most back-side impacts per mesh of the desired attractor",
-    "worst_amplitude": "the largest DTE amplitude of any attractor at the point",
+    "worst_amplitude": "the largest amplitude of the observable of any attractor at the point",
     "worst_impacts": "the most back-side impacts per mesh of any attractor at the point",
 }
 _CONTACT_THRESHOLDS = ("impacts", "worst_impacts")
+_AMPLITUDE_THRESHOLDS = ("amplitude", "worst_amplitude")
 
 
 def _at(system, p1, v1, p2, v2):
@@ -210,7 +213,10 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
 
     **Arguments:**
     - ``system``: a `gj.GearPair` (SI parameter names, e.g. ``omega_m`` and ``Fm``), a
-      `gj.Model` (``Omega``, ``Fm``) or any system (its own parameter names).
+      `gj.Model` (``Omega``, ``Fm``) or any system (any two of its own parameter names).
+      The amplitudes are its observable's (`gj.AbstractObservable`; the first state
+      component where it declares none, and then amplitude thresholds are refused), the
+      contact statistics and impact thresholds need `gj.AbstractClearances`.
     - ``params``: ``{p1: values, p2: values}`` (two names, in this order the dims of the
       result). Each row of the map runs over p1 at one value of p2, the attractors tracked
       along p1 (give p1 the speed: a row is then a run-up).
@@ -263,7 +269,8 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     arr = tracking_states(sys0, ics, grid, rng_seed)
     seeds = check_tracking(seeds, match_distance, rs.cell)
     check_section(sys0, rs.section, "brute")
-    _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired, thresholds)
+    _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired, thresholds,
+                  observable=isinstance(sys0, AbstractObservable))
     cfg = resolve_settings(rs, sys0, len(arr) + 8 * seeds)
     systems, integrator = fixed_step_of_values(systems, arr, rs.step_tol)
     P1, P2 = len(v1), len(v2)
@@ -411,6 +418,9 @@ def _dataset(xr, system, sys0, p1, v1, p2, v2, arr, raw, match_distance, cfg, ex
     ds.attrs.update(result_attrs(
         "operating_map", system, prepared=sys0, complete=complete, p1=p1, p2=p2, n_ics=int(B),
         has_contact=int(isinstance(sys0, AbstractClearances)),
+        has_observable=int(isinstance(sys0, AbstractObservable)),
+        observable=(sys0.observable_name if isinstance(sys0, AbstractObservable)
+                    else "the first state component (no gj.AbstractObservable declared)"),
         settings=json.dumps({**dataclasses.asdict(cfg), **extra}),
         **({"integrator": integrator} if integrator else {}),
         units="x, v and amplitude nondimensional (units of b) for a gear model"))
@@ -420,7 +430,11 @@ def _dataset(xr, system, sys0, p1, v1, p2, v2, arr, raw, match_distance, cfg, ex
 # ---------------------------------------------------------------------------------------
 # the desired attractor and the safe mask
 # ---------------------------------------------------------------------------------------
-def _check_assess(has_contact, what, desired, thresholds):
+def _check_assess(has_contact, what, desired, thresholds, observable=True):
+    """The thresholds checked (a dict of floats): a ValueError naming the field for bad
+    input, and one naming the capability a threshold needs where the system (``what``)
+    lacks it: the contact thresholds `gj.AbstractClearances` (``has_contact``), the
+    amplitude thresholds `gj.AbstractObservable` (``observable``)."""
     if not (desired == "smooth" or callable(desired)):
         raise ValueError(f"desired must be 'smooth' or a callable (attractor statistics -> "
                          f"bool), got {desired!r}")
@@ -440,8 +454,13 @@ def _check_assess(has_contact, what, desired, thresholds):
             allowed = "a number in [0, 1]" if k == "basin_stability" else "a number >= 0"
             raise ValueError(f"thresholds[{k!r}] must be {allowed} ({THRESHOLDS[k]}), got {val!r}")
         if k in _CONTACT_THRESHOLDS and not has_contact:
-            raise ValueError(f"thresholds[{k!r}] cannot apply: {what} has no "
-                             "contact states (impacts are defined for gear models only)")
+            raise ValueError(f"thresholds[{k!r}] cannot apply: {what} has no contact states "
+                             "(impacts need the capability gj.AbstractClearances, which it "
+                             "does not declare)")
+        if k in _AMPLITUDE_THRESHOLDS and not observable:
+            raise ValueError(f"thresholds[{k!r}] cannot apply: {what} declares no observable "
+                             "(a severity's amplitude is the observable's: the capability "
+                             "gj.AbstractObservable, which it does not declare)")
         out[k] = float(val)
     return out
 
@@ -492,7 +511,8 @@ def assess_map(ds, *, desired="smooth", thresholds: dict | None = None):
     """
     p1, p2 = ds.attrs["p1"], ds.attrs["p2"]
     contact = bool(ds.attrs["has_contact"])
-    th = _check_assess(contact, "this system", desired, thresholds)
+    th = _check_assess(contact, "this system", desired, thresholds,
+                       observable=bool(ds.attrs.get("has_observable", 1)))
     present = ds["present"].values
     P1, P2, A = present.shape
     amp = np.where(present, ds["amplitude"].values, np.nan)

@@ -276,9 +276,10 @@ def require(system, capability, what: str):
     """``system`` if it declares ``capability``, else a TypeError naming ``what`` needs,
     the capability missing and the system's class."""
     if not isinstance(system, capability):
+        doc = " ".join((capability.__doc__ or "").split())  # its first sentence, on one line
         raise TypeError(f"{what} needs a system with the capability gj.{capability.__name__} "
-                        f"({(capability.__doc__ or '').split(':', 1)[-1].split('.')[0].strip()}"
-                        f"); a {type(system).__name__} does not declare it")
+                        f"({doc.split(':', 1)[-1].split('. ')[0].strip().rstrip('.')}); a "
+                        f"{type(system).__name__} does not declare it")
     return system
 
 
