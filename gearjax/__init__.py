@@ -55,14 +55,19 @@ if _os.environ.get("GEARJAX_X64", "1") != "0":
 
 
 def _compilation_cache():
-    if _os.environ.get("GEARJAX_COMPILATION_CACHE", "1") == "0" or _jax.config.jax_compilation_cache_dir:
+    from typing import Any, cast
+
+    # jax sets its flags on Config at run time: its type stubs do not list them
+    set_by_user = cast(Any, _jax.config).jax_compilation_cache_dir
+    if _os.environ.get("GEARJAX_COMPILATION_CACHE", "1") == "0" or set_by_user:
         return None
     import platform
     import re
 
     path = _os.environ.get("GEARJAX_CACHE_DIR")
     if not path:
-        base = _os.environ.get("XDG_CACHE_HOME") or _os.path.join(_os.path.expanduser("~"), ".cache")
+        base = (_os.environ.get("XDG_CACHE_HOME")
+                or _os.path.join(_os.path.expanduser("~"), ".cache"))
         host = re.sub(r"[^A-Za-z0-9_.-]", "_", platform.node() or "host")
         path = _os.path.join(base, "gearjax", f"jax-{_jax.__version__}-{host}-{platform.machine()}")
     try:

@@ -9,19 +9,20 @@ from __future__ import annotations
 
 import json
 import warnings
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 
 from .._core.engine import Solver
 from .._systems.base import as_system, check_parameter, parameter_names, with_parameter  # noqa: F401
+from .._systems.capabilities import plan_values, prewarm_after, sections_of_values
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
 from .common import describe as _describe  # noqa: F401 (tracking, basins)
 from .common import initial_states, result_attrs
 from .sections import classify
-from .._systems.capabilities import plan_values, prewarm_after, sections_of_values
 
 __all__ = ["bifurcation", "sweep"]
 
@@ -31,7 +32,8 @@ def _ics(ics, sys, rng_seed=0):
 
 
 def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n_keep: int = 64,
-                scale: str = "micro", lyapunov: bool | str = "aperiodic", solver: Solver | None = None,
+                scale: str = "micro", lyapunov: bool | str = "aperiodic",
+                solver: Solver | None = None,
                 progress: bool = False, client=None):
     """Brute-force bifurcation diagram: section points against a parameter, from many
     initial conditions, each point labelled by `gj.classify`.
@@ -79,7 +81,8 @@ def bifurcation(system, param: str, values, *, ics=16, n_transient: int = 300, n
     rows, complete = _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, bar,
                                       client=client)
     if not complete:
-        warnings.warn(f"bifurcation interrupted: returning the {len(rows)} finished values", stacklevel=2)
+        warnings.warn(f"bifurcation interrupted: returning the {len(rows)} finished values",
+                      stacklevel=2)
         if not rows:
             raise KeyboardInterrupt
     return _dataset(xr, param, vals[: len(rows)], ic, rows, scale, n_transient, n_keep, system,
@@ -160,7 +163,7 @@ def _classified_many(models, ic, n_transient, n_keep, scale, lyapunov, solver, b
         warm = prewarm_tangents(systems[max(groups, key=len)[0]], after=after)
     else:
         warm = None
-    rows = {}
+    rows: dict[int, Any] = {}
     complete = True
     try:
         for sel, res in _map_chunks(client, [([systems[i] for i in sel], size, n_max)
@@ -223,14 +226,15 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
     prep = as_system(system)
     sysd = prep.describe()
     if d == 2:  # the plane (x, v) of the gear model and of any 2-d system
-        states = {"x": ((param, "ic", "sample"), pts[..., 0]),
-                  "v": ((param, "ic", "sample"), pts[..., 1])}
-        coords = {"x0": ("ic", ic[:, 0]), "v0": ("ic", ic[:, 1])}
+        states: dict[str, Any] = {"x": ((param, "ic", "sample"), pts[..., 0]),
+                                  "v": ((param, "ic", "sample"), pts[..., 1])}
+        coords: dict[str, Any] = {"x0": ("ic", ic[:, 0]), "v0": ("ic", ic[:, 1])}
         units = "x, v nondimensional (x/b, dx/dτ / b); lyapunov per unit τ"
     else:  # d coordinates named by the system
         states = {"y": ((param, "ic", "sample", "state"), pts)}
         coords = {"state": list(sysd["state_names"]), "y0": (("ic", "state"), ic)}
-        units = (f"y: {', '.join(f'{n} [{u}]' for n, u in zip(sysd['state_names'], sysd['state_units']))}; "
+        named = zip(sysd["state_names"], sysd["state_units"])
+        units = (f"y: {', '.join(f'{n} [{u}]' for n, u in named)}; "
                  f"lyapunov per unit {sysd['time_unit']}")
     ds = xr.Dataset(
         {
@@ -326,7 +330,8 @@ def sweep(system, param: str, values, direction: str = "both", *, y0=None, n_tra
     for j, d in enumerate(dirs):
         ds.attrs[f"jumps_{d}"] = json.dumps(_jumps(vals, amp[j]))
     if len(dirs) == 2:
-        ds.attrs["hysteresis"] = json.dumps(_hysteresis(vals, ds["label"].values, amp, amplitude_tol))
+        ds.attrs["hysteresis"] = json.dumps(_hysteresis(vals, ds["label"].values, amp,
+                                                        amplitude_tol))
     return ds
 
 
@@ -339,7 +344,8 @@ def _jumps(vals, amp):
 
 
 def _hysteresis(vals, labels, amp, tol):
-    differ = (labels[0] != labels[1]) | (np.abs(amp[0] - amp[1]) > tol * np.maximum(np.maximum(amp[0], amp[1]), 1.0))
+    differ = ((labels[0] != labels[1])
+              | (np.abs(amp[0] - amp[1]) > tol * np.maximum(np.maximum(amp[0], amp[1]), 1.0)))
     intervals, i = [], 0
     while i < len(vals):
         if differ[i]:

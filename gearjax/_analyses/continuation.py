@@ -151,8 +151,8 @@ def _orbit_state(orbit):
 
     if isinstance(orbit, PeriodicOrbit):
         if int(orbit.start) != 0:
-            raise ValueError(f"orbit.start must be 0 (continuation works on the section at step 0), "
-                             f"got {orbit.start}")
+            raise ValueError("orbit.start must be 0 (continuation works on the section at step "
+                             f"0), got {orbit.start}")
         y0 = np.asarray(orbit.y, dtype=float)
         n = int(orbit.n)
     else:
@@ -257,7 +257,7 @@ def _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max, max_points, event
     corrector failure at ``ds_min`` or a return to the first point (a closed branch, see
     `_Ring`): (point records, events, stop reason)."""
     pts = [corr.record(u, J, t)]
-    events = []
+    events: list[dict] = []
     h = float(ds)
     stop_reason = "max_points"
     ring = _Ring(pts[0])
@@ -316,7 +316,7 @@ class _Ring:
         """None, or the arclength from u to the first point along t (the rest of the lap)."""
         self.h_max = max(self.h_max, h)
         if not self.armed:
-            self.armed = np.linalg.norm(u_new - self.u0) > 3.0 * self.h_max
+            self.armed = bool(np.linalg.norm(u_new - self.u0) > 3.0 * self.h_max)
             return None
         if t @ self.t0 <= 0 or t_new @ self.t0 <= 0:
             return None
@@ -387,7 +387,8 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
     twice the old one's)."""
     events = json.loads(branch.attrs["events"])
     if not isinstance(event, (int, np.integer)) or not 0 <= event < len(events):
-        raise ValueError(f"event must index the branch's events (0..{len(events) - 1}), got {event!r}")
+        raise ValueError(f"event must index the branch's events (0..{len(events) - 1}), got "
+                         f"{event!r}")
     ev = events[event]
     if ev["type"] != "period-doubling":
         raise ValueError(f"event {event} is a {ev['type']!r}, not a period doubling")

@@ -51,7 +51,8 @@ def spectrum(traj, model=None, *, window: str | None = "hann", si: bool = False,
     x = np.asarray(traj.x, dtype=float)
     mesh = np.asarray(traj.mesh)
     if x.ndim != 1 or x.size < 4:
-        raise ValueError(f"spectrum needs one trajectory with at least 4 samples; got x of shape {x.shape}")
+        raise ValueError("spectrum needs one trajectory with at least 4 samples; got x of shape "
+                         f"{x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError("spectrum: the trajectory has non-finite samples (status "
                          f"{int(np.asarray(traj.status))}); nothing to analyse")

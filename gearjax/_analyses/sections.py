@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from .._core import validate as _validate
 from .._core.engine import OK, Solver
 from .._core.model import Model
-from .._systems.base import as_system
+from .._systems.base import AbstractSystem, as_system
 from .._systems.capabilities import contact_points
 
 __all__ = ["Section", "Motion", "poincare", "classify", "analyse_points"]
@@ -57,8 +58,8 @@ class Section:
 _check_count = _validate.count
 
 
-def poincare(model: Model, y0, n_transient: int, n_keep: int, scale: str = "micro", *,
-             start: int = 0, solver: Solver | None = None) -> Section:
+def poincare(model: Model | AbstractSystem, y0, n_transient: int, n_keep: int,
+             scale: str = "micro", *, start: int = 0, solver: Solver | None = None) -> Section:
     """Section points after a transient, for one state (2,) or a batch of states (B, 2).
 
     **Arguments:**
@@ -127,7 +128,7 @@ class Motion:
       flattened batch); ``None`` when there are none.
     """
 
-    label: np.ndarray
+    label: np.ndarray | str
     micro_period: np.ndarray
     macro_period: np.ndarray
     r: int
@@ -143,7 +144,7 @@ class Motion:
     status: np.ndarray
     points: np.ndarray
     cluster_id: np.ndarray
-    settled_by: np.ndarray
+    settled_by: np.ndarray | str
     tol: float
     cluster_tol: float
     n_transient: int
@@ -198,7 +199,7 @@ class Motion:
     def save(self, path) -> Path:
         """Write to ``path`` (.npz); read back with `Motion.load`."""
         path = Path(path)
-        arrays = {f: np.asarray(getattr(self, f)) for f in self._PER_ITEM}
+        arrays: dict[str, Any] = {f: np.asarray(getattr(self, f)) for f in self._PER_ITEM}
         arrays["label"] = np.asarray(self.label, dtype=str)
         arrays["settled_by"] = np.asarray(self.settled_by, dtype=str)
         meta = {"r": self.r, "tol": self.tol, "cluster_tol": self.cluster_tol,
@@ -311,7 +312,8 @@ def analyse_points(points, r: int, *, tol: float = 1e-6, cluster_tol: float = 0.
     if single:
         pts = pts[None]
     if pts.ndim != 3:
-        raise ValueError(f"points must have shape (n_keep, d) or (B, n_keep, d); got {np.shape(points)}")
+        raise ValueError("points must have shape (n_keep, d) or (B, n_keep, d); got "
+                         f"{np.shape(points)}")
     B, W, _ = pts.shape
     cands = _candidates(r, W, max_period)
     finite = np.all(np.isfinite(pts), axis=(1, 2))
@@ -373,7 +375,8 @@ def classify(model: Model, y0, n_transient: int = 300, n_keep: int | None = None
     - label ``P-n`` (r = 1) or ``N-n`` (r > 1) with n = p / r; ``aperiodic`` if no p
       passes; ``diverged`` if the engine flagged the trajectory;
     - no period: the largest Lyapunov exponent λ (per unit τ, the first exponent of
-      `gj.lyapunov_spectrum` over ``lyapunov_meshes`` meshes after the kept ones, error e from its segments) names it:
+      `gj.lyapunov_spectrum` over ``lyapunov_meshes`` meshes after the kept ones, error e from
+      its segments) names it:
       ``chaos`` if λ > max(5e, ``qp_tol``), ``QP`` if |λ| ≤ max(5e, ``qp_tol``), else it
       stays ``aperiodic`` (λ clearly negative: a period beyond the window or a slow
       transient). ``lyapunov=True`` computes λ for every state, ``False`` for none
@@ -427,8 +430,9 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
     failed = (status != OK) | ~np.asarray(a["finite"])
     n = p // r
     prefix = "P" if r == 1 else "N"
-    label = np.where(failed, "diverged", np.where(p > 0, np.char.add(f"{prefix}-", n.astype(str)),
-                                                  "aperiodic")).astype(object)
+    label: np.ndarray | str = np.where(failed, "diverged",
+                                       np.where(p > 0, np.char.add(f"{prefix}-", n.astype(str)),
+                                                "aperiodic")).astype(object)
     lyap = np.full(np.shape(p), np.nan)
     lyap_err = np.full(np.shape(p), np.nan)
     if lyapunov not in (True, False, "aperiodic"):
@@ -469,13 +473,13 @@ def classify_section(sys, sec: Section, *, n_transient: int, tol: float = 1e-6,
     for key in ("n_clusters", "cluster_sizes", "cluster_spread", "cluster_id"):
         if key in extra:
             a[key] = extra[key]
-    settled = settled.reshape(np.shape(p)) if np.ndim(p) else str(settled[0])
+    settled_by = settled.reshape(np.shape(p)) if np.ndim(p) else str(settled[0])
     return Motion(label=label, micro_period=p, macro_period=n, r=r,
                   n_clusters=a["n_clusters"], cluster_sizes=a["cluster_sizes"],
                   cluster_spread=a["cluster_spread"], contact=sec.contact, impacts=sec.impacts,
                   residual=a["residual"], scale=a["scale"],
                   lyapunov=lyap, lyapunov_error=lyap_err, status=status, points=sec.points,
-                  cluster_id=a["cluster_id"], settled_by=settled, tol=float(tol),
+                  cluster_id=a["cluster_id"], settled_by=settled_by, tol=float(tol),
                   cluster_tol=float(cluster_tol),
                   n_transient=int(n_transient), first=sec.first,
                   orbit_points=extra.get("orbit_points") or None)
@@ -507,7 +511,9 @@ def _padded_size(n):
 
 class _Cat(dict):
     """Attribute access to concatenated batch results."""
-    __getattr__ = dict.__getitem__
+
+    def __getattr__(self, name: str) -> Any:
+        return self[name]
 
 
 def _merged_sizes(sizes, new_sizes):
@@ -594,7 +600,9 @@ def _settle_by_shooting(model, sec, a, label, settled, r, n_keep, n_max, tol, cl
             orbits[int(i)] = np.asarray(orbit_pts[j])
         todo = np.array([i for i in todo if lab[i] == "QP"], dtype=int)
     sz, width = _merged_sizes(sizes, new_sizes)
-    extra = {"orbit_points": orbits, "micro_period": p.reshape(shape), "n_clusters": n_cl.reshape(shape),
-             "cluster_spread": spread.reshape(shape), "cluster_id": ids.reshape(np.shape(a["cluster_id"])),
+    extra = {"orbit_points": orbits, "micro_period": p.reshape(shape),
+             "n_clusters": n_cl.reshape(shape),
+             "cluster_spread": spread.reshape(shape),
+             "cluster_id": ids.reshape(np.shape(a["cluster_id"])),
              "cluster_sizes": sz.reshape(shape + (width,)) if shape else sz[0]}
     return (lab.reshape(shape) if shape else lab[0]), settled, extra

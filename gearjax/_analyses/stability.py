@@ -10,6 +10,7 @@ needed; MODEL.md §1) — and re-orthonormalised by Gram–Schmidt (Benettin's m
 from __future__ import annotations
 
 import dataclasses
+from typing import Any, cast
 
 import equinox as eqx
 import jax
@@ -17,7 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .._core import engine as _engine, validate as _validate
+from .._core import engine as _engine
+from .._core import validate as _validate
 from .._core.engine import OK, Solver
 from .._systems.base import as_system
 
@@ -104,7 +106,8 @@ def _tangents_core(system, y0, V0, k0, n_blocks, every, renorm, n_seg):
         status = jnp.where(status == OK, st, status)
         ok = status == OK
         rec = rec.at[jnp.minimum(i, _REC - 1)].set(y1)
-        Q, logs = [], []
+        Q: list[jax.Array] = []
+        norms: list[jax.Array] = []
         Wr = jnp.where(ok[:, None, None], W, eye)
         for j in range(m):  # modified Gram–Schmidt (no LAPACK call inside the loop)
             w = Wr[:, :, j]
@@ -112,8 +115,8 @@ def _tangents_core(system, y0, V0, k0, n_blocks, every, renorm, n_seg):
                 w = w - jnp.sum(q * w, axis=-1, keepdims=True) * q
             nrm = jnp.sqrt(jnp.sum(w * w, axis=-1))
             Q.append(w / nrm[:, None])
-            logs.append(jnp.log(nrm))
-        logs = jnp.where(ok[:, None] & renorm, jnp.stack(logs, axis=-1), 0.0)
+            norms.append(jnp.log(nrm))
+        logs = jnp.where(ok[:, None] & renorm, jnp.stack(norms, axis=-1), 0.0)
         sidx = (i * n_seg) // n_blocks
         seg = seg.at[sidx].add(logs)
         y = jnp.where(ok[:, None] | ~renorm, y1, jnp.zeros_like(y1))
@@ -137,7 +140,9 @@ def _tangents(system, y0, V0, k0, n_blocks, every, renorm, n_seg=10):
     the switch are traced arguments. Returns (y, V, S (B, m) summed logs, seg (n_seg, B, m)
     logs per segment, status (B,), rec (_REC, B, d): the state after each of the first
     _REC blocks)."""
-    i64 = lambda v: jnp.asarray(v, dtype=jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)  # noqa: E731
+    # jax sets its flags on Config at run time: its type stubs do not list them
+    x64 = cast(Any, jax.config).jax_enable_x64
+    i64 = lambda v: jnp.asarray(v, dtype=jnp.int64 if x64 else jnp.int32)  # noqa: E731
     return _tangents_core(system, y0, V0, i64(k0), i64(n_blocks), i64(every),
                           jnp.asarray(renorm, dtype=bool), int(n_seg))
 
@@ -164,7 +169,7 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
     from .._core import background as _background
 
     sys = as_system(system)
-    state = {"started": False, "listener": None}
+    state: dict[str, Any] = {"started": False, "listener": None}
     lock = threading.Lock()
 
     def run():
@@ -188,7 +193,7 @@ def prewarm_tangents(system, batch: int = 8, after: str | None = None):
     if after is None:
         start()
     else:
-        def listener(event, duration, fun_name="", **kw):
+        def listener(event: str, duration_secs: float, fun_name: Any = "", **kw: Any) -> None:
             if event == _LOWERED and after in str(fun_name) and not state["started"]:
                 threading.Thread(target=start, daemon=True).start()  # not inside JAX's callback
 
@@ -259,7 +264,8 @@ def lyapunov_spectrum(system, y0, n_periods: int, *, transient: int = 100,
     n_seg = _check_int("n_segments", n_segments, 2)
     n_blocks = n_periods // every
     if n_blocks < n_seg:
-        raise ValueError(f"n_periods / renormalise_every = {n_blocks} must be >= n_segments = {n_seg}")
+        raise ValueError(f"n_periods / renormalise_every = {n_blocks} must be >= n_segments = "
+                         f"{n_seg}")
     system, dt, d = _prepare(system, solver)
     y0 = _states(y0, d)
     single = y0.ndim == 1
@@ -326,8 +332,8 @@ class PeriodicOrbit:
     steps: int
     start: int
     residual: np.ndarray
-    converged: np.ndarray
-    iterations: np.ndarray
+    converged: np.ndarray | bool
+    iterations: np.ndarray | int
 
 
 def _period_steps(sys, n):
@@ -355,7 +361,8 @@ def orbit_points(system, y, start, n):
         pts, _ = sys.section_points(y, start, n, 1)
         return np.asarray(pts)
     _, _, _, _, st, rec = _tangents(sys, y, _eye_batch(y), start, max(n - 1, 0), 1, True)
-    pts = np.concatenate([np.asarray(y)[:, None], np.moveaxis(np.asarray(rec)[: n - 1], 0, 1)], axis=1)
+    pts = np.concatenate([np.asarray(y)[:, None], np.moveaxis(np.asarray(rec)[: n - 1], 0, 1)],
+                         axis=1)
     pts[np.asarray(st) != OK] = np.nan
     return pts
 
@@ -438,6 +445,7 @@ def find_periodic_orbit(system, y_guess, n: int = 1, *, start: int = 0, tol: flo
             better = todo & (ev[4] < res)
             cand = [np.where(_expand(better, e), e, c) for e, c in zip(ev, cand)]
             todo &= ~better
+        assert least is not None  # set by the first trial (some guess is active)
         cand = [np.where(_expand(todo, lo), lo, c) for lo, c in zip(least, cand)]
         keep = ~active
         y, Gv, J, st, res = (np.where(_expand(keep, old), old, new)
@@ -468,10 +476,10 @@ class Floquet:
 
     multipliers: np.ndarray
     monodromy: np.ndarray
-    stable: np.ndarray
-    margin: np.ndarray
-    kind: np.ndarray
-    unstable: np.ndarray
+    stable: np.ndarray | bool
+    margin: np.ndarray | float
+    kind: np.ndarray | str
+    unstable: np.ndarray | int
 
 
 def _kind(mu, near):

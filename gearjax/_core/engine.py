@@ -21,8 +21,9 @@ Bernstein coefficients of u on the interval (linear in the state, tabulated) bou
 when they all lie inside the current region the interval holds no kink; only the others go
 through the kink search, compacted into a sub-batch. After a kink the same hull, subdivided at
 the kink time (de Casteljau), proves the rest of the interval kink-free in most cases, so a
-trajectory needs one search pass per kink rather than one more to find nothing. At a kink the state is continuous (the force is), so the new region's c
-follows from the state there; no step ever crosses a kink or a mesh boundary. The
+trajectory needs one search pass per kink rather than one more to find nothing. At a kink
+the state is continuous (the force is), so the new region's c follows from the state there;
+no step ever crosses a kink or a mesh boundary. The
 per-trajectory work is a few short polynomial evaluations per interval, shared
 coefficient tables serve the whole batch, and the result is exact to the collocation
 accuracy (about 1e-12).
@@ -51,7 +52,8 @@ from . import validate as _validate
 from .model import Model
 from .status import Status
 
-__all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate", "auto_substeps"]
+__all__ = ["Solver", "Iterates", "Trajectory", "mesh_map", "iterate", "macro_map", "simulate",
+           "auto_substeps"]
 # the engine's internal API: what the other layers (the systems, the analyses, the fit) build
 # on, re-exported with the rest of it by `gearjax.internal` (may change between minor versions)
 __internal__ = ["Tables", "tables", "resolve", "check_state", "finite_single", "iterate_jit",
@@ -75,13 +77,15 @@ _COMPACT = 4  # sub-batch size B // _COMPACT for the extra kink passes
 _T = -np.cos(np.pi * np.arange(_D) / _DEG)
 _VMINV = np.linalg.inv(np.vander(_T, _D, increasing=True))
 # Picard integration matrix: S[i, l] = ∫_{-1}^{t_i} ℓ_l(t) dt for the Lagrange basis ℓ_l.
-_POW_INT = np.array([[(ti ** (m + 1) - (-1.0) ** (m + 1)) / (m + 1) for m in range(_D)] for ti in _T])
+_POW_INT = np.array([[(ti ** (m + 1) - (-1.0) ** (m + 1)) / (m + 1) for m in range(_D)]
+                     for ti in _T])
 _S = _POW_INT @ _VMINV
 
 # Monomial coefficients in t ∈ [−1, 1] -> Bernstein coefficients on the same interval; the
 # Bernstein coefficients bound the polynomial (convex hull), which gives a cheap, exact
 # test that a substep holds no kink.
-_BERN = np.array([[sum(math.comb(j, k) / math.comb(_DEG, k) * math.comb(i, k) * 2.0 ** k * (-1.0) ** (i - k)
+_BERN = np.array([[sum(math.comb(j, k) / math.comb(_DEG, k) * math.comb(i, k) * 2.0 ** k
+                       * (-1.0) ** (i - k)
                        for k in range(min(i, j) + 1)) for i in range(_D)] for j in range(_D)])
 
 _TRACES = {"iterate": 0, "simulate": 0}  # tracing counter, for the no-retrace tests
@@ -185,7 +189,8 @@ def resolve(model: Model, solver: Solver | None) -> tuple[Model, Solver]:
     if solver is None:
         solver = Solver()
     if not isinstance(model, Model):
-        raise TypeError(f"model must be a gj.Model (use GearPair.nondim()), got {type(model).__name__}")
+        raise TypeError("model must be a gj.Model (use GearPair.nondim()), got "
+                        f"{type(model).__name__}")
     if not _validate.is_traced(model):
         # strip weak types (a leaf set from a Python float) so new values never retrace
         model = jax.tree_util.tree_map(
@@ -243,7 +248,8 @@ def _gauss_jordan(A, B):
         row_j = at(M, j, -2)
         # swap rows j and p
         M = (M + onehot_j[..., :, None] * (row_p - row_j)[..., None, :]
-             + onehot_p[..., :, None] * (row_j - row_p)[..., None, :] * (1 - onehot_j[..., :, None]))
+             + onehot_p[..., :, None] * (row_j - row_p)[..., None, :]
+             * (1 - onehot_j[..., :, None]))
         Mj = at(M, j, -2)
         pivot = Mj / at(Mj, j, -1)[..., None]
         factor = at(M, j, -1) - onehot_j
@@ -586,7 +592,8 @@ def _mesh_exact(tab: Tables, model: Model, y, k, R_prev, max_kinks, record=False
     # stays if it is one of the two sides: without a jump of δ, u sits there by rounding
     # after a kink at the very end of the previous mesh, and re-deriving the region from
     # its sign would count that entry into contact twice (or switch back without a kink)
-    on = ((jnp.abs(u0 - 1.0) <= _ON) & (R_prev != BACK)) | ((jnp.abs(u0 + 1.0) <= _ON) & (R_prev != FORWARD))
+    on = (((jnp.abs(u0 - 1.0) <= _ON) & (R_prev != BACK))
+          | ((jnp.abs(u0 + 1.0) <= _ON) & (R_prev != FORWARD)))
     R0 = jnp.where(on, R_prev, _region(u0))
     imp0 = ((R_prev == LOST) & (R0 != LOST)).astype(int)
 
@@ -626,7 +633,8 @@ def _mesh_smooth(model: Model, y, k, solver: Solver):
     def field(s, y, args):
         x, v = y[0], y[1]
         u = x - model.te(s) - delta
-        a = model.force(s) - 2 * model.zeta * v - model.stiffness(s) * smooth_force(u, solver.smooth_width)
+        a = (model.force(s) - 2 * model.zeta * v
+             - model.stiffness(s) * smooth_force(u, solver.smooth_width))
         return jnp.stack([v, a])
 
     T = model.T
@@ -691,7 +699,8 @@ def finite_single(y0):
     """A single concrete state must be finite (a ValueError naming y0 and its value); in a
     batch a non-finite state is flagged in the status instead, so it cannot stop the rest."""
     # numpy, not jnp: inside a jit trace every jnp operation is traced, constants included
-    if y0.ndim == 1 and not isinstance(y0, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(y0))):
+    if (y0.ndim == 1 and not isinstance(y0, jax.core.Tracer)
+            and not np.all(np.isfinite(np.asarray(y0)))):
         raise ValueError(f"y0 must be finite (no NaN or infinity), got {np.asarray(y0).tolist()}; "
                          "a non-finite state inside a batch (B, d) is flagged, not refused")
     return y0
@@ -701,7 +710,8 @@ def _update_status(status, y1, ovf, bound):
     """Status after a mesh: the first failure sticks; a trajectory already failed stays so."""
     finite = jnp.all(jnp.isfinite(y1), axis=-1)
     big = jnp.any(jnp.abs(y1) > bound, axis=-1)
-    new = jnp.where(~finite, NONFINITE, jnp.where(big, DIVERGED, jnp.where(ovf, EVENT_OVERFLOW, OK)))
+    new = jnp.where(~finite, NONFINITE,
+                    jnp.where(big, DIVERGED, jnp.where(ovf, EVENT_OVERFLOW, OK)))
     return jnp.where(status == OK, new, status)
 
 
@@ -754,7 +764,8 @@ def iterate_jit(model, y0, start, n, last_only, solver):
     if y0.ndim == 2 and len(devices()) > 1:
         # a Python-int n shapes the output and stays closed over; a traced one is shared
         traced_n = (n,) if isinstance(n, jax.Array) else ()
-        return sharded(lambda y, m, s, *nn: iterate_impl(m, y, s, *(nn or (n,)), last_only, solver),
+        return sharded(lambda y, m, s, *nn: iterate_impl(m, y, s, nn[0] if nn else n, last_only,
+                                                         solver),
                        (y0,), (model, start, *traced_n))
     return iterate_impl(model, y0, start, n, last_only, solver)
 
@@ -803,6 +814,7 @@ def iterate_impl(model, y0, start, n, last_only, solver, tab=None):
     if last_only:
         y_last = jnp.where((status == OK)[..., None], y_last, jnp.nan)
         return Iterates(y=y_last, status=status, contact=acc_tot / n, impacts=imp_tot)
+    assert outs is not None  # the scan's records (only last_only leaves them out)
     ys, fr, imps = (jnp.moveaxis(a, 0, len(bs)) for a in outs)
     return Iterates(y=ys, status=status, contact=fr, impacts=imps)
 

@@ -1,8 +1,8 @@
 """Basins of attraction: batched brute force with early stopping, cell mapping, an attractor
 catalogue and basin metrics (MODEL.md §6).
 
-Everything reaches the system through `gearjax._systems.base.AbstractSystem`: *n steps of the map from
-step k for a batch of states, with status*. One compiled shape serves a whole run: a
+Everything reaches the system through `gearjax._systems.base.AbstractSystem`: *n steps of
+the map from step k for a batch of states, with status*. One compiled shape serves a whole run: a
 working set of ``batch`` trajectories advances one section step per call, and finished
 trajectories are replaced from the queue of grid points (a stream, not a shrinking batch,
 so nothing recompiles).
@@ -26,8 +26,8 @@ step from their centres; the cell-to-cell map's periodic groups are found by poi
 doubling; each group's representative is classified through the brute-force path (so
 every attractor is confirmed and matched to the same catalogue); transient cells take the
 fate of the group they lead to. Cells next to a change of fate are also sampled at their four
-corners (shared with the neighbours): a cell whose corner images lead to another fate, or that leads off the
-grid (the sink), is a boundary cell and is redone by brute force.
+corners (shared with the neighbours): a cell whose corner images lead to another fate, or that
+leads off the grid (the sink), is a boundary cell and is redone by brute force.
 """
 
 from .api import basin_fractions as basin_fractions
@@ -38,6 +38,7 @@ from .metrics import basin_entropy as basin_entropy
 from .metrics import uncertainty_exponent as uncertainty_exponent
 from .settings import RunnerSettings as RunnerSettings
 
+# isort: split
 # the runner, its catalogue and helpers: the internal API of the basin tools, used by the
 # tracking and the design layer (re-exported by `gearjax.internal`)
 from .api import box_grid as box_grid
@@ -47,9 +48,9 @@ from .catalogue import Catalogue as Catalogue
 from .runner import Runner as Runner
 from .runner import check_section as check_section
 
+# isort: split
 # private names the tracking (of the same subpackage) uses
 from .api import _axis, _fates  # noqa: E402,F401
 from .catalogue import _hausdorff  # noqa: E402,F401
-from .runner import _check_choice  # noqa: E402,F401
-from .runner import ResolvedSettings, resolve_settings  # noqa: E402,F401
+from .runner import ResolvedSettings, _check_choice, resolve_settings  # noqa: E402,F401
 from .settings import settings_from  # noqa: E402,F401

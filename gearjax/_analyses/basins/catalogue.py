@@ -4,12 +4,11 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import itertools
+import json
+from typing import Any
 
 import numpy as np
-
-
 
 
 def _hausdorff(a, b):
@@ -54,7 +53,8 @@ class Catalogue:
     def to_json(self):
         out = []
         for e in self.items:
-            d = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in e.items()}
+            d = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
+                 for k, v in e.items()}
             out.append(d)
         return json.dumps(out)
 
@@ -77,7 +77,7 @@ def _overlap(a, b, grid):
     lo, h = np.asarray(grid.lo), np.asarray(grid.h)
     ia = np.floor((a - lo) / h + 0.5).astype(np.int64)
     ib = np.floor((b - lo) / h + 0.5).astype(np.int64)
-    cells = set()
+    cells: set[tuple] = set()
     for off in itertools.product((-1, 0, 1), repeat=len(lo)):
         cells.update(map(tuple, ia + np.asarray(off)))
     return float(np.mean([tuple(c) in cells for c in ib])) if len(ib) else 0.0
@@ -99,7 +99,7 @@ def _settled(pts, p, r, tol):
 
 def _merge(mo, mo2, idx):
     """Motion ``mo`` with the entries ``idx`` replaced by those of ``mo2``."""
-    out = {}
+    out: dict[str, Any] = {}
     for f in ("label", "micro_period", "macro_period", "n_clusters", "lyapunov",
               "lyapunov_error"):
         a = np.array(np.atleast_1d(getattr(mo, f)), dtype=object if f == "label" else None)

@@ -83,7 +83,7 @@ def _cell_map(runner: Runner, xs, vs, cell_steps):
         for di in (0, 1):
             need[dj:dj + nv, di:di + nx] |= near
     idx = np.nonzero(need.ravel())[0]
-    cfate = np.zeros((nv + 1) * (nx + 1), np.int64)
+    cfate: np.ndarray = np.zeros((nv + 1) * (nx + 1), np.int64)
     if len(idx):
         y1, st = _map_states(runner, corners[idx], cfg.start, step)
         cc = cgrid.index(y1)

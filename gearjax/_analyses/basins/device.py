@@ -19,14 +19,13 @@ same; see docs/basins.md.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Any, NamedTuple, cast
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax import lax
-
 import numpy as np
+from jax import lax
 
 from ..._core import engine as _engine
 from ..._core.engine import OK
@@ -173,6 +172,7 @@ def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
     A claim is idempotent (a cell claimed again by its own fate keeps its code; one shared
     already is not counted again), so claiming in parts gives the codes and the count of
     new shared cells of one list."""
+    assert plan.topo is not None  # claims run on a basin grid only
     ny, nx = plan.topo
     G = ny * nx
     gfate = w.gfate.at[jnp.where(g >= 0, g, G)].set(f.astype(w.gfate.dtype), mode="drop")
@@ -197,6 +197,7 @@ def _claim_around(plan: Plan, w: Work, q: Queue, g, f):
 def _claim_list(plan: Plan, gfate, vals, q: Queue, g, count_dtype):
     """The claims around grid points ``g`` (−1: none), with their fates already in
     ``gfate``: (code indices, −1 none; new codes; cells newly shared)."""
+    assert plan.topo is not None  # claims run on a basin grid only
     ny, nx = plan.topo
     j, i = g // nx, g % nx
 
@@ -390,7 +391,8 @@ def _mesh(W):
 def _work_specs(w: Work):
     from jax.sharding import PartitionSpec as P
 
-    spec = w._replace(**{k: (P("batch") if k in _PER_SLOT else P()) for k in w._fields})
+    # a Work of partition specs in place of arrays (the pytree of specs shard_map takes)
+    spec = cast(Any, w)._replace(**{k: (P("batch") if k in _PER_SLOT else P()) for k in w._fields})
     spec = spec._replace(hist=P(None, "batch"), hist_c=P(None, "batch"), hist_i=P(None, "batch"))
     return spec._replace(codes=tuple(None if c is None else P() for c in w.codes))
 
@@ -427,7 +429,8 @@ def _put_all(tree, W: int, *axes):
     from jax.sharding import PartitionSpec as P
 
     mesh = _mesh(W)
-    return _put(tree, mesh, None if mesh is None else jax.tree_util.tree_map(lambda _: P(*axes), tree))
+    return _put(tree, mesh,
+                None if mesh is None else jax.tree_util.tree_map(lambda _: P(*axes), tree))
 
 
 def put_shared(tree, W: int):

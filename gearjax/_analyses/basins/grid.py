@@ -9,9 +9,6 @@ import math
 
 import numpy as np
 
-
-
-
 DIVERGED_FATE, UNRESOLVED_FATE = -1, -2
 
 

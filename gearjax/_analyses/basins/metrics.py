@@ -10,7 +10,6 @@ import numpy as np
 from ..._core import validate as _validate
 
 
-
 def basin_entropy(basin, box: int = 5) -> dict:
     """Basin entropy S_b and boundary basin entropy S_bb (Daza et al., Sci. Rep. 6, 31416,
     2016) of a label image (ny, nx), in boxes of ``box`` × ``box`` grid points: each box's
@@ -24,7 +23,7 @@ def basin_entropy(basin, box: int = 5) -> dict:
         raise ValueError(f"basin must be a 2-d label image at least box × box = {box} × {box}, "
                          f"got shape {b.shape}")
     ny, nx = (b.shape[0] // box) * box, (b.shape[1] // box) * box
-    tiles = b[:ny, :nx].reshape(ny // box, box, nx // box, box).transpose(0, 2, 1, 3)
+    tiles: np.ndarray = b[:ny, :nx].reshape(ny // box, box, nx // box, box).transpose(0, 2, 1, 3)
     tiles = tiles.reshape(-1, box * box)
     S = np.zeros(len(tiles))
     n_out = np.zeros(len(tiles), int)
@@ -63,12 +62,12 @@ def uncertainty_exponent(basin, eps=None) -> dict:
     K = int(ks.max())
     ny, nx = b.shape
     c = b[K:ny - K, K:nx - K]  # the same points for every ε
-    f = []
+    fs = []
     for k in ks:
         unc = ((b[K + k:ny - K + k, K:nx - K] != c) | (b[K - k:ny - K - k, K:nx - K] != c) |
                (b[K:ny - K, K + k:nx - K + k] != c) | (b[K:ny - K, K - k:nx - K - k] != c))
-        f.append(unc.mean())
-    f = np.asarray(f)
+        fs.append(unc.mean())
+    f = np.asarray(fs)
     ok = f > 0
     if ok.sum() < 2:
         return {"alpha": float("nan"), "alpha_error": float("nan"), "eps": ks.tolist(),
