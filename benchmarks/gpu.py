@@ -55,7 +55,8 @@ def _worker(quick):
     n = 100 if quick else 400
     bm = gj.presets.bistable().nondim()
     t = time.perf_counter()
-    bs = gj.basins(bm, x=(-2.0, 4.0, n), v=(-2.0, 2.0, n), batch=4096 if not quick else 1024)
+    bs = gj.basins(bm, x=(-2.0, 4.0, n), v=(-2.0, 2.0, n),
+                   settings=gj.RunnerSettings(batch=4096 if not quick else 1024))
     t_bas = time.perf_counter() - t
     lab = bs["label"].values[np.clip(bs["basin"].values, 0, None)]
 
@@ -66,7 +67,7 @@ def _worker(quick):
     k = 10_000 if quick else 200_000
     ics = np.stack([rng.uniform(-3, 3, k), rng.uniform(-3, 3, k)], 1)
     t = time.perf_counter()
-    fr = gj.basin_fractions(fs, ics, batch=4096)
+    fr = gj.basin_fractions(fs, ics, settings=gj.RunnerSettings(batch=4096))
     t_fr = time.perf_counter() - t
     return {"platform": jax.devices()[0].platform, "device": str(jax.devices()[0]),
             "dtype": str(dtype), "rate": B * N / float(np.median(ts)), "compile": compile_s,

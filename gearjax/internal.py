@@ -22,6 +22,11 @@ the layers of docs/architecture.md).
 - `ic_coords`, `point_vars`: initial states and attractor points as dataset coordinates and
   variables.
 - `DIVERGED_FATE`, `UNRESOLVED_FATE`: the fate codes of a diverged and of an unresolved state.
+- `settings_from`: the `gj.RunnerSettings` a function runs with, from its ``settings=``,
+  plain keywords and deprecated flat keywords (the DeprecationWarning given in one place).
+- `resolve_settings`: a `gj.RunnerSettings` resolved for one system and number of states.
+- `ResolvedSettings`: its result (meshes in section steps, ``batch`` and ``n_keep`` filled
+  in), the ``attrs["settings"]`` of the results.
 
 **Attractor tracking** (`gearjax._analyses.tracking`):
 
@@ -93,6 +98,9 @@ from ._analyses.basins import box_grid as box_grid
 from ._analyses.basins import check_section as check_section
 from ._analyses.basins import ic_coords as ic_coords
 from ._analyses.basins import point_vars as point_vars
+from ._analyses.basins.runner import ResolvedSettings as ResolvedSettings
+from ._analyses.basins.runner import resolve_settings as resolve_settings
+from ._analyses.basins.settings import settings_from as settings_from
 from ._analyses.common import ChunkStore as ChunkStore
 from ._analyses.common import Progress as Progress
 from ._analyses.common import check_step_tol as check_step_tol
