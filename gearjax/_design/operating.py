@@ -269,8 +269,7 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     arr = tracking_states(sys0, ics, grid, rng_seed)
     seeds = check_tracking(seeds, match_distance, rs.cell)
     check_section(sys0, rs.section, "brute")
-    _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired, thresholds,
-                  observable=isinstance(sys0, AbstractObservable))
+    _check_assess_of(sys0, desired, thresholds)
     cfg = resolve_settings(rs, sys0, len(arr) + 8 * seeds)
     systems, integrator = fixed_step_of_values(systems, arr, rs.step_tol)
     P1, P2 = len(v1), len(v2)
@@ -463,6 +462,13 @@ def _check_assess(has_contact, what, desired, thresholds, observable=True):
                              "gj.AbstractObservable, which it does not declare)")
         out[k] = float(val)
     return out
+
+
+def _check_assess_of(sys, desired, thresholds):
+    """`_check_assess` for a prepared system: its capabilities decide which thresholds
+    apply."""
+    return _check_assess(isinstance(sys, AbstractClearances), type(sys).__name__, desired,
+                         thresholds, observable=isinstance(sys, AbstractObservable))
 
 
 def is_smooth(stats, has_contact) -> bool:

@@ -106,10 +106,10 @@ def _speed_profile(omega, rate, profile, duration, wn):
                          f"{profile!r}")
     dur = _validate.positive("duration", duration, "time units")
 
-    def omega_fn(tau):
+    def profiled(tau):
         return conv(profile(tau / wn if wn else tau))
-    n, T = _meshes(None, None, omega_fn, dur * wn if wn else dur)
-    return omega_fn, float(omega_fn(0.0)), n, T
+    n, T = _meshes(None, None, profiled, dur * wn if wn else dur)
+    return profiled, float(profiled(0.0)), n, T
 
 
 def run_up(system, omega=(1.5, 2.2), rate=None, *, profile=None, duration=None, y0=None,
@@ -206,7 +206,7 @@ def _contact_vars(sys, sides, imp):
     side, and its entries into an impact side (``contact_loss``, ``back_contact`` and
     ``impacts`` for one clearance; prefixed by the clearance's name for several)."""
     cl = sys.clearances if isinstance(sys, AbstractClearances) else ()
-    out = {}
+    out: dict = {}
     for c, clr in enumerate(cl[:sides.shape[-1]]):
         pre = "" if len(cl) == 1 else f"{clr.name}_"
         out[pre + "contact_loss"] = (("mesh",), (sides[..., c] == 1).mean(1))
@@ -226,7 +226,7 @@ def _speed_dataset(sys, wn, omega_fn, states, times, sides, imp, k0):
     Om = _values(omega_fn, times[:, 0])
     W = max(int(sys.r), 8)
     dims = ("mesh", "sample")
-    data = {name: (dims, states[..., i]) for i, name in enumerate(sys.state_names)}
+    data: dict = {name: (dims, states[..., i]) for i, name in enumerate(sys.state_names)}
     data.update({sys.time_unit: (dims, times), "Omega": (("mesh",), Om),
                  "amplitude": (("mesh",), 0.5 * (x.max(1) - x.min(1))),
                  "x_max": (("mesh",), x.max(1)), "x_min": (("mesh",), x.min(1)),
