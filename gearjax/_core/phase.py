@@ -94,7 +94,8 @@ def contact_kink(model, interp, t0, t1, R, delta):
     en = jnp.stack([R >= 0, R <= 0])
     wb = s[:, None] * (ub - levels[:, None])
     end_out = wb > 0
-    pk_out = ext & (s[:, None] * da > 0) & (s[:, None] * (upk - levels[:, None]) > _GRAZE) & ~end_out
+    pk_out = (ext & (s[:, None] * da > 0) & (s[:, None] * (upk - levels[:, None]) > _GRAZE)
+              & ~end_out)
     flag = en[:, None] & (end_out | pk_out)  # (boundary, subinterval)
     first = jnp.argmax(jnp.any(flag, 0))
     has = jnp.any(flag)
@@ -199,7 +200,8 @@ def phase_program(omega_fn, n, spm, rtol, atol, k0=0, hmax=2 * math.pi / 8):
             y1, h, buf, imp, R0, R1 = mesh_steps(solver, term, model, y, h, k, hmax, frac, rtol,
                                                   atol, 4096)
             ts = 2 * jnp.pi * frac
-            u = buf[:, 0] - jax.vmap(lambda p: harm1(model.e, model.psi, p))(ts) - model.mesh_error(k)
+            u = (buf[:, 0] - jax.vmap(lambda p: harm1(model.e, model.psi, p))(ts)
+                 - model.mesh_error(k))
             # an entry into back-side contact at the mesh start (δ_k jumps there) is one too
             imp = imp + ((R0 == BACK) & (R_prev != BACK)).astype(imp.dtype)
             return (y1, h, R1), (buf, u, imp)
