@@ -131,7 +131,7 @@ def _directions(kind, d, n, system=None):
     if isinstance(kind, str):
         if kind == "torque":  # a torque impulse changes the velocity only (MODEL.md §7)
             e = _torque(system, d)
-            return np.stack([e, -e]), ["+v", "-v"]
+            return np.stack([e, -e]) + 0.0, ["+v", "-v"]  # (+ 0.0: no −0 components)
         if kind == "all":
             if d != 2:
                 raise ValueError(f"directions='all' covers the state plane of a 2-d system; this "
