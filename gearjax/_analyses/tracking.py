@@ -29,17 +29,27 @@ import warnings
 
 import numpy as np
 
-from .basins import (DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, check_section,
-                     ic_coords, point_vars,
-                     _fates, _hausdorff, Runner, resolve_settings)
-from .basins.settings import RunnerSettings, settings_from
-from .common import Progress as _Progress
-from .common import check_values as _values
-from .common import common_solver as _common_solver
-from .common import check_step_tol, initial_states, result_attrs
 from .._core.engine import pow2ceil
 from .._systems.base import as_system, with_parameter
 from .._systems.capabilities import swing
+from .basins import (
+    DIVERGED_FATE,
+    UNRESOLVED_FATE,
+    Catalogue,
+    Runner,
+    _fates,
+    _hausdorff,
+    box_grid,
+    check_section,
+    ic_coords,
+    point_vars,
+    resolve_settings,
+)
+from .basins.settings import RunnerSettings, settings_from
+from .common import Progress as _Progress
+from .common import check_step_tol, initial_states, result_attrs
+from .common import check_values as _values
+from .common import common_solver as _common_solver
 
 __all__ = ["track_attractors"]
 
@@ -152,10 +162,11 @@ def _continue(prev, fraction, items, owners, fates, limit):
 
 
 def _swings(sys, items, start, amplitude_meshes):
-    """DTE amplitude (half peak-to-peak of x̄, 64 samples per mesh) of each catalogue entry over a window that
-    covers at least one period (periodic entries) or ``amplitude_meshes`` meshes."""
+    """DTE amplitude (half peak-to-peak of x̄, 64 samples per mesh) of each catalogue entry
+    over a window that covers at least one period (periodic entries) or ``amplitude_meshes``
+    meshes."""
     out = np.full(len(items), np.nan)
-    groups = {}
+    groups: dict[int, list] = {}
     for a, e in enumerate(items):
         # a window of at least one period covers the whole periodic orbit; at least
         # amplitude_meshes and powers of two keep the compiled shapes few
@@ -226,7 +237,8 @@ _LEGACY = ("start", "batch", "discover_meshes", "stop_after", "n_keep", "match_t
 def track_attractors(system, param: str, values, *, ics=None, grid=None, seeds: int = 4,
                      match_distance: float = 0.3, section: str = "macro",
                      max_meshes: int = 3000, step_tol: float | None = 1e-9,
-                     settings: RunnerSettings | None = None, solver=None, amplitude_meshes: int = 64, rng_seed: int = 0,
+                     settings: RunnerSettings | None = None, solver=None,
+                     amplitude_meshes: int = 64, rng_seed: int = 0,
                      progress: bool = False, client=None, **legacy):
     """Find the attractors of ``system`` at every value of ``param`` and follow them across
     the values: births, deaths, coexistence and basin fractions.
@@ -376,7 +388,8 @@ class Tracker:
         elif landed is None:
             ids = match_attractors(self.prev, items, self.match_distance)
         else:
-            ids, merged = _continue(self.prev, self.prev_fraction, items, *landed,
+            owners, fates = landed
+            ids, merged = _continue(self.prev, self.prev_fraction, items, owners, fates,
                                     self.match_distance)
         for a in range(len(items)):
             if a not in ids:
@@ -414,7 +427,8 @@ class Tracker:
             pts = np.atleast_2d(np.asarray(e["macro"], float))
             n_hit = int(np.sum(fate == a))
             row[g] = {"label": e["label"], "fraction": n_hit / self.B,
-                      "micro_period": int(e["micro_period"]), "macro_period": int(e["macro_period"]),
+                      "micro_period": int(e["micro_period"]),
+                      "macro_period": int(e["macro_period"]),
                       "n_clusters": int(e["n_clusters"]), "lyapunov": float(e["lyapunov"]),
                       "amplitude": float(amp[a]), "points": pts}
         lut = np.array([ids[a] for a in range(len(items))] + [-2], int)

@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def _demo(args) -> int:
@@ -65,7 +66,8 @@ def _check_option(name, value, action, path):
             ok = isinstance(v, (int, float)) and not isinstance(v, bool) and (
                 action.type is float or float(v).is_integer())
             if not ok:
-                raise ValueError(f"{where}: must be {'an integer' if action.type is int else 'a number'}")
+                raise ValueError(f"{where}: must be "
+                                 f"{'an integer' if action.type is int else 'a number'}")
         elif action.type is None and action.choices is None and action.nargs in (None, "?") \
                 and not isinstance(v, str):
             raise ValueError(f"{where}: must be a string")
@@ -85,9 +87,10 @@ def _apply_config(args, allowed):
     cfg = _read_config(args.config)
     unknown = set(cfg) - set(allowed)
     if unknown:
-        raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: {sorted(allowed)}")
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in {args.config}; allowed: "
+                         f"{sorted(allowed)}")
     actions = getattr(args, "_actions", {})
-    given = getattr(args, "_given", set())
+    given: set[str] = getattr(args, "_given", set())
     for k, v in cfg.items():
         v = _check_option(k, v, actions.get(k), args.config)
         if k not in given:
@@ -127,8 +130,8 @@ def _bifurcation_cmd(args) -> int:
 
     from .._analyses.common import Progress
 
-    _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "n_transient", "n_keep",
-                         "scale", "lyapunov", "chunk", "out", "scheduler"})
+    _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "n_transient",
+                         "n_keep", "scale", "lyapunov", "chunk", "out", "scheduler"})
     system, values = _bifurcation_system(args)
     out = Path(args.out)
     chunks_dir = out / "chunks"
@@ -148,7 +151,8 @@ def _bifurcation_cmd(args) -> int:
     ds.attrs["complete"] = int(not interrupted and len(done) == len(pieces))
     data = gj.save(ds, out / f"bifurcation.{args.format}")
     _bifurcation_figure(ds, out / "bifurcation.png", f"preset '{args.preset}': {args.param} from "
-                        f"{args.start} to {args.stop}, {ics} initial conditions, {args.scale} section")
+                        f"{args.start} to {args.stop}, {ics} initial conditions, {args.scale} "
+                        "section")
     labels, counts = np.unique(ds["label"].values, return_counts=True)
     print("labels:", dict(zip(labels.tolist(), counts.tolist())))
     print(f"wrote {data} and {out / 'bifurcation.png'}")
@@ -216,7 +220,8 @@ def _compute_chunks(args, system, pieces, todo, kw, store, done, bar) -> bool:
         print(f"running {len(todo)} chunk(s) on the Dask cluster at {client.scheduler.address} "
               f"({len(client.scheduler_info()['workers'])} workers)", file=sys.stderr)
         results = as_completed_chunks(client, _bifurcation_piece,
-                                      [(system, args.param, pieces[j]) for j in todo], (kw,), keys=todo)
+                                      [(system, args.param, pieces[j]) for j in todo], (kw,),
+                                      keys=todo)
     else:
         results = ((j, _bifurcation_piece(system, args.param, pieces[j], kw)) for j in todo)
     try:
@@ -230,7 +235,8 @@ def _compute_chunks(args, system, pieces, todo, kw, store, done, bar) -> bool:
             bar.step(len(pieces[j]))
     except KeyboardInterrupt:
         interrupted = True
-        print(f"\ninterrupted: keeping {len(done)} finished chunk(s) of {len(pieces)}", file=sys.stderr)
+        print(f"\ninterrupted: keeping {len(done)} finished chunk(s) of {len(pieces)}",
+              file=sys.stderr)
     finally:
         if client is not None:
             client.close()
@@ -251,8 +257,8 @@ def _basins_cmd(args) -> int:
 
     import gearjax as gj
 
-    _apply_config(args, {"preset", "format", "param", "x", "v", "method", "section", "start", "chunk", "out",
-                         "max_meshes", "batch", "scheduler", "step_tol"})
+    _apply_config(args, {"preset", "format", "param", "x", "v", "method", "section", "start",
+                         "chunk", "out", "max_meshes", "batch", "scheduler", "step_tol"})
     step_tol = _step_tol(args.step_tol)
     pair = gj.presets.get(args.preset)
     system = pair.nondim()
@@ -279,7 +285,7 @@ def _basins_cmd(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     directory = out / "chunks" if args.method == "brute" else None
-    kw = {}
+    kw: dict[str, Any] = {}
     if args.max_meshes is not None:
         kw["max_meshes"] = int(args.max_meshes)
     settings = gj.RunnerSettings(start=int(args.start),
@@ -311,8 +317,9 @@ def _basins_cmd(args) -> int:
     for a in range(ds.sizes["attractor"]):
         print(f"attractor {a}: {ds['label'].values[a]:8s} fraction {float(ds['fraction'][a]):.4f} "
               f"± {float(ds['fraction_error'][a]):.4f}")
-    print(f"diverged {ds.attrs['diverged_fraction']:.4f}, unresolved {ds.attrs['unresolved_fraction']:.4f}; "
-          f"basin entropy {ds.attrs['basin_entropy']:.3f}, boundary {ds.attrs['boundary_basin_entropy']:.3f}")
+    print(f"diverged {ds.attrs['diverged_fraction']:.4f}, unresolved "
+          f"{ds.attrs['unresolved_fraction']:.4f}; basin entropy {ds.attrs['basin_entropy']:.3f}, "
+          f"boundary {ds.attrs['boundary_basin_entropy']:.3f}")
     print(f"wrote {data} and {out / 'basins.png'}")
     return 0 if ds.attrs["complete"] else 130
 
@@ -390,7 +397,8 @@ def _diagnose_cmd(args) -> int:
         raise ValueError(f"RECORD {args.record!r}: no such file")
     encoders = _is_encoder_file(path)
     # --first-mesh not given: 0 for a TE record, the tachos' for an encoder record
-    first = _first_mesh(args.first_mesh) if args.first_mesh is not None else (None if encoders else 0)
+    first = (_first_mesh(args.first_mesh) if args.first_mesh is not None
+             else (None if encoders else 0))
     if encoders:
         radii = args.base_radii
         if radii is None:
@@ -452,8 +460,8 @@ def _continue_cmd(args) -> int:
                          "initial state (try --period, --start)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    kw = dict(ds=float(args.ds), ds_max=float(args.ds_max), max_points=int(args.max_points),
-              progress=True)
+    kw: dict[str, Any] = dict(ds=float(args.ds), ds_max=float(args.ds_max),
+                              max_points=int(args.max_points), progress=True)
     kw["ds_min"] = min(1e-6, kw["ds"])
     br = gj.continue_orbit(base, orbit, args.param, float(args.stop), **kw)
     branches = [br]
@@ -463,7 +471,8 @@ def _continue_cmd(args) -> int:
                 branches.append(gj.switch_branch(base, br, i, p0, **kw))
     for j, b in enumerate(branches):
         gj.save(b, out / f"branch_{j}.{args.format}")
-    events = [{"branch": j, **e} for j, b in enumerate(branches) for e in json.loads(b.attrs["events"])]
+    events = [{"branch": j, **e}
+              for j, b in enumerate(branches) for e in json.loads(b.attrs["events"])]
     (out / "events.json").write_text(json.dumps(events, indent=1))
     fig, ax = plt.subplots(figsize=(7, 4.4), constrained_layout=True)
     plot.branches(*branches, ax=ax, variable="amplitude",
@@ -490,8 +499,8 @@ def _dendrogram_cmd(args) -> int:
 
     import gearjax as gj
 
-    _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "seeds", "sweep",
-                         "branches", "out", "scheduler", "step_tol"})
+    _apply_config(args, {"preset", "format", "param", "start", "stop", "num", "ics", "seeds",
+                         "sweep", "branches", "out", "scheduler", "step_tol"})
     _step_tol(args.step_tol)
     for name in ("start", "stop"):
         if getattr(args, name) is None:
@@ -623,7 +632,8 @@ def _map_system(args):
         g = gj.GearGeometry.from_json(p.read_text())
         for name in ("torque", "speed"):
             if getattr(args, name) is None:
-                raise ValueError(f"--geometry needs --{name} ({'N m on the pinion' if name == 'torque' else 'rad/s of the pinion'})")
+                what = "N m on the pinion" if name == "torque" else "rad/s of the pinion"
+                raise ValueError(f"--geometry needs --{name} ({what})")
         pair = gj.GearPair.from_geometry(g, torque=float(args.torque), speed=float(args.speed),
                                          damping_ratio=float(args.damping), grade=args.grade)
         what = f"the drawing {p.name}" + (f", ISO class {args.grade}" if args.grade else "")
@@ -737,7 +747,8 @@ def _runup_cmd(args) -> int:
     model = gj.presets.get(args.preset).nondim()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs, lines = [], [f"gearjax runup — preset '{args.preset}', Omega {args.start:g} -> {args.stop:g}"]
+    runs, lines = [], [f"gearjax runup — preset '{args.preset}', Omega {args.start:g} -> "
+                       f"{args.stop:g}"]
     for i, rate in enumerate(args.rates):
         ds = gj.run_up(model, (float(args.start), float(args.stop)), float(rate))
         gj.save(ds, out / f"runup_{i}.{args.format}")
@@ -767,7 +778,8 @@ def _runup_cmd(args) -> int:
 
 def _add_format(parser, sub):
     # `gearjax CMD --help` opens with the command's line from `gearjax --help`
-    parser.description = next(a.help for a in sub._choices_actions if a.dest == parser.prog.split()[-1])
+    parser.description = next(a.help for a in sub._choices_actions
+                              if a.dest == parser.prog.split()[-1])
     parser.add_argument("--format", default="npz", choices=("npz", "nc"),
                         help="file format of the data: npz (numpy, default) or nc (NetCDF-4, "
                         "readable by xarray.open_dataset); either loads with gj.load")
@@ -799,7 +811,8 @@ def _step_tol(value):
     return tol
 
 
-_CONFIG_HELP = "a JSON or TOML file with any of the options below (keys with _; the command line wins)"
+_CONFIG_HELP = ("a JSON or TOML file with any of the options below (keys with _; the command "
+                "line wins)")
 
 
 def _demo_parser(sub):
@@ -947,7 +960,8 @@ def _continue_parser(sub):
     k.add_argument("--ds-max", dest="ds_max", type=float, default=0.05)
     k.add_argument("--max-points", dest="max_points", type=int, default=500)
     k.add_argument("--doublings", action="store_true",
-                   help="also continue the doubled branch from every period doubling, back to --start")
+                   help="also continue the doubled branch from every period doubling, back to "
+                        "--start")
     k.add_argument("--out", default="gearjax-continue", help="output folder")
 
 
@@ -964,12 +978,14 @@ def _dendrogram_parser(sub):
     g.add_argument("--stop", type=float)
     g.add_argument("--num", type=int, default=50)
     g.add_argument("--ics", type=int, default=256, help="random initial states per value")
-    g.add_argument("--seeds", type=int, default=4, help="seeds per attractor from the previous value")
+    g.add_argument("--seeds", type=int, default=4,
+                   help="seeds per attractor from the previous value")
     _add_step_tol(g)
     g.add_argument("--no-sweep", dest="sweep", action="store_false",
                    help="skip the run-up/run-down sweep (its jumps are drawn as arrows)")
     g.add_argument("--branches", action="store_true",
-                   help="also continue the P-1 branch and its doubled branches (dashed where unstable)")
+                   help="also continue the P-1 branch and its doubled branches (dashed where "
+                        "unstable)")
     g.add_argument("--out", default="gearjax-dendrogram", help="output folder")
     g.add_argument("--scheduler", help="track on a Dask cluster (every value's fixed states on "
                    "the workers): the scheduler's address (tcp://host:8786) or its scheduler "
@@ -991,14 +1007,17 @@ def _map_parser(sub):
     g.add_argument("--damping", type=float, default=0.05, help="with --geometry: damping ratio")
     g.add_argument("--grade", type=int, help="with --geometry: ISO 1328-1 class of both gears "
                    "(pitch deviations drawn from it; default: perfect gears)")
-    g.add_argument("--p1", nargs=4, metavar=("NAME", "LO", "HI", "N"), default=["Omega", "1.2", "2.4", "25"],
+    g.add_argument("--p1", nargs=4, metavar=("NAME", "LO", "HI", "N"),
+                   default=["Omega", "1.2", "2.4", "25"],
                    help="first parameter (rows run along it: give it the speed): nondimensional "
                    "(Omega, Fm, zeta, kappa1, …) or SI (omega_m [rad/s]; then Fm is in N). "
                    "Default Omega 1.2 2.4 25")
-    g.add_argument("--p2", nargs=4, metavar=("NAME", "LO", "HI", "N"), default=["Fm", "0.2", "2.0", "10"],
+    g.add_argument("--p2", nargs=4, metavar=("NAME", "LO", "HI", "N"),
+                   default=["Fm", "0.2", "2.0", "10"],
                    help="second parameter (default Fm 0.2 2.0 10)")
     g.add_argument("--ics", type=int, default=256, help="random initial states per point")
-    g.add_argument("--seeds", type=int, default=4, help="seeds per attractor from the previous point")
+    g.add_argument("--seeds", type=int, default=4,
+                   help="seeds per attractor from the previous point")
     _add_step_tol(g)
     g.add_argument("--min-basin-stability", dest="min_basin_stability", type=float, default=0.9,
                    help="safe: the smooth motion's basin stability at least this (default 0.9)")
@@ -1029,10 +1048,12 @@ def _runup_parser(sub):
 
 def _parser():
     """(The ``gearjax`` parser, its subparsers' action: ``sub.choices`` has one per command)."""
-    parser = argparse.ArgumentParser(prog="gearjax", description="Spur gear pair nonlinear dynamics")
+    parser = argparse.ArgumentParser(prog="gearjax",
+                                     description="Spur gear pair nonlinear dynamics")
     sub = parser.add_subparsers(dest="command", required=True)
+    # the order of `gearjax --help`
     for add in (_demo_parser, _bifurcation_parser, _basins_parser, _fit_parser, _diagnose_parser,
-                _continue_parser, _dendrogram_parser, _map_parser, _runup_parser):  # the order of `gearjax --help`
+                _continue_parser, _dendrogram_parser, _map_parser, _runup_parser):
         add(sub)
     return parser, sub
 

@@ -16,14 +16,14 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
-from ..common import ChunkStore, initial_states, result_attrs
 from ..._systems.forced import auto_fixed_step
-from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
+from ..common import ChunkStore, initial_states, result_attrs
 from .catalogue import Catalogue
-from .runner import Runner, _check_choice, check_section, _phases, resolve_settings
-from .settings import RunnerSettings, settings_from
 from .cellmap import _cell_map
+from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
 from .metrics import basin_entropy, uncertainty_exponent
+from .runner import Runner, _check_choice, _phases, check_section, resolve_settings
+from .settings import RunnerSettings, settings_from
 
 
 def _axis(name, spec):
@@ -94,8 +94,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
       ``lyapunov_meshes``, ``attractor_cell``; its ``cell`` is not used here: the fate
       grid is the basin grid's). ``section``, ``max_meshes`` and ``step_tol`` are fields
       of it and keywords here too (at its default, a keyword leaves the settings' value);
-      the other knobs given as flat keywords still work, with a DeprecationWarning. Grid point (i, j) is the state at
-      the start of mesh ``settings.start``.
+      the other knobs given as flat keywords still work, with a DeprecationWarning. Grid
+      point (i, j) is the state at the start of mesh ``settings.start``.
     - ``margin``: the fate grid extends the basin grid by this fraction of its size on
       every side (states outside it are never looked up, only integrated).
     - ``cell_steps``: section steps per cell-mapping step (default: at least 8 meshes), so
@@ -149,10 +149,10 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     ics[:, plane[0]], ics[:, plane[1]] = X.ravel(), V.ravel()
     sys, integrator = auto_fixed_step(sys, ics, rs.step_tol)
     shape = (len(vs), len(xs))
-    settings = {"method": method, "section": section, "x": list(x), "v": list(v),
-                **({"plane": list(plane), "fixed": base.tolist()} if d > 2 else {}),
-                "settings": dataclasses.asdict(cfg), "margin": margin, "cell_steps": cell_steps,
-                "system": _describe(system)}
+    record = {"method": method, "section": section, "x": list(x), "v": list(v),
+              **({"plane": list(plane), "fixed": base.tolist()} if d > 2 else {}),
+              "settings": dataclasses.asdict(cfg), "margin": margin, "cell_steps": cell_steps,
+              "system": _describe(system)}
     t0 = time.perf_counter()
     extra = {}
     from ..common import Progress as _Progress
@@ -160,8 +160,8 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     bar = _Progress(N, f"basins ({method})", progress)
     complete = True
     if method == "brute":
-        fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk, settings,
-                                                     bar, shape, client=client)
+        fate, used, cat, shared, complete = _chunked(sys, grid, cfg, ics, directory, chunk,
+                                                     record, bar, shape, client=client)
     else:
         fate, used, cat, shared, extra = _by_cell_mapping(sys, grid, cfg, ics, xs, vs, shape,
                                                           cell_steps)
@@ -170,7 +170,7 @@ def basins(system, x=(-2.0, 4.0, 100), v=(-2.0, 2.0, 100), *, method: str = "bru
     import xarray as xr  # imported while the device program compiled (runner._prepare_results)
 
     ds = _dataset(xr, sys, xs, vs, fate.reshape(len(vs), len(xs)), used.reshape(len(vs), len(xs)),
-                  cat, settings, shared, entropy_box, complete, plane=plane, d=d)
+                  cat, record, shared, entropy_box, complete, plane=plane, d=d)
     ds.attrs.update(extra)
     ds.attrs.update(_device_attrs())
     ds.attrs["runner_settings"] = rs.to_json()
@@ -328,7 +328,8 @@ def _run_chunks(sys, grid, cfg, ics, shape, pieces, store, bar, client):
     try:
         res0 = saved(0)
         if res0 is None:
-            res0 = _basin_chunk(sys, grid, cfg, Catalogue().to_json(), fate, ics, shape, pieces[0], bar)
+            res0 = _basin_chunk(sys, grid, cfg, Catalogue().to_json(), fate, ics, shape, pieces[0],
+                                bar)
             write(0, res0)
         else:
             bar.step(len(pieces[0]))
@@ -459,7 +460,8 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     ds.attrs.update({
         "method": settings["method"], "section": settings["section"],
         "start": int(settings["settings"]["start"]), "r": int(sys.r),
-        "grid_note": f"grid points are the states at the start of mesh {settings['settings']['start']}",
+        "grid_note": "grid points are the states at the start of mesh "
+                     f"{settings['settings']['start']}",
         "settings": json.dumps(settings["settings"]),
         "diverged_fraction": float(np.mean(basin == DIVERGED_FATE)),
         "unresolved_fraction": float(np.mean(basin == UNRESOLVED_FATE)),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import math
+from typing import Any, cast
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -16,12 +17,12 @@ import numpy as np
 
 from ..._core import validate as _validate
 from ..._core.engine import DIVERGED, OK
-from ..sections import Section, classify_section
 from ..._systems.base import AbstractSystem
-from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid, _claim
-from .catalogue import Catalogue, _merge, _settled
-from .settings import RunnerSettings
+from ..sections import Section, classify_section
 from . import device
+from .catalogue import Catalogue, _merge, _settled
+from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _claim, _Grid
+from .settings import RunnerSettings
 
 
 def _check_choice(name, value, allowed):
@@ -59,6 +60,8 @@ class Runner:
     """Runs batches of initial conditions through the early-stopping brute force, sharing
     one fate grid and one catalogue."""
 
+    corner_samples: int  # corners the last cell map sampled (set by `cellmap._cell_map`)
+
     def __init__(self, sys: AbstractSystem, grid: _Grid, cfg: ResolvedSettings, catalogue=None,
                  topo=None, capacity=None):
         self.sys, self.grid, self.cfg = sys, grid, cfg
@@ -81,7 +84,7 @@ class Runner:
         self.topo = topo
         # every basin-grid point has a basin cell of its own (the device's claims need it)
         self.own_cells = topo is not None and _injective(topo[2])
-        self._mapper = None  # the device run of map_states
+        self._mapper: _DeviceRun | None = None  # the device run of map_states
         self.cat = catalogue if catalogue is not None else Catalogue()
         self.shared = 0
         self.calls = self.steps = 0  # device calls and steps of the working set, all runs
@@ -247,15 +250,15 @@ class Runner:
                  if str(np.atleast_1d(mo.label)[j]) in ("chaos", "QP")]
         more = {}
         if chaos:
-            ys, ks = [], []
+            ys, k_last = [], []
             for i in chaos:
                 k0 = items[i][0]
                 relj = (k0 - cfg.start + np.arange(cfg.n_keep)) % r
                 js = np.nonzero(relj == 0)[0] if self.step > 1 else np.arange(cfg.n_keep)
                 jj = int(js[-1]) if len(js) else cfg.n_keep - 1
                 ys.append(pts[i, jj])
-                ks.append(k0 + jj)
-            ks = np.asarray(ks)
+                k_last.append(k0 + jj)
+            ks = np.asarray(k_last)
             for kk in np.unique((ks - cfg.start) % r):
                 sel = [c for c, k in zip(chaos, ks) if (k - cfg.start) % r == kk]
                 ysel = np.stack([ys[chaos.index(c)] for c in sel])
@@ -386,6 +389,8 @@ class _DeviceRun:
         def full(shape, val, dtype):  # strongly typed (a weak type would recompile); host
             return np.full(shape, val, dtype)  # arrays, placed below (no program to compile)
 
+        host: Any = np.asarray  # host arrays too, typed as the device arrays they become
+
         self.w = device.Work(
             y=full((W, d), 0.0, dt), slot=full(W, -1, i64), meshes=full(W, 0, i64),
             last_try=full(W, 0, i64), first_try=full(W, 0, i64), run_f=full(W, -9, i64),
@@ -394,22 +399,22 @@ class _DeviceRun:
             calls=full((), 0, i64), nxt=full((), 0, i64),
             fate=full(self.Np, UNRESOLVED_FATE, i32), used=full(self.Np, 0, i32),
             codes=_store(runner.codes),
-            gfate=np.asarray(topo[1], i32) if self.dev_claims else full(1, 0, i32),
+            gfate=host(topo[1], i32) if self.dev_claims else full(1, 0, i32),
             shared=full((), 0, i64), done=full((), 0, i64),
             cand=full(W, False, bool), cells=full(W, -1, i64))
         g, a = runner.grid, runner.agrid
         self.q = device.Queue(
             ics=full((min(QUEUE_CHUNK, self.Np), d), 0.0, dt),
             quick=full(min(QUEUE_CHUNK, self.Np), False, bool),
-            gidx=np.pad(self.gidx if self.gidx is not None else
-                        np.full(self.N, -1, np.int64), (0, self.Np - self.N),
-                        constant_values=-1) if self.dev_claims
+            gidx=host(np.pad(self.gidx if self.gidx is not None else
+                             np.full(self.N, -1, np.int64), (0, self.Np - self.N),
+                             constant_values=-1)) if self.dev_claims
             else full(1, 0, i64),
             lo=full((), 0, i64), hi=full((), 0, i64), total=full((), self.N, i64),
             mode=full((), 0, i64), acodes=_store(runner.acodes),
-            cell_of=np.asarray(topo[2], i64) if self.dev_claims else full(1, 0, i64),
-            g_lo=np.asarray(g.lo, dt), g_h=np.asarray(g.h, dt), g_n=np.asarray(g.n, i64),
-            a_lo=np.asarray(a.lo, dt), a_h=np.asarray(a.h, dt), a_n=np.asarray(a.n, i64))
+            cell_of=host(topo[2], i64) if self.dev_claims else full(1, 0, i64),
+            g_lo=host(g.lo, dt), g_h=host(g.h, dt), g_n=host(g.n, i64),
+            a_lo=host(a.lo, dt), a_h=host(a.h, dt), a_n=host(a.n, i64))
         self.w = device.put_work(self.w)
         # the system's arrays placed once as the program reads them (not copied every call)
         dyn, static = eqx.partition(sys, eqx.is_array)
@@ -510,10 +515,12 @@ class _DeviceRun:
         it) and the results' xarray. A cold call thus no longer meets them one after
         another; the calls of `advance` then find the program in jit's cache. When it is
         compiled already (a warm call), lowering and compiling are cache look-ups."""
-        lowered = device.advance.lower(self.plan, self.sys, w, q, budget, verdict)
+        # (eqx.filter_jit's wrapper has the .lower of jax.jit, which its type does not show)
+        lowered = cast(Any, device.advance).lower(self.plan, self.sys, w, q, budget, verdict)
         with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="gearjax-compile") as pool:
             done = pool.submit(lowered.compile)
-            device.window.lower(w, np.zeros(_WINDOW, np.int64), self.rn.cfg.n_keep).compile()
+            cast(Any, device.window).lower(w, np.zeros(_WINDOW, np.int64),
+                                           self.rn.cfg.n_keep).compile()
             _prepare_results()
             done.result()
 
@@ -529,6 +536,7 @@ class _DeviceRun:
             self.progress.step(done - self.done)
         self.done = done
         if self.host_claims:
+            assert self.seen is not None and self.gidx is not None  # kept for host claims
             fate = np.asarray(self.w.fate)[:self.N]
             new = np.nonzero(fate != self.seen)[0]
             if len(new):
@@ -587,7 +595,7 @@ class _DeviceRun:
 #: beside those out of meshes): one compiled shape, made ahead (`_DeviceRun._compile_ahead`)
 _WINDOW = 256
 
-_RESULTS_READY = []
+_RESULTS_READY: list[bool] = []
 
 
 def _prepare_results():
