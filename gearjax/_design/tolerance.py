@@ -25,7 +25,7 @@ from .._analyses.common import ChunkStore, Progress, describe, initial_states, r
 from .._analyses.tracking import value_fates
 from .._core import validate as _validate
 from .._systems.base import as_system, with_parameter
-from .operating import _attractor_stats, _check_assess, is_smooth
+from .operating import _attractor_stats, _check_assess_of, is_smooth
 from .._systems.capabilities import AbstractClearances
 
 __all__ = ["tolerance_study"]
@@ -218,8 +218,7 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
         _at_point(pair, p)  # names checked before any work
     arr = initial_states(ics, sys0, default=256, rng_seed=rng_seed, finite=True)
     check_section(sys0, rs.section, "brute")
-    th = _check_assess(isinstance(sys0, AbstractClearances), type(sys0).__name__, desired,
-                       thresholds)
+    th = _check_assess_of(sys0, desired, thresholds)  # the thresholds its capabilities allow
     cfg_kw = dict(settings=rs, n_states=len(arr))
     resolve_settings(sys=sys0, **cfg_kw)  # checks the settings once
     meshes = _validate.count("amplitude_meshes", amplitude_meshes, 1)
