@@ -218,29 +218,42 @@ class AbstractSystem(eqx.Module):
         self.check_parameter(name)
         return self, Setter((name,)), self.parameter(name)
 
-    # -- members the core contract no longer has (kept working, with a warning) -----------
+    # -- members the core contract no longer has (kept working, with a warning; duck-typed
+    # on the capabilities' members, which this module cannot import without a cycle) ----
     @property
     def has_contact(self) -> bool:
         """Deprecated: ``isinstance(system, gj.AbstractClearances)``."""
         _moved("has_contact", "isinstance(system, gj.AbstractClearances)")
-        from .capabilities import AbstractClearances
-
-        return isinstance(self, AbstractClearances)
+        return hasattr(self, "clearances")
 
     def block_stats(self, y, k0, n):
         """Deprecated: `block`, or ``gj.internal.contact_block(system, y, k0, n)`` for the
-        contact statistics."""
+        contact statistics (the same numbers)."""
         _moved("block_stats", "gj.internal.contact_block(system, y, k0, n)")
-        from .capabilities import contact_block
-
-        return contact_block(self, y, k0, n)
+        return _stats(self, y, k0, n)
 
     def stepper(self):
         """Deprecated: ``gj.internal.stepper(system)`` (`gj.AbstractDeviceStepper`)."""
         _moved("stepper", "gj.internal.stepper(system)")
-        from .capabilities import stepper
+        return None, lambda _, y, k, n: _stats(self, y, k, n)
 
-        return stepper(self)
+
+def _stats(system, y, k0, n):
+    """``gj.internal.contact_block`` (here, where the deprecated members reach it too): a
+    system with clearances (`gj.AbstractClearances`, seen by its ``clearances``) gives its
+    rows side by side, any other NaN."""
+    single = y.ndim == 1
+    yb = y[None] if single else y
+    if hasattr(system, "clearances"):
+        y1, st, fr, imp = system.contact_block(yb, k0, n)
+        contact, impacts = fr.reshape(fr.shape[:1] + (-1,)), jnp.sum(imp, axis=-1)
+    else:
+        y1, st = system.block(yb, k0, n)
+        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
+        impacts = jnp.zeros(yb.shape[:1], int)
+    if single:
+        return y1[0], st[0], contact[0], impacts[0]
+    return y1, st, contact, impacts
 
 
 def _moved(name, instead):
