@@ -108,7 +108,9 @@ CASES = [
     ("bifurcation ics count", lambda: gj.bifurcation(M, "Omega", [1.0], ics=0), ValueError,
      r"ics must be >= 1 initial conditions, got 0"),
     ("bifurcation system", lambda: gj.bifurcation("x", "Omega", [1.0]), TypeError,
-     r"system must be a gj\.Model or a gj\.GearPair, got str"),
+     # (issue 35: the message names any system and the registered families, not two classes)
+     r"system must be a gj\.AbstractSystem .* registered family \(a gj\.Model, a "
+     r"gj\.GearPair\), got str"),
     ("with_parameter", lambda: gj.with_parameter(M, "kappa0", 0.1), ValueError,
      r"unknown param 'kappa0' for a Model; allowed: \[.*'kappa<n>'"),
     ("sweep direction", lambda: gj.sweep(M, "Omega", [1.0, 1.1], "sideways"), ValueError,

@@ -320,16 +320,15 @@ def _set_at(obj, path, p):
 # ---------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Family:
-    """How a user-level type (not an `AbstractSystem` itself) becomes a system and names
-    its parameters: ``prepare(obj, solver) -> AbstractSystem``, ``names(obj)``,
-    ``check(obj, name)`` (a ValueError naming the allowed list), ``with_value(obj, name,
-    value)`` -> an object of the family, ``setter(obj, name)`` -> (obj, setter, p0)."""
+    """How a user-level type (not an `AbstractSystem` itself) becomes a system:
+    ``prepare(obj, solver) -> AbstractSystem``; ``naming(obj)``: an object that names the
+    object's parameters with the *same* members as a system's parameter mechanism
+    (``parameter_names``, ``check_parameter``, ``parameter``, ``parameter_unit``,
+    ``with_parameter`` -> an object of the family, ``parameter_setter``) — one mechanism
+    for systems and families; ``solver(objs, solver)``: the one solver of several."""
 
     prepare: Callable[[Any, Any], AbstractSystem]
-    names: Callable[[Any], list]
-    check: Callable[[Any, str], None]
-    with_value: Callable[[Any, str, float], Any]
-    setter: Callable[[Any, str], tuple]
+    naming: Callable[[Any], Any]
     solver: Callable[[list, Any], Any] = lambda models, solver: None
 
 
@@ -385,44 +384,40 @@ def as_system(system, solver=None) -> AbstractSystem:
     return fam.prepare(system, solver)
 
 
-def _naming(system):
-    """The family that names ``system``'s parameters, or None for an `AbstractSystem`
-    (which names its own); anything else is refused."""
+def naming(system):
+    """What names ``system``'s parameters: the system itself (an `AbstractSystem`), or its
+    family's naming object (a `gj.Model`, a `gj.GearPair`), which has the same members;
+    anything else is refused."""
     if isinstance(system, AbstractSystem):
-        return None
+        return system
     fam = _family(system)
     if fam is None:
         raise _refuse(system)
-    return fam
+    return fam.naming(system)
 
 
 def parameter_names(system) -> list[str]:
     """The parameter names `gj.bifurcation`, `gj.sweep`, tracking and continuation accept
     for ``system`` (a harmonic name ``kappa<n>`` stands for kappa1, kappa2, …)."""
-    fam = _naming(system)
-    return system.parameter_names() if fam is None else fam.names(system)
+    return naming(system).parameter_names()
 
 
 def check_parameter(system, name) -> None:
     """A ValueError naming ``name`` and the system's own names if it is not one of them."""
-    fam = _naming(system)
-    return system.check_parameter(name) if fam is None else fam.check(system, name)
+    return naming(system).check_parameter(name)
 
 
 def with_parameter(system, name: str, value: float):
     """``system`` with parameter ``name`` set to ``value``: for a `gj.Model` or a
     `gj.GearPair` the nondimensional model (SI names for a GearPair), for a
     `gj.ForcedSystem` a key of its args, for any other system its own naming."""
-    fam = _naming(system)
-    return system.with_parameter(name, value) if fam is None else \
-        fam.with_value(system, name, value)
+    return naming(system).with_parameter(name, value)
 
 
 def parameter_setter(system, name):
     """(system with the parameter present, traceable setter (system, p) -> system, p0), for
     analyses that trace the parameter (continuation)."""
-    fam = _naming(system)
-    return system.parameter_setter(name) if fam is None else fam.setter(system, name)
+    return naming(system).parameter_setter(name)
 
 
 def common_solver(systems, solver=None):

@@ -252,34 +252,64 @@ class GearSystem(AbstractClearances, AbstractObservable, AbstractValueBatching,
         n = len(systems)
         return pts[:n], st[:n], contact[:n], impacts[:n]
 
-    # parameters: the nondimensional names of the engine's model
+    # parameters: the nondimensional names of the engine's model (`GearNaming`)
     def parameter_names(self) -> list[str]:
-        return parameter_names(self.model)
+        return GearNaming(self.model).parameter_names()
 
     def check_parameter(self, name):
-        _check_param(self.model, name)
+        GearNaming(self.model).check_parameter(name)
 
     def parameter(self, name: str) -> float:
-        _check_param(self.model, name)
-        h, n = _split(name)
-        if n is None and name != "pitch_scale":
-            return float(getattr(self.model, name))
-        if name == "pitch_scale":
-            return 1.0
-        arr = np.asarray(getattr(self.model, h))
-        return float(arr[n - 1]) if n <= arr.size else 0.0
+        return GearNaming(self.model).parameter(name)
 
     def parameter_unit(self, name: str) -> str:
         """Units of the nondimensional names (MODEL.md §2)."""
-        _check_param(self.model, name)
-        h, n = _split(name)
-        return _MODEL_UNITS.get(h if n is not None else name, "")
+        return GearNaming(self.model).parameter_unit(name)
 
     def with_parameter(self, name: str, value) -> GearSystem:
         return _prepare(with_parameter(self.model, name, value), self.solver)
 
     def parameter_setter(self, name: str):
         return _model_setter(self.model, name)
+
+
+@dataclasses.dataclass(frozen=True)
+class GearNaming:
+    """The parameters of a `gj.Model` (nondimensional names) or a `gj.GearPair` (SI
+    names), with the members of a system's parameter mechanism (`AbstractSystem`'s):
+    the one way every analysis reaches a gear parameter. ``with_parameter`` gives the
+    nondimensional `gj.Model`."""
+
+    obj: Model | GearPair
+
+    def parameter_names(self) -> list[str]:
+        return parameter_names(self.obj)
+
+    def check_parameter(self, name):
+        _check_param(self.obj, name)
+
+    def parameter(self, name: str) -> float:
+        _check_param(self.obj, name)
+        h, n = _split(name)
+        if name == "pitch_scale":
+            return 1.0
+        if n is None:
+            return float(getattr(self.obj, name))
+        field = h if isinstance(self.obj, Model) else _PAIR_HARMONICS[h][0]
+        arr = np.asarray(getattr(self.obj, field))
+        return float(arr[n - 1]) if n <= arr.size else 0.0
+
+    def parameter_unit(self, name: str) -> str:
+        _check_param(self.obj, name)
+        h, n = _split(name)
+        units = _MODEL_UNITS if isinstance(self.obj, Model) else _PAIR_UNITS
+        return units.get(h if n is not None else name, "")
+
+    def with_parameter(self, name: str, value) -> Model:
+        return with_parameter(self.obj, name, value)
+
+    def parameter_setter(self, name: str):
+        return _model_setter(self.obj, name)
 
 
 _MODEL_SCALARS = ("Omega", "zeta", "Fm")
@@ -489,9 +519,12 @@ def _stacked_sections(models, tabs, y0, start, n_transient, n_keep, n_sub, solve
     return _engine.sharded(run, (models, tabs), (y0, start, n_transient, n_sub))
 
 
-#: units of the nondimensional gear parameters (MODEL.md §2)
+#: units of the nondimensional gear parameters (MODEL.md §2), and of a GearPair's SI ones
 _MODEL_UNITS = {"Omega": "ω_m/ω_n", "zeta": "", "Fm": "k0·b", "kappa": "k0", "phi": "rad",
                 "e": "b", "psi": "rad", "f": "k0·b", "chi": "rad", "pitch_scale": ""}
+_PAIR_UNITS = {"omega_m": "rad/s", "Fm": "N", "zeta": "", "backlash": "m", "k0": "N/m",
+               "m_eq": "kg", "kappa": "k0", "phi": "rad", "e": "m", "psi": "rad", "f": "N",
+               "chi": "rad", "pitch_scale": ""}
 
 
 def _model_setter(system, name):
@@ -525,7 +558,6 @@ def _common_solver(models, solver):
     return solver
 
 
-_GEAR = Family(prepare=_prepare, names=parameter_names, check=_check_param,
-               with_value=with_parameter, setter=_model_setter, solver=_common_solver)
+_GEAR = Family(prepare=_prepare, naming=GearNaming, solver=_common_solver)
 register(Model, _GEAR)
 register(GearPair, _GEAR)
