@@ -19,11 +19,17 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._systems.base import as_system
 from .._systems.capabilities import AbstractMeshing, AbstractVariableSpeed, require
+
+if TYPE_CHECKING:  # for the annotations only (imported where they are used)
+    import pandas as pd
+
+    from .._identification.fit import Fit
 
 __all__ = ["Signature", "signature", "Diagnosis", "diagnose", "synthetic_encoders"]
 
@@ -234,7 +240,8 @@ def signature(source, *, pair=None, r: int | None = None, b: float | None = None
                          "repeat (dropouts); use a longer record")
     ids, count, sizes, _ = clusters(orbit[None], np.array([cluster_tol * scale]))
     return Signature(label=f"{'P' if r == 1 else 'N'}-{n}", micro_period=p, macro_period=n,
-                     n_clusters=int(count[0]), cluster_sizes=tuple(int(s) for s in sizes[0] if s > 0),
+                     n_clusters=int(count[0]),
+                     cluster_sizes=tuple(int(s) for s in sizes[0] if s > 0),
                      orbit=orbit, cluster_id=ids[0], residual=float(ratio[n - 1]), **common)
 
 
@@ -261,14 +268,14 @@ class Diagnosis:
     - ``baseline``, ``current``: the two `gj.Fit`; ``notes``.
     """
 
-    table: object
+    table: pd.DataFrame
     sentence: str
     alpha: float
     correction: str
     variance_factor: tuple
     reference: dict
-    baseline: object
-    current: object
+    baseline: Fit
+    current: Fit
     notes: tuple
 
     @property
@@ -456,7 +463,8 @@ def _shared_changes(base, cur, variance_factors):
     vb = base.table["value"].to_numpy()[ib]
     vc = cur.table["value"].to_numpy()[ic]
     fb, fc = variance_factors
-    C = fb * np.asarray(base.covariance)[np.ix_(ib, ib)] + fc * np.asarray(cur.covariance)[np.ix_(ic, ic)]
+    C = (fb * np.asarray(base.covariance)[np.ix_(ib, ib)]
+         + fc * np.asarray(cur.covariance)[np.ix_(ic, ic)])
     field = np.array([n.split("[")[0] for n in names])
     d = vc - vb
     phase = np.isin(field, ["stiffness_phases", "te_phases", "force_phases"])
@@ -525,7 +533,7 @@ def diagnose(record, baseline, *, template=None, free=None, alpha: float = 0.01,
         raise ValueError(f"alpha must be a false-alarm rate in (0, 1), got {alpha!r}")
     if correction not in ("holm", "bonferroni"):
         raise ValueError(f"correction must be 'holm' or 'bonferroni', got {correction!r}")
-    notes = []
+    notes: list[str] = []
     base, cur = _both_fits(record, baseline, template, free, dict(fit_options or {}), notes)
     fb, fc = _variance_factor(base), _variance_factor(cur)
     names, field, ib, vb, vc, d, C = _shared_changes(base, cur, (fb, fc))
@@ -616,7 +624,8 @@ def synthetic_encoders(pair, n_meshes: int, *, speed_wander: float = 0.01,
     spm = _validate.count("samples_per_mesh", samples_per_mesh, 2)
     a = float(speed_wander)
     if not (0 <= a < 0.5):
-        raise ValueError(f"speed_wander must be a relative amplitude in [0, 0.5), got {speed_wander!r}")
+        raise ValueError("speed_wander must be a relative amplitude in [0, 0.5), got "
+                         f"{speed_wander!r}")
     if not (0 <= dropouts < 0.5):
         raise ValueError(f"dropouts must be a fraction of samples in [0, 0.5), got {dropouts!r}")
     up = 4 * spm  # the phase-uniform samples the time-uniform ones are interpolated from

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-
 import warnings
 
 import numpy as np
@@ -33,8 +32,14 @@ import numpy as np
 from .._core import validate as _validate
 from .._core.phase import harm1 as _harm1  # noqa: F401  (benchmarks/runup.py)
 from .._systems.base import as_system, with_parameter
-from .._systems.capabilities import (AbstractClearances, AbstractObservable,
-                                     AbstractVariableSpeed, check_dense, dense, require)
+from .._systems.capabilities import (
+    AbstractClearances,
+    AbstractObservable,
+    AbstractVariableSpeed,
+    check_dense,
+    dense,
+    require,
+)
 
 __all__ = ["run_up", "load_step"]
 

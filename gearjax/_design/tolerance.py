@@ -16,6 +16,7 @@ import hashlib
 import json
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,8 @@ from .._analyses.common import ChunkStore, Progress, describe, initial_states, r
 from .._analyses.tracking import value_fates
 from .._core import validate as _validate
 from .._systems.base import as_system, with_parameter
-from .operating import _attractor_stats, _check_assess_of, is_smooth
 from .._systems.capabilities import AbstractClearances
+from .operating import _attractor_stats, _check_assess_of, is_smooth
 
 __all__ = ["tolerance_study"]
 
@@ -42,9 +43,9 @@ def _base_pair(gears, torque, speed, damping_ratio):
     if isinstance(gears, GearGeometry):
         missing = [n for n, v in (("torque", torque), ("speed", speed)) if v is None]
         if missing:
-            raise ValueError(f"a tolerance study of a gj.GearGeometry needs {' and '.join(missing)} "
-                             "(torque [N m] and speed [rad/s] of the pinion, as for "
-                             "GearPair.from_geometry)")
+            raise ValueError("a tolerance study of a gj.GearGeometry needs "
+                             f"{' and '.join(missing)} (torque [N m] and speed [rad/s] of the "
+                             "pinion, as for GearPair.from_geometry)")
         pair = GearPair.from_geometry(gears, torque=torque, speed=speed,
                                       damping_ratio=damping_ratio)
         return pair, gears
@@ -62,15 +63,15 @@ def _base_pair(gears, torque, speed, damping_ratio):
 def _check_grades(grades):
     if isinstance(grades, (int, str)):
         grades = [grades]
-    out = []
+    out: list[int | str] = []
     for g in grades:
         if g == PERFECT:
             out.append(PERFECT)
         elif isinstance(g, (int, np.integer)) and not isinstance(g, bool) and 1 <= int(g) <= 11:
             out.append(int(g))
         else:
-            raise ValueError(f"grades must be ISO 1328-1:2013 flank tolerance classes (integers 1 to "
-                             f"11) or 'perfect' (no deviations), got {g!r}")
+            raise ValueError("grades must be ISO 1328-1:2013 flank tolerance classes (integers 1 "
+                             f"to 11) or 'perfect' (no deviations), got {g!r}")
     if not out:
         raise ValueError("grades is empty: give at least one class")
     if len(set(out)) != len(out):
@@ -82,8 +83,9 @@ def _check_points(points):
     """The operating points as a list of {name: value} dicts."""
     pts = [points] if isinstance(points, dict) else list(points)
     if not pts or not all(isinstance(p, dict) and p for p in pts):
-        raise ValueError(f"points must be a dict of parameter values (one operating point) or a "
-                         f"list of such dicts, e.g. {{'omega_m': 1.7e4, 'Fm': 300.0}}, got {points!r}")
+        raise ValueError("points must be a dict of parameter values (one operating point) or a "
+                         "list of such dicts, e.g. {'omega_m': 1.7e4, 'Fm': 300.0}, got "
+                         f"{points!r}")
     for p in pts:
         for k, v in p.items():
             if not isinstance(k, str) or isinstance(v, bool) or not isinstance(v, (int, float)) \
@@ -219,7 +221,7 @@ def tolerance_study(gears, grades, n_sets: int, points, *, torque=None, speed=No
     arr = initial_states(ics, sys0, default=256, rng_seed=rng_seed, finite=True)
     check_section(sys0, rs.section, "brute")
     th = _check_assess_of(sys0, desired, thresholds)  # the thresholds its capabilities allow
-    cfg_kw = dict(settings=rs, n_states=len(arr))
+    cfg_kw: dict[str, Any] = dict(settings=rs, n_states=len(arr))
     resolve_settings(sys=sys0, **cfg_kw)  # checks the settings once
     meshes = _validate.count("amplitude_meshes", amplitude_meshes, 1)
     spm = _validate.count("amplitude_samples", amplitude_samples, 2)
@@ -331,11 +333,11 @@ def _dataset(xr, pair, sys0, grades, n_sets, pts, jobs, done, arr, desired, th, 
         p_only = np.where(h3, only, 0).sum(1) / n
         p_safe = np.where(h3, safe, 0).sum(1) / n
         mean_bs = np.nansum(np.where(h3, bs, np.nan), 1) / n
-        sd = np.sqrt(np.nansum(np.where(h3, (bs - mean_bs[:, None]) ** 2, np.nan), 1) / np.maximum(n - 1, 1))
+        sd = np.sqrt(np.nansum(np.where(h3, (bs - mean_bs[:, None]) ** 2, np.nan), 1)
+                     / np.maximum(n - 1, 1))
         mean_err = np.where(n > 1, sd / np.sqrt(n), np.nan)
         p_err = np.sqrt(p_only * (1 - p_only) / n)
-    worst = np.full((G, P), -1, np.int32)
-    worst_bs = np.full((G, P), np.nan)
+    worst, worst_bs = np.full((G, P), -1, np.int32), np.full((G, P), np.nan)
     for gi in range(G):
         for k in range(P):
             js = np.flatnonzero(have[gi])
@@ -350,9 +352,10 @@ def _dataset(xr, pair, sys0, grades, n_sets, pts, jobs, done, arr, desired, th, 
     ds = xr.Dataset(
         {"r": (("grade", "set"), r), "finished": (("grade", "set"), have),
          "n_attractors": (dims, n_att), "smooth_only": (dims, only),
-         "basin_stability": (dims, bs), "safe": (dims, safe), "desired_label": (dims, lab.astype(str)),
-         "worst_amplitude": (dims, w_amp), "worst_impacts": (dims, w_imp),
-         "p_smooth_only": (("grade", "point"), p_only), "p_smooth_only_error": (("grade", "point"), p_err),
+         "basin_stability": (dims, bs), "safe": (dims, safe),
+         "desired_label": (dims, lab.astype(str)), "worst_amplitude": (dims, w_amp),
+         "worst_impacts": (dims, w_imp), "p_smooth_only": (("grade", "point"), p_only),
+         "p_smooth_only_error": (("grade", "point"), p_err),
          "mean_basin_stability": (("grade", "point"), mean_bs),
          "mean_basin_stability_error": (("grade", "point"), mean_err),
          "p_safe": (("grade", "point"), p_safe), "worst_set": (("grade", "point"), worst),
@@ -361,6 +364,7 @@ def _dataset(xr, pair, sys0, grades, n_sets, pts, jobs, done, arr, desired, th, 
     ds.attrs.update(result_attrs(
         "tolerance_study", pair, prepared=sys0, complete=complete, n_ics=int(len(arr)),
         points=json.dumps(pts), tolerances=json.dumps(tol), thresholds=json.dumps(th),
-        desired_rule=desired if isinstance(desired, str) else getattr(desired, "__name__", "callable"),
+        desired_rule=(desired if isinstance(desired, str)
+                      else getattr(desired, "__name__", "callable")),
         note="the 'perfect' grade is one set (no deviations); its set index 0 only"))
     return ds

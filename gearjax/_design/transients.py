@@ -15,10 +15,11 @@ import dataclasses
 import json
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 
-from .._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, box_grid, Catalogue, Runner
+from .._analyses.basins import DIVERGED_FATE, UNRESOLVED_FATE, Catalogue, Runner, box_grid
 from .._analyses.basins.runner import ResolvedSettings, resolve_settings
 from .._analyses.basins.settings import RunnerSettings, settings_from
 from .._analyses.common import check_step_tol, describe, result_attrs
@@ -59,9 +60,10 @@ def _attractor(system, attractor, which, solver=None):
     if not cat.items[a]["periodic"]:
         raise ValueError(f"attractor {a} ({labels[a]}) is not periodic: shocks are defined from "
                          "the points of a periodic orbit (MODEL.md §7)")
-    cfg = ResolvedSettings(**{k: (tuple(v) if isinstance(v, list) else v)
-                              for k, v in json.loads(attrs["settings"]).items()
-                              if k in {f.name for f in dataclasses.fields(ResolvedSettings)}})
+    names = {f.name for f in dataclasses.fields(ResolvedSettings)}
+    recorded: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                                for k, v in json.loads(attrs["settings"]).items() if k in names}
+    cfg = ResolvedSettings(**recorded)
     return as_system(system, solver), cfg, cat, a
 
 
@@ -310,18 +312,18 @@ def shock_robustness(system, attractor, which=0, *, directions="torque", n_direc
       `gj.basin_fractions`).
 
     The work: every line's scan points up to its first change, in runner batches of up to
-    16384 states (65536 beyond 64 lines) (all lines together, one compiled program for the scan and every
-    narrowing round); a state on the attractor's side stops as soon as it reaches the
+    16384 states (65536 beyond 64 lines) (all lines together, one compiled program for the
+    scan and every narrowing round); a state on the attractor's side stops as soon as it reaches the
     attractor's cells of the catalogue, so the meshes go to the states near a boundary.
 
     **Returns:** an ``xarray.Dataset`` over (phase, direction): ``shock`` (the smallest fatal
     shock size, to ``tol`` above the first change of fate found at the scan's resolution,
     NaN if none up to ``max_shock``), ``shock_below`` (the bracket's lower end: the largest
-    size tried below it that keeps the attractor, at most ``tol`` below), ``destination`` (where the state goes then: an
-    attractor index of ``attrs["catalogue"]``, −1 diverged, −2 unresolved, −3 no fatal
-    shock) and ``destination_label``; the orbit's ``state`` at each phase and the
-    ``direction`` vectors; attrs ``resolution``, ``tol``, ``max_shock``, ``mfs`` (the
-    minimal fatal shock over all, as Attractors.jl defines it), ``mfs_phase``,
+    size tried below it that keeps the attractor, at most ``tol`` below), ``destination``
+    (where the state goes then: an attractor index of ``attrs["catalogue"]``, −1 diverged,
+    −2 unresolved, −3 no fatal shock) and ``destination_label``; the orbit's ``state`` at
+    each phase and the ``direction`` vectors; attrs ``resolution``, ``tol``, ``max_shock``,
+    ``mfs`` (the minimal fatal shock over all, as Attractors.jl defines it), ``mfs_phase``,
     ``mfs_direction`` (the vector), ``mfs_destination``, ``attractor`` (the index), its
     ``label``, the states run (``shocked_states``), the rounds and the ``integrator``.
     """
@@ -412,11 +414,12 @@ def _shock_dataset(system, sys, entry, a, ph, E, names, orbit, shock, dest, live
          "destination_label": (("phase", "direction"), lab.astype(str)),
          "state": (("phase", "dim"), orbit[ph]), "direction_vector": (("direction", "dim"), E)},
         coords={"phase": ph, "direction": names, "dim": list(sys.state_names)})
+    mfs_attrs: dict[str, Any] = {k: (json.dumps(v) if isinstance(v, list) else v)
+                                 for k, v in mfs.items()}
     ds.attrs.update(result_attrs(
         "shock_robustness", system, prepared=sys, attractor=a, label=entry["label"],
         micro_period=p, directions=directions if isinstance(directions, str) else "array",
-        catalogue=fates.runner.cat.to_json(), **info,
-        **{k: (json.dumps(v) if isinstance(v, list) else v) for k, v in mfs.items()},
+        catalogue=fates.runner.cat.to_json(), **info, **mfs_attrs,
         note="destination -3: no fatal shock up to max_shock along that line; shock: the first "
              "change of fate found at the scan's resolution, narrowed to tol"))
     return ds
@@ -491,8 +494,8 @@ def recovery_time(system, attractor, shocks, which=0, *, directions="torque",
     T = float(np.asarray(sys.step_time))
     time = np.where(recovered, meshes * T, np.nan)
     with np.errstate(invalid="ignore"):
-        med = np.array([np.nanmedian(np.where(recovered[s], meshes[s], np.nan)) if recovered[s].any()
-                        else np.nan for s in range(S)])
+        med = np.array([np.nanmedian(np.where(recovered[s], meshes[s], np.nan))
+                        if recovered[s].any() else np.nan for s in range(S)])
         worst = np.array([meshes[s][recovered[s]].max() if recovered[s].any() else -1
                           for s in range(S)])
     dims = ("shock", "phase", "direction")

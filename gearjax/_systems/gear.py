@@ -24,9 +24,17 @@ from .._core.gearpair import GearPair
 from .._core.model import Model
 from .._core.phase import phase_run
 from .base import Family, Setter, register
-from .capabilities import (GEAR_MESH, AbstractClearances, AbstractDenseOutput,
-                           AbstractDeviceStepper, AbstractMeshing, AbstractObservable,
-                           AbstractSolved, AbstractValueBatching, AbstractVariableSpeed)
+from .capabilities import (
+    GEAR_MESH,
+    AbstractClearances,
+    AbstractDenseOutput,
+    AbstractDeviceStepper,
+    AbstractMeshing,
+    AbstractObservable,
+    AbstractSolved,
+    AbstractValueBatching,
+    AbstractVariableSpeed,
+)
 
 __all__ = ["GearSystem", "parameter_names", "with_parameter", "stack_systems", "take",
            "sections_stacked"]
@@ -198,6 +206,7 @@ class GearSystem(AbstractClearances, AbstractObservable, AbstractValueBatching,
         if self.solver.switch != "exact":
             return None, lambda _, y, k, n: self._stats(y, k, n)
         model, solver = self.model, self.solver
+        assert solver.substeps is not None  # a prepared system's solver has them (resolve)
         tab = _engine.tables(model, solver.substeps)
 
         def fn(tab, y, k, n):
@@ -319,7 +328,8 @@ PAIR_SCALARS = ("omega_m", "Fm", "zeta", "backlash", "k0", "m_eq")
 _PAIR_HARMONICS = {"kappa": ("stiffness_harmonics", "stiffness_phases"),
                    "phi": ("stiffness_phases", "stiffness_harmonics"),
                    "e": ("te_harmonics", "te_phases"), "psi": ("te_phases", "te_harmonics"),
-                   "f": ("force_harmonics", "force_phases"), "chi": ("force_phases", "force_harmonics")}
+                   "f": ("force_harmonics", "force_phases"),
+                   "chi": ("force_phases", "force_harmonics")}
 
 
 def parameter_names(system) -> list[str]:
@@ -379,7 +389,8 @@ def with_parameter(system, name: str, value: float) -> Model:
         a[n - 1] = value
         return system.replace(**{h: a, other: b})
     if name == "pitch_scale":
-        return system.replace(delta_p=system.delta_p * value, delta_g=system.delta_g * value).nondim()
+        return system.replace(delta_p=system.delta_p * value,
+                              delta_g=system.delta_g * value).nondim()
     if n is None:
         return system.replace(**{name: value}).nondim()
     field, other = _PAIR_HARMONICS[h]
@@ -434,7 +445,7 @@ def stack_systems(systems):
     the same structure (Zp, Zg, harmonic lengths) and the same solver (so the same substeps
     per mesh). Returns ``[(indices, stacked System), …]`` in order of first appearance; the
     stacked System's model leaves carry a leading axis over its values."""
-    groups = {}
+    groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(systems):
         if not isinstance(s, GearSystem):
             raise TypeError(f"stack_systems takes gear systems (gj.Model); got {type(s).__name__}")
@@ -446,8 +457,8 @@ def stack_systems(systems):
     for idx in groups.values():
         models = [systems[i].model for i in idx]
         # numpy, not jnp.stack: one stack of hundreds of arrays is a compilation of its own
-        stacked = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])),
-                                         *models)
+        stacked = jax.tree_util.tree_map(
+            lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *models)
         out.append((idx, GearSystem(model=stacked, solver=systems[idx[0]].solver,
                                     r_=systems[idx[0]].r)))
     return out
@@ -479,7 +490,8 @@ def sections_stacked(stacked: GearSystem, y0, n_transient: int, n_keep: int, sta
         raise ValueError("sections_stacked runs the exact switch; got Solver(switch="
                          f"{solver.switch!r})")
     if solver.substeps is None:
-        raise ValueError("sections_stacked needs the solver's substeps (a prepared system has them)")
+        raise ValueError("sections_stacked needs the solver's substeps (a prepared system has "
+                         "them)")
     n_sub = int(solver.substeps)
     n_max = n_sub if max_substeps is None else int(max_substeps)
     if n_max < n_sub:
@@ -487,7 +499,8 @@ def sections_stacked(stacked: GearSystem, y0, n_transient: int, n_keep: int, sta
     tabs = _stacked_tables(stacked.model, n_sub)
     if n_max > n_sub:
         pad = lambda a: jnp.pad(a, [(0, 0), (0, n_max - n_sub)] + [(0, 0)] * (a.ndim - 2))  # noqa: E731
-        tabs = tabs._replace(**{f: pad(getattr(tabs, f)) for f in ("rows", "end", "ecoef", "bern", "ebern")})
+        tabs = tabs._replace(**{f: pad(getattr(tabs, f))
+                                for f in ("rows", "end", "ecoef", "bern", "ebern")})
     out = _stacked_sections(stacked.model, tabs, jnp.asarray(y0), jnp.asarray(start),
                             jnp.asarray(int(n_transient)), int(n_keep), jnp.asarray(n_sub),
                             dataclasses.replace(solver, substeps=None))
