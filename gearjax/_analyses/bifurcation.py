@@ -21,7 +21,7 @@ from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
 from .common import describe as _describe  # noqa: F401 (tracking, basins)
-from .common import initial_states, result_attrs
+from .common import contact_vars, initial_states, result_attrs
 from .sections import classify
 
 __all__ = ["bifurcation", "sweep"]
@@ -245,9 +245,7 @@ def _dataset(xr, param, vals, ic, rows, scale, n_transient, n_keep, system, comp
             "n_clusters": (dims, per("n_clusters")),
             "cluster_spread": (dims, per("cluster_spread")),
             "lyapunov": (dims, per("lyapunov")),
-            "contact_forward": (dims, contact[..., 0]),
-            "contact_lost": (dims, contact[..., 1]),
-            "contact_back": (dims, contact[..., 2]),
+            **contact_vars(prep, contact, dims),
             "impacts": (dims, per("impacts")),
             "status": (dims, per("status")),
             "r": ((param,), np.array([r for _, _, r in rows])),

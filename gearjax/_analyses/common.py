@@ -15,6 +15,7 @@ import numpy as np
 
 from .._systems.base import as_system
 from .._systems.base import common_solver as common_solver  # (re-exported for the analyses)
+from .._systems.capabilities import contact_columns
 
 
 def check_values(values):
@@ -176,3 +177,15 @@ def check_step_tol(step_tol):
         raise ValueError(f"step_tol must be None (the system's own solver) or a positive number "
                          f"(relative accuracy of the period map), got {step_tol!r}")
     return float(step_tol)
+
+
+def contact_vars(system, contact, dims) -> dict:
+    """The contact statistics ``contact`` (…, 3C) as dataset variables, one a column, named
+    by the system's clearances (`contact_columns`): ``contact_forward``, ``contact_lost``,
+    ``contact_back`` for the gear mesh (and NaN for a system without clearances),
+    ``contact_<clearance>.<column>`` for several clearances."""
+    contact = np.asarray(contact, float)
+    names = contact_columns(system)
+    if contact.shape[-1] != len(names):  # (NaN padding of a system without clearances)
+        contact = np.full(contact.shape[:-1] + (len(names),), np.nan)
+    return {f"contact_{n}": (dims, contact[..., i]) for i, n in enumerate(names)}

@@ -37,8 +37,8 @@ from .._analyses.tracking import (check_tracking, fixed_step_of_values, tracking
 from .._core import validate as _validate
 from .._core.engine import pow2ceil
 from .._systems.base import as_system, with_parameter
-from .._systems.capabilities import (AbstractClearances, AbstractObservable, contact_points,
-                                     step_extremes)
+from .._systems.capabilities import (AbstractClearances, AbstractObservable, contact_columns,
+                                     contact_points, step_extremes)
 
 __all__ = ["operating_map", "assess_map"]
 
@@ -78,7 +78,7 @@ def _attractor_stats(sys, items, start, meshes, spm):
     ``meshes`` meshes otherwise. Contact NaN for a system without contact states."""
     A = len(items)
     amp = np.full(A, np.nan)
-    contact, impacts = np.full((A, 3), np.nan), np.full(A, np.nan)
+    contact, impacts = np.full((A, len(contact_columns(sys))), np.nan), np.full(A, np.nan)
     groups = {}
     for a, e in enumerate(items):
         p = int(e["micro_period"]) if e["periodic"] else 0

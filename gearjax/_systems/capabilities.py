@@ -34,9 +34,10 @@ from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from .._core.engine import OK
-from .base import AbstractSolved, AbstractSystem, _points, _steps
+from .base import AbstractSolved, AbstractSystem, _points, _stats, _steps
 
 __all__ = ["Clearance", "AbstractClearances", "AbstractObservable", "AbstractRefinable",
            "AbstractValueBatching", "AbstractSolved", "AbstractDeviceStepper",
@@ -302,18 +303,7 @@ def contact_block(system, y, k0, n):
     """n steps of states (B, d) (or one (d,)): (y_n, status, contact (…, 3C) (the
     clearances' rows side by side; NaN (…, 3) without clearances), impacts (…) (all
     clearances'))."""
-    single = y.ndim == 1
-    yb = y[None] if single else y
-    if isinstance(system, AbstractClearances):
-        y1, st, fr, imp = system.contact_block(yb, k0, n)
-        contact, impacts = fr.reshape(fr.shape[:1] + (-1,)), jnp.sum(imp, axis=-1)
-    else:
-        y1, st = system.block(yb, k0, n)
-        contact = jnp.full(yb.shape[:1] + (3,), jnp.nan, yb.dtype)
-        impacts = jnp.zeros(yb.shape[:1], int)
-    if single:
-        return y1[0], st[0], contact[0], impacts[0]
-    return y1, st, contact, impacts
+    return _stats(system, y, k0, n)
 
 
 def contact_points(system, y, first, n_keep: int, step: int):
@@ -401,18 +391,33 @@ def _refined(system, spm):
 
 def _sampled_contacts(system, y, k0, n, spm):
     """The default `AbstractClearances.contact_block`: the side of each clearance at the
-    start of every sample of the n steps and at the end."""
+    end of every sample of the n steps (n may be traced, as in the basins' device loop),
+    the state's own side where n is 0."""
     sub, per = _refined(system, spm)
     C = len(system.clearances)
-    pts, st = _points(sub, y, jnp.asarray(k0) * per, int(n) * per + 1, 1)
-    sides = jax.vmap(jax.vmap(system.contact_side))(jnp.where(jnp.isfinite(pts), pts, 0.0))
-    onehot = jax.nn.one_hot(sides, 3, dtype=pts.dtype)  # (B, S, C, 3)
-    frac = jnp.mean(onehot[:, 1:], axis=1) if n * per >= 1 else onehot[:, 0]
-    hit = jnp.zeros(sides.shape[:1] + (C,), int)
-    for i, c in enumerate(system.clearances):
-        into = jnp.isin(sides[:, 1:, i], jnp.asarray(c.impact_sides)) & (sides[:, :-1, i] == 1)
-        hit = hit.at[:, i].set(jnp.sum(into, axis=1))
-    y1 = pts[:, -1]
+    impact = jnp.asarray([[j in c.impact_sides for j in range(3)] for c in system.clearances])
+
+    def side(yy):
+        return jax.vmap(system.contact_side)(jnp.where(jnp.isfinite(yy), yy, 0.0))
+
+    def sample(carry, j):
+        yy, st, prev, count, hit = carry
+        y1, s1 = sub.block(jnp.where(jnp.isfinite(yy), yy, 0.0), j, 1)
+        now = side(y1)
+        into = impact[jnp.arange(C), now] & (prev == 1)
+        return (y1, jnp.where(st == OK, s1, st), now,
+                count + jax.nn.one_hot(now, 3, dtype=y.dtype), hit + into), None
+
+    def one_step(i, carry):
+        return lax.scan(sample, carry, (jnp.asarray(k0) + i) * per + jnp.arange(per))[0]
+
+    s0 = side(y)
+    init = (y, jnp.full(y.shape[:1], OK), s0, jnp.zeros(s0.shape + (3,), y.dtype),
+            jnp.zeros(s0.shape, int))
+    y1, st, _, count, hit = lax.fori_loop(0, n, one_step, init)
+    total = n * per
+    frac = jnp.where(total > 0, count / jnp.maximum(total, 1),
+                     jax.nn.one_hot(s0, 3, dtype=y.dtype))
     bad = (st != OK)[:, None, None]
     return y1, st, jnp.where(bad, jnp.nan, frac), jnp.where(bad[..., 0], 0, hit)
 

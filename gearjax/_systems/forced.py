@@ -255,10 +255,21 @@ class ForcedSystem(AbstractObservable, AbstractRefinable):
         return 1
 
 
-def _solve(system, t0, t1, y0, event=None):
+def _local(system, origin):
+    """The vector field and its args, in the time since ``origin`` where one is given: the
+    solver's t (and the events' root finding in it) then stays within one period, whatever
+    the period index, so that its absolute tolerances mean the same at t = 1e3 as at 0."""
+    if origin is None:
+        return diffrax.ODETerm(system.field), system.args
+    f = system.field
+    return diffrax.ODETerm(lambda s, y, a: f(a[0] + s, y, a[1])), (origin, system.args)
+
+
+def _solve(system, t0, t1, y0, event=None, origin=None):
+    term, args = _local(system, origin)
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(system.field), diffrax.Dopri8(), t0=t0, t1=t1, dt0=None, y0=y0,
-        args=system.args,
+        term, diffrax.Dopri8(), t0=t0, t1=t1, dt0=None, y0=y0,
+        args=args,
         stepsize_controller=diffrax.PIDController(rtol=system.rtol, atol=system.atol),
         saveat=diffrax.SaveAt(t1=True), max_steps=system.max_steps, throw=False,
         adjoint=diffrax.ForwardMode(), event=event)
@@ -300,7 +311,10 @@ def _period_map(system: ForcedSystem, y, k):
         ok = sol.result == diffrax.RESULTS.successful
         return y1, jnp.where(ok, OK, NONFINITE)
 
-    conds = tuple((lambda g: (lambda t, y, args, **kw: g(t, y, args)))(g) for g in system.switches)
+    # with switches: in the time since t0 (the root finder's tolerances are absolute in t)
+    origin, t1 = t0, system.period
+    conds = tuple((lambda g: (lambda t, y, args, **kw: g(args[0] + t, y, args[1])))(g)
+                  for g in system.switches)
     event = diffrax.Event(conds, root_finder=optx.Newton(rtol=1e-12, atol=1e-14))
 
     def cond(st):
@@ -309,7 +323,7 @@ def _period_map(system: ForcedSystem, y, k):
 
     def body(st):
         t, yy, n, bad = st
-        sol = _solve(system, t, t1, yy, event)
+        sol = _solve(system, t, t1, yy, event, origin)
         te = sol.ts[0]
         ye = sol.ys[0]
         hit = sol.result == diffrax.RESULTS.event_occurred
@@ -322,21 +336,24 @@ def _period_map(system: ForcedSystem, y, k):
         te = lax.stop_gradient(te)
         nud = system.period * _NUDGE
         ta = jnp.maximum(jnp.where(hit, te - nud, te), t)
-        ye = jnp.where(hit, _solve(system, t, jnp.maximum(ta, t + 1e-300), yy).ys[0], ye)
+        ye = jnp.where(hit, _solve(system, t, jnp.maximum(ta, t + 1e-300), yy,
+                                          origin=origin).ys[0], ye)
         te = ta
         bad = bad | ~((sol.result == diffrax.RESULTS.successful)
                       | (sol.result == diffrax.RESULTS.event_occurred))
         tn = jnp.minimum(te + 2 * nud, t1)
+        term, args = _local(system, origin)
         ys = diffrax.diffeqsolve(
-            diffrax.ODETerm(system.field), diffrax.Dopri8(), t0=te, t1=tn, dt0=tn - te, y0=ye,
-            args=system.args, stepsize_controller=diffrax.ConstantStepSize(),
+            term, diffrax.Dopri8(), t0=te, t1=tn, dt0=tn - te, y0=ye,
+            args=args, stepsize_controller=diffrax.ConstantStepSize(),
             saveat=diffrax.SaveAt(t1=True), max_steps=2, throw=False,
             adjoint=diffrax.ForwardMode()).ys[0]
         t_new = jnp.where(hit, tn, t1)
         y_new = jnp.where(hit, ys, ye)
         return t_new, y_new, n + hit.astype(n.dtype), bad
 
-    t, y1, n, bad = lax.while_loop(cond, body, (t0, y, jnp.asarray(0), jnp.asarray(False)))
+    t, y1, n, bad = lax.while_loop(cond, body, (jnp.zeros_like(t0), y, jnp.asarray(0),
+                                                jnp.asarray(False)))
     status = jnp.where(bad, NONFINITE, jnp.where(t < t1, EVENT_OVERFLOW, OK))
     return y1, status
 

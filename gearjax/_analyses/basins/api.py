@@ -17,7 +17,7 @@ from ..._core import validate as _validate
 from ..._core.engine import Solver
 from ..._systems.base import as_system
 from ..._systems.forced import auto_fixed_step
-from ..common import ChunkStore, initial_states, result_attrs
+from ..common import ChunkStore, contact_vars, initial_states, result_attrs
 from .catalogue import Catalogue
 from .cellmap import _cell_map
 from .grid import DIVERGED_FATE, UNRESOLVED_FATE, _Grid
@@ -424,7 +424,7 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     frac = counts / N
     err = np.sqrt(frac * (1 - frac) / N)
     get = lambda k, dt=float: np.array([e[k] for e in cat.items], dtype=dt)  # noqa: E731
-    contact = np.array([e["contact"] for e in cat.items], float).reshape(A, 3)
+    contact = np.array([e["contact"] for e in cat.items], float).reshape(A, -1)
     ds = xr.Dataset(
         {
             "basin": (("v", "x"), basin.astype(np.int32)),
@@ -436,9 +436,7 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
             "macro_period": (("attractor",), get("macro_period", int)),
             "n_clusters": (("attractor",), get("n_clusters", int)),
             "lyapunov": (("attractor",), get("lyapunov")),
-            "contact_forward": (("attractor",), contact[:, 0]),
-            "contact_lost": (("attractor",), contact[:, 1]),
-            "contact_back": (("attractor",), contact[:, 2]),
+            **contact_vars(sys, contact, ("attractor",)),
             "impacts": (("attractor",), get("impacts")),
             "points_x": (("attractor", "point"), px),
             "points_v": (("attractor", "point"), pv),

@@ -18,6 +18,7 @@ import numpy as np
 from ..._core import validate as _validate
 from ..._core.engine import DIVERGED, OK
 from ..._systems.base import AbstractSystem
+from ..._systems.capabilities import contact_columns
 from ..sections import Section, classify_section
 from . import device
 from .catalogue import Catalogue, _merge, _settled
@@ -395,7 +396,7 @@ class _DeviceRun:
             y=full((W, d), 0.0, dt), slot=full(W, -1, i64), meshes=full(W, 0, i64),
             last_try=full(W, 0, i64), first_try=full(W, 0, i64), run_f=full(W, -9, i64),
             run_n=full(W, 0, i64), hist=full((H, W, d), 0.0, dt),
-            hist_c=full((H, W, 3), 0.0, dt), hist_i=full((H, W), 0.0, dt),
+            hist_c=full((H, W, len(contact_columns(sys))), 0.0, dt), hist_i=full((H, W), 0.0, dt),
             calls=full((), 0, i64), nxt=full((), 0, i64),
             fate=full(self.Np, UNRESOLVED_FATE, i32), used=full(self.Np, 0, i32),
             codes=_store(runner.codes),
