@@ -21,7 +21,9 @@ nav:
       - Identification: identification.md
       - Diagnosis from rig records: diagnosis.md
       - Scaling out: scaling.md
-  - Architecture: architecture.md
+  - Architecture:
+      - Layers and the seam: architecture.md
+      - Write a new system: new_system.md
   - API reference:
       - Overview: api/index.md
       - Model and gear pair: api/model.md
