@@ -20,8 +20,8 @@ from .._systems.capabilities import plan_values, prewarm_after, sections_of_valu
 from .common import Progress as _Progress
 from .common import check_values as _values
 from .common import common_solver as _common_solver
-from .common import describe as _describe  # noqa: F401 (tracking, basins)
 from .common import contact_vars, initial_states, result_attrs
+from .common import describe as _describe  # noqa: F401 (tracking, basins)
 from .sections import classify
 
 __all__ = ["bifurcation", "sweep"]

@@ -30,15 +30,33 @@ import numpy as np
 
 from .._analyses.basins import check_section, ic_coords, point_vars, resolve_settings
 from .._analyses.basins.settings import RunnerSettings, settings_from
-from .._analyses.common import (ChunkStore, Progress, check_values, common_solver, describe,
-                                result_attrs)
-from .._analyses.tracking import (check_tracking, fixed_step_of_values, tracking_states,
-                                  match_attractors, seeded_fates, Tracker, value_fates)
+from .._analyses.common import (
+    ChunkStore,
+    Progress,
+    check_values,
+    common_solver,
+    describe,
+    result_attrs,
+)
+from .._analyses.tracking import (
+    Tracker,
+    check_tracking,
+    fixed_step_of_values,
+    match_attractors,
+    seeded_fates,
+    tracking_states,
+    value_fates,
+)
 from .._core import validate as _validate
 from .._core.engine import pow2ceil
 from .._systems.base import as_system, with_parameter
-from .._systems.capabilities import (AbstractClearances, AbstractObservable, contact_columns,
-                                     contact_points, step_extremes)
+from .._systems.capabilities import (
+    AbstractClearances,
+    AbstractObservable,
+    contact_columns,
+    contact_points,
+    step_extremes,
+)
 
 __all__ = ["operating_map", "assess_map"]
 
@@ -79,7 +97,7 @@ def _attractor_stats(sys, items, start, meshes, spm):
     A = len(items)
     amp = np.full(A, np.nan)
     contact, impacts = np.full((A, len(contact_columns(sys))), np.nan), np.full(A, np.nan)
-    groups = {}
+    groups: dict[int, list[int]] = {}
     for a, e in enumerate(items):
         p = int(e["micro_period"]) if e["periodic"] else 0
         groups.setdefault(p * -(-16 // p) if p else int(meshes), []).append(a)
@@ -186,7 +204,7 @@ def _join_rows(rows, P1, match_distance):
             items = [{"macro": e["points"]} for e in rows[j][i]]
             for a, node in match_attractors(prev, items, match_distance).items():
                 uf.join(node, (j, rows[j][i][a]["gid"]))
-    gid = {}
+    gid: dict[tuple, int] = {}
     for j in sorted(rows):
         for i in range(P1):
             for e in rows[j][i]:

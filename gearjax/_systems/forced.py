@@ -151,7 +151,8 @@ class ForcedSystem(AbstractObservable, AbstractRefinable):
                  max_steps=20_000, max_events=64, bound=1e8, name="forced system",
                  steps_per_period=None, dim=None):
         if not callable(field):
-            raise TypeError(f"field must be a function (t, y, args) -> dy/dt, got {type(field).__name__}")
+            raise TypeError("field must be a function (t, y, args) -> dy/dt, got "
+                            f"{type(field).__name__}")
         try:
             p = float(period)
         except (TypeError, jax.errors.ConcretizationTypeError):
@@ -368,7 +369,8 @@ _AUTO_FIRST, _AUTO_LAST = 8, 2048
 @eqx.filter_jit
 def _fixed_maps(system, y, t0, N):
     """The period map of states y (B, d) from t0 with N and with 2N fixed steps (N traced)."""
-    one = jax.vmap(lambda yy: (_fixed_period(system, yy, t0, N), _fixed_period(system, yy, t0, 2 * N)))
+    one = jax.vmap(lambda yy: (_fixed_period(system, yy, t0, N),
+                               _fixed_period(system, yy, t0, 2 * N)))
     return one(y)
 
 
@@ -403,7 +405,8 @@ def auto_fixed_step(system, states, tol: float | None = 1e-9, periods: int = 4,
     if tol is None:
         return system, "adaptive (automatic fixed step off: step_tol=None)"
     if system.steps_per_period is not None:
-        return system, f"fixed, {system.steps_per_period} Dopri8 steps per period (the system's own)"
+        return system, (f"fixed, {system.steps_per_period} Dopri8 steps per period (the "
+                        "system's own)")
     if system.switches:
         return system, (f"adaptive (Dopri8, rtol {system.rtol:g}, events): {len(system.switches)} "
                         "switching surface(s), which a fixed step would cross")
