@@ -70,6 +70,8 @@ the layers of docs/architecture.md).
 
 - `as_system`: a system, a `gj.Model` or a `gj.GearPair` as an `AbstractSystem`.
 - `check_parameter`, `parameter_setter`: a parameter name checked; a function setting it.
+- `naming`: what names a system's parameters (the system, or its family's naming object,
+  with the same members: one mechanism).
 - `common_solver`: the one solver of several systems.
 - `auto_fixed_step`, `with_steps`: the automatic fixed step of a `gj.ForcedSystem`, and
   the system with a given number of steps per period.
@@ -139,6 +141,7 @@ from ._systems.base import Setter as Setter
 from ._systems.base import as_system as as_system
 from ._systems.base import check_parameter as check_parameter
 from ._systems.base import common_solver as common_solver
+from ._systems.base import naming as naming
 from ._systems.base import parameter_setter as parameter_setter
 from ._systems.capabilities import CAPABILITIES as CAPABILITIES
 from ._systems.capabilities import GEAR_MESH as GEAR_MESH
