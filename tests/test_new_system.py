@@ -184,7 +184,7 @@ def test_period_map_far_from_t0_is_the_period_map_at_0():
 def test_contact_statistics_with_a_traced_step_count():
     """`contact_block` of a clearance system with n traced (the basins' device loop calls it
     so); the time fractions are those of the scipy trajectory at the same 16 instants."""
-    from gearjax._systems.capabilities import contact_block
+    from gearjax.internal import contact_block
 
     s = MeshAndBearing()
     y = jnp.array(ICS[:1])
@@ -272,7 +272,8 @@ def _shock(s, bf):
     lo, hi = float(sh.shock_below[0, 0]), float(sh.shock[0, 0])
     assert int(sh.destination[0, 0]) == -1 and 0 < hi - lo <= 0.02
     y0 = np.asarray(sh.state[0], float)
-    ts = T * np.arange(1, 16 * 40 + 1) / 16
+    ts = T * np.arange(1, 16 * 100 + 1) / 16  # 100 periods: the kept one back on the orbit
     _, kept = sp_flow(P, y0 + lo * e[0], 0.0, ts[-1], ts)
     _, lost = sp_flow(P, y0 + hi * e[0], 0.0, ts[-1], ts)
-    assert np.max(np.abs(kept)) < 8.0 and np.max(np.abs(lost)) > 8.0
+    assert np.max(np.abs(kept)) < 8.0 and np.max(np.abs(kept[-1] - y0)) < 1e-3
+    assert np.max(np.abs(lost)) > 8.0
