@@ -86,6 +86,7 @@ so that a system with or without a capability gets the right thing.
 - `contact_block`: n steps of a batch with the contact statistics (the clearances' rows
   side by side; NaN without clearances); `contact_points`: the same for section points.
 - `contact_columns`: the names of those columns; `GEAR_MESH`: the gear mesh's clearance.
+- `observe`: the observable at states (the first component without one).
 - `swing`, `step_extremes`: the observable's amplitude over a window, and its extremes
   over one step.
 - `stepper`: the device loop's (prep, fn) of a system.
@@ -149,6 +150,7 @@ from ._systems.capabilities import contact_block as contact_block
 from ._systems.capabilities import contact_columns as contact_columns
 from ._systems.capabilities import contact_points as contact_points
 from ._systems.capabilities import has as has
+from ._systems.capabilities import observe as observe
 from ._systems.capabilities import plan_values as plan_values
 from ._systems.capabilities import prewarm_after as prewarm_after
 from ._systems.capabilities import require as require

@@ -38,6 +38,7 @@ from .._systems.capabilities import (
     AbstractVariableSpeed,
     check_dense,
     dense,
+    observe,
     require,
 )
 
@@ -194,18 +195,6 @@ def _jumps(x, Om, W):
     return jumps
 
 
-def _observed(sys, samples):
-    """The observable at every sample (…, d) (the first state component for a system that
-    declares none)."""
-    import jax
-    import jax.numpy as jnp
-
-    if not isinstance(sys, AbstractObservable):
-        return np.asarray(samples)[..., 0]
-    flat = jnp.asarray(samples).reshape(-1, samples.shape[-1])
-    return np.asarray(jax.vmap(sys.observable)(flat)).reshape(samples.shape[:-1])
-
-
 def _contact_vars(sys, sides, imp):
     """Per mesh, for each clearance: the fractions of the samples free and on its last
     side, and its entries into an impact side (``contact_loss``, ``back_contact`` and
@@ -227,7 +216,7 @@ def _speed_dataset(sys, wn, omega_fn, states, times, sides, imp, k0):
     import xarray as xr
 
     n, spm = states.shape[:2]
-    x = _observed(sys, states)
+    x = np.asarray(observe(sys, states))
     Om = _values(omega_fn, times[:, 0])
     W = max(int(sys.r), 8)
     dims = ("mesh", "sample")
@@ -305,7 +294,7 @@ def load_step(system, value_after=None, *, param: str = "Fm", at_mesh: int = 100
     data = {"state": (("mesh", "sample", "dim"), states),
             param: (("mesh",), np.concatenate([p[1] for p in parts]))}
     if isinstance(sys0, AbstractObservable):
-        x = _observed(sys0, states)
+        x = np.asarray(observe(sys0, states))
         data.update(x=(("mesh", "sample"), x), amplitude=(("mesh",), 0.5 * np.ptp(x, 1)))
     ds = xr.Dataset(data, coords={"mesh": k0 + np.arange(len(states)), "sample": np.arange(spm),
                                   "dim": list(sys0.state_names)})

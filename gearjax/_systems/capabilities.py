@@ -37,12 +37,12 @@ import jax.numpy as jnp
 from jax import lax
 
 from .._core.engine import OK
-from .base import AbstractSolved, AbstractSystem, _points, _stats, _steps
+from .base import AbstractSolved, AbstractSystem, _points, _stats
 
 __all__ = ["Clearance", "AbstractClearances", "AbstractObservable", "AbstractRefinable",
            "AbstractValueBatching", "AbstractSolved", "AbstractDeviceStepper",
            "AbstractDenseOutput", "AbstractVariableSpeed", "AbstractMeshing", "require",
-           "has", "contact_columns", "contact_block", "contact_points", "swing",
+           "has", "contact_columns", "contact_block", "contact_points", "observe", "swing",
            "step_extremes", "stepper", "dense", "check_dense", "CAPABILITIES"]
 
 
@@ -126,23 +126,13 @@ class AbstractObservable(AbstractSystem):
     def swing(self, y, k0, n: int, spm: int = 32):
         """Half the observable's peak-to-peak over ``n`` steps from step ``k0`` for states
         (B, d) -> (B,), NaN for a trajectory that fails."""
-        sub, per = _refined(self, spm)
-        pts, st = _points(sub, y, jnp.asarray(k0) * per, int(n) * per, 1)
-        x = jnp.where((st == OK)[:, None], jax.vmap(jax.vmap(self.observable))(pts), jnp.nan)
-        return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+        return _sampled_swing(self, y, k0, n, spm)
 
     def step_extremes(self, y, k, spm: int = 32):
         """The observable's largest and smallest value over one step from each state y (N,
         d) at its own step k (N,): (max (N,), min (N,)), NaN for a step that fails, sampled
         at per + 1 instants (both ends)."""
-        sub, per = _refined(self, spm)
-
-        def one(yy, kk):
-            pts, st = _points(sub, yy[None], kk * per, per + 1, 1)
-            x = jnp.where(st[0] == OK, jax.vmap(self.observable)(pts[0]), jnp.nan)
-            return jnp.max(x), jnp.min(x)
-
-        return jax.vmap(one)(jnp.asarray(y), jnp.asarray(k))
+        return _sampled_extremes(self, y, k, spm)
 
 
 class AbstractRefinable(AbstractSystem):
@@ -325,14 +315,21 @@ def contact_points(system, y, first, n_keep: int, step: int):
 
 
 
+def observe(system, pts):
+    """The observable at states (…, d): the system's own (`AbstractObservable`), or the
+    first state component for a system that declares none."""
+    if not isinstance(system, AbstractObservable):
+        return pts[..., 0]
+    flat = jnp.asarray(pts).reshape(-1, pts.shape[-1])
+    return jax.vmap(system.observable)(flat).reshape(pts.shape[:-1])
+
+
 def swing(system, y, k0, n: int, spm: int = 32):
     """Half the peak-to-peak of the system's observable (the first state component for a
-    system that declares none) over n steps: (B,)."""
+    system that declares none, sampled at the steps' starts) over n steps: (B,)."""
     if isinstance(system, AbstractObservable):
         return system.swing(y, k0, n, spm)
-    pts, st = _points(system, y, jnp.asarray(k0), int(n), 1)
-    x = jnp.where((st == OK)[:, None], pts[..., 0], jnp.nan)
-    return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+    return _sampled_swing(system, y, k0, n, 1)
 
 
 def step_extremes(system, y, k, spm: int = 32):
@@ -341,10 +338,7 @@ def step_extremes(system, y, k, spm: int = 32):
     system that declares no observable)."""
     if isinstance(system, AbstractObservable):
         return system.step_extremes(y, k, spm)
-    y1, st = jax.vmap(lambda yy, kk: _steps(system, yy, kk, 1))(y, jnp.asarray(k))
-    a = jnp.where(st == OK, y[:, 0], jnp.nan)
-    b = jnp.where(st == OK, y1[:, 0], jnp.nan)
-    return jnp.maximum(a, b), jnp.minimum(a, b)
+    return _sampled_extremes(system, y, k, 1)
 
 
 def stepper(system):
@@ -381,6 +375,28 @@ def check_dense(system, spm: int, what: str = "sampling within a step"):
 
 
 # ---------------------------------------------------------------------------------------
+def _sampled_swing(system, y, k0, n, spm):
+    """The default swing: the observable (`observe`) at ``spm`` instants of every step
+    (refined steps where the system is `AbstractRefinable`, else the steps' starts)."""
+    sub, per = _refined(system, spm)
+    pts, st = _points(sub, y, jnp.asarray(k0) * per, int(n) * per, 1)
+    x = jnp.where((st == OK)[:, None], observe(system, pts), jnp.nan)
+    return 0.5 * (jnp.max(x, axis=-1) - jnp.min(x, axis=-1))
+
+
+def _sampled_extremes(system, y, k, spm):
+    """The default step extremes: the observable at per + 1 instants of each state's own
+    step (both ends)."""
+    sub, per = _refined(system, spm)
+
+    def one(yy, kk):
+        pts, st = _points(sub, yy[None], kk * per, per + 1, 1)
+        x = jnp.where(st[0] == OK, observe(system, pts[0]), jnp.nan)
+        return jnp.max(x), jnp.min(x)
+
+    return jax.vmap(one)(jnp.asarray(y), jnp.asarray(k))
+
+
 def _refined(system, spm):
     """(the system sampled within a step, samples per step): its refined form where it is
     `AbstractRefinable`, else itself once per step."""
