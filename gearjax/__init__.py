@@ -128,6 +128,10 @@ from ._identification.fit import first_guess as first_guess  # noqa: E402
 from ._identification.fit import fit as fit  # noqa: E402
 from ._systems.forced import ForcedSystem as ForcedSystem  # noqa: E402
 from ._core.gearpair import GearPair as GearPair  # noqa: E402
+from ._core.rotorbearing import RotorBearing as RotorBearing  # noqa: E402
+from ._core.bearings import Bearing as Bearing  # noqa: E402
+from ._core.bearings import RotorBearingPair as RotorBearingPair  # noqa: E402
+from ._systems.rotorbearing import RotorBearingSystem as RotorBearingSystem  # noqa: E402
 from ._identification.record import TERecord as TERecord  # noqa: E402
 from ._identification.record import load_record as load_record  # noqa: E402
 from ._identification.record import load_encoders as load_encoders  # noqa: E402

@@ -38,6 +38,7 @@ single mesh engine.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -48,8 +49,25 @@ import numpy as np
 from jax import lax
 
 from . import validate as _validate
-from .engine import (_BERN, _D, _NEWTON, _ON, _S, _T, _VMINV, DIVERGED, EVENT_OVERFLOW,
-                     NONFINITE, OK, Solver, _gauss_jordan, _hz, _hz_d, _hz_dd, pow2ceil)
+from .engine import (
+    _BERN,
+    _D,
+    _NEWTON,
+    _ON,
+    _S,
+    _T,
+    _VMINV,
+    DIVERGED,
+    EVENT_OVERFLOW,
+    NONFINITE,
+    OK,
+    Solver,
+    _gauss_jordan,
+    _hz,
+    _hz_d,
+    _hz_dd,
+    pow2ceil,
+)
 from .model import Model
 
 __all__ = ["Form", "FormTables", "form_tables", "form_substeps", "form_iterate", "form_dense",
@@ -451,9 +469,10 @@ def form_iterate(form: Form, tab: FormTables, z0, start, n: int, solver: Solver,
         return carry, (None if last_only else (z1, a1 / T, i1))
 
     carry0 = (z0, R0, st0, jnp.zeros((B, form.C, 3), z0.dtype), jnp.zeros((B, form.C), int))
+    if last_only:  # a traced trip count: one compiled loop serves every n
+        z, _, st, acc, imp = lax.fori_loop(0, n, lambda i, c: step(c, i)[0], carry0)
+        return z, st, acc / (jnp.maximum(n, 1) * T), imp
     (z, _, st, acc, imp), per = lax.scan(step, carry0, jnp.arange(n))
-    if last_only:
-        return z, st, acc / (n * T), imp
     zs, fr, im = per
     return jnp.moveaxis(zs, 0, 1), st, jnp.moveaxis(fr, 0, 1), jnp.moveaxis(im, 0, 1)
 
@@ -488,3 +507,43 @@ def single_form(model: Model) -> Form:
     one = jnp.ones(1, dtype=jnp.result_type(float))
     return Form(mesh=model, mass=one, a=one[None], stiff=one, damp=2 * model.zeta * one,
                 beta=one, fdir=one, meshed=(True,), switching=(True,), names=("mesh",))
+
+
+def iterate_system(obj, y0, n: int, start=0, last_only: bool = False, solver=None):
+    """`gj.iterate` for a clearance system of several coordinates (``obj.form()``: a
+    `gj.RotorBearing`): y0 (2n,) or (B, 2n) at the start of mesh ``start``; returns a
+    `gj.Iterates` with states (…, [n,] 2n), status, contact (…, [n,] C, 3) and impacts
+    (…, [n,] C), one row per clearance that switches (a clearance without play has none)."""
+    from .engine import Iterates
+
+    form = obj.form()
+    solver = Solver() if solver is None else solver
+    if solver.switch != "exact":
+        raise ValueError(f"solver.switch = {solver.switch!r}: a {type(obj).__name__} has the "
+                         "exact clearance engine only ('exact')")
+    if solver.substeps is None:
+        solver = dataclasses.replace(solver, substeps=form_substeps(form))
+    y0 = jnp.asarray(y0, dtype=jnp.result_type(float))
+    d = 2 * form.n
+    if y0.shape[-1:] != (d,) or y0.ndim not in (1, 2):
+        raise ValueError(f"y0 must be a state of a {type(obj).__name__} of shape ({d},) or a "
+                         f"batch (B, {d}); got shape {y0.shape}")
+    if y0.ndim == 1 and not _validate.is_traced(y0) and not np.all(np.isfinite(y0)):
+        raise ValueError(f"y0 must be finite, got {np.asarray(y0)}")
+    single = y0.ndim == 1
+    yb = y0[None] if single else y0
+    z, st, fr, imp = _iterate_jit(form, yb, jnp.asarray(start),
+                                  jnp.asarray(n) if last_only else int(n), bool(last_only),
+                                  solver)
+    sel = np.flatnonzero(form.switching)
+    fr, imp = fr[..., sel, :], imp[..., sel]
+    out = (z, st, fr, imp)
+    if single:
+        out = tuple(a[0] for a in out)
+    return Iterates(*out)
+
+
+@eqx.filter_jit
+def _iterate_jit(form, y, start, n, last_only, solver):
+    tab = form_tables(form, solver.substeps)
+    return form_iterate(form, tab, y, start, n, solver, last_only)

@@ -824,7 +824,10 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
     """Iterate the micro map: the micro-section states y_{start+1} … y_{start+n}.
 
     **Arguments:**
-    - ``model``: a `gj.Model`. ``y0``: the state (x̄, x̄') at the start of mesh ``start``,
+    - ``model``: a `gj.Model` (or a clearance system of several coordinates, a
+      `gj.RotorBearing`: its exact engine, states (…, 6), contact (…, C, 3) and impacts
+      (…, C) per clearance with play, see `gearjax._core.clearance.iterate_system`).
+      ``y0``: the state (x̄, x̄') at the start of mesh ``start``,
       shape (2,); or a batch of states sharing the model, shape (B, 2) — the fastest way
       to run many initial conditions (trajectories with a kink in an interval are compacted
       into a sub-batch; results equal those of ``jax.vmap``).
@@ -840,6 +843,11 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ValueError(f"n (number of meshes) must be a positive integer, got {n!r}")
+    if not isinstance(model, Model) and hasattr(model, "form"):
+        # a clearance system of several coordinates (a gj.RotorBearing): its exact engine
+        from .clearance import iterate_system
+
+        return iterate_system(model, y0, int(n), start, last_only, solver)
     model, solver = resolve(model, solver)
     y0 = check_state(y0)
     args = (model, y0, jnp.asarray(start), mesh_count(n, last_only, solver), bool(last_only),
