@@ -312,6 +312,28 @@ def _search(U, R, beta, sw, tc, last, last_lvl):
     return found, j, jnp.where(useA, 1.0, -1.0), jnp.clip(t, tc, 1.0)
 
 
+def _contract(T, w):
+    """Σ_w T[..., w, k] w[..., w]: elementwise products and a sum (no dot_general: under
+    vmap a batched dot of this size runs as many tiny matrix products on XLA:CPU)."""
+    return jnp.sum(T * w[..., None, :, None], axis=-2)
+
+
+def _solve_small(A, b):
+    """A x = b for one small system (n ≤ ~8) by Gaussian elimination with partial
+    pivoting, unrolled and elementwise (fuses under vmap; no LAPACK call, no batched dot)."""
+    n = A.shape[-1]
+    M = jnp.concatenate([A, b[..., None]], axis=-1)
+    rows = jnp.arange(n)
+    for j in range(n):
+        col = jnp.where(rows >= j, jnp.abs(M[:, j]), -1.0)
+        p = jnp.argmax(col)
+        rj, rp = M[j], M[p]
+        M = jnp.where((rows == p)[:, None], rj, jnp.where((rows == j)[:, None], rp, M))
+        piv = M[j] / M[j, j]
+        M = jnp.where((rows == j)[:, None], piv, M - M[:, j:j + 1] * piv * (rows != j)[:, None])
+    return M[:, n]
+
+
 def _poly_at(P, t):
     """Rows of polynomials P (..., D) at t (Horner over the last axis)."""
     return _hz(tuple(P[..., i] for i in range(_D)), t)
@@ -338,23 +360,23 @@ def _kink_body(form, Zi, Ui, Bi, h, dmesh, st):
 
     iota = _flat(form, R)
     w = wvec(c, R)
-    U = lax.stop_gradient(jnp.einsum("cwk,w->ck", Ui[iota], w)
+    U = lax.stop_gradient(_contract(Ui[iota], w)
                           - (dmesh[:, None] * (jnp.arange(_D) == 0)))
     found, j, lvl_s, t_star = _search(U, R, beta, sw, tc, last, lastl)
     t_star = lax.stop_gradient(t_star)
-    z_star = _poly_at(jnp.einsum("iwk,w->ik", Zi[iota], w), t_star)
+    z_star = _poly_at(_contract(Zi[iota], w), t_star)
     Rj = R[j]
     new_j = jnp.where(lvl_s > 0, jnp.where(Rj == 1, 0, 1), jnp.where(Rj == -1, 0, -1))
     R_new = jnp.where(jnp.arange(form.C) == j, new_j, R)
     iota_n = _flat(form, R_new)
     Zn = _poly_at(Zi[iota_n], t_star)  # (2n, W)
     d_n = wvec(jnp.zeros(n2, dtype), R_new)[n2:]
-    rhs = z_star - Zn[:, n2] - Zn[:, n2 + 1:] @ d_n[1:]
-    c_new = _gauss_jordan(Zn[:, :n2], rhs[:, None])[:, 0]
+    rhs = z_star - Zn[:, n2] - jnp.sum(Zn[:, n2 + 1:] * d_n[1:], axis=-1)
+    c_new = _solve_small(Zn[:, :n2], rhs)
     t_end = jnp.where(found, t_star, 1.0)
     acc = acc + (t_end - tc) * h / 2.0 * _onehot_cols(R, dtype)
     imp = imp + (found & (Rj == 0) & (jnp.arange(form.C) == j)).astype(imp.dtype)
-    Bn = jnp.einsum("cwk,w->ck", Bi[iota_n], lax.stop_gradient(wvec(c_new, R_new)))
+    Bn = _contract(Bi[iota_n], lax.stop_gradient(wvec(c_new, R_new)))
     Bn = Bn - dmesh[:, None]
     clear = found & _hull_clear(Bn, R_new, beta, t_star, sw, True)
     acc = acc + jnp.where(clear, (1.0 - t_star) * h / 2.0, 0.0) * _onehot_cols(R_new, dtype)
@@ -375,7 +397,7 @@ def _substep(form, xs, h, dmesh, z, R, max_kinks):
     iota = jax.vmap(lambda r: _flat(form, r))(R)
     d = dmesh + jnp.where(sw, R * form.beta, 0.0)
     w = jnp.concatenate([z, jnp.ones((B, 1), dtype), d], axis=1)
-    Bc = jnp.einsum("bcwk,bw->bck", Bi[iota], lax.stop_gradient(w)) - dmesh[..., None]
+    Bc = _contract(Bi[iota], lax.stop_gradient(w)) - dmesh[..., None]
     lo, hi = jnp.min(Bc, axis=-1), jnp.max(Bc, axis=-1)
     beta = form.beta
     inside = jnp.where(R == 1, lo > beta, jnp.where(R == -1, hi < -beta,
@@ -402,7 +424,7 @@ def _substep(form, xs, h, dmesh, z, R, max_kinks):
     d = dmesh + jnp.where(sw, R * form.beta, 0.0)
     w = jnp.concatenate([c, jnp.ones((B, 1), dtype), d], axis=1)
     iota = jax.vmap(lambda r: _flat(form, r))(R)
-    z_end = jnp.einsum("biw,bw->bi", Zend_i[iota], w)
+    z_end = jnp.sum(Zend_i[iota] * w[:, None, :], axis=-1)
     return z_end, R, acc, imp, ~done
 
 
@@ -410,7 +432,7 @@ def _start_regions(form, tab, z, dmesh, R_prev):
     """The regions at the start of a mesh from the state (with the mesh's new δ), except on
     a boundary (within _ON), where the previous region stays if it is one of its sides."""
     meshed = jnp.asarray(form.meshed, z.dtype)
-    u0 = z[:, :form.n] @ form.a.T - meshed * tab.e0 - dmesh
+    u0 = jnp.sum(z[:, None, :form.n] * form.a, axis=-1) - meshed * tab.e0 - dmesh
     beta = form.beta
     R = jnp.where(u0 > beta, 1, jnp.where(u0 < -beta, -1, 0))
     on = (((jnp.abs(u0 - beta) <= _ON) & (R_prev != -1))
