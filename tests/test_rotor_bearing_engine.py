@@ -167,7 +167,7 @@ def test_mesh_map_one_state(cases, first_map):
 def test_one_mesh_from_random_states(cases, first_map):
     """12 random impacting states on each of 3 random pairs, one batched call per pair (the
     pairs share every shape: one compilation)."""
-    errs, switches = [], 0
+    errs, switches, which = [], 0, set()
     for rb, k, Y0 in cases:
         out = gj.iterate(rb, Y0, 1, start=k, last_only=True)
         assert np.asarray(out.y).shape == Y0.shape
@@ -175,10 +175,11 @@ def test_one_mesh_from_random_states(cases, first_map):
         log = []
         want = np.array([rb_flow(rb, y, k, log=log) for y in Y0])
         switches += len(log)
+        which |= {e[2] for e in log}
         errs.append(np.max(np.abs(np.asarray(out.y) - want)))
     print(f"one mesh, 3 x 12 states ({switches} switches): max error per pair " +
           ", ".join(f"{e:.2e}" for e in errs))
-    assert switches >= 36
+    assert switches >= 36 and which == {0, 1, 2}  # the mesh and both bearings switch
     assert max(errs) <= 1e-9
 
 
@@ -194,14 +195,27 @@ def test_thirty_meshes_from_one_state(cases, first_map):
     err = np.max(np.abs(np.asarray(out.y) - np.array(want)), axis=1)
     print(f"{N_LONG} meshes ({len(log)} switches): error after 1, 10, 30 meshes "
           f"{err[0]:.2e}, {err[9]:.2e}, {err[-1]:.2e}")
-    assert len(log) >= 10 and np.max(err) <= 1e-8
+    assert len(log) >= 10 and {e[2] for e in log} == {0, 1, 2}
+    assert np.max(err) <= 1e-8
 
 
+def test_stiff_bearings_without_clearance_are_the_reference(first_map):
+    """β_p = β_g = 0, γ = 1e2 (bearing frequency 10, four times the mesh's): the engine's
+    first 10 of 30 meshes against the reference."""
+    rb = _stiff(_stiff_mesh(), 1e2)
+    y0 = _at_static_deflection(rb, STIFF_X0)
+    out = gj.iterate(rb, y0, N_LONG)
+    assert int(out.status) == gj.Status.OK
+    err = np.max(np.abs(np.asarray(out.y)[9] - rb_flow(rb, y0, 0, 10)))
+    print(f"pair at γ = 1e2, β = 0 vs reference after 10 meshes: {err:.2e}")
+    assert err <= 1e-8
+
+
+@pytest.mark.slow  # about 25 s: one compilation per γ
 def test_stiff_bearings_without_clearance_give_the_single_mesh(first_map):
     """β_p = β_g = 0, γ = 1e2, 1e3, 1e4: the pair's x̄ after 30 meshes approaches the 1-DOF
     engine's (from the same x̄, x̄', bearings at static deflection) like F̄/γ (9.4x and 9.9x
-    less per decade: 3.8e-2, 4.0e-3, 4.0e-4 by the reference); at γ = 1e2 the pair is also
-    the reference's."""
+    less per decade: 3.8e-2, 4.0e-3, 4.0e-4 by the reference)."""
     mesh = _stiff_mesh()
     one = gj.iterate(mesh, STIFF_X0, N_LONG)
     assert int(one.status) == gj.Status.OK
@@ -209,13 +223,8 @@ def test_stiff_bearings_without_clearance_give_the_single_mesh(first_map):
     d = []
     for g in (1e2, 1e3, 1e4):
         rb = _stiff(mesh, g)
-        y0 = _at_static_deflection(rb, STIFF_X0)
-        out = gj.iterate(rb, y0, N_LONG)
+        out = gj.iterate(rb, _at_static_deflection(rb, STIFF_X0), N_LONG)
         assert int(out.status) == gj.Status.OK
         d.append(abs(np.asarray(out.y)[-1, 0] - x1))
-        if g == 1e2:  # (10 meshes of the reference: 1.3 s)
-            err = np.max(np.abs(np.asarray(out.y)[9] - rb_flow(rb, y0, 0, 10)))
-    print(f"rigid limit after {N_LONG} meshes: |Δx̄| = " + ", ".join(f"{e:.2e}" for e in d) +
-          f"; pair at γ = 1e2 vs reference after 10 meshes {err:.2e}")
-    assert err <= 1e-8
+    print(f"rigid limit after {N_LONG} meshes: |Δx̄| = " + ", ".join(f"{e:.2e}" for e in d))
     assert d[1] < d[0] / 5 and d[2] < d[1] / 5 and d[2] < 1e-3
