@@ -155,10 +155,11 @@ class FormTables(eqx.Module):
     """The coefficient tables of one mesh of a `Form` (`form_tables`), indexed (substep,
     region combination, …), polynomial coefficients in increasing powers along the last axis."""
 
-    Z: jax.Array  # (N, P, 2n, 2n + 1 + C, D): Φ, p, Q as polynomials
-    Zend: jax.Array  # (N, P, 2n, 2n + 1 + C): the same at t = 1
-    U: jax.Array  # (N, P, C, 2n + 1 + C, D): u_j = a_j·q − [meshed] e, in c, 1 and d
-    B: jax.Array  # (N, P, C, 2n + 1 + C, D): Bernstein coefficients of U
+    # W = 2n + 1 + C columns (c, 1, d) last: contractions reduce the minor axis
+    Z: jax.Array  # (N, P, 2n, D, W): Φ, p, Q as polynomials
+    Zend: jax.Array  # (N, P, 2n, W): the same at t = 1
+    E: jax.Array  # (N, D): e(s) on each substep, for u_j = a_j·q − [meshed] (e + δ)
+    B: jax.Array  # (N, P, C, D, W): Bernstein coefficients of U
     h: jax.Array  # substep length in τ
     e0: jax.Array  # e at the start of a mesh
 
@@ -204,8 +205,9 @@ def form_tables(form: Form, n_sub: int) -> FormTables:
     U = jnp.einsum("ci,npiwk->npcwk", form.a, Z[:, :, :n])
     U = U.at[:, :, :, N2, :].add(-meshed[None, None, :, None] * ecoef[:, None, None, :])
     Bm = jnp.asarray(_BERN, dtype)
-    return FormTables(Z=Z, Zend=Z.sum(-1), U=U, B=jnp.einsum("jk,npcwk->npcwj", Bm, U), h=h,
-                      e0=m.te(0.0))
+    Bn = jnp.einsum("jk,npcwk->npcwj", Bm, U)
+    last = lambda a: jnp.swapaxes(a, -1, -2)  # noqa: E731
+    return FormTables(Z=last(Z), Zend=Z.sum(-1), E=ecoef, B=last(Bn), h=h, e0=m.te(0.0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -248,6 +250,21 @@ def _search(U, R, beta, sw, tc, last, last_lvl):
         hq.append(U[:, i] + tc * hq[-1])
     u_tc = hq[-1]
     Qa = jnp.stack(hq[-2::-1] + [jnp.zeros_like(tc) + 0 * u_tc], axis=1)  # (C, D)
+    Ut = tuple(U[:, i] for i in range(_D))
+    Qt = tuple(Qa[:, i] for i in range(_D - 1))
+    # the samples and the refined interior extrema, shared by both boundaries
+    knots = [tc + span * (m / _M) for m in range(_M + 1)]
+    vals = [_hz_d(Ut, t) for t in knots]
+    peaks = []
+    for m in range(_M):
+        (ua, da), (_, db) = vals[m], vals[m + 1]
+        a, b = knots[m], knots[m + 1]
+        ext = (da * db) < 0
+        tpk = jnp.where(ext, a + (b - a) * da / jnp.where(ext, da - db, 1.0), 0.5 * (a + b))
+        _, d1, d2 = _hz_dd(Ut, tpk)
+        tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
+        qpk = (tpk - tc) * _hz(Qt, tpk) if m == 0 else None
+        peaks.append((ext, tpk, d2, _hz(Ut, tpk), qpk))
     out = []
     for lvl_s, en, s_ in ((1.0, sw & (R >= 0), jnp.where(R == 1, -1.0, 1.0)),
                           (-1.0, sw & (R <= 0), jnp.where(R == 0, -1.0, 1.0))):
@@ -255,18 +272,10 @@ def _search(U, R, beta, sw, tc, last, last_lvl):
         on = en & (((jj == last) & (last_lvl == lvl_s))
                    | (jnp.abs(u_tc - lvl) <= _ON))
         has, lo_s, hi_s, t_s = (jnp.zeros(C, bool), jnp.ones(C), jnp.ones(C), jnp.ones(C))
-        ub, db = _hz_d(tuple(U[:, i] for i in range(_D)), 1.0)
         for m in range(_M - 1, -1, -1):  # last to first: the earliest crossing wins
-            a = tc + span * (m / _M)
-            b = tc + span * ((m + 1) / _M)
-            Ut = tuple(U[:, i] for i in range(_D))
-            ua, da = _hz_d(Ut, a)
-            ext = (da * db) < 0
-            tpk = jnp.where(ext, a + (b - a) * da / jnp.where(ext, da - db, 1.0), 0.5 * (a + b))
-            _, d1, d2 = _hz_dd(Ut, tpk)
-            tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
-            upk = _hz(Ut, tpk)
-            qpk = (tpk - tc) * _hz(tuple(Qa[:, i] for i in range(_D - 1)), tpk)
+            (ua, da), (ub, _) = vals[m], vals[m + 1]
+            ext, tpk, d2, upk, qpk = peaks[m]
+            a, b = knots[m], knots[m + 1]
             lo = a + (1e-12 if m == 0 else 0.0)
             wa, wb, wpk = s_ * (ua - lvl), s_ * (ub - lvl), s_ * (upk - lvl)
             if m == 0:
@@ -283,7 +292,6 @@ def _search(U, R, beta, sw, tc, last, last_lvl):
             t_est = jnp.where(pk_out, jnp.clip(t_par, lo, hi), t_est)
             has, lo_s = has | flag, jnp.where(flag, lo, lo_s)
             hi_s, t_s = jnp.where(flag, hi, hi_s), jnp.where(flag, t_est, t_s)
-            ub, db = ua, da
         out.append((has, lo_s, hi_s, t_s, on, s_, lvl))
     # the earliest over clearances and both boundaries
     tA = jnp.where(out[0][0], out[0][3], jnp.inf)
@@ -313,9 +321,15 @@ def _search(U, R, beta, sw, tc, last, last_lvl):
 
 
 def _contract(T, w):
-    """Σ_w T[..., w, k] w[..., w]: elementwise products and a sum (no dot_general: under
-    vmap a batched dot of this size runs as many tiny matrix products on XLA:CPU)."""
-    return jnp.sum(T * w[..., None, :, None], axis=-2)
+    """Σ_w T[..., w] w[..., w] over the last axis, w broadcast over the axes between its
+    batch axes and its last: unrolled products and sums (no dot_general: under vmap a
+    batched dot of this size runs as many tiny matrix products on XLA:CPU, and a reduction
+    over a short minor axis does not vectorise; unrolled, XLA fuses it into one loop)."""
+    w = w.reshape(w.shape[:-1] + (1,) * (T.ndim - w.ndim) + w.shape[-1:])
+    acc = T[..., 0] * w[..., 0]
+    for k in range(1, T.shape[-1]):
+        acc = acc + T[..., k] * w[..., k]
+    return acc
 
 
 def _solve_small(A, b):
@@ -339,12 +353,17 @@ def _poly_at(P, t):
     return _hz(tuple(P[..., i] for i in range(_D)), t)
 
 
+def _table_at(P, t):
+    """Table rows P (..., D, W) at t: Horner over the degree axis, (…, W)."""
+    return _hz(tuple(P[..., i, :] for i in range(_D)), t)
+
+
 def _onehot_cols(R, dtype):
     """(C, 3) indicators of the column 1 − R_j each clearance is in (closed +, free, closed −)."""
     return ((1 - R)[:, None] == jnp.arange(3)).astype(dtype)
 
 
-def _kink_body(form, Zi, Ui, Bi, h, dmesh, st):
+def _kink_body(form, Zi, Ei, h, dmesh, st):
     """One pass of the switch search for one trajectory: from tc to the next switch of any
     clearance (or the end of the substep), the new regions' coefficients there, and whether
     the rest of the substep is provably free of switches."""
@@ -358,26 +377,34 @@ def _kink_body(form, Zi, Ui, Bi, h, dmesh, st):
         d = dmesh + jnp.where(sw, R * beta, 0.0)
         return jnp.concatenate([c, jnp.ones(1, dtype), d])
 
+    meshed = jnp.asarray(form.meshed, dtype)
+    first = (jnp.arange(_D) == 0).astype(dtype)
+
+    def contact_polys(Pz):
+        """u_j (C, D) from the state's polynomials Pz (2n, D)."""
+        ux = _contract(jnp.swapaxes(Pz[None, :form.n, :], -1, -2), form.a[:, None, :])
+        return ux - meshed[:, None] * Ei[None, :] - dmesh[:, None] * first
+
     iota = _flat(form, R)
     w = wvec(c, R)
-    U = lax.stop_gradient(_contract(Ui[iota], w)
-                          - (dmesh[:, None] * (jnp.arange(_D) == 0)))
+    Pz = _contract(Zi[iota], w)  # z(t) = Φ c + p + Q d as polynomials (2n, D)
+    U = lax.stop_gradient(contact_polys(Pz))
     found, j, lvl_s, t_star = _search(U, R, beta, sw, tc, last, lastl)
     t_star = lax.stop_gradient(t_star)
-    z_star = _poly_at(_contract(Zi[iota], w), t_star)
+    z_star = _poly_at(Pz, t_star)
     Rj = R[j]
     new_j = jnp.where(lvl_s > 0, jnp.where(Rj == 1, 0, 1), jnp.where(Rj == -1, 0, -1))
     R_new = jnp.where(jnp.arange(form.C) == j, new_j, R)
     iota_n = _flat(form, R_new)
-    Zn = _poly_at(Zi[iota_n], t_star)  # (2n, W)
+    Zn = _table_at(Zi[iota_n], t_star)  # (2n, W)
     d_n = wvec(jnp.zeros(n2, dtype), R_new)[n2:]
-    rhs = z_star - Zn[:, n2] - jnp.sum(Zn[:, n2 + 1:] * d_n[1:], axis=-1)
+    rhs = z_star - Zn[:, n2] - _contract(Zn[:, n2 + 1:], d_n[1:])
     c_new = _solve_small(Zn[:, :n2], rhs)
     t_end = jnp.where(found, t_star, 1.0)
     acc = acc + (t_end - tc) * h / 2.0 * _onehot_cols(R, dtype)
     imp = imp + (found & (Rj == 0) & (jnp.arange(form.C) == j)).astype(imp.dtype)
-    Bn = _contract(Bi[iota_n], lax.stop_gradient(wvec(c_new, R_new)))
-    Bn = Bn - dmesh[:, None]
+    Un = contact_polys(_contract(Zi[iota_n], lax.stop_gradient(wvec(c_new, R_new))))
+    Bn = _contract(jnp.asarray(_BERN, dtype)[None], Un[:, None, :])
     clear = found & _hull_clear(Bn, R_new, beta, t_star, sw, True)
     acc = acc + jnp.where(clear, (1.0 - t_star) * h / 2.0, 0.0) * _onehot_cols(R_new, dtype)
     return (jnp.where(found, t_star, tc), jnp.where(found, c_new, c),
@@ -389,7 +416,7 @@ def _substep(form, xs, h, dmesh, z, R, max_kinks):
     """One substep of a batch: (z_end (B, 2n), R_end (B, C), time (B, C, 3), impacts (B, C),
     overflow (B,)). Every trajectory first takes the hull test; those with a possible switch
     go through `_kink_body`, compacted into sub-batches of B // _COMPACT."""
-    Zi, Zend_i, Ui, Bi = xs
+    Zi, Zend_i, Ei, Bi = xs
     dtype = z.dtype
     B, n2 = z.shape
     C = form.C
@@ -407,7 +434,7 @@ def _substep(form, xs, h, dmesh, z, R, max_kinks):
     st = (jnp.full(B, -1.0, dtype), z, R, safe, jnp.zeros(B, int), acc0,
           jnp.zeros((B, C), int), jnp.full(B, -1), jnp.zeros(B, dtype))
     K = max(1, B // _COMPACT)
-    vbody = jax.vmap(lambda dm, s: _kink_body(form, Zi, Ui, Bi, h, dm, s))
+    vbody = jax.vmap(lambda dm, s: _kink_body(form, Zi, Ei, h, dm, s))
 
     def pending(st):
         return (~st[3]) & (st[4] < max_kinks)
@@ -424,7 +451,7 @@ def _substep(form, xs, h, dmesh, z, R, max_kinks):
     d = dmesh + jnp.where(sw, R * form.beta, 0.0)
     w = jnp.concatenate([c, jnp.ones((B, 1), dtype), d], axis=1)
     iota = jax.vmap(lambda r: _flat(form, r))(R)
-    z_end = jnp.sum(Zend_i[iota] * w[:, None, :], axis=-1)
+    z_end = _contract(Zend_i[iota], w)
     return z_end, R, acc, imp, ~done
 
 
@@ -456,7 +483,7 @@ def _mesh(form, tab, z, k, R_prev, max_kinks, record=False):
 
     B = z.shape[0]
     carry0 = (z, R0, jnp.zeros((B, form.C, 3), z.dtype), imp0, jnp.zeros(B, bool))
-    out, rec = lax.scan(sub, carry0, (tab.Z, tab.Zend, tab.U, tab.B))
+    out, rec = lax.scan(sub, carry0, (tab.Z, tab.Zend, tab.E, tab.B))
     return (*out, rec) if record else out
 
 
