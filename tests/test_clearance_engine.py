@@ -3,15 +3,14 @@ from it: the single mesh engine (an independent implementation of the same exact
 one coordinate), Liouville's formula for the tangent map, and finite differences of an
 independent scipy integrator (tests/rb_reference.py)."""
 
-import numpy as np
-import pytest
-
-import gearjax as gj
 import jax
 import jax.numpy as jnp
-from gearjax._core import clearance as cl
-
+import numpy as np
+import pytest
 from rb_reference import rb_flow
+
+import gearjax as gj
+from gearjax._core import clearance as cl
 
 
 @pytest.fixture(scope="module")

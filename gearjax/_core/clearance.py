@@ -74,7 +74,7 @@ __all__ = ["Form", "FormTables", "form_tables", "form_substeps", "form_iterate",
            "form_regions"]
 
 _M = 4  # sampling subintervals per (rest of a) substep for locating switches
-_COMPACT = 4  # sub-batch size B // _COMPACT for the switch passes
+_COMPACT = 8  # sub-batch size B // _COMPACT for the switch passes
 
 
 class Form(eqx.Module):
