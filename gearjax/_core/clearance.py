@@ -109,24 +109,26 @@ class Form(eqx.Module):
 
 
 def form_regions(form: Form) -> np.ndarray:
-    """The combinations of regions the tables hold, (P, C) ints: every switching
-    clearance in −1, 0, +1 (the flat index ι = Σ_j (R_j + 1) 3^j over them), the others +1."""
+    """Which clearances are closed in each combination the tables hold, (P, C) of 0/1:
+    every switching clearance closed (on either side: the side enters through its offset
+    d_j = δ_j + R_j β_j alone) or free, P = 2^(switching clearances); the flat index is
+    ι = Σ_j [R_j ≠ 0] 2^j over them. A clearance that does not switch is always closed."""
     sw = [j for j in range(form.C) if form.switching[j]]
     out = []
-    for combo in itertools.product((-1, 0, 1), repeat=len(sw)):
-        R = np.ones(form.C, int)
-        R[sw] = combo[::-1]  # the first switching clearance varies fastest
-        out.append(R)
+    for combo in itertools.product((0, 1), repeat=len(sw)):
+        on = np.ones(form.C, int)
+        on[sw] = combo[::-1]  # the first switching clearance varies fastest
+        out.append(on)
     return np.array(out, dtype=int)
 
 
 def _flat(form: Form, R):
-    """The flat index of regions R (C,) in `form_regions`."""
+    """The flat index in `form_regions` of the regions R (C,)."""
     idx, w = jnp.zeros((), int), 1
     for j in range(form.C):
         if form.switching[j]:
-            idx = idx + (R[j] + 1) * w
-            w *= 3
+            idx = idx + (R[j] != 0).astype(int) * w
+            w *= 2
     return idx
 
 
@@ -169,37 +171,37 @@ def form_tables(form: Form, n_sub: int) -> FormTables:
     dtype = jnp.result_type(float)
     m, n, C = form.mesh, form.n, form.C
     N2 = 2 * n
-    regs = jnp.asarray(form_regions(form), dtype)  # (P, C)
-    on = (regs != 0).astype(dtype)
+    on = jnp.asarray(form_regions(form), dtype)  # (P, C)
     h = m.T / n_sub
     t = jnp.asarray(_T, dtype)
     s = (jnp.arange(n_sub, dtype=dtype)[:, None] + (t[None, :] + 1.0) / 2.0) * h  # (N, D)
     meshed = jnp.asarray(form.meshed, dtype)
     kj = form.stiff * jnp.where(meshed > 0, m.stiffness(s)[..., None], 1.0)  # (N, D, C)
     ej = meshed * m.te(s)[..., None]  # (N, D, C)
-    K = jnp.einsum("pc,ndc,ci,cj->pndij", on, kj, form.a, form.a)
-    Cm = jnp.einsum("c,ci,cj->ij", form.damp, form.a, form.a)
     minv = 1.0 / form.mass
-    A = jnp.zeros(K.shape[:3] + (N2, N2), dtype)
-    A = A.at[..., :n, n:].set(jnp.eye(n, dtype=dtype))
-    A = A.at[..., n:, :n].set(-minv[:, None] * K)
-    A = A.at[..., n:, n:].set(-minv[:, None] * Cm)
+    MK = minv[:, None] * jnp.einsum("pc,ndc,ci,cj->pndij", on, kj, form.a, form.a)
+    MC = minv[:, None] * jnp.einsum("c,ci,cj->ij", form.damp, form.a, form.a)
     fp = (form.fdir * m.force(s)[..., None])[None] + jnp.einsum(
         "pc,ndc,ci->pndi", on, kj * ej, form.a)  # (P, N, D, n)
     fq = jnp.einsum("pc,ndc,ci->pndic", on, kj, form.a)  # (P, N, D, n, C)
-    b = jnp.concatenate([fp[..., None], fq], axis=-1) * minv[:, None]  # (P, N, D, n, 1 + C)
-    b = jnp.concatenate([jnp.zeros_like(b), b], axis=-2)  # (P, N, D, 2n, 1 + C)
-    # collocation: Z_l = z0 + (h/2) Σ_m S_lm (A_m Z_m + b_m), unknowns (D·2n) per column
+    f = jnp.concatenate([fp[..., None], fq], axis=-1) * minv[:, None]  # (P, N, D, n, 1 + C)
+    # Collocation of q' = v, v' = −MK q − MC v + f: Q = q0 + S V and
+    # V = v0 + S (−MK Q − MC V + f). Eliminating Q leaves D·n unknowns per column:
+    # (I + S MK S + S MC) V = v0 − S MK q0 + S f, then Q = q0 + S V.
     S = (h / 2.0) * jnp.asarray(_S, dtype)
-    G = jnp.eye(_D * N2, dtype=dtype) - jnp.einsum("lm,pnmij->pnlimj", S, A).reshape(
-        A.shape[:2] + (_D * N2, _D * N2))
-    z0 = jnp.broadcast_to(jnp.concatenate([jnp.eye(N2, dtype=dtype),
-                                           jnp.zeros((N2, 1 + C), dtype)], axis=1),
-                          (_D, N2, N2 + 1 + C))
-    rhs = z0[None, None] + jnp.concatenate(
-        [jnp.zeros(b.shape[:3] + (N2, N2), dtype), jnp.einsum("lm,pnmic->pnlic", S, b)], axis=-1)
-    sol = _gauss_jordan(G, rhs.reshape(A.shape[:2] + (_D * N2, N2 + 1 + C)))
-    vals = sol.reshape(A.shape[:2] + (_D, N2, N2 + 1 + C))  # (P, N, D, 2n, cols)
+    P_, N_ = MK.shape[:2]
+    SKS = jnp.einsum("lr,qnrij,rm->qnlimj", S, MK, S)
+    SC = jnp.einsum("lm,ij->limj", S, MC)
+    G = (jnp.eye(_D * n, dtype=dtype) + (SKS + SC[None, None]).reshape(P_, N_, _D * n, _D * n))
+    # right-hand sides: q0 = e_i (n columns), v0 = e_i (n), the forcing (1 + C)
+    rq = -jnp.einsum("lm,qnmij->qnlij", S, MK)  # (P, N, D, n, n): −S MK e_i
+    rv = jnp.broadcast_to(jnp.eye(n, dtype=dtype), (P_, N_, _D, n, n))
+    rf = jnp.einsum("lm,qnmic->qnlic", S, f)
+    rhs = jnp.concatenate([rq, rv, rf], axis=-1).reshape(P_, N_, _D * n, N2 + 1 + C)
+    V = _gauss_jordan(G, rhs).reshape(P_, N_, _D, n, N2 + 1 + C)
+    q0 = jnp.concatenate([jnp.eye(n, dtype=dtype), jnp.zeros((n, n + 1 + C), dtype)], axis=1)
+    Q = q0 + jnp.einsum("lm,qnmic->qnlic", S, V)
+    vals = jnp.concatenate([Q, V], axis=-2)  # (P, N, D, 2n, cols)
     Z = jnp.einsum("kl,pnlic->npick", jnp.asarray(_VMINV, dtype), vals)  # (N, P, 2n, cols, D)
     ecoef = jnp.einsum("kl,nl->nk", jnp.asarray(_VMINV, dtype), m.te(s))  # (N, D)
     U = jnp.einsum("ci,npiwk->npcwk", form.a, Z[:, :, :n])
