@@ -20,6 +20,7 @@ nav:
       - Shocks and transients: transients.md
       - Identification: identification.md
       - Diagnosis from rig records: diagnosis.md
+      - Bearings with clearance (multi-DOF): multidof.md
       - Scaling out: scaling.md
   - Architecture:
       - Layers and the seam: architecture.md
@@ -28,6 +29,7 @@ nav:
       - Overview: api/index.md
       - Model and gear pair: api/model.md
       - Systems: api/systems.md
+      - Multi-DOF clearance systems: api/multidof.md
       - Engine: api/engine.md
       - Sections: api/sections.md
       - Stability: api/stability.md
