@@ -1,6 +1,9 @@
-"""Named gear-pair cases (`GearPair` objects in SI units).
+"""Named gear-pair cases (`GearPair` objects in SI units) and rotor–bearing cases
+(`RotorBearingPair` objects in SI units, MODEL.md §8.1).
 
-Each preset's docstring states what it shows. ``gj.presets.names()`` lists them.
+Each preset's docstring states what it shows. ``gj.presets.names()`` lists the gear pairs,
+``gj.presets.get(name)`` gives one; ``gj.presets.rotor_bearing_names()`` and
+``gj.presets.rotor_bearing(name)`` do the same for the rotor–bearing pairs.
 """
 
 from __future__ import annotations
@@ -8,10 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from ._core import pitch as _pitch
+from ._core.bearings import Bearing, RotorBearingPair
 from ._core.gearpair import GearPair
 
 __all__ = ["seed", "perfect_p2", "neighboring_p2", "tight_n1", "grouped_r3", "grouped_r6",
-           "chaos", "bistable", "names", "get", "initial_state"]
+           "chaos", "bistable", "names", "get", "initial_state", "rigid_bearings",
+           "bearing_clearance", "preloaded_bearings", "rotor_bearing_names", "rotor_bearing"]
 
 
 def seed() -> GearPair:
@@ -109,3 +114,65 @@ def get(name: str) -> GearPair:
         return _PRESETS[name]()
     except KeyError:
         raise ValueError(f"unknown preset {name!r}; available: {names()}") from None
+
+
+# -- rotor–bearing pairs (MODEL.md §8.1) ------------------------------------------------------
+
+def rigid_bearings() -> RotorBearingPair:
+    """The `chaos` gear pair (F_m = 100 N, e_1 = 5 μm, κ_1 = 0.2, ζ = 0.05, r = 1) at
+    ω_m = 1.4e4 rad/s (Ω = 1.4, as `bearing_clearance`) on two very stiff bearings without
+    clearance: m_i = 0.5 kg, k_i = 1e11 N/m, ζ_i = 0.05,
+    b_i = 0 (μ_i = 0.5, γ_i = 1000, β_i = 0: only the mesh switches). It is the single mesh
+    of MODEL.md §2 to O(F/γ): from 6 random states (each bearing at its static deflection
+    ∓F̄_m/γ_i), the mesh compression s̄ = x̄ + ȳ_p − ȳ_g after one mesh differs from the
+    single mesh's x̄ by at most 4e-3 b (4e-2 b with k_i = 1e10 N/m, γ_i = 100: the
+    difference falls as 1/γ). The reference case for `bearing_clearance`."""
+    stiff = Bearing(mass=0.5, stiffness=1e11, damping_ratio=0.05, clearance=0.0)
+    return RotorBearingPair(chaos().replace(omega_m=1.4e4), stiff, stiff)
+
+
+def bearing_clearance() -> RotorBearingPair:
+    """The `chaos` gear pair on the seed bearings with clearance (`gj.Bearing()`:
+    m_i = 0.5 kg, k_i = 2e8 N/m, ζ_i = 0.05, b_i = 5 μm; μ_i = 0.5, γ_i = 2, β_i = 0.5), at
+    ω_m = 1.4e4 rad/s (Ω = 1.4, outside the table's ω_m range). Shows **bearing impacts**:
+    the light load (F̄_m = 0.1) and the static transmission error lift the mesh out of
+    contact, and with it both bearings leave their closed side. From 6 random states,
+    after 200 meshes of transient, over 100 meshes (`gj.iterate`, contact statistics per
+    clearance): at Ω = 1.4 every state makes 2 mesh impacts and 1 impact in each bearing
+    per mesh, the mesh is out of contact 40 % of the time and each bearing free 64 %, and
+    the motion is **P-1** (`gj.classify` from 4 random states after 400 meshes; 200 are not
+    enough to settle it), the one attractor of the slice (x̄ ± 3 about the static state,
+    x̄' ± 2, bearings static, `gj.basins` with ``plane=(0, 3)`` on a 5 × 5 grid); over
+    Ω = 0.8, 1.0, …, 2.0 the bearings make 0.5–1.0 impacts per mesh each and are free
+    59–69 % of the time (mesh contact lost 38–66 %), never touching the other side of
+    their clearance for Ω = 1.0–1.8."""
+    return RotorBearingPair(chaos().replace(omega_m=1.4e4), Bearing(), Bearing())
+
+
+def preloaded_bearings() -> RotorBearingPair:
+    """The `perfect_p2` gear pair (F_m = 300 N, κ_1 = 0.3, Ω = 2) on the seed bearings with
+    clearance (`gj.Bearing()`: μ_i = 0.5, γ_i = 2, β_i = 0.5). The clearances are there, but
+    the mean load keeps both bearings closed: from 8 random states, after 300 meshes of
+    transient, over 100 meshes, no bearing or mesh impact at Ω = 0.8, 1.0 and 1.4–2.6 (step
+    0.2); the bearings open only near Ω = 0.6 (0.75 impacts per mesh in each clearance, on
+    average over the states) and Ω = 1.2 (one state of 8 rattling, 0.5 per mesh). Compare
+    `bearing_clearance`: the load, not the play, decides whether bearings rattle."""
+    return RotorBearingPair(perfect_p2(), Bearing(), Bearing())
+
+
+_ROTOR_BEARING = {"rigid_bearings": rigid_bearings, "bearing_clearance": bearing_clearance,
+                  "preloaded_bearings": preloaded_bearings}
+
+
+def rotor_bearing_names() -> list[str]:
+    """Names of the available rotor–bearing presets (`RotorBearingPair`, SI)."""
+    return sorted(_ROTOR_BEARING)
+
+
+def rotor_bearing(name: str) -> RotorBearingPair:
+    """The rotor–bearing preset called ``name`` (a `RotorBearingPair`, SI units)."""
+    try:
+        return _ROTOR_BEARING[name]()
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown rotor-bearing preset {name!r}; available: "
+                         f"{rotor_bearing_names()}") from None
