@@ -19,7 +19,9 @@ arclength, so in the state too):
 - ``period-doubling``: Π (μ_i + 1) (a multiplier through −1);
 - ``neimark-sacker``: Π_{i<j} (μ_i μ_j − 1) for a complex pair (never, for the damped 2-d
   gear pair: det M = exp(−2ζ n T) < 1);
-- ``grazing``: a change of the impacts per period (a new contact loss or impact).
+- ``grazing``: a change of the impacts per period of one clearance (a new contact loss or
+  impact; the event names the clearance: ``"mesh"`` for a gear pair, e.g. ``"bearing_p"``
+  for a bearing of the rotor–bearing pair).
 
 A branch that comes back to its first point with the same tangent direction (a closed
 branch, an isola) ends there after one lap, ``stop_reason = "closed branch"``, its last
@@ -37,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core import engine as _engine
-from .._systems.base import as_system, common_solver, with_parameter
+from .._systems.base import AbstractSystem, as_system, common_solver, with_parameter
 from .._systems.base import parameter_setter as _setter
 from .._systems.capabilities import AbstractClearances, contact_block, contact_columns, swing
 
@@ -58,13 +60,18 @@ def _solver(base, param, p0, stop, substeps):
 
 @eqx.filter_jit
 def _evaluate(base, setter, solver, steps, u):
-    """G(u), [G_y | G_p], status, and the contact fractions and impacts over the period: one
-    compilation serves the corrector and the statistics."""
+    """G(u), [G_y | G_p], status, and the contact fractions (3C,) and impacts (C,) of each
+    clearance over the period: one compilation serves the corrector and the statistics."""
     d = u.shape[0] - 1
 
     def G(u):
         sys = as_system(setter(base, u[d]), solver)
-        y1, st, contact, impacts = contact_block(sys, u[:d][None], jnp.asarray(0), steps)
+        if isinstance(sys, AbstractClearances):  # impacts per clearance, not their sum
+            y1, st, fr, impacts = sys.contact_block(u[:d][None], jnp.asarray(0), steps)
+            contact = fr.reshape(fr.shape[:1] + (-1,))
+        else:
+            y1, st, contact, impacts = contact_block(sys, u[:d][None], jnp.asarray(0), steps)
+            impacts = impacts[:, None]
         g = y1[0] - u[:d]
         return g, (g, st[0], contact[0], impacts[0])
 
@@ -126,10 +133,13 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     if _start is None and float(stop) == p0:
         raise ValueError(f"stop = {stop} equals the starting value of {param}")
     solver = _solver(base, param, p0, stop, substeps)
+    base, setter, solver = _traced_base(system, param, base, setter, solver)
     sys0 = as_system(base, solver)
     steps = n * sys0.r
+    names = (tuple(c.name for c in sys0.clearances) if isinstance(sys0, AbstractClearances)
+             else ())
     corr = _Corrector(base, setter, solver, steps, y0.shape[0], tol, max_newton,
-                      gear=contact_columns(sys0) if isinstance(sys0, AbstractClearances) else None)
+                      gear=contact_columns(sys0) if names else None, names=names)
     direction = 1.0 if float(stop) > p0 else -1.0
     u, J, t, direction = _first_point(corr, y0, p0, stop, direction, _start)
     pts, events, stop_reason = _march(corr, u, J, t, stop, direction, ds, ds_min, ds_max,
@@ -143,6 +153,22 @@ def continue_orbit(system, orbit, param: str, stop: float, *, ds: float = 0.01,
     ds_out.attrs.update(param=param, n=n, steps=steps, stop_reason=stop_reason,
                         events=json.dumps(events), system=sys0.describe()["system"])
     return ds_out
+
+
+def _traced_base(system, param, base, setter, solver):
+    """(base, setter, solver) that trace the parameter: the family's own, or the prepared
+    system's where it traces through a prepared system (the rotor–bearing pair: which
+    clearances switch is static there, and cannot be read from traced values). A gear
+    model keeps its own (its prepared system traces through the model)."""
+    if isinstance(base, AbstractSystem):
+        return base, setter, solver
+    try:
+        prep = as_system(system, solver).parameter_setter(param)
+    except (ValueError, TypeError, AttributeError, NotImplementedError):
+        return base, setter, solver
+    if not isinstance(prep[0], AbstractSystem):
+        return base, setter, solver
+    return prep[0], prep[1], None
 
 
 def _orbit_state(orbit):
@@ -177,16 +203,17 @@ def _check_steps(ds, ds_min, ds_max, tol, event_tol):
 class _Corrector:
     """The branch's Newton corrector and its point records: ``correct`` (a predicted point
     onto the branch, in the hyperplane normal to the tangent), ``stats`` (contact fractions
-    and impacts of a point) and ``record`` (a point's multipliers, test functions, smallest
-    singular value and statistics)."""
+    and impacts of each clearance of a point) and ``record`` (a point's multipliers, test
+    functions, smallest singular value and statistics)."""
 
-    def __init__(self, base, setter, solver, steps, d, tol, max_newton, gear):
+    def __init__(self, base, setter, solver, steps, d, tol, max_newton, gear, names=()):
         self.base, self.setter, self.solver = base, setter, solver
         self.steps, self.steps_j = steps, jnp.asarray(steps)
         self.d, self.tol, self.max_newton = d, tol, max_newton
         self.gear = gear  # the contact columns (None: no clearances): fractions, impacts,
         # grazing events and amplitudes
-        self.point_stats = {}  # contact fractions and impacts of corrected points
+        self.names = names  # the clearances' names (grazing events say which)
+        self.point_stats = {}  # contact fractions and impacts per clearance of points
 
     def correct(self, u_pred, t):
         d = self.d
@@ -198,7 +225,7 @@ class _Corrector:
             if int(st) != 0 or not np.all(np.isfinite(J)):
                 return None, None, it
             if np.max(np.abs(g)) <= self.tol * max(1.0, np.max(np.abs(u[:d]))):
-                self.point_stats[u.tobytes()] = (np.asarray(contact), int(impacts))
+                self.point_stats[u.tobytes()] = (np.asarray(contact), _ints(impacts))
                 return u, J, it
             A = np.vstack([J, t[None]])
             rhs = -np.concatenate([g, [t @ (u - u_pred)]])
@@ -209,10 +236,11 @@ class _Corrector:
         return None, None, self.max_newton
 
     def stats(self, u):
+        """(contact fractions (3C,), impacts of each clearance (C,) as a tuple of ints)."""
         got = self.point_stats.get(np.asarray(u).tobytes())
         if got is None:  # a point the corrector did not produce (a switched branch's start)
             c, imp = _stats(self.base, self.setter, self.solver, self.steps_j, jnp.asarray(u))
-            got = (np.asarray(c), int(imp))
+            got = (np.asarray(c), _ints(imp))
         return got
 
     def record(self, u, J, t):
@@ -220,12 +248,21 @@ class _Corrector:
         row = {"u": u.copy(), "mu": mu, "t": t.copy(), "tests": tests,
                "smin": float(np.linalg.svd(J, compute_uv=False)[-1])}
         if self.gear:
-            row["contact"], row["impacts"] = self.stats(u)
+            row["contact"], row["impacts_by"] = self.stats(u)
+            row["impacts"] = sum(row["impacts_by"])
         return row
 
-    def locate(self, kind, prev, h, event_tol, impacts=None):
-        return _locate(kind, prev, h, self.correct, self.stats, self.base, self.setter,
-                       self.solver, self.steps_j, event_tol, self.gear, impacts)
+    def locate(self, kind, prev, h, event_tol, impacts=None, clearance=0):
+        ev = _locate(kind, prev, h, self.correct, self.stats, self.base, self.setter,
+                     self.solver, self.steps_j, event_tol, self.gear, impacts, clearance)
+        if kind == "grazing":
+            ev["clearance"] = self.names[clearance]
+        return ev
+
+
+def _ints(impacts):
+    """The impacts per clearance as a tuple of ints."""
+    return tuple(int(i) for i in np.asarray(impacts).reshape(-1))
 
 
 def _first_point(corr, y0, p0, stop, direction, start):
@@ -331,7 +368,8 @@ class _Ring:
 def _events_of_step(corr, pts, row, h, event_tol, events):
     """Append the events between the last point of ``pts`` and ``row``: sign changes of the
     test functions (folds, period doublings, Neimark–Sacker) and, for a system with contact
-    statistics, a change of the impacts per period (grazing), each located by bisection."""
+    statistics, a change of the impacts per period of a clearance (grazing, one event per
+    clearance whose count changes), each located by bisection."""
     prev = pts[-1]
     prev["scale"] = max(p["smin"] for p in pts + [row])
     for kind in ("fold", "period-doubling", "neimark-sacker"):
@@ -341,9 +379,11 @@ def _events_of_step(corr, pts, row, h, event_tol, events):
             # of a linear, contact-keeping regime at its period doubling): t_p is noise
         if a is not None and b is not None and a * b < 0:
             events.append(corr.locate(kind, prev, h, event_tol))
-    if corr.gear and row["impacts"] != prev["impacts"]:
-        events.append(corr.locate("grazing", prev, h, event_tol, row["impacts"]))
+    for j in range(len(corr.names) if corr.gear else 0):  # each clearance on its own
+        if row["impacts_by"][j] != prev["impacts_by"][j]:
+            events.append(corr.locate("grazing", prev, h, event_tol, row["impacts_by"][j], j))
     while (len(events) >= 2 and events[-1]["type"] == events[-2]["type"]
+           and events[-1].get("clearance") == events[-2].get("clearance")
            and abs(events[-1]["param"] - events[-2]["param"]) < 10 * event_tol):
         events.pop()  # the same event found twice in a row (a step across a crossing)
 
@@ -397,6 +437,7 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
     y = np.asarray(ev["state"])
     p = float(ev["param"])
     solver = _solver(base, param, p, stop, kw.get("substeps"))
+    base, setter, solver = _traced_base(system, param, base, setter, solver)
     steps = n * as_system(base, solver).r
     u = np.concatenate([y, [p]])
     _, J, _ = _residual_and_jacobian(base, setter, solver, jnp.asarray(steps), jnp.asarray(u))
@@ -415,10 +456,10 @@ def switch_branch(system, branch, event: int, stop: float, *, h: float | None = 
 
 
 def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_tol, gear,
-            impacts=None):
+            impacts=None, clearance=0):
     """Bisection along the arclength from ``prev`` for the sign change of test ``kind``
-    (for ``grazing``: the change of the impacts per period from ``prev``'s to ``impacts``,
-    the count at arclength ``h``).
+    (for ``grazing``: the change of the impacts per period of clearance number
+    ``clearance`` from ``prev``'s to ``impacts``, the count at arclength ``h``).
 
     Test functions are bisected to ``event_tol`` in the parameter (a fold, where the
     parameter is stationary, also to 1e-6 in the arclength). A grazing is bisected to
@@ -431,7 +472,7 @@ def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_
     never fewer, in a band of ~1e-5 in Ω; fixed in issue 34) and keeps the bisection on
     the genuine grazing should a count ever flicker on the side of the new episode."""
     u_a, t_a = prev["u"], prev["t"]
-    ref = prev["tests"].get(kind) if kind != "grazing" else prev["impacts"]
+    ref = prev["tests"].get(kind) if kind != "grazing" else prev["impacts_by"][clearance]
     low = min(ref, impacts) if kind == "grazing" and impacts is not None else ref
     lo, hi = 0.0, h
     best = None
@@ -450,7 +491,7 @@ def _locate(kind, prev, h, correct, stats, base, setter, solver, steps_j, event_
             t = -t
         mu, tests = _tests(J, t)
         if kind == "grazing":
-            count = stats(u)[1]
+            count = stats(u)[1][clearance]
             same = count == ref if ref == low else count != low
         else:
             same = tests[kind] is not None and tests[kind] * ref > 0
