@@ -13,7 +13,7 @@ equilibrium (x̄ ± 3, ȳ_i ± (β_i + 1), velocities ± 2, ± 1, ± 1):
     ``rb_flow`` (scipy DOP853, rtol 1e-12, every switch of every clearance event-located),
     with the switches the reference saw per clearance;
   * speed: trajectory-meshes per second of ``gj.iterate`` on the pair (6-d, three switching
-    clearances, 3^3 = 27 region combinations) against the single mesh engine
+    clearances, 3^3 = 27 region combinations sharing 2^3 = 8 tables) against the single mesh engine
     (``gj.iterate`` on the pair's own mesh, states (x̄, x̄')) on the same batch sizes and
     mesh counts, both jitted, compile excluded, median of 3; the time to build the pair's
     tables (part of every call) is shown on its own.
@@ -59,9 +59,24 @@ def _timeit(fn, repeats):
     return float(np.median(ts))
 
 
+def _fine_flow(rb, y, k, n, div=1024):
+    """rb_flow's method with steps bounded by T/div instead of T/64 (tests/rb_reference.py's
+    pieces): a brief excursion across a surface inside one step of T/64 is not missed."""
+    from rb_reference import piecewise_flow, rb_params, rb_system
+
+    P = rb_params(rb)
+    T = 2 * np.pi / P["Om"]
+    y = np.array(y, dtype=float)
+    for j in range(n):
+        clearances, field = rb_system(P, k + j)
+        y, _ = piecewise_flow(clearances, field, y, T, None, max_step=T / div)
+    return y
+
+
 def accuracy(rb, n_cases, seed=3):
-    """(max error after 1 mesh, after 10 meshes, switches per clearance seen by the reference,
-    median contact statistics of the 10-mesh run)."""
+    """Max errors of the engine after 1 and 10 meshes against rb_flow and, where they exceed
+    1e-9, against the finer `_fine_flow` as well; the switches per clearance the reference
+    located over 10 meshes; the engine's mean impacts per clearance."""
     import jax.numpy as jnp
     from rb_reference import rb_flow
 
@@ -70,19 +85,24 @@ def accuracy(rb, n_cases, seed=3):
     Y = _states(rb, n_cases, seed)
     ks = np.random.default_rng(seed + 1).integers(0, 3 * int(rb.mesh.r), n_cases)
     y, k = jnp.asarray(Y), jnp.asarray(ks)  # one compilation serves both counts
-    one = np.asarray(gj.iterate(rb, y, 1, start=k, last_only=True).y)
+    eng = {1: np.asarray(gj.iterate(rb, y, 1, start=k, last_only=True).y)}
     it10 = gj.iterate(rb, y, 10, start=k, last_only=True)
-    ten = np.asarray(it10.y)
-    err1, err10, switches = 0.0, 0.0, np.zeros(3, int)
+    eng[10] = np.asarray(it10.y)
+    out = {n: [0.0, 0.0, []] for n in (1, 10)}  # rb_flow error, final error, rechecked cases
+    switches = np.zeros(3, int)
     for i in range(n_cases):
-        log: list = []
-        ref1 = rb_flow(rb, Y[i], int(ks[i]), 1)
-        ref10 = rb_flow(rb, Y[i], int(ks[i]), 10, log=log)
-        err1 = max(err1, float(np.max(np.abs(one[i] - ref1))))
-        err10 = max(err10, float(np.max(np.abs(ten[i] - ref10))))
-        for e in log:
-            switches[e[2]] += 1
-    return err1, err10, switches, np.asarray(it10.impacts).mean(0)
+        for n in (1, 10):
+            log: list = []
+            err = float(np.max(np.abs(eng[n][i] - rb_flow(rb, Y[i], int(ks[i]), n, log=log))))
+            out[n][0] = max(out[n][0], err)
+            if err > 1e-9:  # a brief excursion within one of the reference's steps?
+                err = float(np.max(np.abs(eng[n][i] - _fine_flow(rb, Y[i], int(ks[i]), n))))
+                out[n][2].append(i)
+            out[n][1] = max(out[n][1], err)
+            if n == 10:
+                for e in log:
+                    switches[e[2]] += 1
+    return out, switches, np.asarray(it10.impacts).mean(0)
 
 
 def _loop_rates(rb, Y, N, repeats, ns):
@@ -128,7 +148,8 @@ def _iterate_rate(obj, Y, N, repeats, solver=None):
 
 
 def _table_time(rb, repeats):
-    """(seconds to build the pair's coefficient tables, jitted, compile excluded; substeps)."""
+    """(seconds to build the pair's coefficient tables, jitted, compile excluded; substeps;
+    the number of combinations tabulated)."""
     import jax
 
     from gearjax._core import clearance as cl
@@ -137,14 +158,15 @@ def _table_time(rb, repeats):
     ns = cl.form_substeps(form)
     build = jax.jit(lambda f: cl.form_tables(f, ns))
     jax.block_until_ready(build(form))
-    return _timeit(lambda: jax.block_until_ready(build(form)), repeats), ns
+    return (_timeit(lambda: jax.block_until_ready(build(form)), repeats), ns,
+            len(cl.form_regions(form)))
 
 
 def speed(rb, batches, N, repeats):
     """Print the rates per batch size; True when every engine-loop ratio meets the target."""
-    tab_s, ns = _table_time(rb, repeats)
+    tab_s, ns, n_tab = _table_time(rb, repeats)
     print(f"\nspeed: {N} meshes, median of {repeats}, compile excluded; the pair's tables "
-          f"({ns} substeps x 27 region combinations) take {tab_s:.2f} s per call")
+          f"({ns} substeps x {n_tab} combinations) take {tab_s:.3f} s per call")
     print(f"{'batch':>6s} {'pair loop':>11s} {'single loop':>12s} {'ratio':>6s}   "
           f"{'pair gj.iterate*':>16s} {'single gj.iterate':>17s} {'ratio':>6s}   "
           "(trajectory-meshes/s)")
@@ -184,12 +206,15 @@ def main():
           f" {rb.bearing_values()}")
 
     t = time.perf_counter()
-    err1, err10, switches, impacts = accuracy(rb, args.accuracy_cases)
+    out, switches, impacts = accuracy(rb, args.accuracy_cases)
     t_acc = time.perf_counter() - t
-    print(f"\naccuracy against rb_flow (scipy DOP853 rtol 1e-12, events), "
-          f"{args.accuracy_cases} random impacting states ({t_acc:.0f} s):")
-    print(f"  max |error| after  1 mesh : {err1:.2e}   (units of b, b per unit tau)")
-    print(f"  max |error| after 10 meshes: {err10:.2e}")
+    print(f"\naccuracy against rb_flow (scipy DOP853 rtol 1e-12, every switch an event, steps "
+          f"<= T/64), {args.accuracy_cases} random impacting states ({t_acc:.0f} s):")
+    for n, (e_ref, e_fin, redo) in out.items():
+        note = (f"; cases {redo} redone with steps <= T/1024 (a brief excursion inside one "
+                f"T/64 step), max {e_fin:.2e} against that") if redo else ""
+        print(f"  max |error| after {n:2d} mesh(es): {e_ref:.2e}{note}")
+    print("  (units of b and b per unit tau)")
     print(f"  switches the reference located over 10 meshes: mesh {switches[0]}, "
           f"pinion bearing {switches[1]}, gear bearing {switches[2]}; the engine's mean "
           f"impacts per case: {np.round(impacts, 2).tolist()}")
