@@ -13,8 +13,10 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"),
                    key=lambda p: (p.stem == "identification", p.name))
 
 
-# the design tutorials run minutes of maps, studies and shocks: the slow set runs them
-_SLOW = {"design", "transients", "diagnosis", "geometry", "continuation"}
+# the design tutorials run minutes of maps, studies and shocks, and the rotor–bearing one
+# compiles the 6-d clearance engine: the slow set runs them
+_SLOW = {"design", "transients", "diagnosis", "geometry", "continuation",
+         "bearings_with_clearance"}
 
 
 @pytest.mark.parametrize("nb", [pytest.param(p, marks=pytest.mark.slow) if p.stem in _SLOW else p
