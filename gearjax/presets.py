@@ -144,8 +144,9 @@ def bearing_clearance() -> RotorBearingPair:
     enough to settle it), the one attractor of the slice (x̄ ± 3 about the static state,
     x̄' ± 2, bearings static, `gj.basins` with ``plane=(0, 3)`` on a 5 × 5 grid); over
     Ω = 0.8, 1.0, …, 2.0 the bearings make 0.5–1.0 impacts per mesh each and are free
-    59–69 % of the time (mesh contact lost 38–66 %), never touching the other side of
-    their clearance for Ω = 1.0–1.8."""
+    59–69 % of the time (mesh contact lost 38–66 %); in `gj.bifurcation` over the same
+    values (2 random states, 150 meshes of transient) neither bearing touches the other side
+    of its clearance for Ω = 1.0–1.8."""
     return RotorBearingPair(chaos().replace(omega_m=1.4e4), Bearing(), Bearing())
 
 
