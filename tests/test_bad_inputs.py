@@ -109,8 +109,9 @@ CASES = [
      r"ics must be >= 1 initial conditions, got 0"),
     ("bifurcation system", lambda: gj.bifurcation("x", "Omega", [1.0]), TypeError,
      # (issue 35: the message names any system and the registered families, not two classes)
+     # (issue 36: the rotor–bearing families are registered too)
      r"system must be a gj\.AbstractSystem .* registered family \(a gj\.Model, a "
-     r"gj\.GearPair\), got str"),
+     r"gj\.GearPair, a gj\.RotorBearing, a gj\.RotorBearingPair\), got str"),
     ("with_parameter", lambda: gj.with_parameter(M, "kappa0", 0.1), ValueError,
      r"unknown param 'kappa0' for a Model; allowed: \[.*'kappa<n>'"),
     ("sweep direction", lambda: gj.sweep(M, "Omega", [1.0, 1.1], "sideways"), ValueError,

@@ -265,7 +265,7 @@ def _search(U, R, beta, sw, tc, last, last_lvl):
         tpk = jnp.where(ext, a + (b - a) * da / jnp.where(ext, da - db, 1.0), 0.5 * (a + b))
         _, d1, d2 = _hz_dd(Ut, tpk)
         tpk = jnp.clip(tpk - d1 / jnp.where(d2 != 0, d2, 1.0), a, b)
-        qpk = (tpk - tc) * _hz(Qt, tpk) if m == 0 else None
+        qpk = (tpk - tc) * _hz(Qt, tpk) if m == 0 else tpk  # (used on the first only)
         peaks.append((ext, tpk, d2, _hz(Ut, tpk), qpk))
     out = []
     for lvl_s, en, s_ in ((1.0, sw & (R >= 0), jnp.where(R == 1, -1.0, 1.0)),
@@ -583,7 +583,7 @@ def iterate_system(obj, y0, n: int, start=0, last_only: bool = False, solver=Non
         raise ValueError(f"y0 must be finite, got {np.asarray(y0)}")
     single = y0.ndim == 1
     yb = y0[None] if single else y0
-    z, st, fr, imp = _iterate_jit(form, yb, jnp.asarray(start),
+    z, st, fr, imp = iterate_jit(form, yb, jnp.asarray(start),
                                   jnp.asarray(n) if last_only else int(n), bool(last_only),
                                   solver)
     sel = np.flatnonzero(form.switching)
@@ -595,6 +595,6 @@ def iterate_system(obj, y0, n: int, start=0, last_only: bool = False, solver=Non
 
 
 @eqx.filter_jit
-def _iterate_jit(form, y, start, n, last_only, solver):
+def iterate_jit(form, y, start, n, last_only, solver):
     tab = form_tables(form, solver.substeps)
     return form_iterate(form, tab, y, start, n, solver, last_only)

@@ -83,6 +83,11 @@ class RotorBearing(eqx.Module):
     def dim(self) -> int:
         return 6
 
+    @property
+    def r(self) -> int:
+        """The combination period of the mesh's pitch deviations (MODEL.md §3)."""
+        return int(self.mesh.r)
+
     def bearing_damping(self):
         """(c̄_p, c̄_g) = 2 ζ_i sqrt(μ_i γ_i): the bearings' nondimensional damping."""
         return (2 * self.zeta_p * jnp.sqrt(self.mu_p * self.gamma_p),

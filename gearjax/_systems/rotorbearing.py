@@ -120,7 +120,7 @@ class RotorBearingSystem(AbstractClearances, AbstractObservable, AbstractSolved,
     def _run(self, y, k0, n, last_only=True):
         single = y.ndim == 1
         yb = y[None] if single else y
-        out = _cl._iterate_jit(self.form(), yb, jnp.asarray(k0),
+        out = _cl.iterate_jit(self.form(), yb, jnp.asarray(k0),
                        jnp.asarray(n) if last_only else int(n), last_only, self.solver)
         return tuple(a[0] for a in out) if single else out
 

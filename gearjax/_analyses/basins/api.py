@@ -424,7 +424,8 @@ def _dataset(xr, sys, xs, vs, basin, used, cat, settings, shared, entropy_box, c
     frac = counts / N
     err = np.sqrt(frac * (1 - frac) / N)
     get = lambda k, dt=float: np.array([e[k] for e in cat.items], dtype=dt)  # noqa: E731
-    contact = np.array([e["contact"] for e in cat.items], float).reshape(A, -1)
+    # (no attractor found: an empty (0, 0) block, which contact_vars widens to the columns)
+    contact = np.array([e["contact"] for e in cat.items], float).reshape(A, -1 if A else 0)
     ds = xr.Dataset(
         {
             "basin": (("v", "x"), basin.astype(np.int32)),
