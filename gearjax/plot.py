@@ -212,30 +212,45 @@ _LABEL_COLOURS = {"P-1": "tab:blue", "N-1": "tab:blue", "P-2": "tab:orange", "N-
                   "QP": "tab:olive", "chaos": "tab:red", "aperiodic": "0.5", "diverged": "k"}
 
 
+def _state_variable(ds, variable):
+    """``ds[variable]``, or the state coordinate of that name of a d-dimensional system's
+    dataset (``y`` with a ``state`` coordinate: ``"x"``, ``"yp"``, … of the rotor–bearing
+    pair); a ValueError naming what there is otherwise."""
+    if variable in ds.data_vars:
+        return ds[variable]
+    if "y" in ds.data_vars and "state" in ds.coords and variable in list(ds["state"].values):
+        return ds["y"].sel(state=variable)
+    states = list(ds["state"].values) if "state" in ds.coords else []
+    raise ValueError(f"variable {variable!r} is neither a variable of the dataset nor one of "
+                     f"its states {states}")
+
+
 def bifurcation(ds, *, ax=None, colour: str = "label", variable: str = "x", s: float = 1.0,
                 title=None):
     """A bifurcation diagram from `gj.bifurcation` or `gj.sweep`: section points of
     ``variable`` (``"x"`` or ``"v"``) against the parameter. ``colour="label"`` colours by
-    the classifier's label, ``"lyapunov"`` by λ_max. Sweeps draw run-up (filled, blue) and
+    the classifier's label, ``"lyapunov"`` by λ_max (a d-dimensional system's state by its
+    name, ``"x"``, ``"yp"``, …). Sweeps draw run-up (filled, blue) and
     run-down (open, red) so the branches and jumps can be told apart."""
     if ax is None:
         _, ax = plt.subplots(figsize=(7.5, 4), constrained_layout=True)
     param = ds.attrs["param"]
     p = np.asarray(ds[param].values)
-    yl = {"x": "x̄ on Σ_μ" if ds.attrs["scale"] == "micro" else "x̄ on Σ_M",
-          "v": "x̄' on Σ_μ" if ds.attrs["scale"] == "micro" else "x̄' on Σ_M"}[variable]
+    sec = "Σ_μ" if ds.attrs["scale"] == "micro" else "Σ_M"
+    yl = {"x": f"x̄ on {sec}", "v": f"x̄' on {sec}"}.get(variable, f"{variable} on {sec}")
+    var = _state_variable(ds, variable)
     if "direction" in ds.dims:
         for d, style in (("up", dict(color="tab:blue", marker=".", s=4 * s)),
                          ("down", dict(facecolor="none", edgecolor="tab:red", marker="o", s=9 * s,
                                        lw=0.5))):
             if d not in list(ds["direction"].values):
                 continue
-            vals = np.asarray(ds[variable].sel(direction=d).values)  # (P, S)
+            vals = np.asarray(var.sel(direction=d).values)  # (P, S)
             pp = np.repeat(p[:, None], vals.shape[-1], axis=1)
             ax.scatter(pp.ravel(), vals.ravel(), label=f"run-{d}", **style)
         ax.legend(loc="best", fontsize=7, markerscale=2)
     else:
-        vals = np.asarray(ds[variable].values)  # (P, B, S)
+        vals = np.asarray(var.values)  # (P, B, S)
         pp = np.broadcast_to(p[:, None, None], vals.shape)
         if colour == "lyapunov":
             lam = np.broadcast_to(np.asarray(ds["lyapunov"].values)[..., None], vals.shape)

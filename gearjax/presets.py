@@ -92,9 +92,12 @@ def bistable() -> GearPair:
     return perfect_p2().replace(omega_m=1.7e4)
 
 
-def initial_state(pair: GearPair) -> np.ndarray:
+def initial_state(pair) -> np.ndarray:
     """A default nondimensional initial state for a pair: static deflection plus one b,
-    at rest (x̄ = F̄_m + 1, x̄' = 0)."""
+    at rest (x̄ = F̄_m + 1, x̄' = 0); for a `gj.RotorBearingPair` its static equilibrium
+    (both bearings closed, MODEL.md §8.1), (6,)."""
+    if isinstance(pair, RotorBearingPair):
+        return np.asarray(pair.nondim().static_state())
     return np.array([float(pair.nondim().Fm) + 1.0, 0.0])
 
 
@@ -109,11 +112,16 @@ def names() -> list[str]:
 
 
 def get(name: str) -> GearPair:
-    """The preset called ``name``."""
+    """The preset called ``name``: a `gj.GearPair` (`names`), or a `gj.RotorBearingPair`
+    for the name of a rotor–bearing preset (`rotor_bearing_names`: the command line's
+    ``--preset`` takes both)."""
+    if name in _ROTOR_BEARING:
+        return _ROTOR_BEARING[name]()  # type: ignore[return-value]
     try:
         return _PRESETS[name]()
-    except KeyError:
-        raise ValueError(f"unknown preset {name!r}; available: {names()}") from None
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown preset {name!r}; available: {names()} (rotor–bearing "
+                         f"pairs: {rotor_bearing_names()})") from None
 
 
 # -- rotor–bearing pairs (MODEL.md §8.1) ------------------------------------------------------
