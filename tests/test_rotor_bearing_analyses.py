@@ -99,7 +99,7 @@ def test_poincare_micro_and_macro_against_the_reference(rb, y0, ref42):
     # the contact of the run, per clearance: the static regions throughout
     for sec in (micro, macro):
         assert int(sec.status) == 0
-        np.testing.assert_allclose(np.asarray(sec.contact), STEADY, atol=0)
+        np.testing.assert_allclose(np.asarray(sec.contact), STEADY, rtol=0, atol=1e-12)
         assert float(sec.impacts) == 0
 
 
@@ -112,35 +112,39 @@ def test_classify_names_the_n1_orbit_with_contact_per_clearance(rb, y0, orbit):
     t = np.linspace(0, 21 * float(rb.mesh.T), 21 * 64, endpoint=False)
     _, z = rb_flow(rb, orbit.y, 0, 21, t_eval=t)
     np.testing.assert_array_equal(_regions(rb, t, z), STEADY)
-    np.testing.assert_allclose(np.asarray(mo.contact), STEADY, atol=0)
+    np.testing.assert_allclose(np.asarray(mo.contact), STEADY, rtol=0, atol=1e-12)
 
 
 # -- bifurcation diagram, sweep ------------------------------------------------------------
 @pytest.mark.slow
-def test_bifurcation_over_omega_has_per_clearance_columns(rb, y0):
+def test_bifurcation_over_omega_has_per_clearance_columns(rb, y0, orbit):
     ics = np.stack([y0, y0 + [0.5, 0, 0, 1.0, 0, 0]])
     vals = [1.9, 2.0, 2.1]
-    bif = gj.bifurcation(rb, "Omega", vals, ics=ics, n_transient=42, n_keep=42,
+    bif = gj.bifurcation(rb, "Omega", vals, ics=ics, n_transient=210, n_keep=42,
                          lyapunov=False)
     assert [c for c in bif.data_vars if c.startswith("contact_")] == COLUMNS
     assert bif.y.shape == (3, 2, 42, 6) and np.all(bif.status.values == 0)
-    assert np.all(bif.label.values == "N-1")
-    for j, om in enumerate(vals):  # the first sample: the state after n_transient meshes
-        ref = rb_flow(as_system(rb).with_parameter("Omega", om).rb, ics[1], 0, 42)
-        assert np.max(np.abs(bif.y.values[j, 1, 0] - ref)) < 1e-8
-    for c in COLUMNS[1:3] + [COLUMNS[4], COLUMNS[7]]:
-        np.testing.assert_array_equal(bif[c].values, 0.0)
+    assert np.all(bif.label.values == "N-1") and np.all(bif.micro_period.values == 21)
+    # at Ω = 2 both settle on the orbit; at every Ω the first sample is a fixed point of
+    # the reference's macro map (21 meshes)
+    assert np.max(np.abs(bif.y.values[1, :, 0] - orbit.y)) < 1e-6
+    for j, om in enumerate(vals):
+        y = bif.y.values[j, 0, 0]
+        assert np.max(np.abs(rb_flow(as_system(rb).with_parameter("Omega", om).rb, y, 0, 21)
+                             - y)) < 1e-6
+    for c, want in zip(COLUMNS, STEADY):
+        np.testing.assert_allclose(bif[c].values, want, rtol=0, atol=1e-12)
 
 
 @pytest.mark.slow
 def test_sweep_over_omega_through_the_prepared_system(rb, y0):
     # (gj.sweep(rb, …) with the bare pair fails in bifurcation.py `_classified`: model.r)
     sw = gj.sweep(as_system(rb), "Omega", [1.95, 2.05], direction="up", y0=y0,
-                  n_transient=42, n_keep=42)
+                  n_transient=210, n_keep=42)
     assert [c for c in sw.data_vars if c.startswith("contact_")] == COLUMNS
     assert np.all(sw.label.values == "N-1")
     for c, want in zip(COLUMNS, STEADY):
-        np.testing.assert_array_equal(sw[c].values, want)
+        np.testing.assert_allclose(sw[c].values, want, rtol=0, atol=1e-12)
 
 
 # -- basins, fractions, tracking, operating map -------------------------------------------
@@ -151,7 +155,7 @@ def test_basins_on_a_slice_and_fractions_of_six_d_states(rb, y0, orbit):
     assert bs.basin.shape == (8, 8) and np.all(bs.basin.values == 0)
     assert list(bs.label.values) == ["N-1"] and float(bs.fraction[0]) == 1.0
     assert [c for c in bs.data_vars if c.startswith("contact_")] == COLUMNS
-    np.testing.assert_allclose([float(bs[c][0]) for c in COLUMNS], STEADY, atol=1e-12)
+    np.testing.assert_allclose([float(bs[c][0]) for c in COLUMNS], STEADY, rtol=0, atol=1e-12)
     ics = np.stack([y0, y0 + [0.3, 0.05, -0.05, 0.5, 0.1, 0.1], orbit.y])
     bf = gj.basin_fractions(rb, ics, max_meshes=420)
     assert np.all(bf.fate.values == 0) and float(bf.fraction[0]) == 1.0
@@ -172,19 +176,33 @@ def test_track_attractors_and_operating_map(rb, y0):
 
 # -- shocks, load step ---------------------------------------------------------------------
 @pytest.mark.slow
-def test_shock_robustness_torque_and_load_step(rb, y0):
+def test_shock_robustness_torque(rb, y0):
     ics = np.stack([y0, y0 + [0.3, 0.05, -0.05, 0.5, 0.1, 0.1]])
     bf = gj.basin_fractions(rb, ics, max_meshes=420)
     sh = gj.shock_robustness(rb, bf, 0, directions="torque", n_directions=2, max_shock=1.0,
                              phases=[0])
-    d = np.asarray(sh.direction_vector if "direction_vector" in sh else sh.directions)
-    # a torque impulse: Δx̄' alone
-    assert np.all(d[..., [0, 1, 2, 4, 5]] == 0) and np.all(np.abs(d[..., 3]) == 1)
-    ls = gj.load_step(rb, 0.25, param="Fm", at_mesh=21, n_meshes=63, y0=y0, n_transient=42)
-    assert ls.state.shape[-1] == 6 and np.all(np.isfinite(ls.state.values))
-    # the state at the step's mesh is the reference's, unchanged load until then
-    ref = rb_flow(rb, y0, 0, 63)
-    assert np.max(np.abs(ls.state.values[21, 0] - ref)) < 1e-8
+    d = sh.direction_vector.values
+    # a torque impulse: Δx̄' alone, both ways, from the orbit's state at phase 0
+    np.testing.assert_array_equal(d, [[0, 0, 0, 1.0, 0, 0], [0, 0, 0, -1.0, 0, 0]])
+    assert np.max(np.abs(sh.state.values[0] - bf.points.values[0, 0])) < 1e-12
+    # the only attractor: no fatal shock up to max_shock, and the reference agrees — the
+    # largest shock each way returns to the orbit (multipliers |μ| <= 0.18 per 21 meshes)
+    assert np.all(sh.destination.values == -3) and np.all(np.isnan(sh.shock.values))
+    for e in d:
+        back = rb_flow(rb, sh.state.values[0] + 1.0 * e, 0, 147)
+        assert np.max(np.abs(back - sh.state.values[0])) < 1e-3
+
+
+@pytest.mark.slow
+def test_load_step_against_the_reference(rb, y0):
+    ls = gj.load_step(rb, 0.25, param="Fm", at_mesh=21, n_meshes=42, y0=y0)
+    assert ls.state.shape == (42, 16, 6) and np.all(np.isfinite(ls.state.values))
+    np.testing.assert_array_equal(ls.Fm.values, [0.3] * 21 + [0.25] * 21)
+    # from y0 at mesh 0, the load 0.3 until mesh 21 and 0.25 from then on
+    ref21 = rb_flow(rb, y0, 0, 21)
+    assert np.max(np.abs(ls.state.values[21, 0] - ref21)) < 1e-8
+    ref41 = rb_flow(as_system(rb).with_parameter("Fm", 0.25).rb, ref21, 21, 20)
+    assert np.max(np.abs(ls.state.values[41, 0] - ref41)) < 1e-8
 
 
 # -- continuation: a bearing opens ---------------------------------------------------------
