@@ -168,6 +168,18 @@ def test_track_attractors_and_operating_map(rb, y0):
     tr = gj.track_attractors(rb, "Omega", [1.95, 2.05], ics=ics, seeds=0, max_meshes=420)
     assert bool(np.all(tr.present.values[:, 0])) and np.all(tr.fate.values == 0)
     assert np.all(tr.label.values[:, 0] == "N-1")
+    for j, om in enumerate([1.95, 2.05]):  # each point a fixed point of the reference's
+        at = as_system(rb).with_parameter("Omega", om).rb  # macro map, with its amplitude
+        p = tr.points.values[j, 0, 0]
+        t = np.arange(21 * 256) * float(at.mesh.T) / 256
+        y1, z = rb_flow(at, p, 0, 21, t_eval=t)
+        assert np.max(np.abs(y1 - p)) < 1e-8
+        # the DTE's half peak-to-peak, sampled with step h, is within |x''|max h²/8 below
+        # the true one: 32 a mesh (gearjax) against 256 (the reference)
+        amp = 0.5 * (z[:, 0].max() - z[:, 0].min())
+        h = float(at.mesh.T) / 256
+        acc = 2.0 * np.max(np.abs(np.diff(z[:, 3]))) / h  # |x''|max, with a margin
+        assert amp - acc * (8 * h) ** 2 / 8 < float(tr.amplitude[j, 0]) < amp + acc * h**2 / 8
     om = gj.operating_map(rb, {"Omega": [1.95, 2.05], "Fm": [0.25, 0.3]}, ics=ics, seeds=0,
                           max_meshes=420)
     assert om.n_attractors.shape == (2, 2) and np.all(om.n_attractors.values == 1)
