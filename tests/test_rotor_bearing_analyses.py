@@ -137,9 +137,8 @@ def test_bifurcation_over_omega_has_per_clearance_columns(rb, y0, orbit):
 
 
 @pytest.mark.slow
-def test_sweep_over_omega_through_the_prepared_system(rb, y0):
-    # (gj.sweep(rb, …) with the bare pair fails in bifurcation.py `_classified`: model.r)
-    sw = gj.sweep(as_system(rb), "Omega", [1.95, 2.05], direction="up", y0=y0,
+def test_sweep_over_omega(rb, y0):
+    sw = gj.sweep(rb, "Omega", [1.95, 2.05], direction="up", y0=y0,
                   n_transient=210, n_keep=42)
     assert [c for c in sw.data_vars if c.startswith("contact_")] == COLUMNS
     assert np.all(sw.label.values == "N-1")
