@@ -263,7 +263,9 @@ def operating_map(system, params: dict, *, ics=None, grid=None, desired="smooth"
     **Returns:** an ``xarray.Dataset`` with dims (p1, p2, attractor), the attractor a global
     identity over the map: ``present``, ``label``, ``fraction`` and ``fraction_error``
     (binomial), ``amplitude`` (DTE half peak-to-peak), ``contact_loss`` and
-    ``back_contact`` (fractions of the time), ``impacts`` (back-side impacts per mesh),
+    ``back_contact`` (fractions of the time: the largest any clearance spends free — the
+    mesh's lost contact, a bearing's play — and the mesh's back-side contact; see
+    `loss_and_back`), ``impacts`` (back-side impacts per mesh),
     ``lyapunov``, ``micro_period``, ``macro_period``, ``n_clusters``, the Σ_M points; per
     (p1, p2) ``n_attractors``, ``chaos``, ``diverged_fraction``, ``unresolved_fraction``,
     ``computed`` (False for rows an interrupted run did not finish) and what `assess_map` adds
@@ -408,7 +410,8 @@ def _dataset(xr, system, sys0, p1, v1, p2, v2, arr, raw, match_distance, cfg, ex
                 f["fraction"][i, j, g] = fr
                 f["fraction_error"][i, j, g] = math.sqrt(fr * (1 - fr) / B)
                 f["amplitude"][i, j, g] = e["amplitude"]
-                f["contact_loss"][i, j, g], f["back_contact"][i, j, g] = e["contact"][1:3]
+                f["contact_loss"][i, j, g], f["back_contact"][i, j, g] = loss_and_back(
+                    e["contact"])
                 f["impacts"][i, j, g] = e["impacts"]
                 f["lyapunov"][i, j, g] = e["lyapunov"]
                 for k in ("micro_period", "macro_period", "n_clusters"):
@@ -487,6 +490,16 @@ def _check_assess_of(sys, desired, thresholds):
     apply."""
     return _check_assess(isinstance(sys, AbstractClearances), type(sys).__name__, desired,
                          thresholds, observable=isinstance(sys, AbstractObservable))
+
+
+def loss_and_back(contact) -> tuple[float, float]:
+    """(contact_loss, back_contact) of an attractor's contact row (the clearances' three
+    columns side by side): the largest fraction of time any clearance spends free (the
+    mesh's lost contact, a bearing's play: every clearance that opens rattles), and the
+    first clearance's (the mesh's) third column, back-side contact. One clearance, the gear
+    mesh: its lost and back columns."""
+    c = np.asarray(contact, float).reshape(-1, 3)
+    return float(np.max(c[:, 1])), float(c[0, 2])
 
 
 def is_smooth(stats, has_contact) -> bool:
