@@ -596,5 +596,23 @@ def iterate_system(obj, y0, n: int, start=0, last_only: bool = False, solver=Non
 
 @eqx.filter_jit
 def iterate_jit(form, y, start, n, last_only, solver):
-    tab = form_tables(form, solver.substeps)
-    return form_iterate(form, tab, y, start, n, solver, last_only)
+    """`form_iterate` with its tables, compiled; the batch y (B, 2n) (and a start per
+    trajectory (B,)) spread over the devices (`gearjax._core.engine.sharded`: each device
+    builds the tables and runs its slice, so results equal the one-device run)."""
+    from .engine import sharded
+
+    traced_n = (n,) if isinstance(n, jax.Array) else ()
+    per_start = jnp.ndim(start) == 1
+
+    def run(*args):
+        yy, rest = args[0], list(args[1:])
+        ss = rest.pop(0) if per_start else None
+        form_ = rest.pop(0)
+        ss = rest.pop(0) if not per_start else ss
+        nn = rest[0] if rest else n
+        tab = form_tables(form_, solver.substeps)
+        return form_iterate(form_, tab, yy, ss, nn, solver, last_only)
+
+    if per_start:
+        return sharded(run, (y, start), (form, *traced_n))
+    return sharded(run, (y,), (form, start, *traced_n))
