@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import gearjax as gj
+import gearjax.internal as gi
 from gearjax._core.bearings import Bearing, RotorBearingPair
 from gearjax._core.rotorbearing import RotorBearing
 
@@ -212,3 +213,25 @@ def test_bad_pair_fields(kw, message):
 def test_bad_json(text, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         RotorBearingPair.from_json(text)
+
+
+# -- the SI pair's parameter names (the analyses' one parameter mechanism) --------------------
+def test_si_pair_names_its_parameters_in_si_units():
+    pr = gj.presets.rotor_bearing("bearing_clearance")
+    names = gj.parameter_names(pr)
+    assert "omega_m" in names and "gear_bearing.clearance" in names
+    # a speed: Ω = ω_m / sqrt(k0/m_eq), the bearings' ratios unchanged
+    a = gj.with_parameter(pr, "omega_m", 1.5e4)
+    assert float(a.mesh.Omega) == pytest.approx(1.5e4 / np.sqrt(pr.pair.k0 / pr.pair.m_eq))
+    assert float(a.gamma_p) == pytest.approx(pr.pinion_bearing.stiffness / pr.pair.k0)
+    # a scale: k0 changes every γ_i = k_i/k0 and Ω = ω_m sqrt(m_eq/k0)
+    b = gj.with_parameter(pr, "k0", 4e8)
+    assert float(b.gamma_g) == pytest.approx(pr.gear_bearing.stiffness / 4e8)
+    assert float(b.mesh.Omega) == pytest.approx(pr.pair.omega_m * np.sqrt(pr.pair.m_eq / 4e8))
+    # a bearing field: β_g = b_g / (backlash / 2)
+    c = gj.with_parameter(pr, "gear_bearing.clearance", 2e-6)
+    assert float(c.beta_g) == pytest.approx(2e-6 / (pr.pair.backlash / 2))
+    assert gi.naming(pr).parameter_unit("pinion_bearing.stiffness") == "N/m"
+    with pytest.raises(ValueError, match=r"unknown param 'Omega' for a RotorBearingPair \(a "
+                                         r"nondimensional name"):
+        gj.with_parameter(pr, "Omega", 1.0)

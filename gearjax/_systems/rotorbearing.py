@@ -3,7 +3,9 @@
 `RotorBearingSystem` holds a nondimensional `gj.RotorBearing` (MODEL.md §8.1) and its
 `gj.Solver`; `as_system` makes one from a `gj.RotorBearing` or an SI `gj.RotorBearingPair`
 through the registration at the end of this module, which also names the pair's
-parameters (the mesh's nondimensional names of `gj.Model` and the bearings' μ, γ, ζ, β).
+parameters (a `gj.RotorBearing`: the mesh's nondimensional names of `gj.Model` and the
+bearings' μ, γ, ζ, β; a `gj.RotorBearingPair`: the SI names of `gj.GearPair` and the
+bearings' fields, ``pinion_bearing.stiffness``, …).
 Every analysis reaches it through the seam: the step is one mesh of the exact clearance
 engine (`gearjax/_core/clearance.py`), the clearances are the mesh and each bearing with
 play, the observable is the DTE x̄.
@@ -34,7 +36,8 @@ from .capabilities import (
 )
 from .gear import GearNaming
 
-__all__ = ["RotorBearingSystem", "RotorBearingNaming", "BEARING_CLEARANCES"]
+__all__ = ["RotorBearingSystem", "RotorBearingNaming", "RotorBearingPairNaming",
+           "BEARING_CLEARANCES"]
 
 #: the bearings' clearances: closed on the plus side (ȳ > β), free, closed on the minus side
 BEARING_CLEARANCES = (Clearance("bearing_p", ("closed_plus", "free", "closed_minus")),
@@ -283,6 +286,71 @@ class RotorBearingNaming:
         return self.obj.replace(mesh=mesh), Setter(("mesh",) + setter.path), p0
 
 
+_BEARING_SI = {"mass": "kg", "stiffness": "N/m", "damping_ratio": "", "clearance": "m"}
+
+
+@dataclasses.dataclass(frozen=True)
+class RotorBearingPairNaming:
+    """The parameters of an SI `gj.RotorBearingPair`: the gear pair's SI names
+    (`gj.GearPair`'s: ``omega_m`` [rad/s], ``Fm`` [N], ``backlash`` [m], ``kappa1``, …) and
+    each bearing's fields as ``pinion_bearing.stiffness`` [N/m], ``gear_bearing.clearance``
+    [m], … (mass [kg], stiffness, damping_ratio, clearance); ``with_parameter`` gives the
+    nondimensional pair of the changed SI pair (a change of a scale — m_eq, k0, backlash —
+    changes the bearings' μ, γ, β with it). Continuation takes the nondimensional names."""
+
+    obj: RotorBearingPair
+
+    def _bearing(self, name):
+        side, _, field = name.partition(".")
+        return (side, field) if side in ("pinion_bearing", "gear_bearing") and \
+            field in _BEARING_SI else None
+
+    def parameter_names(self) -> list[str]:
+        return GearNaming(self.obj.pair).parameter_names() + [
+            f"{side}.{f}" for side in ("pinion_bearing", "gear_bearing") for f in _BEARING_SI]
+
+    def check_parameter(self, name):
+        if isinstance(name, str) and self._bearing(name):
+            return
+        try:
+            GearNaming(self.obj.pair).check_parameter(name)
+        except ValueError:
+            hint = (" (a nondimensional name: pass pair.nondim(), or use the SI name)"
+                    if isinstance(name, str) and name in ("Omega", *BEARING_FIELDS) else "")
+            raise ValueError(f"unknown param {name!r} for a RotorBearingPair{hint}; allowed: "
+                             f"{self.parameter_names()}") from None
+
+    def parameter(self, name: str) -> float:
+        self.check_parameter(name)
+        sf = self._bearing(name)
+        if sf:
+            return float(getattr(getattr(self.obj, sf[0]), sf[1]))
+        return GearNaming(self.obj.pair).parameter(name)
+
+    def parameter_unit(self, name: str) -> str:
+        self.check_parameter(name)
+        sf = self._bearing(name)
+        return _BEARING_SI[sf[1]] if sf else GearNaming(self.obj.pair).parameter_unit(name)
+
+    def with_parameter(self, name: str, value) -> RotorBearing:
+        self.check_parameter(name)
+        sf = self._bearing(name)
+        if sf:
+            side, field = sf
+            bearing = getattr(self.obj, side).replace(**{field: float(value)})
+            return self.obj.replace(**{side: bearing}).nondim()
+        mesh = GearNaming(self.obj.pair).with_parameter(name, value)  # the new scales in it
+        m_eq, k0, b = float(mesh.m_eq), float(mesh.k0), float(mesh.b)
+        p, g = self.obj.pinion_bearing, self.obj.gear_bearing
+        return RotorBearing(mesh=mesh, mu_p=p.mass / m_eq, mu_g=g.mass / m_eq,
+                            gamma_p=p.stiffness / k0, gamma_g=g.stiffness / k0,
+                            zeta_p=p.damping_ratio, zeta_g=g.damping_ratio,
+                            beta_p=p.clearance / b, beta_g=g.clearance / b)
+
+    def parameter_setter(self, name: str):
+        return RotorBearingNaming(self.obj.nondim()).parameter_setter(name)
+
+
 def prepare(rb, solver=None, switching=None) -> RotorBearingSystem:
     """The system of a `gj.RotorBearing` (or an SI `gj.RotorBearingPair`: its nondimensional
     pair) with ``solver`` (substeps chosen for the pair's fastest motion where not given)."""
@@ -314,7 +382,9 @@ def _common_solver(pairs, solver):
 
 
 def _naming(obj):
-    return RotorBearingNaming(obj.nondim() if isinstance(obj, RotorBearingPair) else obj)
+    if isinstance(obj, RotorBearingPair):
+        return RotorBearingPairNaming(obj)
+    return RotorBearingNaming(obj)
 
 
 _FAMILY = Family(prepare=lambda obj, solver: prepare(obj, solver), naming=_naming,
