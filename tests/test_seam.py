@@ -136,7 +136,8 @@ def test_a_solver_needs_a_system_that_has_one():
     gs = as_system(gj.presets.perfect_p2().nondim())
     assert as_system(gs, gj.Solver(substeps=8)).solver.substeps == 8  # AbstractSolved: used
     with pytest.raises(TypeError, match=r"system must be a gj\.AbstractSystem .* registered "
-                                        r"family \(a gj\.Model, a gj\.GearPair\), got float"):
+                                        r"family \(a gj\.Model, a gj\.GearPair, a "
+                                        r"gj\.RotorBearing, a gj\.RotorBearingPair\), got float"):
         as_system(3.0)
 
 

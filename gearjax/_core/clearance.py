@@ -48,6 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from . import engine as _engine
 from . import validate as _validate
 from .engine import (
     _BERN,
@@ -616,3 +617,6 @@ def iterate_jit(form, y, start, n, last_only, solver):
     if per_start:
         return sharded(run, (y, start), (form, *traced_n))
     return sharded(run, (y,), (form, start, *traced_n))
+
+
+_engine._CLEARANCE[:] = [iterate_system]  # `gj.iterate` and `gj.mesh_map` hand a pair here

@@ -89,6 +89,10 @@ _BERN = np.array([[sum(math.comb(j, k) / math.comb(_DEG, k) * math.comb(i, k) * 
                        for k in range(min(i, j) + 1)) for i in range(_D)] for j in range(_D)])
 
 _TRACES = {"iterate": 0, "simulate": 0}  # tracing counter, for the no-retrace tests
+# filled by gearjax._core.clearance on import: its `iterate_system`, which `iterate` hands a
+# clearance system of several coordinates (kept out of this module's imports: the clearance
+# engine imports this one)
+_CLEARANCE: list = []
 
 
 class Solver(eqx.Module):
@@ -843,11 +847,9 @@ def iterate(model: Model, y0, n: int, start=0, *, last_only: bool = False,
     """
     if isinstance(n, bool) or int(n) != n or n < 1:
         raise ValueError(f"n (number of meshes) must be a positive integer, got {n!r}")
-    if not isinstance(model, Model) and hasattr(model, "form"):
+    if not isinstance(model, Model) and hasattr(model, "form") and _CLEARANCE:
         # a clearance system of several coordinates (a gj.RotorBearing): its exact engine
-        from .clearance import iterate_system
-
-        return iterate_system(model, y0, int(n), start, last_only, solver)
+        return _CLEARANCE[0](model, y0, int(n), start, last_only, solver)
     model, solver = resolve(model, solver)
     y0 = check_state(y0)
     args = (model, y0, jnp.asarray(start), mesh_count(n, last_only, solver), bool(last_only),
