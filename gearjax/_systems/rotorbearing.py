@@ -32,6 +32,7 @@ from .capabilities import (
     AbstractMeshing,
     AbstractObservable,
     AbstractSolved,
+    AbstractVariableSpeed,
     Clearance,
 )
 from .gear import GearNaming
@@ -46,7 +47,7 @@ _NAMES = ("x", "yp", "yg", "v", "vp", "vg")
 
 
 class RotorBearingSystem(AbstractClearances, AbstractObservable, AbstractSolved,
-                         AbstractDenseOutput, AbstractMeshing):
+                         AbstractDenseOutput, AbstractMeshing, AbstractVariableSpeed):
     """A prepared rotor–bearing pair: the nondimensional pair, its solver, its period.
 
     - the step is one mesh (T = 2π/Ω in τ); the state (x̄, ȳ_p, ȳ_g, x̄', ȳ_p', ȳ_g') in
@@ -55,7 +56,9 @@ class RotorBearingSystem(AbstractClearances, AbstractObservable, AbstractSolved,
       play, columns closed_plus/free/closed_minus: the engine's exact time fractions and
       entries into contact); the observable x̄ (the DTE); its `gj.Solver`; the engine's
       states within a mesh; the tooth layout with its SI scales and the torque direction
-      (a torque impulse changes x̄' alone).
+      (a torque impulse changes x̄' alone); run-ups through the mesh frequency Ω (the
+      equations integrated in the mesh phase, every switch located,
+      `gearjax/_core/phase_form.py`).
     """
 
     rb: RotorBearing
@@ -180,6 +183,27 @@ class RotorBearingSystem(AbstractClearances, AbstractObservable, AbstractSolved,
         x = jnp.concatenate([zs[..., 0], z1[:, None, 0]], axis=1)
         x = jnp.where((st == 0)[:, None], x, jnp.nan)
         return jnp.max(x, axis=-1), jnp.min(x, axis=-1)
+
+    # -- run-ups: the mesh frequency varies in time -------------------------------------
+    @property
+    def speed(self) -> float:
+        return float(self.rb.mesh.Omega)
+
+    def with_speed(self, value) -> RotorBearingSystem:
+        """The pair at the mesh frequency Ω = value, the substeps chosen again for it."""
+        rb = self.rb.replace(mesh=self.rb.mesh.replace(Omega=float(value)))
+        return prepare(rb, dataclasses.replace(self.solver, substeps=None), self.switching)
+
+    def speed_run(self, omega_fn, n: int, y0, k0: int, spm: int, rtol: float, atol: float):
+        """The pair's equations integrated in the mesh phase (`gearjax._core.phase_form`):
+        samples (n, spm, 6), τ, each switching clearance's column (0 closed +, 1 free, 2
+        closed −) and its located entries into contact per mesh."""
+        from .._core.phase_form import form_phase_run
+
+        ys, R, imp = form_phase_run(self.form(), omega_fn, int(n), y0, int(k0), int(spm),
+                                    rtol, atol)
+        sel = np.flatnonzero(self.switching)
+        return ys[..., :6], ys[..., 6], (1 - R)[..., sel], imp[:, sel]
 
     # -- the solver, the tooth layout ----------------------------------------------------
     def with_solver(self, solver) -> RotorBearingSystem:
