@@ -772,7 +772,7 @@ def run_up(runs, *, sweep=None, ax=None, labels=None, title=None):
     if sweep is not None:
         sw = sweep.sel(direction="up") if "direction" in sweep.dims else sweep
         p = sw.attrs["param"]
-        xs = np.asarray(sw["x"].values)
+        xs = np.asarray(_state_variable(sw, "x").values)
         P = np.broadcast_to(np.asarray(sw[p].values)[:, None], xs.shape)
         ax.scatter(P.ravel(), xs.ravel(), s=14, facecolors="none", edgecolors="k", lw=0.6,
                    label="quasi-static sweep", zorder=10)
