@@ -54,3 +54,25 @@ def test_run_up_on_the_pair(pair):
     assert int(ds["bearing_p_impacts"].sum()) > 0
     assert isinstance(json.loads(ds.attrs["jumps"]), list)
     assert set(ds["x"].dims) == {"mesh", "sample"}
+
+
+@pytest.mark.slow
+def test_cli_commands_take_the_rotor_bearing_preset(tmp_path):
+    """`gearjax bifurcation` and `gearjax runup` with a rotor–bearing preset, each a real
+    process that exits 0 with its data and figure."""
+    import subprocess
+    import sys
+
+    runs = {"bif": ["bifurcation", "--preset", "bearing_clearance", "--param", "Omega",
+                    "--start", "1.3", "--stop", "1.5", "--num", "3", "--ics", "2",
+                    "--n-transient", "100", "--n-keep", "8"],
+            "ru": ["runup", "--preset", "bearing_clearance", "--start", "1.3", "--stop", "1.5",
+                   "--rates", "2e-3"]}
+    for name, args in runs.items():
+        out = tmp_path / name
+        proc = subprocess.run([sys.executable, "-m", "gearjax", *args, "--out", str(out)],
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert list(out.glob("*.png")) and list(out.glob("*.npz"))
+    ds = gj.load(tmp_path / "bif" / "bifurcation.npz")
+    assert "contact_bearing_p.free" in ds and ds["y"].shape[-1] == 6
