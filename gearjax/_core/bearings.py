@@ -19,7 +19,7 @@ from pathlib import Path
 import equinox as eqx
 
 from . import validate as v
-from .gearpair import GearPair
+from .gearpair import GearPair, read_json_object
 from .rotorbearing import RotorBearing
 
 __all__ = ["Bearing", "RotorBearingPair"]
@@ -233,22 +233,7 @@ class RotorBearingPair(eqx.Module):
         """A pair from JSON text or a path to a JSON file written by `to_json` (or by hand:
         any of ``pair``, ``pinion_bearing``, ``gear_bearing``, each any subset of its fields;
         the others take their defaults)."""
-        text = str(source)
-        if not text.lstrip().startswith("{"):
-            path = Path(source)
-            if not path.exists():
-                raise ValueError(f"from_json: {text!r} is neither JSON text nor an existing file")
-            text = path.read_text()
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"from_json: not valid JSON ({exc})") from None
-        if not isinstance(data, dict):
-            raise ValueError("from_json: expected a JSON object of RotorBearingPair fields")
-        kind, units = data.pop("gearjax", "RotorBearingPair"), data.pop("units", "SI")
-        if kind != "RotorBearingPair" or units != "SI":
-            raise ValueError(f"from_json: expected a RotorBearingPair in SI units, got {kind!r} "
-                             f"in {units!r}")
+        data = read_json_object(source, "RotorBearingPair")
         unknown = sorted(set(data) - {"pair", *_SIDES})
         if unknown:
             raise ValueError(f"from_json: unknown RotorBearingPair field(s) {unknown}; allowed: "

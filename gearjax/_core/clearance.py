@@ -603,20 +603,13 @@ def iterate_jit(form, y, start, n, last_only, solver):
     from .engine import sharded
 
     traced_n = (n,) if isinstance(n, jax.Array) else ()
-    per_start = jnp.ndim(start) == 1
 
-    def run(*args):
-        yy, rest = args[0], list(args[1:])
-        ss = rest.pop(0) if per_start else None
-        form_ = rest.pop(0)
-        ss = rest.pop(0) if not per_start else ss
-        nn = rest[0] if rest else n
+    def run(yy, ss, form_, *nn):
         tab = form_tables(form_, solver.substeps)
-        return form_iterate(form_, tab, yy, ss, nn, solver, last_only)
+        return form_iterate(form_, tab, yy, ss, nn[0] if nn else n, solver, last_only)
 
-    if per_start:
-        return sharded(run, (y, start), (form, *traced_n))
-    return sharded(run, (y,), (form, start, *traced_n))
+    # the start of each trajectory travels with it (one value or one per trajectory)
+    return sharded(run, (y, jnp.broadcast_to(start, y.shape[:1])), (form, *traced_n))
 
 
 _engine._CLEARANCE[:] = [iterate_system]  # `gj.iterate` and `gj.mesh_map` hand a pair here

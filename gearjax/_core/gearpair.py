@@ -69,6 +69,31 @@ def stiffness_from_contact_ratio(
     return k0, kappa, phi
 
 
+def read_json_object(source, kind: str) -> dict:
+    """The fields of a ``kind`` (``"GearPair"``, ``"RotorBearingPair"``) in SI units from JSON
+    text or a path to a JSON file (`GearPair.to_json`'s layout: the fields, with optional
+    ``"gearjax": kind`` and ``"units": "SI"``); a ValueError naming what is wrong."""
+    import json
+    from pathlib import Path
+
+    text = str(source)
+    if not text.lstrip().startswith("{"):
+        path = Path(source)
+        if not path.exists():
+            raise ValueError(f"from_json: {text!r} is neither JSON text nor an existing file")
+        text = path.read_text()
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"from_json: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"from_json: expected a JSON object of {kind} fields")
+    got, units = data.pop("gearjax", kind), data.pop("units", "SI")
+    if got != kind or units != "SI":
+        raise ValueError(f"from_json: expected a {kind} in SI units, got {got!r} in {units!r}")
+    return data
+
+
 class GearPair(eqx.Module):
     """A spur gear pair in SI units: the parameters of MODEL.md §1.
 
@@ -322,26 +347,7 @@ class GearPair(eqx.Module):
     def from_json(cls, source) -> "GearPair":
         """A pair from JSON text or a path to a JSON file written by `to_json` (or by hand:
         any subset of the fields, the others take their defaults)."""
-        import json
-        from pathlib import Path
-
-        text = str(source)
-        if not text.lstrip().startswith("{"):
-            path = Path(source)
-            if not path.exists():
-                raise ValueError(f"from_json: {text!r} is neither JSON text nor an existing file")
-            text = path.read_text()
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"from_json: not valid JSON ({exc})") from None
-        if not isinstance(data, dict):
-            raise ValueError("from_json: expected a JSON object of GearPair fields")
-        kind = data.pop("gearjax", "GearPair")
-        units = data.pop("units", "SI")
-        if kind != "GearPair" or units != "SI":
-            raise ValueError(f"from_json: expected a GearPair in SI units, got {kind!r} in "
-                             f"{units!r}")
+        data = read_json_object(source, "GearPair")
         unknown = sorted(set(data) - set(cls._FIELDS) - {"geometry"})
         if unknown:
             raise ValueError(f"from_json: unknown GearPair field(s) {unknown}; allowed: "

@@ -105,8 +105,7 @@ class RotorBearingSystem(AbstractClearances, AbstractObservable, AbstractSolved,
         return ("x̄ = x/b", "ȳ_p = y_p/b", "ȳ_g = y_g/b", "x̄'", "ȳ_p'", "ȳ_g'")
 
     def describe(self) -> dict:
-        return {**super().describe(), "system": "rotor_bearing",
-                **{k: v for k, v in self.rb.bearing_values().items()}}
+        return {**super().describe(), "system": "rotor_bearing", **self.rb.bearing_values()}
 
     def default_state(self):
         """The static equilibrium (both bearings closed, the mesh in forward contact)."""
